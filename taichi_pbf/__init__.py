@@ -1,0 +1,1 @@
+"""taichi-pbf: 2D Position Based Fluids on a Neopixel matrix."""
