@@ -1,0 +1,406 @@
+"""Every parameter of a run, declared once, and the `Config` built from YAML + `--set` overrides.
+
+The defaults are the reference firmware's (macmv/fluid-sim, DESIGN.md §3) on an 8 x 8 serpentine
+matrix, so `Config()` is the wearable patch.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import yaml
+
+from .errors import ConfigError
+from .params import (
+    Node,
+    Param,
+    Section,
+    _did_you_mean,
+    json_schema_of,
+    markdown_rows,
+    validate_section,
+)
+
+BLOCK = Section("block", "A rectangular block of particles on a square lattice.", (
+    Param("origin", "vec2", [1.0, 1.0], "Lower-left particle position", "units"),
+    Param("count", "ivec2", [16, 8], "Particles along x and y", "", lo=1),
+    Param("spacing", "float", 0.25, "Lattice spacing", "units", lo=1e-6),
+    Param("jitter", "float", 0.0, "Uniform random offset, as a fraction of the spacing (seeded)",
+          "", lo=0.0, hi=0.49),
+))
+
+FILL = Section("fill", "N particles placed row by row from the region's lower-left corner at the "
+               "rest-density spacing sqrt(mass / rest_density).", (
+    Param("lower", "vec2", [0.0, 0.0], "Lower-left corner of the region", "units"),
+    Param("upper", "vec2", [8.0, 8.0], "Upper-right corner of the region", "units"),
+    Param("n", "int", 128, "Number of particles", "", lo=1),
+    Param("jitter", "float", 0.0, "Uniform random offset, as a fraction of the spacing (seeded)",
+          "", lo=0.0, hi=0.49),
+))
+
+OBSTACLE = Section("obstacle", "An axis-aligned solid box inside the tank, optionally oscillating "
+                   "as centre + amplitude * sin(2 pi frequency t).", (
+    Param("lower", "vec2", [3.0, 0.0], "Lower-left corner at t = 0", "units"),
+    Param("upper", "vec2", [5.0, 2.0], "Upper-right corner at t = 0", "units"),
+    Param("amplitude", "vec2", [0.0, 0.0], "Oscillation amplitude along x and y", "units"),
+    Param("frequency", "float", 0.0, "Oscillation frequency (0 = fixed)", "Hz", lo=0.0),
+))
+
+KEYFRAME = Section("keyframe", "Gravity direction (and optionally magnitude) at a time.", (
+    Param("t", "float", 0.0, "Time of the keyframe", "s", lo=0.0),
+    Param("angle", "float", -90.0, "Direction gravity points, counter-clockwise from +x", "deg"),
+    Param("magnitude", "float", None, "Magnitude; null = gravity.magnitude", "units/s^2",
+          lo=0.0, nullable=True),
+))
+
+PUSH = Section("push", "A radial push like the post's mouse: particles within radius of centre "
+               "are accelerated outward (negative strength pulls) while t0 <= t < t1.", (
+    Param("t0", "float", 0.0, "Start time", "s", lo=0.0),
+    Param("t1", "float", 0.5, "End time", "s", lo=0.0),
+    Param("center", "vec2", [4.0, 2.0], "Centre of the push", "units"),
+    Param("radius", "float", 1.5, "Radius of influence", "units", lo=1e-6),
+    Param("strength", "float", 400.0, "Acceleration at the centre, falling linearly to 0 at the "
+          "radius", "units/s^2"),
+))
+
+SIM = Section("sim", "Solver: Position Based Fluids (Macklin & Mueller 2013) in a rectangular box.", (
+    Param("arch", "choice", "cpu", "Taichi backend; never auto-detected", choices=("cpu", "cuda", "vulkan")),
+    Param("box", "vec2", [8.0, 8.0], "Tank width and height; the tank spans [0, w] x [0, h]",
+          "units", lo=1e-3),
+    Param("h", "float", 1.0, "Kernel radius (also the binning cell size)", "units", lo=1e-4),
+    Param("mass", "float", 0.25, "Particle mass", "", lo=1e-9),
+    Param("rest_density", "float", 1.0, "Rest density rho0", "mass/units^2", lo=1e-9),
+    Param("dt", "float", 0.01, "Time step", "s", lo=1e-6, hi=1.0),
+    Param("iterations", "int", 2, "Jacobi constraint iterations per step", "", lo=1, hi=100),
+    Param("clamp", "float", -0.005, "Lower clamp of the density constraint C = rho/rho0 - 1 "
+          "(negative C would pull particles together)", "", lo=-1.0, hi=0.0),
+    Param("eps", "float", 1e-6, "Relaxation added to the lambda denominator", "", lo=0.0),
+    Param("tensile_k", "float", 0.01, "Tensile (artificial pressure) strength k; 0 = off", "",
+          lo=0.0),
+    Param("tensile_n", "int", 4, "Tensile exponent n", "", lo=1, hi=8),
+    Param("tensile_dq", "float", 0.3, "Tensile reference distance, as a fraction of h", "",
+          lo=0.0, hi=0.99),
+    Param("restitution", "float", 0.4, "Wall restitution: normal speed kept after a wall hit",
+          "", lo=0.0, hi=1.0),
+    Param("xsph", "float", 0.0, "XSPH viscosity c (about 0.01); 0 = off", "", lo=0.0, hi=1.0),
+    Param("vorticity", "float", 0.0, "Vorticity confinement strength epsilon; 0 = off",
+          "units^2/s^2", lo=0.0),
+    Param("max_speed", "float", 0.0, "Velocity clamp (0 = none); a stability guard for "
+          "aggressive motion", "units/s", lo=0.0),
+))
+
+SCENE = Section("scene", "Initial particles and solid obstacles.", (
+    Param("blocks", "records", [BLOCK.defaults()], "Blocks of particles", item=BLOCK),
+    Param("fills", "records", [], "Regions filled with N particles at rest density", item=FILL),
+    Param("obstacles", "records", [], "Solid boxes inside the tank", item=OBSTACLE),
+    Param("seed", "int", 0, "Seed of the jitter random numbers", "", lo=0),
+))
+
+GRAVITY = Section("gravity", "Where 'down' is, over time (the IMU drives it on the patch).", (
+    Param("source", "choice", "constant", "How gravity is given",
+          choices=("constant", "keyframes", "rotate", "shake", "trace")),
+    Param("magnitude", "float", 100.0, "|g| (also what 1 g of a trace maps to)", "units/s^2",
+          lo=0.0),
+    Param("angle", "float", -90.0, "Direction gravity points, counter-clockwise from +x "
+          "(-90 = down); start angle of 'rotate', base direction of 'shake'", "deg"),
+    Param("keyframes", "records", [], "source=keyframes: (t, angle[, magnitude]) list; held "
+          "constant before the first and after the last", item=KEYFRAME),
+    Param("interpolation", "choice", "smooth", "Between keyframes: linear or smooth (smoothstep "
+          "in time)", choices=("linear", "smooth")),
+    Param("period", "float", 4.0, "source=rotate: seconds per full turn (negative = clockwise)",
+          "s"),
+    Param("shake_amplitude", "float", 30.0, "source=shake: lateral acceleration amplitude",
+          "units/s^2", lo=0.0),
+    Param("shake_frequency", "float", 2.0, "source=shake: frequency of the lateral motion", "Hz",
+          lo=0.0),
+    Param("trace", "path", "", "source=trace: CSV file with columns t, ax, ay, az (relative to "
+          "the config file)"),
+    Param("trace_units", "choice", "g", "Units of the trace's accelerations",
+          choices=("g", "m/s2", "raw")),
+    Param("trace_lsb_per_g", "float", 16384.0, "trace_units=raw: counts per g (MPU-6050 +-2 g "
+          "range: 16384)", "LSB/g", lo=1e-9),
+    Param("trace_x", "choice", "+X", "IMU axis that is simulation +x",
+          choices=("+X", "-X", "+Y", "-Y", "+Z", "-Z")),
+    Param("trace_y", "choice", "+Z", "IMU axis that is simulation +y (the post: +Z up the strips)",
+          choices=("+X", "-X", "+Y", "-Y", "+Z", "-Z")),
+    Param("trace_lowpass", "float", 0.0, "Low-pass cut-off applied to the trace (0 = off)", "Hz",
+          lo=0.0),
+    Param("trace_loop", "bool", True, "Repeat the trace when the run is longer than it"),
+))
+
+INTERACTION = Section("interaction", "Scripted interaction during the run.", (
+    Param("pushes", "records", [], "Radial pushes", item=PUSH),
+))
+
+LEDS = Section("leds", "The LED matrix: sampling, colour, power and wiring (DESIGN.md §4).", (
+    Param("width", "int", 8, "LEDs per row", "", lo=1, hi=1024),
+    Param("height", "int", 8, "LEDs per column", "", lo=1, hi=1024),
+    Param("start", "choice", "top-left", "Corner of LED 0 (the data input)",
+          choices=("top-left", "top-right", "bottom-left", "bottom-right")),
+    Param("major", "choice", "rows", "Whether the wire runs along rows or columns",
+          choices=("rows", "columns")),
+    Param("serpentine", "bool", True, "Every other line runs backwards (zig-zag wiring)"),
+    Param("ledmap", "path", "", "WLED ledmap.json overriding the rule (-1 = no LED)"),
+    Param("shape", "choice", "rect", "rect, or round (LEDs outside the inscribed ellipse absent)",
+          choices=("rect", "round")),
+    Param("rotate", "choice", 0, "Mounting rotation of the picture", "deg", choices=(0, 90, 180, 270)),
+    Param("flip_x", "bool", False, "Mirror the picture left-right before layout"),
+    Param("flip_y", "bool", False, "Mirror the picture top-bottom before layout"),
+    Param("margin", "float", 0.0, "Box border left outside the LED grid", "units", lo=0.0),
+    Param("mode", "choice", "density", "How particles light an LED",
+          choices=("occupancy", "count", "density", "hysteresis")),
+    Param("splat", "choice", "kernel", "mode=density: kernel density at the LED centre, or a "
+          "bilinear 2x2 splat", choices=("kernel", "bilinear")),
+    Param("on_level", "float", 0.5, "mode=hysteresis: on above this fraction of rest density", "",
+          lo=0.0),
+    Param("off_level", "float", 0.2, "mode=hysteresis: off below this fraction of rest density",
+          "", lo=0.0),
+    Param("count_full", "int", 2, "mode=count: particles in a cell for full level", "", lo=1),
+    Param("smoothing", "float", 0.0, "Temporal smoothing of levels (0 = none, 0.9 = slow)", "",
+          lo=0.0, hi=0.99),
+    Param("palette", "choice", "solid", "solid colour, colours by level, or by speed",
+          choices=("solid", "level", "speed")),
+    Param("color", "rgb", [0, 90, 255], "palette=solid: colour at full level"),
+    Param("colors", "rgb_list", [[0, 0, 80], [0, 120, 255], [180, 240, 255]],
+          "palette=level/speed: colours from low to high"),
+    Param("speed_max", "float", 10.0, "palette=speed: speed of the last colour", "units/s",
+          lo=1e-9),
+    Param("gamma", "float", 2.6, "Gamma correction exponent (1 = off)", "", lo=0.1, hi=5.0),
+    Param("brightness", "int", 255, "Global brightness", "", lo=0, hi=255),
+    Param("color_order", "choice", "GRB", "Byte order on the wire (WS2812B: GRB)",
+          choices=("RGB", "RBG", "GRB", "GBR", "BRG", "BGR")),
+    Param("ma_per_channel", "float", 20.0, "Current of one colour channel at 255", "mA", lo=0.0),
+    Param("idle_ma", "float", 1.0, "Current of one LED when dark", "mA", lo=0.0),
+    Param("max_ma", "float", 0.0, "Current budget; frames above it are scaled down (0 = none)",
+          "mA", lo=0.0),
+    Param("voltage", "float", 5.0, "Supply voltage (for the power figure)", "V", lo=0.0),
+    Param("battery_mah", "float", 1000.0, "Battery capacity (3 AAA cells: about 1000)", "mAh",
+          lo=0.0),
+))
+
+RENDER = Section("render", "Previews: field view, LED view, side by side.", (
+    Param("fps", "float", 60.0, "Frames per second of simulated time", "1/s", lo=0.1, hi=1000.0),
+    Param("width", "int", 320, "Pixel height of the field view (the LED view matches it)", "px",
+          lo=16, hi=4096),
+    Param("threshold", "float", 0.5, "Free surface at this fraction of rest density", "",
+          lo=0.01, hi=10.0),
+    Param("dots", "bool", False, "Draw the particles as dots on the field view"),
+    Param("color_by_speed", "bool", False, "Colour the fluid by speed instead of density"),
+    Param("led_dot", "float", 0.7, "LED dot diameter as a fraction of the pitch", "", lo=0.1,
+          hi=1.0),
+    Param("led_glow", "float", 0.35, "Glow around lit LEDs (0 = none)", "", lo=0.0, hi=1.0),
+    Param("led_as_light", "bool", True, "Show LED values as emitted light (false: raw values)"),
+    Param("wiring", "bool", False, "Overlay wire indices and the serpentine path on leds.gif"),
+    Param("stride", "int", 1, "Render every n-th frame into the GIFs", "", lo=1),
+    Param("gif", "bool", True, "Write field.gif, leds.gif and side_by_side.gif"),
+    Param("mp4", "bool", False, "Also write side_by_side.mp4 (needs imageio-ffmpeg)"),
+))
+
+OUTPUT = Section("output", "What a run writes.", (
+    Param("frames", "int", 240, "Frames to simulate (duration = frames / render.fps)", "", lo=1),
+    Param("dir", "path", "", "Run folder; empty = runs/<config file name>"),
+    Param("particles", "bool", False, "Write particles.npz (positions per frame)"),
+    Param("leds", "bool", True, "Write leds.npz, leds.h, ledmap.json, power.csv, layout.png"),
+))
+
+SECTIONS: tuple[Section, ...] = (SIM, SCENE, GRAVITY, INTERACTION, LEDS, RENDER, OUTPUT)
+
+
+class Config:
+    """A validated run configuration: `cfg.sim.h`, `cfg.leds.width`, ... (read-only)."""
+
+    def __init__(self, raw: dict | None = None, *, name: str = "run", base_dir: Path | None = None):
+        raw = {} if raw is None else raw
+        if not isinstance(raw, dict):
+            raise ConfigError(f"config: expected a mapping of sections, got {type(raw).__name__}")
+        names = [s.name for s in SECTIONS]
+        for key in raw:
+            if key not in names:
+                hint = _did_you_mean(str(key), names)
+                raise ConfigError(f"{key}: unknown section{hint}; allowed: {', '.join(names)}")
+        self.name = name
+        self.base_dir = Path(base_dir) if base_dir is not None else Path.cwd()
+        for s in SECTIONS:
+            setattr(self, s.name, validate_section(s, raw.get(s.name), s.name))
+        _check_combinations(self)
+
+    sim: Node
+    scene: Node
+    gravity: Node
+    interaction: Node
+    leds: Node
+    render: Node
+    output: Node
+
+    def to_dict(self) -> dict:
+        return {s.name: getattr(self, s.name).to_dict() for s in SECTIONS}
+
+    def replace(self, overrides: dict[str, object]) -> Config:
+        """A new config with `{"sim.h": 1.1, ...}` applied (the same rules as `--set`)."""
+        raw = self.to_dict()
+        for key, value in overrides.items():
+            set_path(raw, key, value)
+        return Config(raw, name=self.name, base_dir=self.base_dir)
+
+    def resolve_path(self, value: str) -> Path:
+        p = Path(value)
+        return p if p.is_absolute() else self.base_dir / p
+
+    def __eq__(self, other):
+        return isinstance(other, Config) and self.to_dict() == other.to_dict()
+
+
+def set_path(raw: dict, key: str, value) -> None:
+    """Set `section.key` (or `section.list.0.key`) in a raw mapping, checking the path exists."""
+    parts = key.split(".")
+    if len(parts) < 2:
+        raise ConfigError(f"{key}: an override needs section.key (e.g. sim.h=1.1)")
+    sections = {s.name: s for s in SECTIONS}
+    if parts[0] not in sections:
+        hint = _did_you_mean(parts[0], list(sections))
+        raise ConfigError(f"{key}: unknown section {parts[0]!r}{hint}; allowed: "
+                          + ", ".join(sections))
+    node, section = raw.setdefault(parts[0], {}), sections[parts[0]]
+    for depth, part in enumerate(parts[1:], start=1):
+        last = depth == len(parts) - 1
+        if isinstance(node, list):
+            if not part.isdigit() or int(part) >= len(node):
+                raise ConfigError(f"{key}: {part!r} is not an index of the {len(node)}-entry list")
+            if last:
+                node[int(part)] = value
+            else:
+                node = node[int(part)]
+            continue
+        names = [p.name for p in section.params]
+        if part not in names:
+            raise ConfigError(f"{key}: unknown key{_did_you_mean(part, names)}; allowed: "
+                              + ", ".join(names))
+        param = section.param(part)
+        if last:
+            node[part] = value
+        else:
+            if param.kind != "records":
+                raise ConfigError(f"{key}: {'.'.join(parts[:depth + 1])} is not a list of records")
+            node = node.setdefault(part, param.default or [])
+            section = param.item
+
+
+def parse_override(text: str) -> tuple[str, object]:
+    """`sim.h=1.1` -> ("sim.h", 1.1); the value is read as YAML (so [1, 2], true, null work)."""
+    if "=" not in text:
+        raise ConfigError(f"--set {text}: expected key=value (e.g. sim.h=1.1)")
+    key, _, value = text.partition("=")
+    try:
+        parsed = yaml.safe_load(value) if value.strip() else ""
+    except yaml.YAMLError:
+        parsed = value
+    return key.strip(), parsed
+
+
+def load_config(path: str | Path, overrides: list[str] | tuple = ()) -> Config:
+    """Read a YAML config, apply `key=value` overrides, validate. Raises ConfigError."""
+    path = Path(path)
+    raw = read_yaml(path)
+    for text in overrides:
+        key, value = parse_override(text)
+        set_path(raw, key, value)
+    return Config(raw, name=path.stem, base_dir=path.parent)
+
+
+def read_yaml(path: Path) -> dict:
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such config file")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+        raise ConfigError(f"{path}:{where}: malformed YAML: {problem}") from None
+    if raw is None:
+        return {}
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: expected a mapping of sections at the top level")
+    return raw
+
+
+def _check_combinations(cfg: Config) -> None:
+    """Rules between parameters that no single range can express."""
+    w, h = cfg.sim.box
+    spacing = math.sqrt(cfg.sim.mass / cfg.sim.rest_density)
+    n = 0
+    for i, b in enumerate(cfg.scene.blocks):
+        path = f"scene.blocks[{i}]"
+        nx, ny = b.count
+        x1 = b.origin[0] + (nx - 1) * b.spacing
+        y1 = b.origin[1] + (ny - 1) * b.spacing
+        if b.origin[0] < 0 or b.origin[1] < 0 or x1 > w or y1 > h:
+            raise ConfigError(f"{path}: block spans ({b.origin[0]:g}, {b.origin[1]:g})-"
+                              f"({x1:g}, {y1:g}), outside the {w:g} x {h:g} box")
+        n += nx * ny
+    for i, f in enumerate(cfg.scene.fills):
+        path = f"scene.fills[{i}]"
+        (x0, y0), (x1, y1) = f.lower, f.upper
+        if not (0 <= x0 < x1 <= w and 0 <= y0 < y1 <= h):
+            raise ConfigError(f"{path}: region ({x0:g}, {y0:g})-({x1:g}, {y1:g}) is not a "
+                              f"non-empty part of the {w:g} x {h:g} box")
+        cols = int((x1 - x0) / spacing + 1e-6)
+        rows = int((y1 - y0) / spacing + 1e-6)
+        if cols * rows < f.n:
+            raise ConfigError(f"{path}.n: {f.n} particles do not fit the region at rest density "
+                              f"(spacing {spacing:.4g}: at most {cols * rows})")
+        n += f.n
+    if n == 0:
+        raise ConfigError("scene: no particles: give at least one of scene.blocks, scene.fills")
+    capacity = w * h / spacing**2
+    if n > capacity * 1.0001:
+        raise ConfigError(f"scene: {n} particles do not fit the {w:g} x {h:g} box at rest density "
+                          f"(at most {int(capacity)})")
+    for i, o in enumerate(cfg.scene.obstacles):
+        if not (o.lower[0] < o.upper[0] and o.lower[1] < o.upper[1]):
+            raise ConfigError(f"scene.obstacles[{i}]: lower {o.lower} must be below-left of "
+                              f"upper {o.upper}")
+    for i, p in enumerate(cfg.interaction.pushes):
+        if p.t1 < p.t0:
+            raise ConfigError(f"interaction.pushes[{i}].t1: {p.t1:g} is before t0 = {p.t0:g}")
+    g = cfg.gravity
+    if g.source == "keyframes" and not g.keyframes:
+        raise ConfigError("gravity.keyframes: source is keyframes but no keyframes are given")
+    times = [k.t for k in g.keyframes]
+    if times != sorted(times):
+        raise ConfigError(f"gravity.keyframes: times {times} are not in increasing order")
+    if g.source == "trace" and not g.trace:
+        raise ConfigError("gravity.trace: source is trace but no trace file is given")
+    if g.source == "rotate" and g.period == 0:
+        raise ConfigError("gravity.period: 0 is not allowed for source rotate (seconds per turn)")
+    if cfg.leds.off_level > cfg.leds.on_level:
+        raise ConfigError(f"leds.off_level: {cfg.leds.off_level:g} is above leds.on_level = "
+                          f"{cfg.leds.on_level:g}")
+    if 2 * cfg.leds.margin >= min(w, h):
+        raise ConfigError(f"leds.margin: {cfg.leds.margin:g} leaves no box for the LED grid")
+
+
+def particle_count(cfg: Config) -> int:
+    blocks = sum(b.count[0] * b.count[1] for b in cfg.scene.blocks)
+    return blocks + sum(f.n for f in cfg.scene.fills)
+
+
+def json_schema() -> dict:
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "taichi-pbf run configuration",
+        "type": "object",
+        "properties": {s.name: json_schema_of(s) for s in SECTIONS},
+        "additionalProperties": False,
+    }
+
+
+def parameter_table() -> str:
+    """The README's parameter reference, generated from the declarations."""
+    lines = []
+    for s in SECTIONS:
+        lines += [f"### `{s.name}` — {s.doc}", "",
+                  "| key | default | unit | allowed | description |",
+                  "| --- | --- | --- | --- | --- |", *markdown_rows(s, s.name), ""]
+    return "\n".join(lines).rstrip() + "\n"

@@ -1,0 +1,52 @@
+"""2D SPH smoothing kernels (DESIGN.md §3) as Taichi functions, plus a kernel to evaluate them.
+
+poly6:          W(r)      =  4 / (pi h^8) (h^2 - r^2)^3          for r < h
+spiky gradient: grad W(d) = -30 / (pi h^5) (h - r)^2 d / r        for 0 < r < h
+The coefficients depend on h only, so the solver passes them in precomputed per simulation.
+"""
+
+
+import math
+
+import taichi as ti
+
+vec2 = ti.types.vector(2, ti.f32)
+
+
+def poly6_coef(h: float) -> float:
+    return 4.0 / (math.pi * h**8)
+
+
+def spiky_coef(h: float) -> float:
+    return -30.0 / (math.pi * h**5)
+
+
+@ti.func
+def poly6(r2: ti.f32, h2: ti.f32, coef: ti.f32) -> ti.f32:
+    w = 0.0
+    if r2 < h2:
+        q = h2 - r2
+        w = coef * q * q * q
+    return w
+
+
+@ti.func
+def spiky_grad(d: vec2, r: ti.f32, h: ti.f32, coef: ti.f32) -> vec2:
+    g = vec2(0.0, 0.0)
+    if 0.0 < r and r < h:
+        q = h - r
+        g = d * (coef * q * q / r)
+    return g
+
+
+@ti.kernel
+def evaluate(d: ti.types.ndarray(dtype=vec2, ndim=1), h: ti.f32,
+             w: ti.types.ndarray(dtype=ti.f32, ndim=1),
+             grad: ti.types.ndarray(dtype=vec2, ndim=1)):
+    """W and grad W at each offset d (for tests and tools: the very functions the solver uses)."""
+    pc = 4.0 / (math.pi * h**8)
+    sc = -30.0 / (math.pi * h**5)
+    for i in d:
+        r = d[i].norm()
+        w[i] = poly6(r * r, h * h, pc)
+        grad[i] = spiky_grad(d[i], r, h, sc)

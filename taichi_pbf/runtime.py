@@ -1,0 +1,40 @@
+"""One `ti.init` per process, with the arch chosen explicitly (never `ti.gpu` auto-probing)."""
+
+from __future__ import annotations
+
+import os
+
+from .errors import ConfigError
+
+ARCHS = ("cpu", "cuda", "vulkan")
+_current: str | None = None
+
+
+def init(arch: str = "cpu") -> str:
+    """Initialise Taichi for `arch` once; later calls must ask for the same arch."""
+    global _current
+    if arch not in ARCHS:
+        raise ConfigError(f"sim.arch: {arch!r} is not one of {', '.join(ARCHS)}")
+    if _current is not None:
+        if arch != _current:
+            raise ConfigError(f"sim.arch: {arch!r} requested, but this process already runs "
+                              f"Taichi on {_current!r} (one arch per process)")
+        return _current
+    os.environ.setdefault("TI_LOG_LEVEL", "warn")
+    import taichi as ti
+
+    wanted = {"cpu": ti.cpu, "cuda": ti.cuda, "vulkan": ti.vulkan}[arch]
+    # fast_math: the solver's inner loops are 1.7-3x slower without it (DESIGN.md §2b).
+    ti.init(arch=wanted, default_fp=ti.f32, fast_math=True, offline_cache=True,
+            log_level=ti.WARN, random_seed=0)
+    got = ti.lang.impl.current_cfg().arch
+    if arch != "cpu" and got != wanted:
+        # Taichi falls back to the CPU silently; a user who asked for a GPU must know.
+        raise ConfigError(f"sim.arch: {arch!r} is not available on this machine "
+                          "(Taichi found no such device); use arch cpu")
+    _current = arch
+    return arch
+
+
+def current() -> str | None:
+    return _current

@@ -1,0 +1,700 @@
+"""Position Based Fluids in 2D (Macklin & Mueller 2013; the seed post's variant), batched.
+
+One `Simulation` advances B independent simulations together: their particles share one set of
+arrays (simulation b owns the index range [offset_b, offset_b + n_b)), and every parameter lives in
+per-simulation tables, so a sweep of small patches is one set of kernel launches and a run is
+B = 1. All state is held in Taichi ndarrays passed to module-level kernels as arguments: kernels
+compile once per process (and come from the offline cache after that), whatever the parameters,
+particle counts or number of Simulation objects (a `@ti.data_oriented` class or a Python global
+read inside a kernel would recompile or, worse, freeze values; DESIGN.md §2b).
+
+A step (DESIGN.md §3):
+  predict x* = x + (x - x_prev) + (g + pushes) dt^2, project onto the boundaries;
+  bin by counting sort over cells of size h (count -> prefix sum -> scatter -> per-cell sort, so
+  the order is deterministic), gather particles into cell order;
+  build the neighbour list once (count -> prefix sum -> fill: no capacity limit; the list grows
+  and the step is redone if it did not fit), reused by every pass;
+  `iterations` Jacobi passes: density -> lambda, then the tensile-corrected position deltas,
+  applied together into the other buffer of a ping-pong pair and projected onto the boundaries;
+  velocity update with wall restitution, optional XSPH viscosity and vorticity confinement.
+Tiny problems run a whole batch of steps in one serialized kernel call (starting the thread pool
+costs more than 128 particles of work); larger ones run one parallel kernel call per step.
+"""
+
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import taichi as ti
+
+from . import runtime
+from .errors import SimulationError
+from .kernels import poly6, poly6_coef, spiky_coef, spiky_grad, vec2
+from .scene import initial_positions
+
+# Rows of the state tables. Plain ints: they are compile-time constants by design.
+X, XPREV, XS, P0, P1 = 0, 1, 2, 3, 4  # vec2 rows: position, previous, sorted x, ping-pong x*
+LAMBDA, DENS, OMEGA = 0, 1, 2  # f32 rows
+ID, ID_NEW, CELL, PERM, SIM = 0, 1, 2, 3, 4  # i32 rows
+COUNT, START = 0, 1  # cell table rows
+# Per-simulation float parameters.
+(F_W, F_H, F_HK, F_M, F_RHO0, F_DT, F_CLAMP, F_EPS, F_TK, F_TN, F_DQW, F_REST, F_XSPH, F_VORT,
+ F_VMAX, F_POLY6, F_SPIKY) = range(17)
+NF = 17
+# Per-simulation int parameters.
+I_N, I_OFF, I_ITERS, I_NX, I_NY, I_COFF, I_OB0, I_OBN, I_PU0, I_PUN = range(10)
+NI = 10
+# Status rows: first failing step (or NO_FAIL), kind, particle id, steps done.
+S_FAIL, S_KIND, S_WHO, S_STEPS = range(4)
+NO_FAIL = 2**31 - 1
+KIND_NONFINITE, KIND_ESCAPED = 1, 2
+
+SERIAL_MAX = 1024  # total particles up to which the serialized multi-step kernel is used
+GRAVITY_CHUNK = 256  # steps per call of the serialized kernel
+
+V2A = ti.types.ndarray(dtype=vec2, ndim=2)
+F1A = ti.types.ndarray(dtype=ti.f32, ndim=1)
+F2A = ti.types.ndarray(dtype=ti.f32, ndim=2)
+I1A = ti.types.ndarray(dtype=ti.i32, ndim=1)
+I2A = ti.types.ndarray(dtype=ti.i32, ndim=2)
+
+
+@ti.func
+def nonfinite(v: vec2) -> bool:
+    # Bit test instead of v != v: fast_math lets the compiler assume there are no NaNs.
+    bx = ti.bit_cast(v.x, ti.u32) & ti.u32(0x7F800000)
+    by = ti.bit_cast(v.y, ti.u32) & ti.u32(0x7F800000)
+    return bx == ti.u32(0x7F800000) or by == ti.u32(0x7F800000)
+
+
+@ti.func
+def obstacle_box(obst: F2A, o: int, t: ti.f32):
+    s = ti.sin(2.0 * math.pi * obst[o, 6] * t)
+    c = ti.cos(2.0 * math.pi * obst[o, 6] * t)
+    shift = vec2(obst[o, 4], obst[o, 5]) * s
+    vel = vec2(obst[o, 4], obst[o, 5]) * (2.0 * math.pi * obst[o, 6] * c)
+    return vec2(obst[o, 0], obst[o, 1]) + shift, vec2(obst[o, 2], obst[o, 3]) + shift, vel
+
+
+@ti.func
+def project(p: vec2, b: int, t: ti.f32, simf: F2A, simi: I2A, obst: F2A):
+    """Move p out of the walls and obstacles; return it, the contact normal and the surface
+    velocity (zero when there is no contact). Points exactly on a surface count as contact."""
+    w, h = simf[b, F_W], simf[b, F_H]
+    n = vec2(0.0, 0.0)
+    u = vec2(0.0, 0.0)
+    for o in range(simi[b, I_OB0], simi[b, I_OB0] + simi[b, I_OBN]):
+        lo, hi, vel = obstacle_box(obst, o, t)
+        if lo.x <= p.x and p.x <= hi.x and lo.y <= p.y and p.y <= hi.y:
+            # Nearest face that opens into the tank (a face on a wall would push p out of it).
+            inf = 3.0e38
+            dl = p.x - lo.x if lo.x > 0.0 else inf
+            dr = hi.x - p.x if hi.x < w else inf
+            dd = p.y - lo.y if lo.y > 0.0 else inf
+            du = hi.y - p.y if hi.y < h else inf
+            m = ti.min(ti.min(dl, dr), ti.min(dd, du))
+            if m < inf:
+                u = vel
+                if m == du:
+                    p.y = hi.y
+                    n = vec2(0.0, 1.0)
+                elif m == dd:
+                    p.y = lo.y
+                    n = vec2(0.0, -1.0)
+                elif m == dl:
+                    p.x = lo.x
+                    n = vec2(-1.0, 0.0)
+                else:
+                    p.x = hi.x
+                    n = vec2(1.0, 0.0)
+    if p.x <= 0.0:
+        p.x = 0.0
+        n = vec2(1.0, 0.0)
+        u = vec2(0.0, 0.0)
+    elif p.x >= w:
+        p.x = w
+        n = vec2(-1.0, 0.0)
+        u = vec2(0.0, 0.0)
+    if p.y <= 0.0:
+        p.y = 0.0
+        n = vec2(0.0, 1.0)
+        u = vec2(0.0, 0.0)
+    elif p.y >= h:
+        p.y = h
+        n = vec2(0.0, -1.0)
+        u = vec2(0.0, 0.0)
+    return p, n, u
+
+
+@ti.func
+def push_accel(p: vec2, b: int, t: ti.f32, simi: I2A, pushes: F2A) -> vec2:
+    a = vec2(0.0, 0.0)
+    for q in range(simi[b, I_PU0], simi[b, I_PU0] + simi[b, I_PUN]):
+        if pushes[q, 0] <= t and t < pushes[q, 1]:
+            d = p - vec2(pushes[q, 2], pushes[q, 3])
+            r = d.norm()
+            radius = pushes[q, 4]
+            if 0.0 < r and r < radius:
+                a += d * (pushes[q, 5] * (1.0 - r / radius) / r)
+    return a
+
+
+@ti.func
+def cell_of(p: vec2, b: int, simf: F2A, simi: I2A):
+    inv = 1.0 / simf[b, F_HK]
+    cx = ti.min(ti.max(ti.cast(p.x * inv, ti.i32), 0), simi[b, I_NX] - 1)
+    cy = ti.min(ti.max(ti.cast(p.y * inv, ti.i32), 0), simi[b, I_NY] - 1)
+    return cx, cy
+
+
+@ti.func
+def fail(status: I2A, b: int, step: int, kind: int, who: int):
+    old = ti.atomic_min(status[b, S_FAIL], step)
+    if step < old:
+        status[b, S_KIND] = kind
+        status[b, S_WHO] = who
+
+
+@ti.func
+def begin_step(s: int, n: int, ncell: int, cap: int, vec: V2A, ids: I2A, cells: I2A,
+               nstart: I1A, nbr: I1A, simf: F2A, simi: I2A, status: I2A, gseq: V2A, obst: F2A,
+               pushes: F2A) -> int:
+    """Predict, bin, gather into cell order and build the neighbour list. Touches no persistent
+    state (X, XPREV, ID, step counters), so it is simply redone when the list needs more than
+    `cap` entries (the count it returns)."""
+    for c in range(ncell):
+        cells[COUNT, c] = 0
+    for i in range(n):
+        b = ids[SIM, i]
+        dt = simf[b, F_DT]
+        t = ti.cast(status[b, S_STEPS], ti.f32) * dt
+        x = vec[X, i]
+        disp = x - vec[XPREV, i]
+        vmax = simf[b, F_VMAX] * dt
+        if vmax > 0.0 and disp.norm_sqr() > vmax * vmax:
+            disp *= vmax / disp.norm()
+        acc = gseq[s, b] + push_accel(x, b, t, simi, pushes)
+        p, _n, _u = project(x + disp + acc * (dt * dt), b, t + dt, simf, simi, obst)
+        vec[P1, i] = p
+        cx, cy = cell_of(p, b, simf, simi)
+        c = simi[b, I_COFF] + cy * simi[b, I_NX] + cx
+        ids[CELL, i] = c
+        ti.atomic_add(cells[COUNT, c], 1)
+    ti.loop_config(serialize=True)
+    for c in range(ncell):
+        if c == 0:
+            cells[START, 0] = 0
+        cells[START, c + 1] = cells[START, c] + cells[COUNT, c]
+        cells[COUNT, c] = 0
+    for i in range(n):
+        c = ids[CELL, i]
+        ids[PERM, cells[START, c] + ti.atomic_add(cells[COUNT, c], 1)] = i
+    for c in range(ncell):
+        # The scatter's order within a cell depends on thread timing: sort it for determinism.
+        lo, hi = cells[START, c], cells[START, c + 1]
+        for k in range(lo + 1, hi):
+            v = ids[PERM, k]
+            j = k - 1
+            while j >= lo and ids[PERM, j] > v:
+                ids[PERM, j + 1] = ids[PERM, j]
+                j -= 1
+            ids[PERM, j + 1] = v
+    for k in range(n):
+        i = ids[PERM, k]
+        vec[XS, k] = vec[X, i]
+        vec[P0, k] = vec[P1, i]
+        ids[ID_NEW, k] = ids[ID, i]
+    # 2. Neighbour list: count, prefix sum, fill.
+    for k in range(n):
+        nstart[k + 1] = 0
+        b = ids[SIM, k]
+        p = vec[P0, k]
+        h2 = simf[b, F_HK] * simf[b, F_HK]
+        cx, cy = cell_of(p, b, simf, simi)
+        nx, ny = simi[b, I_NX], simi[b, I_NY]
+        cnt = 0
+        for yy in range(ti.max(cy - 1, 0), ti.min(cy + 2, ny)):
+            row = simi[b, I_COFF] + yy * nx
+            for j in range(cells[START, row + ti.max(cx - 1, 0)],
+                           cells[START, row + ti.min(cx + 2, nx)]):
+                if j != k and (p - vec[P0, j]).norm_sqr() < h2:
+                    cnt += 1
+        nstart[k + 1] = cnt
+    ti.loop_config(serialize=True)
+    for k in range(n):
+        if k == 0:
+            nstart[0] = 0
+        nstart[k + 1] += nstart[k]
+    fits = nstart[n] <= cap
+    for k in range(n):
+        if fits:
+            b = ids[SIM, k]
+            p = vec[P0, k]
+            h2 = simf[b, F_HK] * simf[b, F_HK]
+            cx, cy = cell_of(p, b, simf, simi)
+            nx, ny = simi[b, I_NX], simi[b, I_NY]
+            m = nstart[k]
+            for yy in range(ti.max(cy - 1, 0), ti.min(cy + 2, ny)):
+                row = simi[b, I_COFF] + yy * nx
+                for j in range(cells[START, row + ti.max(cx - 1, 0)],
+                               cells[START, row + ti.min(cx + 2, nx)]):
+                    if j != k and (p - vec[P0, j]).norm_sqr() < h2:
+                        nbr[m] = j
+                        m += 1
+    return nstart[n]
+
+
+@ti.func
+def jacobi_iteration(it: int, n: int, vec: V2A, sca: F2A, ids: I2A, nstart: I1A, nbr: I1A,
+                     simf: F2A, simi: I2A, status: I2A, obst: F2A):
+    """One Jacobi pass on the density constraint, from P0/P1 into the other (ping-pong)."""
+    src = P0 + it % 2
+    dst = P1 - it % 2
+    for k in range(n):
+        b = ids[SIM, k]
+        if it < simi[b, I_ITERS]:
+            hk = simf[b, F_HK]
+            h2 = hk * hk
+            m_rho0 = simf[b, F_M] / simf[b, F_RHO0]
+            p = vec[src, k]
+            rho = poly6(0.0, h2, simf[b, F_POLY6])
+            gsum = vec2(0.0, 0.0)
+            g2 = 0.0
+            for q in range(nstart[k], nstart[k + 1]):
+                d = p - vec[src, nbr[q]]
+                r2 = d.norm_sqr()
+                rho += poly6(r2, h2, simf[b, F_POLY6])
+                g = spiky_grad(d, ti.sqrt(r2), hk, simf[b, F_SPIKY]) * m_rho0
+                gsum += g
+                g2 += g.norm_sqr()
+            rho *= simf[b, F_M]
+            c = ti.max(rho / simf[b, F_RHO0] - 1.0, simf[b, F_CLAMP])
+            sca[LAMBDA, k] = -c / (g2 + gsum.norm_sqr() + simf[b, F_EPS])
+            sca[DENS, k] = rho
+    for k in range(n):
+        b = ids[SIM, k]
+        p = vec[src, k]
+        if it < simi[b, I_ITERS]:
+            hk = simf[b, F_HK]
+            h2 = hk * hk
+            tk, tn, dqw = simf[b, F_TK], simf[b, F_TN], simf[b, F_DQW]
+            lam = sca[LAMBDA, k]
+            dx = vec2(0.0, 0.0)
+            for q in range(nstart[k], nstart[k + 1]):
+                j = nbr[q]
+                d = p - vec[src, j]
+                r2 = d.norm_sqr()
+                scorr = -tk * ti.pow(poly6(r2, h2, simf[b, F_POLY6]) * dqw, tn)
+                dx += (lam + sca[LAMBDA, j] + scorr) * spiky_grad(
+                    d, ti.sqrt(r2), hk, simf[b, F_SPIKY])
+            p += dx * (simf[b, F_M] / simf[b, F_RHO0])
+            if nonfinite(p):
+                fail(status, b, status[b, S_STEPS] + 1, KIND_NONFINITE, ids[ID_NEW, k])
+            t1 = ti.cast(status[b, S_STEPS] + 1, ti.f32) * simf[b, F_DT]
+            p, _n, _u = project(p, b, t1, simf, simi, obst)
+        vec[dst, k] = p
+
+
+@ti.func
+def finish_step(n: int, nsim: int, max_iters: int, vec: V2A, sca: F2A, ids: I2A, nstart: I1A,
+                nbr: I1A, simf: F2A, simi: I2A, status: I2A, obst: F2A):
+    """Velocities (vorticity needs every omega first, then XSPH and wall restitution), and commit
+    the step into X, XPREV, ID and the step counters."""
+    fin = P0 + max_iters % 2
+    for k in range(n):
+        b = ids[SIM, k]
+        sca[OMEGA, k] = 0.0
+        if simf[b, F_VORT] > 0.0:
+            inv_dt = 1.0 / simf[b, F_DT]
+            vk = (vec[fin, k] - vec[XS, k]) * inv_dt
+            w = 0.0
+            for q in range(nstart[k], nstart[k + 1]):
+                j = nbr[q]
+                d = vec[fin, k] - vec[fin, j]
+                g = spiky_grad(d, d.norm(), simf[b, F_HK], simf[b, F_SPIKY])
+                dv = (vec[fin, j] - vec[XS, j]) * inv_dt - vk
+                w += dv.x * g.y - dv.y * g.x  # (v_j - v_k) x grad_k W, z component
+            sca[OMEGA, k] = w * simf[b, F_M] / simf[b, F_RHO0]
+    for k in range(n):
+        b = ids[SIM, k]
+        dt = simf[b, F_DT]
+        hk = simf[b, F_HK]
+        p = vec[fin, k]
+        v = (p - vec[XS, k]) / dt
+        xsph, vort = simf[b, F_XSPH], simf[b, F_VORT]
+        if xsph > 0.0 or vort > 0.0:
+            dv = vec2(0.0, 0.0)
+            eta = vec2(0.0, 0.0)
+            for q in range(nstart[k], nstart[k + 1]):
+                j = nbr[q]
+                d = p - vec[fin, j]
+                r2 = d.norm_sqr()
+                vj = (vec[fin, j] - vec[XS, j]) / dt
+                dv += (vj - v) * poly6(r2, hk * hk, simf[b, F_POLY6])
+                eta += ti.abs(sca[OMEGA, j]) * spiky_grad(
+                    d, ti.sqrt(r2), hk, simf[b, F_SPIKY])
+            v += dv * (xsph * simf[b, F_M] / simf[b, F_RHO0])
+            # Confinement pushes along N x omega, N pointing up the |omega| gradient.
+            if vort > 0.0 and eta.norm_sqr() > 1e-20:
+                nrm = eta.normalized()
+                w = sca[OMEGA, k]
+                v += vort * dt * vec2(nrm.y * w, -nrm.x * w)
+        t1 = ti.cast(status[b, S_STEPS] + 1, ti.f32) * dt
+        p, nrm, u = project(p, b, t1, simf, simi, obst)
+        vn = (v - u).dot(nrm)
+        if vn < 0.0:
+            v -= (1.0 + simf[b, F_REST]) * vn * nrm
+        vmax = simf[b, F_VMAX]
+        if vmax > 0.0 and v.norm_sqr() > vmax * vmax:
+            v *= vmax / v.norm()
+        if nonfinite(p) or nonfinite(v):
+            fail(status, b, status[b, S_STEPS] + 1, KIND_NONFINITE, ids[ID_NEW, k])
+        elif p.x < 0.0 or p.x > simf[b, F_W] or p.y < 0.0 or p.y > simf[b, F_H]:
+            fail(status, b, status[b, S_STEPS] + 1, KIND_ESCAPED, ids[ID_NEW, k])
+        vec[X, k] = p
+        vec[XPREV, k] = p - v * dt
+        ids[ID, k] = ids[ID_NEW, k]
+    for b in range(nsim):
+        status[b, S_STEPS] += 1
+
+
+# Parallel driver: one launch per phase, because Taichi parallelises only a kernel's outermost
+# loops (an iteration loop around the particle loops would serialise them).
+@ti.kernel
+def begin_parallel(n: int, ncell: int, cap: int, vec: V2A, ids: I2A, cells: I2A, nstart: I1A,
+                   nbr: I1A, simf: F2A, simi: I2A, status: I2A, gseq: V2A, obst: F2A,
+                   pushes: F2A) -> int:
+    return begin_step(0, n, ncell, cap, vec, ids, cells, nstart, nbr, simf, simi, status, gseq,
+                      obst, pushes)
+
+
+@ti.kernel
+def iterate_parallel(it: int, n: int, vec: V2A, sca: F2A, ids: I2A, nstart: I1A, nbr: I1A,
+                     simf: F2A, simi: I2A, status: I2A, obst: F2A):
+    jacobi_iteration(it, n, vec, sca, ids, nstart, nbr, simf, simi, status, obst)
+
+
+@ti.kernel
+def finish_parallel(n: int, nsim: int, max_iters: int, vec: V2A, sca: F2A, ids: I2A,
+                    nstart: I1A, nbr: I1A, simf: F2A, simi: I2A, status: I2A, obst: F2A):
+    finish_step(n, nsim, max_iters, vec, sca, ids, nstart, nbr, simf, simi, status, obst)
+
+
+@ti.kernel
+def steps_serial(steps: int, n: int, ncell: int, nsim: int, max_iters: int, cap: int,
+                 vec: V2A, sca: F2A, ids: I2A, cells: I2A, nstart: I1A, nbr: I1A,
+                 simf: F2A, simi: I2A, status: I2A, gseq: V2A, obst: F2A,
+                 pushes: F2A) -> ti.types.vector(2, ti.i32):
+    """Up to `steps` steps in one call; stops early (returning steps done and the neighbour
+    count needed) when the neighbour list does not fit."""
+    done = 0
+    need = 0
+    ti.loop_config(serialize=True)
+    for s in range(steps):
+        need = begin_step(s, n, ncell, cap, vec, ids, cells, nstart, nbr, simf, simi, status,
+                          gseq, obst, pushes)
+        if need > cap:
+            break
+        for it in range(max_iters):
+            jacobi_iteration(it, n, vec, sca, ids, nstart, nbr, simf, simi, status, obst)
+        finish_step(n, nsim, max_iters, vec, sca, ids, nstart, nbr, simf, simi, status, obst)
+        done += 1
+    return ti.Vector([done, need])
+
+
+@ti.kernel
+def measure(n: int, vec: V2A, sca: F2A, ids: I2A, nstart: I1A, nbr: I1A, simf: F2A,
+            simi: I2A, obst: F2A, status: I2A, out: F2A):
+    """Per-simulation diagnostics of the current state, summed in a fixed order."""
+    for k in range(n):
+        b = ids[SIM, k]
+        hk = simf[b, F_HK]
+        p = vec[X, k]
+        rho = poly6(0.0, hk * hk, simf[b, F_POLY6])
+        for q in range(nstart[k], nstart[k + 1]):
+            rho += poly6((p - vec[X, nbr[q]]).norm_sqr(), hk * hk, simf[b, F_POLY6])
+        sca[DENS, k] = rho * simf[b, F_M]
+    ti.loop_config(serialize=True)
+    for k in range(n):
+        b = ids[SIM, k]
+        if k == simi[b, I_OFF]:
+            for c in ti.static(range(8)):
+                out[b, c] = 0.0
+        dt = simf[b, F_DT]
+        p = vec[X, k]
+        v = (p - vec[XPREV, k]) / dt
+        err = sca[DENS, k] / simf[b, F_RHO0] - 1.0
+        compression = ti.max(err, 0.0)
+        out[b, 0] += compression
+        out[b, 1] = ti.max(out[b, 1], compression)
+        out[b, 2] += 0.5 * simf[b, F_M] * v.norm_sqr()
+        t = ti.cast(status[b, S_STEPS], ti.f32) * dt
+        _p, nrm, _u = project(p, b, t, simf, simi, obst)
+        if nrm.norm_sqr() > 0.0:
+            out[b, 3] += 1.0
+        out[b, 4] += p.x
+        out[b, 5] += p.y
+        out[b, 6] += sca[DENS, k] / simf[b, F_RHO0]
+        out[b, 7] = ti.max(out[b, 7], ti.abs(err))
+
+
+@dataclass(frozen=True)
+class Diagnostics:
+    """State of one simulation after the last step. Densities are measured afresh from the
+    positions. `compression_*` is the violated part of the constraint, max(rho/rho0 - 1, 0): PBF
+    enforces rho <= rho0, and free-surface particles sit below rest density by design."""
+
+    step: int
+    time: float
+    compression_mean: float
+    compression_max: float
+    density_mean: float  # mean rho/rho0 over all particles (surface included)
+    abs_error_max: float  # max |rho/rho0 - 1| over all particles (surface included)
+    kinetic_energy: float
+    on_wall: int  # particles touching a wall or an obstacle
+    center_of_mass: tuple[float, float]
+    iterations: int
+
+    def to_dict(self) -> dict:
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
+
+
+class Simulation:
+    """B simulations advanced together (B = 1 for `Simulation(config)`).
+
+    >>> sim = Simulation(Config())
+    >>> sim.step(100); sim.positions().shape
+    (128, 2)
+    """
+
+    def __init__(self, configs, *, arch: str | None = None):
+        configs = list(configs) if isinstance(configs, (list, tuple)) else [configs]
+        if not configs:
+            raise ValueError("Simulation needs at least one config")
+        self.configs = configs
+        runtime.init(arch or configs[0].sim.arch)
+        self.nsim = len(configs)
+        starts = [initial_positions(c) for c in configs]
+        self.counts = np.array([len(p) for p in starts], np.int64)
+        self.offsets = np.concatenate([[0], np.cumsum(self.counts)]).astype(np.int64)
+        self.n = int(self.offsets[-1])
+        simf = np.zeros((self.nsim, NF), np.float32)
+        simi = np.zeros((self.nsim, NI), np.int32)
+        obst, pushes = [], []
+        coff = 0
+        for b, c in enumerate(configs):
+            s = c.sim
+            hk = s.h
+            nx = max(1, math.ceil(s.box[0] / hk - 1e-6))
+            ny = max(1, math.ceil(s.box[1] / hk - 1e-6))
+            w_dq = poly6_coef(hk) * (hk * hk - (s.tensile_dq * hk) ** 2) ** 3
+            simf[b] = [s.box[0], s.box[1], hk, s.mass, s.rest_density, s.dt, s.clamp, s.eps,
+                       s.tensile_k, s.tensile_n, 1.0 / w_dq, s.restitution, s.xsph, s.vorticity,
+                       s.max_speed, poly6_coef(hk), spiky_coef(hk)]
+            simi[b] = [self.counts[b], self.offsets[b], s.iterations, nx, ny, coff,
+                       len(obst), len(c.scene.obstacles), len(pushes),
+                       len(c.interaction.pushes)]
+            coff += nx * ny
+            obst += [[*o.lower, *o.upper, *o.amplitude, o.frequency, 0.0]
+                     for o in c.scene.obstacles]
+            pushes += [[p.t0, p.t1, *p.center, p.radius, p.strength]
+                       for p in c.interaction.pushes]
+        self.ncell = coff
+        self.max_iters = int(simi[:, I_ITERS].max())
+        self._serial = self.n <= SERIAL_MAX
+
+        self._vec = ti.ndarray(vec2, (5, self.n))
+        self._sca = ti.ndarray(ti.f32, (3, self.n))
+        self._ids = ti.ndarray(ti.i32, (5, self.n))
+        self._cells = ti.ndarray(ti.i32, (2, self.ncell + 1))
+        self._nstart = ti.ndarray(ti.i32, (self.n + 1,))
+        self._simf = _upload(ti.f32, simf)
+        self._simi = _upload(ti.i32, simi)
+        self._obst = _upload(ti.f32, np.array(obst or [[0.0] * 8], np.float32))
+        self._pushes = _upload(ti.f32, np.array(pushes or [[0.0] * 6], np.float32))
+        self._status = _upload(ti.i32, np.tile(np.array([NO_FAIL, 0, -1, 0], np.int32),
+                                               (self.nsim, 1)))
+        self._gseq_rows = GRAVITY_CHUNK if self._serial else 1
+        self._gseq = ti.ndarray(vec2, (self._gseq_rows, self.nsim))
+        self._diag = ti.ndarray(ti.f32, (self.nsim, 8))
+        # About 3 neighbours per particle is the least any settled fluid has; the list grows.
+        self._cap = 0
+        self._grow_neighbours(max(16, 8 * self.n))
+
+        pos = np.concatenate(starts, axis=0).astype(np.float32)
+        state = np.zeros((5, self.n, 2), np.float32)
+        state[X] = pos
+        state[XPREV] = pos
+        self._vec.from_numpy(state)
+        ids = np.zeros((5, self.n), np.int32)
+        ids[ID] = np.arange(self.n)
+        ids[SIM] = np.repeat(np.arange(self.nsim), self.counts)
+        self._ids.from_numpy(ids)
+        self._nstart.from_numpy(np.zeros(self.n + 1, np.int32))
+        self._gravity = np.zeros((self.nsim, 2), np.float32)
+        for b, c in enumerate(configs):
+            a = math.radians(c.gravity.angle)
+            self._gravity[b] = c.gravity.magnitude * math.cos(a), c.gravity.magnitude * math.sin(a)
+        self._steps = 0
+        self._cache: dict = {}
+
+    # --- stepping ----------------------------------------------------------------------------
+
+    def set_gravity(self, gx: float, gy: float, sim: int | None = None) -> None:
+        """Gravity (sim units/s^2, y-up) used by the following steps; for all sims or one."""
+        if sim is None:
+            self._gravity[:] = (gx, gy)
+        else:
+            self._gravity[sim] = (gx, gy)
+
+    def step(self, n: int = 1, gravity: np.ndarray | None = None) -> None:
+        """Advance every simulation by n steps. `gravity`, if given, is one vector per step:
+        shape (n, 2) for all sims or (n, B, 2) per sim; it overrides set_gravity for these steps
+        and the last row becomes the current gravity."""
+        if n <= 0:
+            return
+        if gravity is None:
+            g = np.broadcast_to(self._gravity, (n, self.nsim, 2))
+        else:
+            g = np.asarray(gravity, np.float32)
+            g = g.reshape(n, 1, 2) if g.ndim == 2 else g
+            g = np.broadcast_to(g, (n, self.nsim, 2))
+            self._gravity[:] = g[-1]
+        done = 0
+        while done < n:
+            chunk = min(n - done, self._gseq_rows)
+            block = np.zeros((self._gseq_rows, self.nsim, 2), np.float32)
+            block[:chunk] = g[done:done + chunk]
+            self._gseq.from_numpy(block)
+            if self._serial:
+                ran, need = steps_serial(chunk, *self._args())
+            else:
+                ran, need = self._step_parallel()
+            done += int(ran)
+            self._steps += int(ran)
+            if need > self._cap:
+                self._grow_neighbours(int(need * 1.25) + 64)
+        self._cache.clear()
+        self._check()
+
+    def _args(self):
+        return (self.n, self.ncell, self.nsim, self.max_iters, self._cap, self._vec, self._sca,
+                self._ids, self._cells, self._nstart, self._nbr, self._simf, self._simi,
+                self._status, self._gseq, self._obst, self._pushes)
+
+    def _step_parallel(self):
+        need = begin_parallel(self.n, self.ncell, self._cap, self._vec, self._ids, self._cells,
+                              self._nstart, self._nbr, self._simf, self._simi, self._status,
+                              self._gseq, self._obst, self._pushes)
+        if need > self._cap:
+            return 0, need
+        common = (self._vec, self._sca, self._ids, self._nstart, self._nbr, self._simf,
+                  self._simi, self._status, self._obst)
+        for it in range(self.max_iters):
+            iterate_parallel(it, self.n, *common)
+        finish_parallel(self.n, self.nsim, self.max_iters, *common)
+        return 1, need
+
+    def _grow_neighbours(self, size: int) -> None:
+        self._cap = size
+        self._nbr = ti.ndarray(ti.i32, (size,))
+
+    def _check(self) -> None:
+        status = self._status.to_numpy()
+        self._status_np = status
+        if self.nsim == 1 and status[0, S_FAIL] != NO_FAIL:
+            raise SimulationError(self.failure(0), step=int(status[0, S_FAIL]))
+
+    def failure(self, sim: int = 0) -> str | None:
+        """Why simulation `sim` failed (None if it did not)."""
+        status = self._status.to_numpy()
+        step, kind, who = (int(v) for v in status[sim, :3])
+        if step == NO_FAIL:
+            return None
+        t = step * float(self.configs[sim].sim.dt)
+        what = ("a position or velocity became NaN/inf" if kind == KIND_NONFINITE
+                else "a particle left the box")
+        return f"simulation diverged at step {step} (t = {t:.4g} s): {what} (particle {who})"
+
+    def failed(self) -> np.ndarray:
+        """Boolean per simulation: has it failed?"""
+        return self._status.to_numpy()[:, S_FAIL] != NO_FAIL
+
+    # --- reading state -----------------------------------------------------------------------
+
+    @property
+    def time(self) -> float:
+        return self._steps * float(self.configs[0].sim.dt)
+
+    @property
+    def steps(self) -> int:
+        return self._steps
+
+    def times(self) -> np.ndarray:
+        return np.array([self._steps * c.sim.dt for c in self.configs])
+
+    def _state(self):
+        if "state" not in self._cache:
+            vec = self._vec.to_numpy()
+            ids = self._ids.to_numpy()[ID]
+            x = np.empty((self.n, 2), np.float32)
+            xprev = np.empty((self.n, 2), np.float32)
+            x[ids] = vec[X]
+            xprev[ids] = vec[XPREV]
+            self._cache["state"] = (x, xprev)
+        return self._cache["state"]
+
+    def _range(self, sim: int) -> slice:
+        return slice(int(self.offsets[sim]), int(self.offsets[sim + 1]))
+
+    def positions(self, sim: int = 0) -> np.ndarray:
+        """(N, 2) float32 positions of simulation `sim`, in the scene's particle order."""
+        return self._state()[0][self._range(sim)].copy()
+
+    def velocities(self, sim: int = 0) -> np.ndarray:
+        """(N, 2) float32 velocities (x - x_prev) / dt."""
+        x, xprev = self._state()
+        r = self._range(sim)
+        return ((x[r] - xprev[r]) / np.float32(self.configs[sim].sim.dt)).astype(np.float32)
+
+    def densities(self, sim: int = 0) -> np.ndarray:
+        """(N,) float32 densities measured at the current positions."""
+        self._measure()
+        dens = self._cache["dens"]
+        return dens[self._range(sim)].copy()
+
+    def _measure(self) -> None:
+        if "diag" in self._cache:
+            return
+        measure(self.n, self._vec, self._sca, self._ids, self._nstart, self._nbr, self._simf,
+                self._simi, self._obst, self._status, self._diag)
+        ids = self._ids.to_numpy()[ID]
+        dens = np.empty(self.n, np.float32)
+        dens[ids] = self._sca.to_numpy()[DENS]
+        self._cache["dens"] = dens
+        self._cache["diag"] = self._diag.to_numpy().astype(np.float64)
+
+    def diagnostics(self, sim: int = 0) -> Diagnostics:
+        self._measure()
+        d = self._cache["diag"][sim]
+        n = float(self.counts[sim])
+        return Diagnostics(
+            step=self._steps, time=self._steps * float(self.configs[sim].sim.dt),
+            compression_mean=d[0] / n, compression_max=d[1], density_mean=d[6] / n,
+            abs_error_max=d[7], kinetic_energy=d[2], on_wall=int(d[3]),
+            center_of_mass=(d[4] / n, d[5] / n), iterations=int(self.configs[sim].sim.iterations))
+
+    def memory_bytes(self) -> int:
+        """Bytes held by this simulation's Taichi arrays."""
+        arrays = [self._vec, self._sca, self._ids, self._cells, self._nstart, self._nbr,
+                  self._simf, self._simi, self._obst, self._pushes, self._status, self._gseq,
+                  self._diag]
+        return sum(int(np.prod(a.shape)) * 4 * (2 if a is self._vec or a is self._gseq else 1)
+                   for a in arrays)
+
+
+def _upload(dtype, array: np.ndarray):
+    a = ti.ndarray(dtype, array.shape)
+    a.from_numpy(array)
+    return a
