@@ -64,8 +64,9 @@ PUSH = Section("push", "A radial push like the post's mouse: particles within ra
           "radius", "units/s^2"),
 ))
 
-SIM = Section("sim", "Solver: Position Based Fluids (Macklin & Mueller 2013) in a rectangular box.", (
-    Param("arch", "choice", "cpu", "Taichi backend; never auto-detected", choices=("cpu", "cuda", "vulkan")),
+SIM = Section("sim", "Solver: Position Based Fluids (Macklin & Mueller 2013) in a box.", (
+    Param("arch", "choice", "cpu", "Taichi backend; never auto-detected",
+          choices=("cpu", "cuda", "vulkan")),
     Param("box", "vec2", [8.0, 8.0], "Tank width and height; the tank spans [0, w] x [0, h]",
           "units", lo=1e-3),
     Param("h", "float", 1.0, "Kernel radius (also the binning cell size)", "units", lo=1e-4),
@@ -144,7 +145,8 @@ LEDS = Section("leds", "The LED matrix: sampling, colour, power and wiring (DESI
     Param("ledmap", "path", "", "WLED ledmap.json overriding the rule (-1 = no LED)"),
     Param("shape", "choice", "rect", "rect, or round (LEDs outside the inscribed ellipse absent)",
           choices=("rect", "round")),
-    Param("rotate", "choice", 0, "Mounting rotation of the picture", "deg", choices=(0, 90, 180, 270)),
+    Param("rotate", "choice", 0, "Mounting rotation of the picture", "deg",
+          choices=(0, 90, 180, 270)),
     Param("flip_x", "bool", False, "Mirror the picture left-right before layout"),
     Param("flip_y", "bool", False, "Mirror the picture top-bottom before layout"),
     Param("margin", "float", 0.0, "Box border left outside the LED grid", "units", lo=0.0),

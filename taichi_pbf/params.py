@@ -15,7 +15,8 @@ from typing import Any
 
 from .errors import ConfigError
 
-KINDS = ("float", "int", "bool", "str", "path", "choice", "vec2", "ivec2", "rgb", "rgb_list", "records")
+KINDS = ("float", "int", "bool", "str", "path", "choice", "vec2", "ivec2", "rgb", "rgb_list",
+         "records")
 
 
 @dataclass(frozen=True)
@@ -219,7 +220,8 @@ def validate_section(section: Section, raw, path: str) -> Node:
     if raw is None:
         raw = {}
     if not isinstance(raw, dict):
-        raise ConfigError(f"{path}: expected a mapping of {section.name} parameters, got {_fmt(raw)}")
+        raise ConfigError(f"{path}: expected a mapping of {section.name} parameters, "
+                          f"got {_fmt(raw)}")
     names = [p.name for p in section.params]
     for key in raw:
         if key not in names:

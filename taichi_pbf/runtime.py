@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-
 from .errors import ConfigError
 
 ARCHS = ("cpu", "cuda", "vulkan")
@@ -20,7 +18,6 @@ def init(arch: str = "cpu") -> str:
             raise ConfigError(f"sim.arch: {arch!r} requested, but this process already runs "
                               f"Taichi on {_current!r} (one arch per process)")
         return _current
-    os.environ.setdefault("TI_LOG_LEVEL", "warn")
     import taichi as ti
 
     wanted = {"cpu": ti.cpu, "cuda": ti.cuda, "vulkan": ti.vulkan}[arch]

@@ -157,12 +157,12 @@ def fail(status: I2A, b: int, step: int, kind: int, who: int):
 
 
 @ti.func
-def begin_step(s: int, n: int, ncell: int, cap: int, vec: V2A, ids: I2A, cells: I2A,
-               nstart: I1A, nbr: I1A, simf: F2A, simi: I2A, status: I2A, gseq: V2A, obst: F2A,
-               pushes: F2A) -> int:
-    """Predict, bin, gather into cell order and build the neighbour list. Touches no persistent
-    state (X, XPREV, ID, step counters), so it is simply redone when the list needs more than
-    `cap` entries (the count it returns)."""
+def begin_step(s: int, advance: int, n: int, ncell: int, cap: int, vec: V2A, ids: I2A,
+               cells: I2A, nstart: I1A, nbr: I1A, simf: F2A, simi: I2A, status: I2A, gseq: V2A,
+               obst: F2A, pushes: F2A) -> int:
+    """Predict (or, with advance = 0, take the current positions), bin, gather into cell order
+    and build the neighbour list. Touches no persistent state (X, XPREV, ID, step counters), so
+    it is simply redone when the list needs more than `cap` entries (the count it returns)."""
     for c in range(ncell):
         cells[COUNT, c] = 0
     for i in range(n):
@@ -170,11 +170,11 @@ def begin_step(s: int, n: int, ncell: int, cap: int, vec: V2A, ids: I2A, cells: 
         dt = simf[b, F_DT]
         t = ti.cast(status[b, S_STEPS], ti.f32) * dt
         x = vec[X, i]
-        disp = x - vec[XPREV, i]
+        disp = (x - vec[XPREV, i]) * ti.cast(advance, ti.f32)
         vmax = simf[b, F_VMAX] * dt
         if vmax > 0.0 and disp.norm_sqr() > vmax * vmax:
             disp *= vmax / disp.norm()
-        acc = gseq[s, b] + push_accel(x, b, t, simi, pushes)
+        acc = (gseq[s, b] + push_accel(x, b, t, simi, pushes)) * ti.cast(advance, ti.f32)
         p, _n, _u = project(x + disp + acc * (dt * dt), b, t + dt, simf, simi, obst)
         vec[P1, i] = p
         cx, cy = cell_of(p, b, simf, simi)
@@ -362,11 +362,11 @@ def finish_step(n: int, nsim: int, max_iters: int, vec: V2A, sca: F2A, ids: I2A,
 # Parallel driver: one launch per phase, because Taichi parallelises only a kernel's outermost
 # loops (an iteration loop around the particle loops would serialise them).
 @ti.kernel
-def begin_parallel(n: int, ncell: int, cap: int, vec: V2A, ids: I2A, cells: I2A, nstart: I1A,
-                   nbr: I1A, simf: F2A, simi: I2A, status: I2A, gseq: V2A, obst: F2A,
-                   pushes: F2A) -> int:
-    return begin_step(0, n, ncell, cap, vec, ids, cells, nstart, nbr, simf, simi, status, gseq,
-                      obst, pushes)
+def begin_parallel(advance: int, n: int, ncell: int, cap: int, vec: V2A, ids: I2A, cells: I2A,
+                   nstart: I1A, nbr: I1A, simf: F2A, simi: I2A, status: I2A, gseq: V2A,
+                   obst: F2A, pushes: F2A) -> int:
+    return begin_step(0, advance, n, ncell, cap, vec, ids, cells, nstart, nbr, simf, simi,
+                      status, gseq, obst, pushes)
 
 
 @ti.kernel
@@ -392,7 +392,7 @@ def steps_serial(steps: int, n: int, ncell: int, nsim: int, max_iters: int, cap:
     need = 0
     ti.loop_config(serialize=True)
     for s in range(steps):
-        need = begin_step(s, n, ncell, cap, vec, ids, cells, nstart, nbr, simf, simi, status,
+        need = begin_step(s, 1, n, ncell, cap, vec, ids, cells, nstart, nbr, simf, simi, status,
                           gseq, obst, pushes)
         if need > cap:
             break
@@ -406,14 +406,15 @@ def steps_serial(steps: int, n: int, ncell: int, nsim: int, max_iters: int, cap:
 @ti.kernel
 def measure(n: int, vec: V2A, sca: F2A, ids: I2A, nstart: I1A, nbr: I1A, simf: F2A,
             simi: I2A, obst: F2A, status: I2A, out: F2A):
-    """Per-simulation diagnostics of the current state, summed in a fixed order."""
+    """Per-simulation diagnostics of the current state, summed in a fixed order. Expects the
+    neighbour list of the current positions (begin_step with advance = 0: sorted copies in P0)."""
     for k in range(n):
         b = ids[SIM, k]
         hk = simf[b, F_HK]
-        p = vec[X, k]
+        p = vec[P0, k]
         rho = poly6(0.0, hk * hk, simf[b, F_POLY6])
         for q in range(nstart[k], nstart[k + 1]):
-            rho += poly6((p - vec[X, nbr[q]]).norm_sqr(), hk * hk, simf[b, F_POLY6])
+            rho += poly6((p - vec[P0, nbr[q]]).norm_sqr(), hk * hk, simf[b, F_POLY6])
         sca[DENS, k] = rho * simf[b, F_M]
     ti.loop_config(serialize=True)
     for k in range(n):
@@ -421,13 +422,15 @@ def measure(n: int, vec: V2A, sca: F2A, ids: I2A, nstart: I1A, nbr: I1A, simf: F
         if k == simi[b, I_OFF]:
             for c in ti.static(range(8)):
                 out[b, c] = 0.0
-        dt = simf[b, F_DT]
-        p = vec[X, k]
-        v = (p - vec[XPREV, k]) / dt
         err = sca[DENS, k] / simf[b, F_RHO0] - 1.0
         compression = ti.max(err, 0.0)
         out[b, 0] += compression
         out[b, 1] = ti.max(out[b, 1], compression)
+        out[b, 6] += sca[DENS, k] / simf[b, F_RHO0]
+        out[b, 7] = ti.max(out[b, 7], ti.abs(err))
+        dt = simf[b, F_DT]
+        p = vec[X, k]
+        v = (p - vec[XPREV, k]) / dt
         out[b, 2] += 0.5 * simf[b, F_M] * v.norm_sqr()
         t = ti.cast(status[b, S_STEPS], ti.f32) * dt
         _p, nrm, _u = project(p, b, t, simf, simi, obst)
@@ -435,8 +438,6 @@ def measure(n: int, vec: V2A, sca: F2A, ids: I2A, nstart: I1A, nbr: I1A, simf: F
             out[b, 3] += 1.0
         out[b, 4] += p.x
         out[b, 5] += p.y
-        out[b, 6] += sca[DENS, k] / simf[b, F_RHO0]
-        out[b, 7] = ti.max(out[b, 7], ti.abs(err))
 
 
 @dataclass(frozen=True)
@@ -583,10 +584,28 @@ class Simulation:
                 self._ids, self._cells, self._nstart, self._nbr, self._simf, self._simi,
                 self._status, self._gseq, self._obst, self._pushes)
 
+    def _begin(self, advance: int) -> int:
+        return begin_parallel(advance, self.n, self.ncell, self._cap, self._vec, self._ids,
+                              self._cells, self._nstart, self._nbr, self._simf, self._simi,
+                              self._status, self._gseq, self._obst, self._pushes)
+
+    def neighbour_lists(self, sim: int = 0) -> list[np.ndarray]:
+        """For each particle (scene order), the particles within h of it (scene order, sorted),
+        from binning the current positions with the solver's own search."""
+        self._bin_current()
+        k_of = np.empty(self.n, np.int64)
+        k_of[self._ids.to_numpy()[ID_NEW]] = np.arange(self.n)
+        sorted_ids = self._ids.to_numpy()[ID_NEW]
+        start, nbr = self._nstart.to_numpy(), self._nbr.to_numpy()
+        r = self._range(sim)
+        out = []
+        for i in range(r.start, r.stop):
+            k = k_of[i]
+            out.append(np.sort(sorted_ids[nbr[start[k]:start[k + 1]]]) - r.start)
+        return out
+
     def _step_parallel(self):
-        need = begin_parallel(self.n, self.ncell, self._cap, self._vec, self._ids, self._cells,
-                              self._nstart, self._nbr, self._simf, self._simi, self._status,
-                              self._gseq, self._obst, self._pushes)
+        need = self._begin(1)
         if need > self._cap:
             return 0, need
         common = (self._vec, self._sca, self._ids, self._nstart, self._nbr, self._simf,
@@ -664,20 +683,25 @@ class Simulation:
         dens = self._cache["dens"]
         return dens[self._range(sim)].copy()
 
+    def _bin_current(self) -> None:
+        """Neighbour list of the current positions (into the step's scratch arrays)."""
+        while (need := self._begin(0)) > self._cap:
+            self._grow_neighbours(int(need * 1.25) + 64)
+
     def _measure(self) -> None:
         if "diag" in self._cache:
             return
+        self._bin_current()
         measure(self.n, self._vec, self._sca, self._ids, self._nstart, self._nbr, self._simf,
                 self._simi, self._obst, self._status, self._diag)
-        ids = self._ids.to_numpy()[ID]
         dens = np.empty(self.n, np.float32)
-        dens[ids] = self._sca.to_numpy()[DENS]
+        dens[self._ids.to_numpy()[ID_NEW]] = self._sca.to_numpy()[DENS]
         self._cache["dens"] = dens
         self._cache["diag"] = self._diag.to_numpy().astype(np.float64)
 
     def diagnostics(self, sim: int = 0) -> Diagnostics:
         self._measure()
-        d = self._cache["diag"][sim]
+        d = [float(v) for v in self._cache["diag"][sim]]
         n = float(self.counts[sim])
         return Diagnostics(
             step=self._steps, time=self._steps * float(self.configs[sim].sim.dt),

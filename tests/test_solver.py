@@ -1,0 +1,228 @@
+"""Physics of the solver: kernels, neighbour search, conservation, settling, boundaries."""
+
+import math
+
+import numpy as np
+import pytest
+import taichi as ti
+
+from taichi_pbf import kernels
+from taichi_pbf.config import Config
+from taichi_pbf.errors import SimulationError
+from taichi_pbf.solver import SERIAL_MAX, Simulation
+
+
+def evaluate(offsets: np.ndarray, h: float):
+    d = ti.ndarray(kernels.vec2, len(offsets))
+    d.from_numpy(offsets.astype(np.float32))
+    w = ti.ndarray(ti.f32, len(offsets))
+    g = ti.ndarray(kernels.vec2, len(offsets))
+    kernels.evaluate(d, h, w, g)
+    return w.to_numpy().astype(np.float64), g.to_numpy().astype(np.float64)
+
+
+def lattice(h: float, spacing: float) -> np.ndarray:
+    k = np.arange(-math.ceil(h / spacing), math.ceil(h / spacing) + 1) * spacing
+    xx, yy = np.meshgrid(k, k)
+    return np.stack([xx.ravel(), yy.ravel()], axis=1)
+
+
+@pytest.mark.parametrize("h", [1.0, 0.37, 2.5])
+def test_poly6_integrates_to_one_over_the_disc(h):
+    spacing = h / 200
+    w, _ = evaluate(lattice(h, spacing), h)
+    assert abs(w.sum() * spacing**2 - 1.0) < 2e-3
+
+
+def test_kernel_values_match_the_analytic_formulas():
+    h = 1.3
+    r = np.array([0.0, 0.2, 0.65, 1.0, 1.299, 1.3, 2.0])
+    offsets = np.stack([r * math.cos(0.7), r * math.sin(0.7)], axis=1)
+    w, g = evaluate(offsets, h)
+    w_ref = np.where(r < h, 4 / (math.pi * h**8) * (h * h - r * r) ** 3, 0.0)
+    np.testing.assert_allclose(w, w_ref, rtol=1e-5, atol=1e-7)
+    mag = np.where((r > 0) & (r < h), -30 / (math.pi * h**5) * (h - r) ** 2, 0.0)
+    g_ref = mag[:, None] * np.stack([np.full_like(r, math.cos(0.7)),
+                                     np.full_like(r, math.sin(0.7))], axis=1)
+    np.testing.assert_allclose(g, g_ref, rtol=1e-5, atol=1e-6)
+
+
+def test_spiky_gradient_is_odd_and_sums_to_zero_on_a_symmetric_lattice():
+    h = 1.0
+    offsets = lattice(h, 0.13)
+    _, g = evaluate(offsets, h)
+    _, g_neg = evaluate(-offsets, h)
+    np.testing.assert_allclose(g, -g_neg, atol=1e-6)
+    assert np.abs(g.sum(axis=0)).max() < 1e-3
+    # ...and its magnitude integrates to the analytic value, 2 pi int_0^h |W'(r)| r dr = 5/h.
+    spacing = h / 300
+    _, g_fine = evaluate(lattice(h, spacing), h)
+    assert abs(np.linalg.norm(g_fine, axis=1).sum() * spacing**2 - 5.0 / h) < 5e-3
+
+
+def brute_force_neighbours(pos: np.ndarray, h: float) -> list[np.ndarray]:
+    p = pos.astype(np.float32)
+    d = p[:, None, :] - p[None, :, :]
+    r2 = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]
+    near = r2 < np.float32(h) * np.float32(h)
+    np.fill_diagonal(near, False)
+    return [np.flatnonzero(row) for row in near]
+
+
+def scene_with(positions: np.ndarray, box, h: float, **sim) -> Simulation:
+    cfg = Config({"sim": {"box": list(box), "h": h, **sim},
+                  "scene": {"blocks": [{"origin": [0, 0], "count": [len(positions), 1],
+                                        "spacing": 1e-6}]}})
+    s = Simulation(cfg)
+    state = s._vec.to_numpy()
+    state[0] = positions
+    state[1] = positions
+    s._vec.from_numpy(state)
+    s._cache.clear()
+    return s
+
+
+@pytest.mark.parametrize("n", [300, SERIAL_MAX + 700])
+def test_neighbour_search_equals_brute_force(n):
+    rng = np.random.default_rng(n)
+    box, h = (9.0, 7.0), 1.0
+    pos = rng.uniform([0, 0], box, size=(n, 2))
+    # Hard cases: on cell edges, in cell 0, on the far walls and in the far corner.
+    special = np.array([[0, 0], [0, 3], [1, 1], [2, 0], [9, 7], [9, 0], [0, 7], [8.0, 6.0],
+                        [4.0, 3.5], [5.0, 3.5], [4.5, 4.0], [9, 3.2], [2.0, 7.0], [1e-7, 1e-7]])
+    pos[: len(special)] = special
+    sim = scene_with(pos.astype(np.float32), box, h, mass=0.02)
+    got = sim.neighbour_lists()
+    want = brute_force_neighbours(pos, h)
+    assert len(got) == n
+    for i in range(n):
+        np.testing.assert_array_equal(got[i], want[i], err_msg=f"particle {i} at {pos[i]}")
+    assert sum(len(w) for w in want) > 5 * n  # the test really exercises the search
+
+
+def test_free_cluster_conserves_momentum():
+    # A compressed cluster far from every wall, no gravity: the pairwise position deltas are
+    # equal and opposite, so the centre of mass stays put while particles move a lot.
+    rng = np.random.default_rng(3)
+    pos = (rng.uniform(-3.0, 3.0, size=(400, 2)) + 20.0).astype(np.float32)
+    sim = scene_with(pos, (40.0, 40.0), 1.0, iterations=4)
+    sim.set_gravity(0.0, 0.0)
+    sim.step(3)
+    after = sim.positions()
+    assert np.abs(after - 20.0).max() < 10.0  # no wall was touched
+    moved = np.abs(after - pos).sum(axis=0)
+    drift = np.abs((after - pos).sum(axis=0))
+    assert moved.min() > 10.0
+    assert (drift / moved).max() < 1e-4
+
+
+def tank_config(**sim):
+    return Config({
+        "sim": {"box": [40.0, 14.0], "iterations": 10, "dt": 0.005, "xsph": 0.01, **sim},
+        "scene": {"blocks": [], "fills": [{"lower": [0, 0], "upper": [40, 14], "n": 1920}]},
+    })
+
+
+def interior(pos, box, h, depth_margin):
+    top = np.percentile(pos[:, 1], 99)
+    x, y = pos[:, 0], pos[:, 1]
+    return (x > h) & (x < box[0] - h) & (y > h) & (y < top - depth_margin)
+
+
+def test_settled_tank_holds_rest_density_without_drift():
+    sim = Simulation(tank_config())
+    sim.step(600)
+    com = []
+    for _ in range(10):  # two seconds of a settled tank: it sloshes a little but must not drift
+        sim.step(40)
+        com.append(sim.diagnostics().center_of_mass)
+    com = np.array(com)
+    d = sim.diagnostics()
+    pos, rho = sim.positions(), sim.densities()
+    inner = interior(pos, (40.0, 14.0), 1.0, depth_margin=1.0)
+    err = np.abs(rho[inner] / 1.0 - 1.0)
+    print(f"settled tank: {inner.sum()} interior particles, mean |rho/rho0-1| = {err.mean():.4f},"
+          f" max = {err.max():.4f}; centre of mass x {com[:, 0].min():.3f}..{com[:, 0].max():.3f}"
+          f" y {com[:, 1].min():.4f}..{com[:, 1].max():.4f}")
+    assert inner.sum() > 800
+    assert err.mean() < 0.01
+    assert err.max() < 0.05
+    assert np.abs(com[:, 0] - 20.0).max() < 0.1  # 0.25% of the tank width
+    assert np.ptp(com[:, 1]) < 0.01
+    assert d.kinetic_energy / len(pos) < 0.05
+
+
+def test_reference_firmware_config_settles_into_a_pool():
+    sim = Simulation(Config())
+    assert sim.n == 128
+    sim.step(800)
+    d = sim.diagnostics()
+    pos = sim.positions()
+    height = np.percentile(pos[:, 1], 98)
+    print(f"reference pool: height {height:.2f}, mean rho/rho0 {d.density_mean:.3f}, "
+          f"compression mean {d.compression_mean:.4f} max {d.compression_max:.4f}")
+    assert pos[:, 0].min() < 0.3 and pos[:, 0].max() > 7.7  # spread over the whole floor
+    assert 2.0 < height < 4.5  # 128 x 0.25 mass over 8 wide at ~rest density: about 3-4 deep
+    assert abs(d.center_of_mass[0] - 4.0) < 0.2
+    assert 0.9 < d.density_mean < 1.1
+    assert d.kinetic_energy / 128 < 0.5
+
+
+def test_gravity_swinging_never_lets_a_particle_escape_or_enter_an_obstacle():
+    cfg = Config({
+        "sim": {"iterations": 3},
+        "scene": {"obstacles": [{"lower": [3.0, 3.0], "upper": [5.0, 4.0]},
+                                {"lower": [0.0, 6.0], "upper": [1.5, 8.0]}],
+                  "blocks": [{"origin": [0.5, 0.5], "count": [14, 9], "spacing": 0.18}]},
+    })
+    sim = Simulation(cfg)
+    for k in range(16):
+        angle = math.radians(-90 + 90 * k + (180 if k % 3 == 0 else 0))
+        for _ in range(25):
+            sim.step(1, gravity=np.array([[100 * math.cos(angle), 100 * math.sin(angle)]]))
+            p = sim.positions()
+            assert (p >= 0).all() and (p[:, 0] <= 8).all() and (p[:, 1] <= 8).all()
+            for lo, hi in (((3.0, 3.0), (5.0, 4.0)), ((0.0, 6.0), (1.5, 8.0))):
+                inside = ((p[:, 0] > lo[0] + 1e-5) & (p[:, 0] < hi[0] - 1e-5)
+                          & (p[:, 1] > lo[1] + 1e-5) & (p[:, 1] < hi[1] - 1e-5))
+                assert not inside.any(), f"step {sim.steps}: particle inside an obstacle"
+
+
+@pytest.mark.parametrize("n_blocks", [1, 2])
+def test_two_runs_are_bit_identical(n_blocks):
+    # n_blocks = 2 puts the run above SERIAL_MAX: the parallel kernels, atomics and all.
+    blocks = [{"origin": [1 + 0.05 * i, 1], "count": [40, 20], "spacing": 0.2, "jitter": 0.3}
+              for i in range(n_blocks)]
+    cfg = Config({"sim": {"box": [20.0, 12.0], "mass": 0.05},
+                  "scene": {"blocks": blocks, "seed": 7}})
+    runs = []
+    for _ in range(2):
+        sim = Simulation(cfg)
+        sim.step(150)
+        runs.append((sim.positions(), sim.velocities()))
+    assert runs[0][0].tobytes() == runs[1][0].tobytes()
+    assert runs[0][1].tobytes() == runs[1][1].tobytes()
+
+
+def test_batched_simulations_match_the_same_runs_alone():
+    cfgs = [Config().replace({"sim.tensile_k": k, "gravity.angle": a})
+            for k, a in ((0.0, -90), (0.05, -60), (0.01, -120))]
+    batch = Simulation(cfgs)
+    batch.step(120)
+    for b, cfg in enumerate(cfgs):
+        alone = Simulation(cfg)
+        alone.step(120)
+        assert batch.positions(b).tobytes() == alone.positions().tobytes()
+
+
+def test_divergence_raises_naming_the_step():
+    # Coincident particles with no relaxation: lambda = -C / 0 = -inf, times a zero gradient.
+    pos = np.array([[4.0, 4.0], [4.0, 4.0], [4.0, 4.0]], np.float32)
+    sim = scene_with(pos, (8.0, 8.0), 1.0, mass=0.25, eps=0.0)
+    with pytest.raises(SimulationError, match=r"step 1 \(t = 0.01 s\).*NaN"):
+        sim.step(3)
+
+
+def test_memory_per_particle_is_small():
+    sim = Simulation(tank_config())
+    assert sim.memory_bytes() / sim.n < 200
