@@ -1,1 +1,31 @@
-"""taichi-pbf: 2D Position Based Fluids on a Neopixel matrix."""
+"""taichi-pbf: 2D Position Based Fluids in Taichi, shown on a Neopixel LED matrix.
+
+    from taichi_pbf import Config, Simulation
+    sim = Simulation(Config())          # the 128-particle patch of the reference firmware
+    sim.set_gravity(0.0, -100.0)
+    sim.step(60)
+    xy = sim.positions()                # (128, 2) float32, y-up
+"""
+
+from importlib import metadata
+
+try:
+    __version__ = metadata.version("taichi-pbf")
+except metadata.PackageNotFoundError:  # running from a source tree that was not installed
+    __version__ = "0+unknown"
+
+_LAZY = {  # importing taichi costs ~0.3 s: only pay it when the solver is used
+    "Config": "config", "load_config": "config", "ConfigError": "errors",
+    "SimulationError": "errors", "Simulation": "solver", "Diagnostics": "solver",
+}
+
+__all__ = sorted(_LAZY) + ["__version__"]
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        module = importlib.import_module(f".{_LAZY[name]}", __name__)
+        return getattr(module, name)
+    raise AttributeError(f"module 'taichi_pbf' has no attribute {name!r}")

@@ -98,36 +98,39 @@ SCENE = Section("scene", "Initial particles and solid obstacles.", (
     Param("seed", "int", 0, "Seed of the jitter random numbers", "", lo=0),
 ))
 
-GRAVITY = Section("gravity", "Where 'down' is, over time (the IMU drives it on the patch).", (
+GRAVITY = Section("gravity", "Where 'down' is, over time (the IMU drives it on the patch; "
+                  "docs/gravity.md).", (
     Param("source", "choice", "constant", "How gravity is given",
           choices=("constant", "keyframes", "rotate", "shake", "trace")),
-    Param("magnitude", "float", 100.0, "|g| (also what 1 g of a trace maps to)", "units/s^2",
-          lo=0.0),
+    Param("magnitude", "float", 100.0, "Gravity magnitude (also what 1 g of a trace maps to)",
+          "units/s^2", lo=0.0),
     Param("angle", "float", -90.0, "Direction gravity points, counter-clockwise from +x "
           "(-90 = down); start angle of 'rotate', base direction of 'shake'", "deg"),
-    Param("keyframes", "records", [], "source=keyframes: (t, angle[, magnitude]) list; held "
-          "constant before the first and after the last", item=KEYFRAME),
+    Param("keyframes", "records", [], "source=keyframes: (t, angle[, magnitude]) list; the angle "
+          "itself is interpolated (-90 to 90 turns through 0, -90 to -270 through -180); held "
+          "before the first and after the last", item=KEYFRAME),
     Param("interpolation", "choice", "smooth", "Between keyframes: linear or smooth (smoothstep "
           "in time)", choices=("linear", "smooth")),
     Param("period", "float", 4.0, "source=rotate: seconds per full turn (negative = clockwise)",
           "s"),
-    Param("shake_amplitude", "float", 30.0, "source=shake: lateral acceleration amplitude",
-          "units/s^2", lo=0.0),
-    Param("shake_frequency", "float", 2.0, "source=shake: frequency of the lateral motion", "Hz",
-          lo=0.0),
-    Param("trace", "path", "", "source=trace: CSV file with columns t, ax, ay, az (relative to "
-          "the config file)"),
+    Param("shake_amplitude", "float", 30.0, "source=shake: amplitude of the lateral acceleration "
+          "(perpendicular to angle, turned 90 deg counter-clockwise)", "units/s^2", lo=0.0),
+    Param("shake_frequency", "float", 2.0, "source=shake: frequency of the lateral motion "
+          "(walking: about 2)", "Hz", lo=0.0),
+    Param("trace", "path", "", "source=trace: CSV with header t,ax,ay,az (docs/gravity.md), "
+          "relative to the config file; sim t = 0 is its first sample"),
     Param("trace_units", "choice", "g", "Units of the trace's accelerations",
           choices=("g", "m/s2", "raw")),
     Param("trace_lsb_per_g", "float", 16384.0, "trace_units=raw: counts per g (MPU-6050 +-2 g "
           "range: 16384)", "LSB/g", lo=1e-9),
-    Param("trace_x", "choice", "+X", "IMU axis that is simulation +x",
+    Param("trace_x", "choice", "+X", "IMU axis (with sign) that is simulation +x (the post: +X)",
           choices=("+X", "-X", "+Y", "-Y", "+Z", "-Z")),
-    Param("trace_y", "choice", "+Z", "IMU axis that is simulation +y (the post: +Z up the strips)",
-          choices=("+X", "-X", "+Y", "-Y", "+Z", "-Z")),
-    Param("trace_lowpass", "float", 0.0, "Low-pass cut-off applied to the trace (0 = off)", "Hz",
-          lo=0.0),
-    Param("trace_loop", "bool", True, "Repeat the trace when the run is longer than it"),
+    Param("trace_y", "choice", "+Z", "IMU axis (with sign) that is simulation +y (the post: +Z "
+          "up the strips); gravity = -acceleration", choices=("+X", "-X", "+Y", "-Y", "+Z", "-Z")),
+    Param("trace_lowpass", "float", 0.0, "Zero-phase (forward-backward first-order) low-pass of "
+          "the trace, -3 dB at this frequency (0 = off)", "Hz", lo=0.0),
+    Param("trace_loop", "bool", True, "Repeat the trace when the run is longer than it (false: "
+          "hold its last sample)"),
 ))
 
 INTERACTION = Section("interaction", "Scripted interaction during the run.", (
@@ -194,7 +197,8 @@ RENDER = Section("render", "Previews: field view, LED view, side by side.", (
     Param("led_glow", "float", 0.35, "Glow around lit LEDs (0 = none)", "", lo=0.0, hi=1.0),
     Param("led_as_light", "bool", True, "Show LED values as emitted light (false: raw values)"),
     Param("wiring", "bool", False, "Overlay wire indices and the serpentine path on leds.gif"),
-    Param("stride", "int", 1, "Render every n-th frame into the GIFs", "", lo=1),
+    Param("stride", "int", 2, "Render every n-th frame into the GIFs (browsers play GIFs above "
+          "50 fps slowly: 60 fps / 2 = 30 fps)", "", lo=1),
     Param("gif", "bool", True, "Write field.gif, leds.gif and side_by_side.gif"),
     Param("mp4", "bool", False, "Also write side_by_side.mp4 (needs imageio-ffmpeg)"),
 ))

@@ -1,0 +1,404 @@
+"""The LED pipeline: particles -> levels -> colour -> gamma -> brightness -> current limit
+-> layout -> colour order -> wire bytes.
+
+Each step is a small function over ``(H, W)`` / ``(H, W, 3)`` arrays; ``LedStage`` strings them
+together and keeps the per-LED state (hysteresis, temporal smoothing) between frames.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .. import sampler
+from . import layout, power
+
+__all__ = [
+    "MODES",
+    "SPLATS",
+    "PALETTES",
+    "density_ratio",
+    "sample_level",
+    "hysteresis_update",
+    "smooth",
+    "interpolate_colors",
+    "colorize",
+    "to_uint8",
+    "gamma_table",
+    "apply_gamma",
+    "apply_brightness",
+    "to_wire",
+    "color_order_perm",
+    "apply_color_order",
+    "LedFrame",
+    "LedStage",
+]
+
+MODES = ("occupancy", "count", "density", "hysteresis")
+SPLATS = ("kernel", "bilinear")
+PALETTES = ("solid", "level", "speed")
+SHAPES = ("rect", "round")
+
+
+# ---------------------------------------------------------------------------------------------
+# 1. levels
+def density_ratio(positions, box, shape, *, h, mass, rest_density, margin=0.0,
+                  splat="kernel") -> np.ndarray:
+    """rho/rho0 per cell by poly6 kernel at cell centres (``kernel``) or 2x2 ``bilinear`` splat."""
+    if splat == "kernel":
+        return sampler.density_grid(positions, box, shape, h=h, mass=mass,
+                                    rest_density=rest_density, margin=margin)
+    if splat == "bilinear":
+        return sampler.bilinear_splat(positions, box, shape, mass=mass,
+                                      rest_density=rest_density, margin=margin)
+    raise ValueError(f"splat: {splat!r} is not one of {', '.join(SPLATS)}")
+
+
+def sample_level(positions, box, shape, *, mode, h=1.0, mass=1.0, rest_density=1.0,
+                 margin=0.0, count_full=1.0, splat="kernel") -> np.ndarray:
+    """Level per cell, ``(rows, cols)`` float64.
+
+    ``occupancy``: 1 where a cell holds a particle, else 0.  ``count``: count/count_full
+    clamped to [0, 1].  ``density``: clamp(rho/rho0, 0, 1).  ``hysteresis``: the raw rho/rho0
+    (unclamped), to be fed to ``hysteresis_update``.
+    """
+    if mode == "occupancy":
+        return sampler.occupancy(positions, box, shape, margin=margin).astype(np.float64)
+    if mode == "count":
+        c = sampler.counts(positions, box, shape, margin=margin)
+        return np.clip(c / float(count_full), 0.0, 1.0)
+    if mode in ("density", "hysteresis"):
+        rho = density_ratio(positions, box, shape, h=h, mass=mass, rest_density=rest_density,
+                            margin=margin, splat=splat)
+        return np.clip(rho, 0.0, 1.0) if mode == "density" else rho
+    raise ValueError(f"mode: {mode!r} is not one of {', '.join(MODES)}")
+
+
+def hysteresis_update(state, ratio, on_level: float, off_level: float) -> np.ndarray:
+    """New on/off state: on where ratio > on_level, off where ratio < off_level, else kept."""
+    ratio = np.asarray(ratio)
+    state = np.zeros(ratio.shape, dtype=bool) if state is None else np.asarray(state, bool)
+    return np.where(ratio > on_level, True, np.where(ratio < off_level, False, state))
+
+
+def smooth(prev, level, factor: float) -> np.ndarray:
+    """Exponential smoothing: ``factor * prev + (1 - factor) * level`` (factor 0 = none)."""
+    if prev is None or factor <= 0:
+        return np.asarray(level, dtype=np.float64)
+    return factor * prev + (1.0 - factor) * np.asarray(level, dtype=np.float64)
+
+
+# ---------------------------------------------------------------------------------------------
+# 2. colour
+def interpolate_colors(t, colors) -> np.ndarray:
+    """Piecewise-linear colour ramp: ``colors[0]`` at t = 0 ... ``colors[-1]`` at t = 1."""
+    cols = np.asarray(colors, dtype=np.float64).reshape(-1, 3)
+    t = np.clip(np.asarray(t, dtype=np.float64), 0.0, 1.0)
+    if cols.shape[0] == 1:
+        return np.broadcast_to(cols[0], t.shape + (3,)).copy()
+    x = t * (cols.shape[0] - 1)
+    i0 = np.minimum(np.floor(x).astype(np.int64), cols.shape[0] - 2)
+    f = (x - i0)[..., None]
+    return cols[i0] * (1.0 - f) + cols[i0 + 1] * f
+
+
+def colorize(level, palette, *, color=(0, 0, 255), colors=((0, 0, 0), (0, 0, 255)),
+             speed=None, speed_max=1.0) -> np.ndarray:
+    """Float RGB ``(H, W, 3)`` in 0..255.
+
+    ``solid``: level * color.  ``level``: the ramp ``colors`` evaluated at the level.
+    ``speed``: level * ramp(colors) at mean speed / speed_max.
+    """
+    level = np.asarray(level, dtype=np.float64)
+    if palette == "solid":
+        return level[..., None] * np.asarray(color, dtype=np.float64)
+    if palette == "level":
+        return interpolate_colors(level, colors)
+    if palette == "speed":
+        if speed is None:
+            raise ValueError("palette 'speed' needs particle velocities")
+        t = np.asarray(speed, dtype=np.float64) / float(speed_max)
+        return level[..., None] * interpolate_colors(t, colors)
+    raise ValueError(f"palette: {palette!r} is not one of {', '.join(PALETTES)}")
+
+
+def to_uint8(rgbf) -> np.ndarray:
+    """Round and clamp float channels to uint8."""
+    return np.rint(np.clip(rgbf, 0.0, 255.0)).astype(np.uint8)
+
+
+# ---------------------------------------------------------------------------------------------
+# 3. gamma, brightness
+def gamma_table(gamma: float) -> np.ndarray:
+    """256-entry uint8 table ``round(255 * (v/255)^gamma)`` (Adafruit gamma8 style)."""
+    if gamma <= 0:
+        raise ValueError(f"gamma must be > 0, got {gamma}")
+    v = np.arange(256, dtype=np.float64) / 255.0
+    return np.rint(255.0 * v ** float(gamma)).astype(np.uint8)
+
+
+def apply_gamma(rgb8, gamma: float, table=None) -> np.ndarray:
+    """Gamma-correct uint8 channels through ``gamma_table(gamma)``."""
+    table = gamma_table(gamma) if table is None else table
+    return table[np.asarray(rgb8, dtype=np.uint8)]
+
+
+def apply_brightness(rgb8, brightness: int) -> np.ndarray:
+    """Global brightness 0..255: ``round(v * brightness / 255)``; 255 = unchanged."""
+    b = int(brightness)
+    rgb8 = np.asarray(rgb8, dtype=np.uint8)
+    if b >= 255:
+        return rgb8
+    return ((rgb8.astype(np.uint32) * b + 127) // 255).astype(np.uint8)
+
+
+# ---------------------------------------------------------------------------------------------
+# 4. layout, colour order
+def to_wire(rgb8, index) -> np.ndarray:
+    """Logical ``(H, W, 3)`` -> wire order ``(count, 3)``; LEDs with index -1 are left out."""
+    index = np.asarray(index)
+    present = index >= 0
+    out = np.zeros((int(present.sum()), 3), dtype=np.uint8)
+    out[index[present]] = np.asarray(rgb8)[present]
+    return out
+
+
+def color_order_perm(order: str) -> list[int]:
+    """Channel permutation for a colour order: 'GRB' -> [1, 0, 2] (wire byte k = rgb[perm[k]])."""
+    o = str(order).upper()
+    if sorted(o) != ["B", "G", "R"]:
+        raise ValueError(f"color_order: {order!r} is not a permutation of RGB")
+    return ["RGB".index(c) for c in o]
+
+
+def apply_color_order(wire_rgb, order: str = "GRB") -> np.ndarray:
+    """Wire-order RGB ``(count, 3)`` -> wire bytes ``(count*3,)`` uint8 in ``order``."""
+    return np.ascontiguousarray(np.asarray(wire_rgb)[:, color_order_perm(order)]).reshape(-1)
+
+
+# ---------------------------------------------------------------------------------------------
+# 5. the stage
+@dataclass
+class LedFrame:
+    """One LED frame.
+
+    rgb: (H, W, 3) uint8, matrix logical order (after mounting transform), after gamma,
+        brightness and current limit; absent LEDs are 0.
+    wire: (count*3,) uint8, the bytes on the data line (wire order, colour order applied).
+    current_ma: modelled current after limiting; requested_ma: before limiting.
+    lit: number of LEDs with any channel > 0.
+    level: (H, W) float64 level in [0, 1] (after hysteresis/smoothing), matrix logical order.
+    scale: the current limiter's scale (1.0 = not limited).
+    index: (H, W) int32 wire index (shared, not copied).
+    """
+
+    rgb: np.ndarray
+    wire: np.ndarray
+    current_ma: float
+    lit: int
+    level: np.ndarray
+    requested_ma: float
+    scale: float
+    index: np.ndarray
+
+
+def _choice(key, value, allowed):
+    if value not in allowed:
+        raise ValueError(f"leds.{key}: {value!r} is not one of {', '.join(map(str, allowed))}")
+    return value
+
+
+def _number(key, value, lo=None, hi=None, lo_open=False):
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"leds.{key}: {value!r} is not a number") from None
+    if lo is not None and (v < lo or (lo_open and v == lo)):
+        raise ValueError(f"leds.{key}: {value!r} must be {'>' if lo_open else '>='} {lo}")
+    if hi is not None and v > hi:
+        raise ValueError(f"leds.{key}: {value!r} must be <= {hi}")
+    return v
+
+
+def _rgb(key, value):
+    arr = np.asarray(value)
+    if arr.shape != (3,) or arr.dtype.kind not in "iuf" or (arr < 0).any() or (arr > 255).any():
+        raise ValueError(f"leds.{key}: {value!r} is not an [r, g, b] colour with 0..255 entries")
+    return [int(round(float(c))) for c in arr]
+
+
+_FIELDS = ("width", "height", "start", "major", "serpentine", "ledmap", "shape", "rotate",
+           "flip_x", "flip_y", "margin", "mode", "on_level", "off_level", "count_full",
+           "splat", "smoothing", "palette", "color", "colors", "speed_max", "gamma",
+           "brightness", "color_order", "ma_per_channel", "idle_ma", "max_ma", "voltage",
+           "battery_mah")
+
+
+class LedStage:
+    """Stateful LED pipeline for one matrix.  Build with ``LedStage.from_section(cfg.leds, ...)``.
+
+    Attributes: ``index`` (H, W) int32 wire index (-1 = no LED), ``mask`` (H, W) bool LEDs
+    present, ``count`` LEDs on the wire, ``sample_shape`` (rows, cols) of the grid sampled
+    from the simulation (the matrix shape before the mounting rotation).
+    """
+
+    def __init__(self, *, box, h=1.0, mass=0.25, rest_density=1.0, width=8, height=8,
+                 start="top-left", major="rows", serpentine=True, ledmap="", shape="rect",
+                 rotate=0, flip_x=False, flip_y=False, margin=0.0, mode="density",
+                 on_level=0.5, off_level=0.2, count_full=2, splat="kernel", smoothing=0.0,
+                 palette="solid", color=(0, 0, 255), colors=((0, 0, 0), (0, 0, 255)),
+                 speed_max=5.0, gamma=2.6, brightness=255, color_order="GRB",
+                 ma_per_channel=20.0, idle_ma=1.0, max_ma=0.0, voltage=5.0, battery_mah=1000.0,
+                 base_dir=None):
+        self.width = int(_number("width", width, 1))
+        self.height = int(_number("height", height, 1))
+        self.box = sampler.box_bounds(box)
+        self.h = _number("h", h, 0, lo_open=True)
+        self.mass = _number("mass", mass, 0, lo_open=True)
+        self.rest_density = _number("rest_density", rest_density, 0, lo_open=True)
+        self.rotate = int(_choice("rotate", int(rotate), layout.ROTATIONS))
+        self.flip_x, self.flip_y = bool(flip_x), bool(flip_y)
+        self.margin = _number("margin", margin, 0)
+        self.mode = _choice("mode", mode, MODES)
+        self.splat = _choice("splat", splat, SPLATS)
+        self.on_level = _number("on_level", on_level, 0)
+        self.off_level = _number("off_level", off_level, 0)
+        if self.off_level > self.on_level:
+            raise ValueError(f"leds.off_level: {off_level!r} must be <= leds.on_level "
+                             f"({on_level!r})")
+        self.count_full = _number("count_full", count_full, 0, lo_open=True)
+        self.smoothing = _number("smoothing", smoothing, 0, 1)
+        if self.smoothing >= 1:
+            raise ValueError("leds.smoothing: must be < 1 (1 would freeze the LEDs)")
+        self.palette = _choice("palette", palette, PALETTES)
+        self.color = _rgb("color", color)
+        cl = list(colors) if colors is not None else []
+        if not cl:
+            if self.palette != "solid":
+                raise ValueError(f"leds.colors: palette {self.palette!r} needs at least one "
+                                 "[r, g, b] colour")
+            cl = [[0, 0, 0], self.color]
+        self.colors = [_rgb(f"colors[{k}]", c) for k, c in enumerate(cl)]
+        self.speed_max = _number("speed_max", speed_max, 0, lo_open=True)
+        self.gamma = _number("gamma", gamma, 0, lo_open=True)
+        self.brightness = int(_number("brightness", brightness, 0, 255))
+        try:
+            self.color_order = str(color_order).upper()
+            self._perm = color_order_perm(self.color_order)
+        except ValueError:
+            raise ValueError(f"leds.color_order: {color_order!r} is not a permutation of RGB "
+                             "(e.g. GRB, RGB, BRG)") from None
+        self.ma_per_channel = _number("ma_per_channel", ma_per_channel, 0)
+        self.idle_ma = _number("idle_ma", idle_ma, 0)
+        self.max_ma = _number("max_ma", max_ma, 0)
+        self.voltage = _number("voltage", voltage, 0)
+        self.battery_mah = _number("battery_mah", battery_mah, 0)
+        self.shape = _choice("shape", shape, SHAPES)
+
+        if ledmap:
+            path = os.fspath(ledmap)
+            if base_dir is not None and not os.path.isabs(path):
+                path = os.path.join(os.fspath(base_dir), path)
+            index = layout.read_ledmap(path)
+            if index.shape != (self.height, self.width):
+                raise ValueError(
+                    f"leds.ledmap: {path} is {index.shape[1]} x {index.shape[0]} but "
+                    f"leds.width x leds.height is {self.width} x {self.height}")
+        else:
+            try:
+                index = layout.wire_index(self.width, self.height, start=start, major=major,
+                                          serpentine=bool(serpentine))
+            except ValueError as exc:
+                raise ValueError(f"leds.{exc}") from None
+        if self.shape == "round":
+            index = layout.apply_mask(index, layout.round_mask(self.width, self.height))
+        self.index = index
+        self.index.setflags(write=False)
+        self.mask = index >= 0
+        self.mask.setflags(write=False)
+        self.count = int(self.mask.sum())
+        self.sample_shape = layout.orient_shape(self.width, self.height, self.rotate)
+        self._gamma_table = gamma_table(self.gamma)
+        self.reset()
+
+    @classmethod
+    def from_section(cls, leds: Any, *, box, h, mass, rest_density, base_dir=None):
+        """Build from any object with the ``leds`` section attributes (missing ones default)."""
+        kw = {k: getattr(leds, k) for k in _FIELDS if hasattr(leds, k)}
+        return cls(box=box, h=h, mass=mass, rest_density=rest_density, base_dir=base_dir, **kw)
+
+    def reset(self) -> None:
+        """Forget hysteresis and smoothing state."""
+        self._state = None
+        self._prev = None
+
+    # -- geometry helpers ----------------------------------------------------------------------
+    def orient(self, picture):
+        """Sampled picture (sample_shape) -> matrix picture (H, W)."""
+        return layout.orient(picture, self.rotate, self.flip_x, self.flip_y)
+
+    def unorient(self, picture):
+        """Matrix picture (H, W, ...) -> upright view as sampled (for previews)."""
+        return layout.unorient(picture, self.rotate, self.flip_x, self.flip_y)
+
+    # -- the pipeline --------------------------------------------------------------------------
+    def levels(self, positions) -> np.ndarray:
+        """Level (or raw rho/rho0 in hysteresis mode) on the matrix grid, before state."""
+        raw = sample_level(positions, self.box, self.sample_shape, mode=self.mode, h=self.h,
+                           mass=self.mass, rest_density=self.rest_density, margin=self.margin,
+                           count_full=self.count_full, splat=self.splat)
+        return self.orient(raw)
+
+    def frame(self, positions, velocities=None) -> LedFrame:
+        """Advance one frame: particle positions (N, 2) (and velocities for palette 'speed')."""
+        lv = self.levels(positions)
+        if self.mode == "hysteresis":
+            self._state = hysteresis_update(self._state, lv, self.on_level, self.off_level)
+            self._state &= self.mask
+            lv = self._state.astype(np.float64)
+        lv = np.where(self.mask, lv, 0.0)
+        lv = smooth(self._prev, lv, self.smoothing)
+        self._prev = lv
+
+        speed = None
+        if self.palette == "speed":
+            if velocities is None:
+                raise ValueError("leds.palette 'speed' needs velocities: call "
+                                 "frame(positions, velocities)")
+            vel = np.asarray(velocities, dtype=np.float64).reshape(-1, 2)
+            speed = self.orient(sampler.cell_mean(positions, np.hypot(vel[:, 0], vel[:, 1]),
+                                                  self.box, self.sample_shape,
+                                                  margin=self.margin))
+        rgb = to_uint8(colorize(lv, self.palette, color=self.color, colors=self.colors,
+                                speed=speed, speed_max=self.speed_max))
+        rgb = self._gamma_table[rgb]
+        rgb = apply_brightness(rgb, self.brightness)
+        rgb[~self.mask] = 0
+        requested = power.current_ma(rgb, self.mask, ma_per_channel=self.ma_per_channel,
+                                     idle_ma=self.idle_ma)
+        rgb, current, scale = power.limit_current(rgb, self.max_ma, self.mask,
+                                                  ma_per_channel=self.ma_per_channel,
+                                                  idle_ma=self.idle_ma)
+        wire = apply_color_order(to_wire(rgb, self.index), self.color_order)
+        lit = int(np.count_nonzero(rgb.any(axis=-1) & self.mask))
+        return LedFrame(rgb=rgb, wire=wire, current_ma=float(current), lit=lit, level=lv,
+                        requested_ma=float(requested), scale=float(scale), index=self.index)
+
+    # -- power summary -------------------------------------------------------------------------
+    def power_summary(self, current_ma) -> dict:
+        """Mean/peak current, mean power and battery runtime for a series of frame currents."""
+        c = np.asarray(current_ma, dtype=np.float64)
+        mean = float(c.mean()) if c.size else 0.0
+        return {
+            "mean_ma": mean,
+            "peak_ma": float(c.max()) if c.size else 0.0,
+            "mean_mw": power.power_mw(mean, self.voltage),
+            "runtime_h": power.runtime_hours(mean, self.battery_mah),
+            "battery_mah": self.battery_mah,
+            "voltage": self.voltage,
+            "max_ma": self.max_ma,
+            "leds": self.count,
+        }
