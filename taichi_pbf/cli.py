@@ -70,7 +70,9 @@ def parser() -> argparse.ArgumentParser:
     _common(p)
 
     sub.add_parser("schema", help="print the JSON Schema of config files")
-    sub.add_parser("params", help="print the parameter reference (Markdown)")
+    p = sub.add_parser("params", help="print the parameter reference (Markdown)")
+    p.add_argument("--update", metavar="README", help="rewrite the reference between the "
+                   "<!-- params:begin --> and <!-- params:end --> markers of this file instead")
     return ap
 
 
@@ -145,9 +147,12 @@ def cmd_schema(args) -> int:
 
 
 def cmd_params(args) -> int:
-    from .config import parameter_table
+    from .config import parameter_table, update_readme
 
-    sys.stdout.write(parameter_table())
+    if args.update:
+        update_readme(Path(args.update))
+    else:
+        sys.stdout.write(parameter_table())
     return 0
 
 

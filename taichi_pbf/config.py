@@ -410,3 +410,21 @@ def parameter_table() -> str:
                   "| key | default | unit | allowed | description |",
                   "| --- | --- | --- | --- | --- |", *markdown_rows(s, s.name), ""]
     return "\n".join(lines).rstrip() + "\n"
+
+
+README_BEGIN, README_END = "<!-- params:begin -->", "<!-- params:end -->"
+
+
+def readme_with_table(text: str) -> str:
+    """`text` with the parameter reference between the README markers replaced."""
+    if README_BEGIN not in text or README_END not in text:
+        raise ConfigError(f"README: markers {README_BEGIN} ... {README_END} not found")
+    head, rest = text.split(README_BEGIN, 1)
+    _, tail = rest.split(README_END, 1)
+    return f"{head}{README_BEGIN}\n{parameter_table()}{README_END}{tail}"
+
+
+def update_readme(path: Path) -> None:
+    from .atomic import write_text
+
+    write_text(path, readme_with_table(path.read_text()))

@@ -64,7 +64,7 @@ class GravitySource:
 
     def at(self, t) -> np.ndarray:
         t = _times(t)
-        return self._at(t).astype(np.float32, copy=False).reshape(len(t), 2)
+        return np.array(self._at(t), dtype=np.float32).reshape(len(t), 2)  # a fresh array
 
     def _at(self, t: np.ndarray) -> np.ndarray:
         raise NotImplementedError
@@ -304,13 +304,17 @@ def lowpass(t: np.ndarray, x: np.ndarray, cutoff: float) -> np.ndarray:
         return x.copy()
     dts = np.diff(np.asarray(t, np.float64))
     fc = cutoff / math.sqrt(math.sqrt(2.0) - 1.0)
-    alpha = 1.0 - np.exp(-2.0 * math.pi * fc * dts)
-    y = x.copy()
-    for i in range(1, len(y)):
-        y[i] = y[i - 1] + alpha[i - 1] * (y[i] - y[i - 1])
-    for i in range(len(y) - 2, -1, -1):
-        y[i] = y[i + 1] + alpha[i] * (y[i] - y[i + 1])
-    return y
+    alpha = (1.0 - np.exp(-2.0 * math.pi * fc * dts)).tolist()
+    flat = x.reshape(len(x), -1)
+    out = np.empty_like(flat)
+    for c in range(flat.shape[1]):  # plain floats: ~10x faster than numpy rows in this loop
+        y = flat[:, c].tolist()
+        for i in range(1, len(y)):
+            y[i] = y[i - 1] + alpha[i - 1] * (y[i] - y[i - 1])
+        for i in range(len(y) - 2, -1, -1):
+            y[i] = y[i + 1] + alpha[i] * (y[i] - y[i + 1])
+        out[:, c] = y
+    return out.reshape(x.shape)
 
 
 class TraceGravity(GravitySource):

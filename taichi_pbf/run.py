@@ -106,11 +106,14 @@ def frames(cfgs: list[Config], sim: Simulation, stages: list[LedStage], clock: d
         if n_steps > 0:
             times = (sim.steps + np.arange(n_steps)) * dt
             g = np.stack([s.at(times) for s in sources], axis=1)
-            sim.step(n_steps, gravity=g)
+            try:
+                sim.step(n_steps, gravity=g)
+            except SimulationError:
+                pass  # a batch of one raises; sim.failed() below tells every case alike
         t1 = time.perf_counter()
         failed = sim.failed()
         out = []
-        for b, cfg in enumerate(cfgs):
+        for b in range(len(cfgs)):
             if dead[b] or failed[b]:
                 dead[b] = True
                 out.append(None)
@@ -147,14 +150,14 @@ def run_batch(cfgs: list[Config], out_dirs: list[Path], *, progress: bool = True
         o.mkdir(parents=True, exist_ok=True)
     sim = Simulation(cfgs)
     stages = [led_stage(c) for c in cfgs]
-    records = [Record(c, s, o, previews) for c, s, o in zip(cfgs, stages, outs)]
+    records = [Record(c, s, o, previews) for c, s, o in zip(cfgs, stages, outs, strict=True)]
     clock["setup"] = time.perf_counter() - t0
     n_frames = cfgs[0].output.frames
     bar = Progress(n_frames, progress)
     try:
         for f, per_sim in enumerate(frames(cfgs, sim, stages, clock)):
             t = time.perf_counter()
-            for b, (rec, fr) in enumerate(zip(records, per_sim)):
+            for b, (rec, fr) in enumerate(zip(records, per_sim, strict=True)):
                 if fr is None:
                     rec.fail(f"frame {f}: {sim.failure(b)}")
                 else:
@@ -187,8 +190,7 @@ class Record:
         self.error: str | None = None
 
     def add(self, fr: Frame) -> None:
-        last = fr.index == self.cfg.output.frames - 1
-        if self.views and (fr.index % self.cfg.render.stride == 0 or last):
+        if self.views and fr.index % self.cfg.render.stride == 0:
             self.views.add(fr)
         self.led_frames.append(fr.led)
         if self.cfg.output.particles:

@@ -30,6 +30,7 @@ import taichi as ti
 
 from . import runtime
 from .errors import SimulationError
+from .gravity import direction
 from .kernels import poly6, poly6_coef, spiky_coef, spiky_grad, vec2
 from .scene import initial_positions
 
@@ -535,8 +536,7 @@ class Simulation:
         self._nstart.from_numpy(np.zeros(self.n + 1, np.int32))
         self._gravity = np.zeros((self.nsim, 2), np.float32)
         for b, c in enumerate(configs):
-            a = math.radians(c.gravity.angle)
-            self._gravity[b] = c.gravity.magnitude * math.cos(a), c.gravity.magnitude * math.sin(a)
+            self._gravity[b] = c.gravity.magnitude * direction(c.gravity.angle)
         self._steps = 0
         self._cache: dict = {}
 
