@@ -77,9 +77,14 @@ def led_view(
     img = _tile_colors(colors, tile)
 
     if glow > 0:
+        # The halo is smooth, so it is blurred at a quarter of the pitch and scaled up: the
+        # full-size blur cost 4x more than the rest of the view.
+        q = max(4, p // 4)
         halo_src = np.where((lit & present)[..., None], colors, 0)
-        halo_src = np.clip(_tile_colors(halo_src, tile), 0, 255).astype(np.uint8)
-        blurred = Image.fromarray(halo_src).filter(ImageFilter.GaussianBlur(radius=0.45 * p))
+        halo_src = _tile_colors(halo_src, _disc_tile(q, 0.5 * float(dot) * q))
+        small = Image.fromarray(np.clip(halo_src, 0, 255).astype(np.uint8))
+        blurred = small.filter(ImageFilter.GaussianBlur(radius=0.45 * q)).resize(
+            (w * p, h * p), Image.BILINEAR)
         # A blur spreads a dot's light over the whole pitch cell, so it needs gain to be seen;
         # the halo goes around the dots, not over them, so a lit LED keeps its exact colour.
         outside = 1.0 - _tile_colors(present[..., None].astype(np.float32), tile)

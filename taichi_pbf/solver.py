@@ -158,14 +158,27 @@ def fail(status: I2A, b: int, step: int, kind: int, who: int):
 
 
 @ti.func
-def begin_step(s: int, advance: int, n: int, ncell: int, cap: int, vec: V2A, ids: I2A,
-               cells: I2A, nstart: I1A, nbr: I1A, simf: F2A, simi: I2A, status: I2A, gseq: V2A,
+def ipow(x: ti.f32, e: int) -> ti.f32:
+    """x**e for 0 <= e <= 15 by squaring: branch-free, so the neighbour loop still vectorises
+    (ti.pow with a runtime exponent is a libm call per neighbour)."""
+    r = 1.0
+    sq = x
+    for bit in ti.static(range(4)):
+        r *= sq if (e >> bit) & 1 else 1.0
+        sq *= sq
+    return r
+
+
+@ti.func
+def begin_step(s: int, advance: int, n: int, ncell: int, width: int, vec: V2A, ids: I2A,
+               cells: I2A, ncount: I1A, nbr: I1A, simf: F2A, simi: I2A, status: I2A, gseq: V2A,
                obst: F2A, pushes: F2A) -> int:
     """Predict (or, with advance = 0, take the current positions), bin, gather into cell order
-    and build the neighbour list. Touches no persistent state (X, XPREV, ID, step counters), so
-    it is simply redone when the list needs more than `cap` entries (the count it returns)."""
-    for c in range(ncell):
-        cells[COUNT, c] = 0
+    and build the neighbour table (`width` slots per particle). Touches no persistent state (X,
+    XPREV, ID, step counters), so it is simply redone, wider, when a particle has more than
+    `width` neighbours: it returns the largest such count (0 when everything fitted)."""
+    # 1. Predict and count particles per cell (the counts were left zeroed by the last bin).
+    cells[COUNT, ncell] = 0  # the overflow flag
     for i in range(n):
         b = ids[SIM, i]
         dt = simf[b, F_DT]
@@ -182,6 +195,8 @@ def begin_step(s: int, advance: int, n: int, ncell: int, cap: int, vec: V2A, ids
         c = simi[b, I_COFF] + cy * simi[b, I_NX] + cx
         ids[CELL, i] = c
         ti.atomic_add(cells[COUNT, c], 1)
+    # 2. Counting sort: prefix sum, scatter, then sort each cell (the scatter's order within a
+    # cell depends on thread timing; sorting makes runs bit-identical).
     ti.loop_config(serialize=True)
     for c in range(ncell):
         if c == 0:
@@ -192,7 +207,6 @@ def begin_step(s: int, advance: int, n: int, ncell: int, cap: int, vec: V2A, ids
         c = ids[CELL, i]
         ids[PERM, cells[START, c] + ti.atomic_add(cells[COUNT, c], 1)] = i
     for c in range(ncell):
-        # The scatter's order within a cell depends on thread timing: sort it for determinism.
         lo, hi = cells[START, c], cells[START, c + 1]
         for k in range(lo + 1, hi):
             v = ids[PERM, k]
@@ -201,54 +215,39 @@ def begin_step(s: int, advance: int, n: int, ncell: int, cap: int, vec: V2A, ids
                 ids[PERM, j + 1] = ids[PERM, j]
                 j -= 1
             ids[PERM, j + 1] = v
+        cells[COUNT, c] = 0  # ready for the next bin
     for k in range(n):
         i = ids[PERM, k]
         vec[XS, k] = vec[X, i]
         vec[P0, k] = vec[P1, i]
         ids[ID_NEW, k] = ids[ID, i]
-    # 2. Neighbour list: count, prefix sum, fill.
+    # 3. Neighbour table in one pass; the cells of a row are contiguous in sorted order, so each
+    # of the 3 rows of the 3 x 3 block is one range of particles.
     for k in range(n):
-        nstart[k + 1] = 0
         b = ids[SIM, k]
         p = vec[P0, k]
         h2 = simf[b, F_HK] * simf[b, F_HK]
         cx, cy = cell_of(p, b, simf, simi)
-        nx, ny = simi[b, I_NX], simi[b, I_NY]
-        cnt = 0
+        nx, ny, coff = simi[b, I_NX], simi[b, I_NY], simi[b, I_COFF]
+        x0, x1 = ti.max(cx - 1, 0), ti.min(cx + 2, nx)
+        base = k * width
+        m = 0
         for yy in range(ti.max(cy - 1, 0), ti.min(cy + 2, ny)):
-            row = simi[b, I_COFF] + yy * nx
-            for j in range(cells[START, row + ti.max(cx - 1, 0)],
-                           cells[START, row + ti.min(cx + 2, nx)]):
+            row = coff + yy * nx
+            for j in range(cells[START, row + x0], cells[START, row + x1]):
                 if j != k and (p - vec[P0, j]).norm_sqr() < h2:
-                    cnt += 1
-        nstart[k + 1] = cnt
-    ti.loop_config(serialize=True)
-    for k in range(n):
-        if k == 0:
-            nstart[0] = 0
-        nstart[k + 1] += nstart[k]
-    fits = nstart[n] <= cap
-    for k in range(n):
-        if fits:
-            b = ids[SIM, k]
-            p = vec[P0, k]
-            h2 = simf[b, F_HK] * simf[b, F_HK]
-            cx, cy = cell_of(p, b, simf, simi)
-            nx, ny = simi[b, I_NX], simi[b, I_NY]
-            m = nstart[k]
-            for yy in range(ti.max(cy - 1, 0), ti.min(cy + 2, ny)):
-                row = simi[b, I_COFF] + yy * nx
-                for j in range(cells[START, row + ti.max(cx - 1, 0)],
-                               cells[START, row + ti.min(cx + 2, nx)]):
-                    if j != k and (p - vec[P0, j]).norm_sqr() < h2:
-                        nbr[m] = j
-                        m += 1
-    return nstart[n]
+                    if m < width:
+                        nbr[base + m] = j
+                    m += 1
+        ncount[k] = m
+        if m > width:
+            ti.atomic_max(cells[COUNT, ncell], m)
+    return cells[COUNT, ncell]
 
 
 @ti.func
-def jacobi_iteration(it: int, n: int, vec: V2A, sca: F2A, ids: I2A, nstart: I1A, nbr: I1A,
-                     simf: F2A, simi: I2A, status: I2A, obst: F2A):
+def jacobi_iteration(it: int, n: int, width: int, vec: V2A, sca: F2A, ids: I2A, ncount: I1A,
+                     nbr: I1A, simf: F2A, simi: I2A, status: I2A, obst: F2A):
     """One Jacobi pass on the density constraint, from P0/P1 into the other (ping-pong)."""
     src = P0 + it % 2
     dst = P1 - it % 2
@@ -258,37 +257,39 @@ def jacobi_iteration(it: int, n: int, vec: V2A, sca: F2A, ids: I2A, nstart: I1A,
             hk = simf[b, F_HK]
             h2 = hk * hk
             m_rho0 = simf[b, F_M] / simf[b, F_RHO0]
+            c6, cs = simf[b, F_POLY6], simf[b, F_SPIKY] * m_rho0
             p = vec[src, k]
-            rho = poly6(0.0, h2, simf[b, F_POLY6])
+            rho = poly6(0.0, h2, c6)
             gsum = vec2(0.0, 0.0)
             g2 = 0.0
-            for q in range(nstart[k], nstart[k + 1]):
-                d = p - vec[src, nbr[q]]
+            base = k * width
+            for q in range(ncount[k]):
+                d = p - vec[src, nbr[base + q]]
                 r2 = d.norm_sqr()
-                rho += poly6(r2, h2, simf[b, F_POLY6])
-                g = spiky_grad(d, ti.sqrt(r2), hk, simf[b, F_SPIKY]) * m_rho0
+                rho += poly6(r2, h2, c6)
+                g = spiky_grad(d, ti.sqrt(r2), hk, cs)
                 gsum += g
                 g2 += g.norm_sqr()
-            rho *= simf[b, F_M]
-            c = ti.max(rho / simf[b, F_RHO0] - 1.0, simf[b, F_CLAMP])
+            c = ti.max(rho * m_rho0 - 1.0, simf[b, F_CLAMP])
             sca[LAMBDA, k] = -c / (g2 + gsum.norm_sqr() + simf[b, F_EPS])
-            sca[DENS, k] = rho
     for k in range(n):
         b = ids[SIM, k]
         p = vec[src, k]
         if it < simi[b, I_ITERS]:
             hk = simf[b, F_HK]
             h2 = hk * hk
-            tk, tn, dqw = simf[b, F_TK], simf[b, F_TN], simf[b, F_DQW]
+            c6, cs = simf[b, F_POLY6], simf[b, F_SPIKY]
+            tk, dqw = simf[b, F_TK], simf[b, F_DQW]
+            tn = ti.cast(simf[b, F_TN], ti.i32)
             lam = sca[LAMBDA, k]
             dx = vec2(0.0, 0.0)
-            for q in range(nstart[k], nstart[k + 1]):
-                j = nbr[q]
+            base = k * width
+            for q in range(ncount[k]):
+                j = nbr[base + q]
                 d = p - vec[src, j]
                 r2 = d.norm_sqr()
-                scorr = -tk * ti.pow(poly6(r2, h2, simf[b, F_POLY6]) * dqw, tn)
-                dx += (lam + sca[LAMBDA, j] + scorr) * spiky_grad(
-                    d, ti.sqrt(r2), hk, simf[b, F_SPIKY])
+                scorr = -tk * ipow(poly6(r2, h2, c6) * dqw, tn)
+                dx += (lam + sca[LAMBDA, j] + scorr) * spiky_grad(d, ti.sqrt(r2), hk, cs)
             p += dx * (simf[b, F_M] / simf[b, F_RHO0])
             if nonfinite(p):
                 fail(status, b, status[b, S_STEPS] + 1, KIND_NONFINITE, ids[ID_NEW, k])
@@ -298,8 +299,8 @@ def jacobi_iteration(it: int, n: int, vec: V2A, sca: F2A, ids: I2A, nstart: I1A,
 
 
 @ti.func
-def finish_step(n: int, nsim: int, max_iters: int, vec: V2A, sca: F2A, ids: I2A, nstart: I1A,
-                nbr: I1A, simf: F2A, simi: I2A, status: I2A, obst: F2A):
+def finish_step(n: int, nsim: int, max_iters: int, width: int, vec: V2A, sca: F2A, ids: I2A,
+                ncount: I1A, nbr: I1A, simf: F2A, simi: I2A, status: I2A, obst: F2A):
     """Velocities (vorticity needs every omega first, then XSPH and wall restitution), and commit
     the step into X, XPREV, ID and the step counters."""
     fin = P0 + max_iters % 2
@@ -308,33 +309,36 @@ def finish_step(n: int, nsim: int, max_iters: int, vec: V2A, sca: F2A, ids: I2A,
         sca[OMEGA, k] = 0.0
         if simf[b, F_VORT] > 0.0:
             inv_dt = 1.0 / simf[b, F_DT]
+            hk, cs = simf[b, F_HK], simf[b, F_SPIKY]
             vk = (vec[fin, k] - vec[XS, k]) * inv_dt
             w = 0.0
-            for q in range(nstart[k], nstart[k + 1]):
-                j = nbr[q]
+            base = k * width
+            for q in range(ncount[k]):
+                j = nbr[base + q]
                 d = vec[fin, k] - vec[fin, j]
-                g = spiky_grad(d, d.norm(), simf[b, F_HK], simf[b, F_SPIKY])
+                g = spiky_grad(d, d.norm(), hk, cs)
                 dv = (vec[fin, j] - vec[XS, j]) * inv_dt - vk
                 w += dv.x * g.y - dv.y * g.x  # (v_j - v_k) x grad_k W, z component
             sca[OMEGA, k] = w * simf[b, F_M] / simf[b, F_RHO0]
     for k in range(n):
         b = ids[SIM, k]
         dt = simf[b, F_DT]
-        hk = simf[b, F_HK]
         p = vec[fin, k]
         v = (p - vec[XS, k]) / dt
         xsph, vort = simf[b, F_XSPH], simf[b, F_VORT]
         if xsph > 0.0 or vort > 0.0:
+            hk = simf[b, F_HK]
+            c6, cs = simf[b, F_POLY6], simf[b, F_SPIKY]
             dv = vec2(0.0, 0.0)
             eta = vec2(0.0, 0.0)
-            for q in range(nstart[k], nstart[k + 1]):
-                j = nbr[q]
+            base = k * width
+            for q in range(ncount[k]):
+                j = nbr[base + q]
                 d = p - vec[fin, j]
                 r2 = d.norm_sqr()
                 vj = (vec[fin, j] - vec[XS, j]) / dt
-                dv += (vj - v) * poly6(r2, hk * hk, simf[b, F_POLY6])
-                eta += ti.abs(sca[OMEGA, j]) * spiky_grad(
-                    d, ti.sqrt(r2), hk, simf[b, F_SPIKY])
+                dv += (vj - v) * poly6(r2, hk * hk, c6)
+                eta += ti.abs(sca[OMEGA, j]) * spiky_grad(d, ti.sqrt(r2), hk, cs)
             v += dv * (xsph * simf[b, F_M] / simf[b, F_RHO0])
             # Confinement pushes along N x omega, N pointing up the |omega| gradient.
             if vort > 0.0 and eta.norm_sqr() > 1e-20:
@@ -363,59 +367,62 @@ def finish_step(n: int, nsim: int, max_iters: int, vec: V2A, sca: F2A, ids: I2A,
 # Parallel driver: one launch per phase, because Taichi parallelises only a kernel's outermost
 # loops (an iteration loop around the particle loops would serialise them).
 @ti.kernel
-def begin_parallel(advance: int, n: int, ncell: int, cap: int, vec: V2A, ids: I2A, cells: I2A,
-                   nstart: I1A, nbr: I1A, simf: F2A, simi: I2A, status: I2A, gseq: V2A,
-                   obst: F2A, pushes: F2A) -> int:
-    return begin_step(0, advance, n, ncell, cap, vec, ids, cells, nstart, nbr, simf, simi,
+def begin_parallel(advance: int, n: int, ncell: int, width: int, vec: V2A, ids: I2A,
+                   cells: I2A, ncount: I1A, nbr: I1A, simf: F2A, simi: I2A, status: I2A,
+                   gseq: V2A, obst: F2A, pushes: F2A) -> int:
+    return begin_step(0, advance, n, ncell, width, vec, ids, cells, ncount, nbr, simf, simi,
                       status, gseq, obst, pushes)
 
 
 @ti.kernel
-def iterate_parallel(it: int, n: int, vec: V2A, sca: F2A, ids: I2A, nstart: I1A, nbr: I1A,
-                     simf: F2A, simi: I2A, status: I2A, obst: F2A):
-    jacobi_iteration(it, n, vec, sca, ids, nstart, nbr, simf, simi, status, obst)
+def iterate_parallel(it: int, n: int, width: int, vec: V2A, sca: F2A, ids: I2A, ncount: I1A,
+                     nbr: I1A, simf: F2A, simi: I2A, status: I2A, obst: F2A):
+    jacobi_iteration(it, n, width, vec, sca, ids, ncount, nbr, simf, simi, status, obst)
 
 
 @ti.kernel
-def finish_parallel(n: int, nsim: int, max_iters: int, vec: V2A, sca: F2A, ids: I2A,
-                    nstart: I1A, nbr: I1A, simf: F2A, simi: I2A, status: I2A, obst: F2A):
-    finish_step(n, nsim, max_iters, vec, sca, ids, nstart, nbr, simf, simi, status, obst)
+def finish_parallel(n: int, nsim: int, max_iters: int, width: int, vec: V2A, sca: F2A,
+                    ids: I2A, ncount: I1A, nbr: I1A, simf: F2A, simi: I2A, status: I2A,
+                    obst: F2A):
+    finish_step(n, nsim, max_iters, width, vec, sca, ids, ncount, nbr, simf, simi, status, obst)
 
 
 @ti.kernel
-def steps_serial(steps: int, n: int, ncell: int, nsim: int, max_iters: int, cap: int,
-                 vec: V2A, sca: F2A, ids: I2A, cells: I2A, nstart: I1A, nbr: I1A,
+def steps_serial(steps: int, n: int, ncell: int, nsim: int, max_iters: int, width: int,
+                 vec: V2A, sca: F2A, ids: I2A, cells: I2A, ncount: I1A, nbr: I1A,
                  simf: F2A, simi: I2A, status: I2A, gseq: V2A, obst: F2A,
                  pushes: F2A) -> ti.types.vector(2, ti.i32):
     """Up to `steps` steps in one call; stops early (returning steps done and the neighbour
-    count needed) when the neighbour list does not fit."""
+    count needed) when the neighbour table is too narrow."""
     done = 0
     need = 0
     ti.loop_config(serialize=True)
     for s in range(steps):
-        need = begin_step(s, 1, n, ncell, cap, vec, ids, cells, nstart, nbr, simf, simi, status,
-                          gseq, obst, pushes)
-        if need > cap:
+        need = begin_step(s, 1, n, ncell, width, vec, ids, cells, ncount, nbr, simf, simi,
+                          status, gseq, obst, pushes)
+        if need > 0:
             break
         for it in range(max_iters):
-            jacobi_iteration(it, n, vec, sca, ids, nstart, nbr, simf, simi, status, obst)
-        finish_step(n, nsim, max_iters, vec, sca, ids, nstart, nbr, simf, simi, status, obst)
+            jacobi_iteration(it, n, width, vec, sca, ids, ncount, nbr, simf, simi, status, obst)
+        finish_step(n, nsim, max_iters, width, vec, sca, ids, ncount, nbr, simf, simi, status,
+                    obst)
         done += 1
     return ti.Vector([done, need])
 
 
-@ti.kernel
-def measure(n: int, vec: V2A, sca: F2A, ids: I2A, nstart: I1A, nbr: I1A, simf: F2A,
-            simi: I2A, obst: F2A, status: I2A, out: F2A):
+@ti.func
+def measure_state(n: int, width: int, vec: V2A, sca: F2A, ids: I2A, ncount: I1A, nbr: I1A,
+                  simf: F2A, simi: I2A, obst: F2A, status: I2A, out: F2A):
     """Per-simulation diagnostics of the current state, summed in a fixed order. Expects the
-    neighbour list of the current positions (begin_step with advance = 0: sorted copies in P0)."""
+    neighbour table of the current positions (begin_step with advance = 0: sorted copies in P0)."""
     for k in range(n):
         b = ids[SIM, k]
         hk = simf[b, F_HK]
+        c6 = simf[b, F_POLY6]
         p = vec[P0, k]
-        rho = poly6(0.0, hk * hk, simf[b, F_POLY6])
-        for q in range(nstart[k], nstart[k + 1]):
-            rho += poly6((p - vec[P0, nbr[q]]).norm_sqr(), hk * hk, simf[b, F_POLY6])
+        rho = poly6(0.0, hk * hk, c6)
+        for q in range(ncount[k]):
+            rho += poly6((p - vec[P0, nbr[k * width + q]]).norm_sqr(), hk * hk, c6)
         sca[DENS, k] = rho * simf[b, F_M]
     ti.loop_config(serialize=True)
     for k in range(n):
@@ -439,6 +446,34 @@ def measure(n: int, vec: V2A, sca: F2A, ids: I2A, nstart: I1A, nbr: I1A, simf: F
             out[b, 3] += 1.0
         out[b, 4] += p.x
         out[b, 5] += p.y
+
+
+@ti.kernel
+def measure_parallel(n: int, width: int, vec: V2A, sca: F2A, ids: I2A, ncount: I1A, nbr: I1A,
+                     simf: F2A, simi: I2A, obst: F2A, status: I2A, out: F2A):
+    measure_state(n, width, vec, sca, ids, ncount, nbr, simf, simi, obst, status, out)
+
+
+# Serialized twins for tiny problems, where starting the thread pool for each of a dozen loops
+# costs far more than the work (a frame's diagnostics took 6 ms in parallel, 0.1 ms serial).
+@ti.kernel
+def measure_serial(n: int, width: int, vec: V2A, sca: F2A, ids: I2A, ncount: I1A, nbr: I1A,
+                   simf: F2A, simi: I2A, obst: F2A, status: I2A, out: F2A):
+    ti.loop_config(serialize=True)
+    for _ in range(1):
+        measure_state(n, width, vec, sca, ids, ncount, nbr, simf, simi, obst, status, out)
+
+
+@ti.kernel
+def begin_serial(advance: int, n: int, ncell: int, width: int, vec: V2A, ids: I2A, cells: I2A,
+                 ncount: I1A, nbr: I1A, simf: F2A, simi: I2A, status: I2A, gseq: V2A,
+                 obst: F2A, pushes: F2A) -> int:
+    need = 0
+    ti.loop_config(serialize=True)
+    for _ in range(1):
+        need = begin_step(0, advance, n, ncell, width, vec, ids, cells, ncount, nbr, simf, simi,
+                          status, gseq, obst, pushes)
+    return need
 
 
 @dataclass(frozen=True)
@@ -510,7 +545,7 @@ class Simulation:
         self._sca = ti.ndarray(ti.f32, (3, self.n))
         self._ids = ti.ndarray(ti.i32, (5, self.n))
         self._cells = ti.ndarray(ti.i32, (2, self.ncell + 1))
-        self._nstart = ti.ndarray(ti.i32, (self.n + 1,))
+        self._ncount = ti.ndarray(ti.i32, (self.n,))
         self._simf = _upload(ti.f32, simf)
         self._simi = _upload(ti.i32, simi)
         self._obst = _upload(ti.f32, np.array(obst or [[0.0] * 8], np.float32))
@@ -520,9 +555,11 @@ class Simulation:
         self._gseq_rows = GRAVITY_CHUNK if self._serial else 1
         self._gseq = ti.ndarray(vec2, (self._gseq_rows, self.nsim))
         self._diag = ti.ndarray(ti.f32, (self.nsim, 8))
-        # About 3 neighbours per particle is the least any settled fluid has; the list grows.
-        self._cap = 0
-        self._grow_neighbours(max(16, 8 * self.n))
+        # Room for a fluid at rest density (pi h^2 / spacing^2 neighbours); a compressed start
+        # widens the table on its first step, and it never narrows.
+        rest = max(math.pi * c.sim.h**2 * c.sim.rest_density / c.sim.mass for c in configs)
+        self._width = 0
+        self._widen(int(rest * 1.3) + 4)
 
         pos = np.concatenate(starts, axis=0).astype(np.float32)
         state = np.zeros((5, self.n, 2), np.float32)
@@ -533,7 +570,6 @@ class Simulation:
         ids[ID] = np.arange(self.n)
         ids[SIM] = np.repeat(np.arange(self.nsim), self.counts)
         self._ids.from_numpy(ids)
-        self._nstart.from_numpy(np.zeros(self.n + 1, np.int32))
         self._gravity = np.zeros((self.nsim, 2), np.float32)
         for b, c in enumerate(configs):
             self._gravity[b] = c.gravity.magnitude * direction(c.gravity.angle)
@@ -574,20 +610,21 @@ class Simulation:
                 ran, need = self._step_parallel()
             done += int(ran)
             self._steps += int(ran)
-            if need > self._cap:
-                self._grow_neighbours(int(need * 1.25) + 64)
+            if need > 0:
+                self._widen(need + 2)
         self._cache.clear()
         self._check()
 
     def _args(self):
-        return (self.n, self.ncell, self.nsim, self.max_iters, self._cap, self._vec, self._sca,
-                self._ids, self._cells, self._nstart, self._nbr, self._simf, self._simi,
+        return (self.n, self.ncell, self.nsim, self.max_iters, self._width, self._vec, self._sca,
+                self._ids, self._cells, self._ncount, self._nbr, self._simf, self._simi,
                 self._status, self._gseq, self._obst, self._pushes)
 
     def _begin(self, advance: int) -> int:
-        return begin_parallel(advance, self.n, self.ncell, self._cap, self._vec, self._ids,
-                              self._cells, self._nstart, self._nbr, self._simf, self._simi,
-                              self._status, self._gseq, self._obst, self._pushes)
+        kernel = begin_serial if self._serial else begin_parallel
+        return kernel(advance, self.n, self.ncell, self._width, self._vec, self._ids, self._cells,
+                      self._ncount, self._nbr, self._simf, self._simi, self._status, self._gseq,
+                      self._obst, self._pushes)
 
     def neighbour_lists(self, sim: int = 0) -> list[np.ndarray]:
         """For each particle (scene order), the particles within h of it (scene order, sorted),
@@ -596,28 +633,28 @@ class Simulation:
         k_of = np.empty(self.n, np.int64)
         k_of[self._ids.to_numpy()[ID_NEW]] = np.arange(self.n)
         sorted_ids = self._ids.to_numpy()[ID_NEW]
-        start, nbr = self._nstart.to_numpy(), self._nbr.to_numpy()
+        count, nbr = self._ncount.to_numpy(), self._nbr.to_numpy().reshape(self.n, self._width)
         r = self._range(sim)
         out = []
         for i in range(r.start, r.stop):
             k = k_of[i]
-            out.append(np.sort(sorted_ids[nbr[start[k]:start[k + 1]]]) - r.start)
+            out.append(np.sort(sorted_ids[nbr[k, :count[k]]]) - r.start)
         return out
 
     def _step_parallel(self):
         need = self._begin(1)
-        if need > self._cap:
+        if need > 0:
             return 0, need
-        common = (self._vec, self._sca, self._ids, self._nstart, self._nbr, self._simf,
-                  self._simi, self._status, self._obst)
+        common = (self._width, self._vec, self._sca, self._ids, self._ncount, self._nbr,
+                  self._simf, self._simi, self._status, self._obst)
         for it in range(self.max_iters):
             iterate_parallel(it, self.n, *common)
         finish_parallel(self.n, self.nsim, self.max_iters, *common)
-        return 1, need
+        return 1, 0
 
-    def _grow_neighbours(self, size: int) -> None:
-        self._cap = size
-        self._nbr = ti.ndarray(ti.i32, (size,))
+    def _widen(self, width: int) -> None:
+        self._width = width
+        self._nbr = ti.ndarray(ti.i32, (self.n * width,))
 
     def _check(self) -> None:
         status = self._status.to_numpy()
@@ -685,15 +722,16 @@ class Simulation:
 
     def _bin_current(self) -> None:
         """Neighbour list of the current positions (into the step's scratch arrays)."""
-        while (need := self._begin(0)) > self._cap:
-            self._grow_neighbours(int(need * 1.25) + 64)
+        while (need := self._begin(0)) > 0:
+            self._widen(need + 2)
 
     def _measure(self) -> None:
         if "diag" in self._cache:
             return
         self._bin_current()
-        measure(self.n, self._vec, self._sca, self._ids, self._nstart, self._nbr, self._simf,
-                self._simi, self._obst, self._status, self._diag)
+        kernel = measure_serial if self._serial else measure_parallel
+        kernel(self.n, self._width, self._vec, self._sca, self._ids, self._ncount, self._nbr,
+               self._simf, self._simi, self._obst, self._status, self._diag)
         dens = np.empty(self.n, np.float32)
         dens[self._ids.to_numpy()[ID_NEW]] = self._sca.to_numpy()[DENS]
         self._cache["dens"] = dens
@@ -711,7 +749,7 @@ class Simulation:
 
     def memory_bytes(self) -> int:
         """Bytes held by this simulation's Taichi arrays."""
-        arrays = [self._vec, self._sca, self._ids, self._cells, self._nstart, self._nbr,
+        arrays = [self._vec, self._sca, self._ids, self._cells, self._ncount, self._nbr,
                   self._simf, self._simi, self._obst, self._pushes, self._status, self._gseq,
                   self._diag]
         return sum(int(np.prod(a.shape)) * 4 * (2 if a is self._vec or a is self._gseq else 1)
