@@ -12,6 +12,7 @@ from .palette import (
 )
 from .writers import (
     AnimationWriter,
+    BackgroundWriter,
     GifWriter,
     Mp4Writer,
     gif_delays_cs,
@@ -22,6 +23,7 @@ from .writers import (
 
 __all__ = [
     "AnimationWriter",
+    "BackgroundWriter",
     "GifWriter",
     "Mp4Writer",
     "contact_sheet",

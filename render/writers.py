@@ -27,6 +27,7 @@ __all__ = [
     "GifWriter",
     "Mp4Writer",
     "AnimationWriter",
+    "BackgroundWriter",
 ]
 
 MP4_MISSING = "MP4 needs imageio-ffmpeg: pip install 'taichi-pbf[mp4]'"
@@ -444,3 +445,68 @@ class AnimationWriter:
 
     def __exit__(self, exc_type, exc, tb):
         return self._w.__exit__(exc_type, exc, tb)
+
+
+class BackgroundWriter:
+    """Runs another writer's append/close on a thread of its own, so encoding overlaps the
+    caller's work (Pillow and numpy release the GIL while they encode). Frames keep their order;
+    at most `queue_size` wait, so a slow encoder holds the caller back rather than memory."""
+
+    _STOP = object()
+
+    def __init__(self, writer, queue_size=8):
+        import queue
+        import threading
+
+        self._w = writer
+        self.path = writer.path
+        self._q = queue.Queue(maxsize=queue_size)
+        self._error = None
+        self._thread = threading.Thread(target=self._work, daemon=True)
+        self._thread.start()
+
+    def _work(self):
+        while True:
+            frame = self._q.get()
+            if frame is self._STOP:
+                return
+            if self._error is None:
+                try:
+                    self._w.append(frame)
+                except BaseException as err:  # re-raised in the caller's thread
+                    self._error = err
+
+    def _raise(self):
+        if self._error is not None:
+            raise self._error
+
+    @property
+    def frames_written(self):
+        return self._w.frames_written
+
+    def append(self, frame):
+        self._raise()
+        self._q.put(np.array(frame, copy=True))  # the caller may reuse its buffer
+
+    def close(self):
+        self._q.put(self._STOP)
+        self._thread.join()
+        if self._error is not None:
+            self._w.abort()
+            self._raise()
+        return self._w.close()
+
+    def abort(self):
+        self._error = self._error or RuntimeError("aborted")
+        self._q.put(self._STOP)
+        self._thread.join()
+        self._w.abort()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()

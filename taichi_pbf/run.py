@@ -327,7 +327,9 @@ class Views:
         if r.mp4:
             names.append("side_by_side.mp4")
         fps = r.fps / r.stride
-        self.writers = {n: render.AnimationWriter(out / n, fps) for n in names}
+        # Each animation encodes on a thread of its own while the solver runs the next frame.
+        self.writers = {n: render.BackgroundWriter(render.AnimationWriter(out / n, fps))
+                        for n in names}
 
     def add(self, fr: Frame) -> None:
         cfg, stage = self.cfg, self.stage
