@@ -118,12 +118,15 @@ def frames(cfgs: list[Config], sim: Simulation, stages: list[LedStage], clock: d
                 dead[b] = True
                 out.append(None)
                 continue
-            pos, vel = sim.positions(b), sim.velocities(b)
+            t2 = time.perf_counter()
+            pos, vel, diag = sim.positions(b), sim.velocities(b), sim.diagnostics(b)
+            t3 = time.perf_counter()
+            led = stages[b].frame(pos, vel)
+            clock["readback"] += t3 - t2
+            clock["leds"] += time.perf_counter() - t3
             out.append(Frame(f, sim.time, pos, vel, sources[b].at(np.array([sim.time]))[0],
-                             sim.diagnostics(b), stages[b].frame(pos, vel)))
-        t2 = time.perf_counter()
+                             diag, led))
         clock["simulate"] += t1 - t
-        clock["leds"] += t2 - t1
         yield out
 
 
@@ -144,7 +147,8 @@ def run_batch(cfgs: list[Config], out_dirs: list[Path], *, progress: bool = True
         raise ConfigError("run_batch: configs differ in sim.arch, sim.dt, render.fps or "
                           "output.frames and cannot share one batched simulation")
     t0 = time.perf_counter()
-    clock = {"setup": 0.0, "simulate": 0.0, "leds": 0.0, "render": 0.0, "write": 0.0}
+    clock = {"setup": 0.0, "simulate": 0.0, "readback": 0.0, "leds": 0.0, "render": 0.0,
+             "write": 0.0}
     outs = [Path(o) for o in out_dirs]
     for o in outs:
         o.mkdir(parents=True, exist_ok=True)
@@ -172,10 +176,7 @@ def run_batch(cfgs: list[Config], out_dirs: list[Path], *, progress: bool = True
         raise
     finally:
         bar.close()
-    t = time.perf_counter()
-    results = [r.finish(sim, b, clock, t0) for b, r in enumerate(records)]
-    clock["write"] = time.perf_counter() - t
-    return results
+    return [r.finish(sim, b, clock, t0) for b, r in enumerate(records)]
 
 
 class Record:
@@ -210,6 +211,7 @@ class Record:
 
     def finish(self, sim: Simulation, b: int, clock: dict, t0: float) -> RunResult:
         cfg, out = self.cfg, self.out
+        t_write = time.perf_counter()
         files = []
         if self.error:
             write_text(out / "error.txt", self.error + "\n")
@@ -229,6 +231,7 @@ class Record:
         write_text(out / "config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
         files.append("config.yaml")
         wall = time.perf_counter() - t0
+        clock = clock | {"write": time.perf_counter() - t_write}
         metrics = {
             "config": cfg.name,
             "status": "failed" if self.error else "done",
@@ -394,7 +397,7 @@ def stream(cfg: Config, address: str, *, order: str = "wire", loop: bool = False
     with DdpSender(host, port_n) as sender:
         while True:
             sim, stages = Simulation(cfg), [led_stage(cfg)]
-            clock = {"simulate": 0.0, "leds": 0.0}
+            clock = {"simulate": 0.0, "readback": 0.0, "leds": 0.0}
             leds = (_alive(per[0], sim).led for per in frames([cfg], sim, stages, clock))
             stats = play(leds, cfg.render.fps, sender,
                          payload=lambda fr: ddp_payload(fr, order=order))

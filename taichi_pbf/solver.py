@@ -51,9 +51,10 @@ S_FAIL, S_KIND, S_WHO, S_STEPS = range(4)
 NO_FAIL = 2**31 - 1
 KIND_NONFINITE, KIND_ESCAPED = 1, 2
 
-SERIAL_MAX = 1024  # total particles up to which the serialized multi-step kernel is used
+SERIAL_MAX = 4096  # total particles up to which the serialized multi-step kernel is used
 GRAVITY_CHUNK = 256  # steps per call of the serialized kernel
 
+V1A = ti.types.ndarray(dtype=vec2, ndim=1)
 V2A = ti.types.ndarray(dtype=vec2, ndim=2)
 F1A = ti.types.ndarray(dtype=ti.f32, ndim=1)
 F2A = ti.types.ndarray(dtype=ti.f32, ndim=2)
@@ -380,20 +381,31 @@ def iterate_parallel(it: int, n: int, width: int, vec: V2A, sca: F2A, ids: I2A, 
     jacobi_iteration(it, n, width, vec, sca, ids, ncount, nbr, simf, simi, status, obst)
 
 
+@ti.func
+def count_failed(nsim: int, status: I2A) -> int:
+    failed = 0
+    ti.loop_config(serialize=True)
+    for b in range(nsim):
+        if status[b, S_FAIL] != NO_FAIL:
+            failed += 1
+    return failed
+
+
 @ti.kernel
 def finish_parallel(n: int, nsim: int, max_iters: int, width: int, vec: V2A, sca: F2A,
                     ids: I2A, ncount: I1A, nbr: I1A, simf: F2A, simi: I2A, status: I2A,
-                    obst: F2A):
+                    obst: F2A) -> int:
     finish_step(n, nsim, max_iters, width, vec, sca, ids, ncount, nbr, simf, simi, status, obst)
+    return count_failed(nsim, status)
 
 
 @ti.kernel
 def steps_serial(steps: int, n: int, ncell: int, nsim: int, max_iters: int, width: int,
                  vec: V2A, sca: F2A, ids: I2A, cells: I2A, ncount: I1A, nbr: I1A,
                  simf: F2A, simi: I2A, status: I2A, gseq: V2A, obst: F2A,
-                 pushes: F2A) -> ti.types.vector(2, ti.i32):
-    """Up to `steps` steps in one call; stops early (returning steps done and the neighbour
-    count needed) when the neighbour table is too narrow."""
+                 pushes: F2A) -> ti.types.vector(3, ti.i32):
+    """Up to `steps` steps in one call; stops early when the neighbour table is too narrow.
+    Returns (steps done, neighbours needed or 0, simulations failed so far)."""
     done = 0
     need = 0
     ti.loop_config(serialize=True)
@@ -407,12 +419,12 @@ def steps_serial(steps: int, n: int, ncell: int, nsim: int, max_iters: int, widt
         finish_step(n, nsim, max_iters, width, vec, sca, ids, ncount, nbr, simf, simi, status,
                     obst)
         done += 1
-    return ti.Vector([done, need])
+    return ti.Vector([done, need, count_failed(nsim, status)])
 
 
 @ti.func
 def measure_state(n: int, width: int, vec: V2A, sca: F2A, ids: I2A, ncount: I1A, nbr: I1A,
-                  simf: F2A, simi: I2A, obst: F2A, status: I2A, out: F2A):
+                  simf: F2A, simi: I2A, obst: F2A, status: I2A, out: F2A, dens: F1A):
     """Per-simulation diagnostics of the current state, summed in a fixed order. Expects the
     neighbour table of the current positions (begin_step with advance = 0: sorted copies in P0)."""
     for k in range(n):
@@ -424,6 +436,7 @@ def measure_state(n: int, width: int, vec: V2A, sca: F2A, ids: I2A, ncount: I1A,
         for q in range(ncount[k]):
             rho += poly6((p - vec[P0, nbr[k * width + q]]).norm_sqr(), hk * hk, c6)
         sca[DENS, k] = rho * simf[b, F_M]
+        dens[ids[ID_NEW, k]] = rho * simf[b, F_M]
     ti.loop_config(serialize=True)
     for k in range(n):
         b = ids[SIM, k]
@@ -450,18 +463,28 @@ def measure_state(n: int, width: int, vec: V2A, sca: F2A, ids: I2A, ncount: I1A,
 
 @ti.kernel
 def measure_parallel(n: int, width: int, vec: V2A, sca: F2A, ids: I2A, ncount: I1A, nbr: I1A,
-                     simf: F2A, simi: I2A, obst: F2A, status: I2A, out: F2A):
-    measure_state(n, width, vec, sca, ids, ncount, nbr, simf, simi, obst, status, out)
+                     simf: F2A, simi: I2A, obst: F2A, status: I2A, out: F2A, dens: F1A):
+    measure_state(n, width, vec, sca, ids, ncount, nbr, simf, simi, obst, status, out, dens)
 
 
 # Serialized twins for tiny problems, where starting the thread pool for each of a dozen loops
 # costs far more than the work (a frame's diagnostics took 6 ms in parallel, 0.1 ms serial).
 @ti.kernel
 def measure_serial(n: int, width: int, vec: V2A, sca: F2A, ids: I2A, ncount: I1A, nbr: I1A,
-                   simf: F2A, simi: I2A, obst: F2A, status: I2A, out: F2A):
+                   simf: F2A, simi: I2A, obst: F2A, status: I2A, out: F2A, dens: F1A):
     ti.loop_config(serialize=True)
     for _ in range(1):
-        measure_state(n, width, vec, sca, ids, ncount, nbr, simf, simi, obst, status, out)
+        measure_state(n, width, vec, sca, ids, ncount, nbr, simf, simi, obst, status, out, dens)
+
+
+@ti.kernel
+def export_state(n: int, vec: V2A, ids: I2A, simf: F2A, x: V1A, v: V1A):
+    """Positions and velocities in scene order, straight into numpy arrays (one launch instead
+    of a copy of every table and a numpy scatter)."""
+    for k in range(n):
+        i = ids[ID, k]
+        x[i] = vec[X, k]
+        v[i] = (vec[X, k] - vec[XPREV, k]) / simf[ids[SIM, k], F_DT]
 
 
 @ti.kernel
@@ -552,9 +575,7 @@ class Simulation:
         self._pushes = _upload(ti.f32, np.array(pushes or [[0.0] * 6], np.float32))
         self._status = _upload(ti.i32, np.tile(np.array([NO_FAIL, 0, -1, 0], np.int32),
                                                (self.nsim, 1)))
-        self._gseq_rows = GRAVITY_CHUNK if self._serial else 1
-        self._gseq = ti.ndarray(vec2, (self._gseq_rows, self.nsim))
-        self._diag = ti.ndarray(ti.f32, (self.nsim, 8))
+        self._failed = 0
         # Room for a fluid at rest density (pi h^2 / spacing^2 neighbours); a compressed start
         # widens the table on its first step, and it never narrows.
         rest = max(math.pi * c.sim.h**2 * c.sim.rest_density / c.sim.mass for c in configs)
@@ -595,35 +616,37 @@ class Simulation:
             g = np.broadcast_to(self._gravity, (n, self.nsim, 2))
         else:
             g = np.asarray(gravity, np.float32)
-            g = g.reshape(n, 1, 2) if g.ndim == 2 else g
-            g = np.broadcast_to(g, (n, self.nsim, 2))
+            g = np.broadcast_to(g.reshape(n, 1, 2) if g.ndim == 2 else g, (n, self.nsim, 2))
             self._gravity[:] = g[-1]
+        # Handed to the kernels as it is (numpy arrays pass without a copy), one row per step.
+        g = np.ascontiguousarray(g, np.float32)
         done = 0
         while done < n:
-            chunk = min(n - done, self._gseq_rows)
-            block = np.zeros((self._gseq_rows, self.nsim, 2), np.float32)
-            block[:chunk] = g[done:done + chunk]
-            self._gseq.from_numpy(block)
             if self._serial:
-                ran, need = steps_serial(chunk, *self._args())
+                chunk = g[done:done + GRAVITY_CHUNK]
+                ran, need, failed = steps_serial(len(chunk), *self._args(chunk))
             else:
-                ran, need = self._step_parallel()
+                ran, need, failed = self._step_parallel(g[done:done + 1])
             done += int(ran)
             self._steps += int(ran)
+            self._failed = int(failed)
             if need > 0:
                 self._widen(need + 2)
         self._cache.clear()
-        self._check()
+        if self._failed and self.nsim == 1:
+            raise SimulationError(self.failure(0), step=int(self._status.to_numpy()[0, S_FAIL]))
 
-    def _args(self):
+    def _args(self, gravity: np.ndarray):
         return (self.n, self.ncell, self.nsim, self.max_iters, self._width, self._vec, self._sca,
                 self._ids, self._cells, self._ncount, self._nbr, self._simf, self._simi,
-                self._status, self._gseq, self._obst, self._pushes)
+                self._status, gravity, self._obst, self._pushes)
 
-    def _begin(self, advance: int) -> int:
+    def _begin(self, advance: int, gravity: np.ndarray | None = None) -> int:
         kernel = begin_serial if self._serial else begin_parallel
+        if gravity is None:
+            gravity = np.zeros((1, self.nsim, 2), np.float32)
         return kernel(advance, self.n, self.ncell, self._width, self._vec, self._ids, self._cells,
-                      self._ncount, self._nbr, self._simf, self._simi, self._status, self._gseq,
+                      self._ncount, self._nbr, self._simf, self._simi, self._status, gravity,
                       self._obst, self._pushes)
 
     def neighbour_lists(self, sim: int = 0) -> list[np.ndarray]:
@@ -641,26 +664,20 @@ class Simulation:
             out.append(np.sort(sorted_ids[nbr[k, :count[k]]]) - r.start)
         return out
 
-    def _step_parallel(self):
-        need = self._begin(1)
+    def _step_parallel(self, gravity: np.ndarray):
+        need = self._begin(1, gravity)
         if need > 0:
-            return 0, need
+            return 0, need, self._failed
         common = (self._width, self._vec, self._sca, self._ids, self._ncount, self._nbr,
                   self._simf, self._simi, self._status, self._obst)
         for it in range(self.max_iters):
             iterate_parallel(it, self.n, *common)
-        finish_parallel(self.n, self.nsim, self.max_iters, *common)
-        return 1, 0
+        return 1, 0, finish_parallel(self.n, self.nsim, self.max_iters, *common)
 
     def _widen(self, width: int) -> None:
         self._width = width
         self._nbr = ti.ndarray(ti.i32, (self.n * width,))
 
-    def _check(self) -> None:
-        status = self._status.to_numpy()
-        self._status_np = status
-        if self.nsim == 1 and status[0, S_FAIL] != NO_FAIL:
-            raise SimulationError(self.failure(0), step=int(status[0, S_FAIL]))
 
     def failure(self, sim: int = 0) -> str | None:
         """Why simulation `sim` failed (None if it did not)."""
@@ -675,6 +692,8 @@ class Simulation:
 
     def failed(self) -> np.ndarray:
         """Boolean per simulation: has it failed?"""
+        if not self._failed:
+            return np.zeros(self.nsim, bool)
         return self._status.to_numpy()[:, S_FAIL] != NO_FAIL
 
     # --- reading state -----------------------------------------------------------------------
@@ -692,13 +711,10 @@ class Simulation:
 
     def _state(self):
         if "state" not in self._cache:
-            vec = self._vec.to_numpy()
-            ids = self._ids.to_numpy()[ID]
             x = np.empty((self.n, 2), np.float32)
-            xprev = np.empty((self.n, 2), np.float32)
-            x[ids] = vec[X]
-            xprev[ids] = vec[XPREV]
-            self._cache["state"] = (x, xprev)
+            v = np.empty((self.n, 2), np.float32)
+            export_state(self.n, self._vec, self._ids, self._simf, x, v)
+            self._cache["state"] = (x, v)
         return self._cache["state"]
 
     def _range(self, sim: int) -> slice:
@@ -710,9 +726,7 @@ class Simulation:
 
     def velocities(self, sim: int = 0) -> np.ndarray:
         """(N, 2) float32 velocities (x - x_prev) / dt."""
-        x, xprev = self._state()
-        r = self._range(sim)
-        return ((x[r] - xprev[r]) / np.float32(self.configs[sim].sim.dt)).astype(np.float32)
+        return self._state()[1][self._range(sim)].copy()
 
     def densities(self, sim: int = 0) -> np.ndarray:
         """(N,) float32 densities measured at the current positions."""
@@ -730,12 +744,12 @@ class Simulation:
             return
         self._bin_current()
         kernel = measure_serial if self._serial else measure_parallel
-        kernel(self.n, self._width, self._vec, self._sca, self._ids, self._ncount, self._nbr,
-               self._simf, self._simi, self._obst, self._status, self._diag)
         dens = np.empty(self.n, np.float32)
-        dens[self._ids.to_numpy()[ID_NEW]] = self._sca.to_numpy()[DENS]
+        diag = np.empty((self.nsim, 8), np.float32)
+        kernel(self.n, self._width, self._vec, self._sca, self._ids, self._ncount, self._nbr,
+               self._simf, self._simi, self._obst, self._status, diag, dens)
         self._cache["dens"] = dens
-        self._cache["diag"] = self._diag.to_numpy().astype(np.float64)
+        self._cache["diag"] = diag.astype(np.float64)
 
     def diagnostics(self, sim: int = 0) -> Diagnostics:
         self._measure()
@@ -750,10 +764,8 @@ class Simulation:
     def memory_bytes(self) -> int:
         """Bytes held by this simulation's Taichi arrays."""
         arrays = [self._vec, self._sca, self._ids, self._cells, self._ncount, self._nbr,
-                  self._simf, self._simi, self._obst, self._pushes, self._status, self._gseq,
-                  self._diag]
-        return sum(int(np.prod(a.shape)) * 4 * (2 if a is self._vec or a is self._gseq else 1)
-                   for a in arrays)
+                  self._simf, self._simi, self._obst, self._pushes, self._status]
+        return sum(int(np.prod(a.shape)) * 4 * (2 if a is self._vec else 1) for a in arrays)
 
 
 def _upload(dtype, array: np.ndarray):

@@ -191,14 +191,15 @@ def test_gravity_swinging_never_lets_a_particle_escape_or_enter_an_obstacle():
 @pytest.mark.parametrize("n_blocks", [1, 2])
 def test_two_runs_are_bit_identical(n_blocks):
     # n_blocks = 2 puts the run above SERIAL_MAX: the parallel kernels, atomics and all.
-    blocks = [{"origin": [1 + 0.05 * i, 1], "count": [40, 20], "spacing": 0.2, "jitter": 0.3}
+    blocks = [{"origin": [1 + 0.05 * i, 1], "count": [50, 50], "spacing": 0.2, "jitter": 0.3}
               for i in range(n_blocks)]
-    cfg = Config({"sim": {"box": [20.0, 12.0], "mass": 0.05},
+    cfg = Config({"sim": {"box": [24.0, 14.0], "mass": 0.05},
                   "scene": {"blocks": blocks, "seed": 7}})
+    assert (Simulation(cfg).n > SERIAL_MAX) == (n_blocks == 2)
     runs = []
     for _ in range(2):
         sim = Simulation(cfg)
-        sim.step(150)
+        sim.step(60)
         runs.append((sim.positions(), sim.velocities()))
     assert runs[0][0].tobytes() == runs[1][0].tobytes()
     assert runs[0][1].tobytes() == runs[1][1].tobytes()
