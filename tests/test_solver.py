@@ -91,7 +91,7 @@ def test_neighbour_search_equals_brute_force(n):
     special = np.array([[0, 0], [0, 3], [1, 1], [2, 0], [9, 7], [9, 0], [0, 7], [8.0, 6.0],
                         [4.0, 3.5], [5.0, 3.5], [4.5, 4.0], [9, 3.2], [2.0, 7.0], [1e-7, 1e-7]])
     pos[: len(special)] = special
-    sim = scene_with(pos.astype(np.float32), box, h, mass=0.02)
+    sim = scene_with(pos.astype(np.float32), box, h, mass=0.01)
     got = sim.neighbour_lists()
     want = brute_force_neighbours(pos, h)
     assert len(got) == n
