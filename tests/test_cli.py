@@ -128,3 +128,35 @@ def test_every_shipped_config_runs(path, tmp_path):
     assert code == 0
     m = json.loads((out / "metrics.json").read_text())
     assert m["status"] == "done" and len(m["frames"]) == 3
+
+
+def test_stream_plays_every_frame_to_a_loopback_ddp_receiver(tmp_path, capsys):
+    import socket
+
+    from taichi_pbf.leds.ddp import parse_header
+
+    # The frames a normal run of the same config produces, for comparison byte by byte.
+    out = tmp_path / "ref"
+    assert main(["run", PATCH, "--frames", "6", "--out", str(out), "--quiet",
+                 "--set", "render.gif=false"]) == 0
+    leds = np.load(out / "leds.npz")
+    index = leds["index"]
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(5.0)
+    port = sock.getsockname()[1]
+    try:
+        code, stdout, _ = run_cli(["stream", PATCH, "--ddp", f"127.0.0.1:{port}",
+                                   "--frames", "6"], capsys)
+        assert code == 0 and "sent 6 frames" in stdout
+        packets = [sock.recvfrom(2048)[0] for _ in range(6)]  # 64 LEDs: one packet a frame
+    finally:
+        sock.close()
+    for f, pkt in enumerate(packets):
+        head = parse_header(pkt)
+        assert head["push"] and head["offset"] == 0 and head["length"] == 192
+        assert head["sequence"] == f + 1
+        # Default payload: RGB in wire order (WLED set up as a plain strip applies its GRB).
+        want = np.zeros((64, 3), np.uint8)
+        want[index.ravel()] = leds["rgb"][f].reshape(64, 3)
+        assert pkt[10:] == want.tobytes()
