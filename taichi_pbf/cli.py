@@ -47,8 +47,11 @@ def parser() -> argparse.ArgumentParser:
     p = sub.add_parser("sweep", help="run a parameter sweep")
     p.add_argument("spec", help="sweep YAML (base config + grid/zip/random)")
     p.add_argument("--out", help="sweep folder (default: runs/<spec name>)")
-    p.add_argument("--executor", choices=("batched", "processes", "dask"), default=None,
-                   help="how runs execute (default: batched for small sims, else processes)")
+    p.add_argument("--executor", choices=("batched", "sequential", "processes", "dask"),
+                   default=None,
+                   help="how runs execute: batched (many sims in one set of kernels; default "
+                        "for <= 4096 particles), processes (large sims), dask (a cluster), "
+                        "sequential (one run after another in this process, for comparison)")
     p.add_argument("--workers", type=int, default=None, help="worker processes")
     p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786")
     p.add_argument("--quiet", action="store_true")

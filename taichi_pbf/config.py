@@ -16,6 +16,7 @@ from .params import (
     Node,
     Param,
     Section,
+    _copy,
     _did_you_mean,
     json_schema_of,
     markdown_rows,
@@ -288,7 +289,7 @@ def set_path(raw: dict, key: str, value) -> None:
         else:
             if param.kind != "records":
                 raise ConfigError(f"{key}: {'.'.join(parts[:depth + 1])} is not a list of records")
-            node = node.setdefault(part, param.default or [])
+            node = node.setdefault(part, _copy(param.default or []))
             section = param.item
 
 

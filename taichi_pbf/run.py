@@ -269,17 +269,25 @@ def flicker_of(led_frames) -> float:
     return float((on[1:] != on[:-1]).mean())
 
 
+SUMMARY_METRICS = ("compression_mean", "compression_max", "kinetic_energy_mean", "lit_mean",
+                   "flicker", "mean_ma", "peak_ma", "mean_mw", "runtime_h", "steps_per_s",
+                   "steps", "sim_time_s", "led_count")
+
+
 def _summary(frames: list[dict], current_ma: np.ndarray, stage, sim, clock: dict,
              flicker: float) -> dict:
+    """Run summary (keys: SUMMARY_METRICS and the power figures). The solver's figures leave
+    out frame 0, the scene as placed (a start block may be far from rest density)."""
     if not frames:
         return {"steps": sim.steps}
+    solved = frames[1:] or frames
 
-    def col(key):
-        return np.array([f[key] for f in frames], np.float64)
+    def col(key, rows=solved):
+        return np.array([f[key] for f in rows], np.float64)
 
     power = {k: (v if not isinstance(v, float) or math.isfinite(v) else None)  # JSON has no inf
              for k, v in stage.power_summary(current_ma).items()}
-    lit = col("lit")
+    lit = col("lit", frames)
     return {
         "steps": sim.steps,
         "sim_time_s": sim.time,

@@ -685,6 +685,7 @@ class Simulation:
         step, kind, who = (int(v) for v in status[sim, :3])
         if step == NO_FAIL:
             return None
+        who -= int(self.offsets[sim])  # the index in this simulation's scene, not the batch's
         t = step * float(self.configs[sim].sim.dt)
         what = ("a position or velocity became NaN/inf" if kind == KIND_NONFINITE
                 else "a particle left the box")

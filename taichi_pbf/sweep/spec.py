@@ -1,0 +1,685 @@
+"""Sweep specs: read the YAML (keeping line numbers), expand grid/zip/random/repeats into runs,
+and validate every run's full Config before anything starts.
+
+Errors are ConfigErrors naming the spec file and line, then the spec key path:
+
+    sweep_tensile.yaml:7: grid.sim.tensil_k: unknown key (did you mean 'tensile_k'?); ...
+"""
+
+from __future__ import annotations
+
+import collections
+import copy
+import hashlib
+import itertools
+import json
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ..config import SECTIONS, Config, read_yaml, set_path
+from ..errors import ConfigError
+from ..params import Param, _did_you_mean, check_value
+from ..run import SUMMARY_METRICS
+
+TOP_KEYS = ("name", "base", "set", "grid", "zip", "random", "repeats", "metrics", "objective",
+            "previews", "contact", "batch_size")
+RANDOM_KEYS = ("n", "seed", "params")
+SAMPLERS = ("range", "log_range", "choices")
+CONTACT_KEYS = ("size", "frames", "columns", "gif")
+OBJECTIVE_KEYS = ("metric", "goal")
+
+# The per-run summary metrics that `run_batch` writes to metrics.json ("summary").
+KNOWN_METRICS = SUMMARY_METRICS
+DEFAULT_METRICS = ("compression_mean", "compression_max", "kinetic_energy_mean", "lit_mean",
+                   "flicker", "mean_ma", "peak_ma", "runtime_h")
+DEFAULT_OBJECTIVE = {"metric": "flicker", "goal": "min"}
+DEFAULT_CONTACT = {"size": 96, "frames": 48, "columns": None, "gif": True}
+DEFAULT_BATCH_SIZE = 256
+SEED_KEY = "scene.seed"
+
+
+@dataclass
+class PlannedRun:
+    """One run of a sweep: its swept values, its validated config and its folder name."""
+
+    index: int
+    params: dict  # swept key path -> value, in sweep order
+    label: str  # readable, folder-safe: "tensile_k=0.05,iterations=3"
+    digest: str  # sha256 of the canonical JSON of the resolved config
+    config: Config
+
+    @property
+    def run_id(self) -> str:
+        return f"{self.label}-{self.digest[:8]}"
+
+    def canonical(self) -> dict:
+        return self.config.to_dict()
+
+
+@dataclass
+class Sweep:
+    """A validated, expanded sweep spec (see docs/sweeps.md)."""
+
+    name: str
+    path: Path | None  # the spec file (None for a spec given as a mapping)
+    base: Path | None  # the base config file
+    swept: list[str]  # swept key paths, in label order
+    runs: list[PlannedRun]
+    metrics: list[str]
+    objective: dict  # {"metric": ..., "goal": "min" | "max"}
+    previews: bool
+    contact: dict
+    batch_size: int
+    axes: list[int] = field(default_factory=list)  # sizes of the expansion's nested loops
+    duplicates: int = 0  # generated runs dropped because an earlier run had the same config
+    notes: list[str] = field(default_factory=list)  # worth telling the user; not errors
+
+    def short_names(self) -> dict[str, str]:
+        return short_names(self.swept)
+
+
+# --- YAML with line numbers ------------------------------------------------------------------
+
+
+class _Lines:
+    """Line numbers of spec keys and list items, by key path tuple."""
+
+    def __init__(self, source: str, table: dict):
+        self.source, self.table = source, table
+
+    def of(self, path: tuple) -> int | None:
+        path = tuple(path)
+        while path:
+            if path in self.table:
+                return self.table[path]
+            path = path[:-1]
+        return self.table.get((), None)
+
+    def error(self, path: tuple, message: str) -> ConfigError:
+        line = self.of(path)
+        where = f"{self.source}:{line}" if line else self.source
+        return ConfigError(f"{where}: {message}")
+
+
+def _read_spec(path: Path) -> tuple[object, _Lines]:
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such sweep spec")
+    loader = yaml.SafeLoader(path.read_text())
+    try:
+        node = loader.get_single_node()
+        data = loader.construct_document(node) if node is not None else None
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f"{path.name}:{mark.line + 1}" if mark else path.name
+        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+        raise ConfigError(f"{where}: malformed YAML: {problem}") from None
+    finally:
+        loader.dispose()
+    table: dict = {}
+
+    def walk(n, prefix):
+        table.setdefault(prefix, n.start_mark.line + 1)
+        if isinstance(n, yaml.MappingNode):
+            for k, v in n.value:
+                key = k.value if isinstance(k, yaml.ScalarNode) else None
+                if key is None:
+                    continue
+                table[prefix + (key,)] = k.start_mark.line + 1
+                walk(v, prefix + (key,))
+        elif isinstance(n, yaml.SequenceNode):
+            for i, v in enumerate(n.value):
+                table[prefix + (i,)] = v.start_mark.line + 1
+                walk(v, prefix + (i,))
+
+    if node is not None:
+        walk(node, ())
+    return data, _Lines(path.name, table)
+
+
+# --- key paths -------------------------------------------------------------------------------
+
+
+def normalise_key(key) -> str:
+    """`scene.blocks[0].spacing` -> `scene.blocks.0.spacing` (the form set_path takes)."""
+    return re.sub(r"\[(\d+)\]", r".\1", str(key)).strip()
+
+
+def param_of(key: str) -> Param | None:
+    """The declaration a key path ends on (list indices skipped), or None if there is none."""
+    parts = normalise_key(key).split(".")
+    sections = {s.name: s for s in SECTIONS}
+    if len(parts) < 2 or parts[0] not in sections:
+        return None
+    section, param = sections[parts[0]], None
+    for part in parts[1:]:
+        if param is not None and param.kind == "records" and part.isdigit():
+            section, param = param.item, None
+            continue
+        if section is None:
+            return None
+        try:
+            param = section.param(part)
+        except KeyError:
+            return None
+        section = None
+    return param
+
+
+def _materialise(raw: dict, key: str) -> None:
+    """Copy declared default record lists into `raw` before set_path indexes into them
+    (set_path would otherwise write into the declaration's own default list)."""
+    parts = key.split(".")
+    sections = {s.name: s for s in SECTIONS}
+    if len(parts) < 3 or parts[0] not in sections or not isinstance(raw, dict):
+        return
+    node, section = raw.setdefault(parts[0], {}), sections[parts[0]]
+    i = 1
+    while i < len(parts) - 1:
+        if not isinstance(node, dict):
+            return
+        try:
+            param = section.param(parts[i])
+        except KeyError:
+            return
+        if param.kind != "records":
+            return
+        if parts[i] not in node:
+            node[parts[i]] = copy.deepcopy(param.default or [])
+        items, index = node[parts[i]], parts[i + 1]
+        if not isinstance(items, list) or not index.isdigit() or int(index) >= len(items):
+            return
+        node, section = items[int(index)], param.item
+        i += 2
+
+
+def _config_error_path(message: str) -> str:
+    head = message.split(":", 1)[0]
+    return normalise_key(head)
+
+
+def _related(a: str, b: str) -> bool:
+    return a == b or a.startswith(b + ".") or b.startswith(a + ".")
+
+
+def _strip_path(message: str, key: str) -> str | None:
+    """The rest of a config error about exactly `key`, or None if it names another path."""
+    if ":" not in message:
+        return None
+    head, rest = message.split(":", 1)
+    return rest.strip() if normalise_key(head) == key else None
+
+
+# --- values ----------------------------------------------------------------------------------
+
+
+def format_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    if isinstance(value, (list, tuple)):
+        return "x".join(format_value(v) for v in value)
+    if value is None:
+        return "null"
+    return str(value)
+
+
+def sanitise(text: str, limit: int = 96) -> str:
+    text = re.sub(r"[^A-Za-z0-9._,=+-]+", "_", text).strip("._") or "run"
+    return text[:limit].rstrip("._,=") or "run"
+
+
+def short_names(keys: list[str]) -> dict[str, str]:
+    """Last path component where that is unambiguous, else the whole path."""
+    lasts = [k.split(".")[-1] for k in keys]
+    return {k: (last if lasts.count(last) == 1 else k) for k, last in zip(keys, lasts, strict=True)}
+
+
+def digest_of(canonical: dict) -> str:
+    text = json.dumps(canonical, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _round6(x: float) -> float:
+    return float(f"{x:.6g}")
+
+
+# --- the spec --------------------------------------------------------------------------------
+
+
+def load_spec(spec: str | Path | dict, *, base_dir: Path | None = None,
+              name: str | None = None) -> Sweep:
+    """Read, expand and validate a sweep spec (a YAML file, or a mapping with `base_dir` for its
+    relative paths). Raises ConfigError naming the spec line."""
+    if isinstance(spec, dict):
+        data, lines = copy.deepcopy(spec), _Lines(name or "sweep", {})
+        path, root = None, Path(base_dir) if base_dir is not None else Path.cwd()
+        stem = name or "sweep"
+    else:
+        path = Path(spec)
+        data, lines = _read_spec(path)
+        root, stem = path.parent, path.stem
+    return _Builder(data, lines, root, stem, path).build()
+
+
+class _Builder:
+    def __init__(self, data, lines: _Lines, root: Path, stem: str, path: Path | None):
+        self.data, self.lines, self.root, self.stem, self.path = data, lines, root, stem, path
+        self.seen: dict[str, tuple] = {}  # swept key -> spec path tuple where it was swept
+
+    def err(self, path, message) -> ConfigError:
+        return self.lines.error(tuple(path), message)
+
+    def build(self) -> Sweep:
+        data = self.data
+        if data is None:
+            data = {}
+        if not isinstance(data, dict):
+            raise self.err((), "a sweep spec is a mapping with base, set, grid, zip, random, "
+                                "repeats, metrics, objective")
+        for key in data:
+            if key not in TOP_KEYS:
+                hint = _did_you_mean(str(key), TOP_KEYS)
+                raise self.err((key,), f"{key}: unknown sweep key{hint}; allowed: "
+                                       f"{', '.join(TOP_KEYS)}")
+        name = data.get("name", self.stem)
+        if not isinstance(name, str) or not name.strip() or sanitise(name) != name.strip():
+            raise self.err(("name",), f"name: {name!r} is not a plain folder name "
+                                      "(letters, digits, . _ - , = +)")
+        base_raw, base_path, base_dir = self._base()
+        grid = self._grid()
+        zipped = self._zip()
+        random_rows = self._random()
+        repeats = self._repeats()
+        metrics = self._metrics()
+        objective = self._objective()
+        if objective["metric"] not in metrics:
+            metrics.append(objective["metric"])
+        previews = data.get("previews", True)
+        if not isinstance(previews, bool):
+            raise self.err(("previews",), f"previews: {previews!r} is not true or false")
+        contact = self._contact()
+        batch_size = data.get("batch_size", DEFAULT_BATCH_SIZE)
+        if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
+            raise self.err(("batch_size",), f"batch_size: {batch_size!r} is not an integer >= 1")
+
+        # Each value alone on the base: a bad value is reported at its own line.
+        for key, values, where in self._all_values(grid, zipped, random_rows, repeats):
+            for i, v in enumerate(values):
+                self._config(base_raw, {key: v}, base_dir, where + (i,), where, key)
+
+        axes = [len(v) for _, v, _ in grid]
+        loops = [list(itertools.product(*[v for _, v, _ in grid]))] if grid else [[()]]
+        loops.append(zipped[1] if zipped[0] else [()])
+        loops.append(random_rows[1] if random_rows[0] else [()])
+        loops.append([(s,) for s in repeats] if repeats else [()])
+        axes += [len(x) for x in loops[1:] if x != [()]]
+        keys = ([k for k, _, _ in grid] + zipped[0] + random_rows[0]
+                + ([SEED_KEY] if repeats else []))
+        wheres = [self.seen[k] for k in keys]  # where in the spec each key is swept
+        names = short_names(keys)
+        runs, digests, dupes = [], set(), 0
+        for combo in itertools.product(*loops):
+            values = [v for part in combo for v in part]
+            params = dict(zip(keys, values, strict=True))
+            cfg = self._run_config(base_raw, params, base_dir, keys, wheres)
+            label = sanitise(",".join(f"{names[k]}={format_value(v)}" for k, v in params.items())
+                             or "base")
+            digest = digest_of(cfg.to_dict())
+            if digest in digests:
+                dupes += 1
+                continue
+            digests.add(digest)
+            runs.append(PlannedRun(len(runs), params, label, digest, cfg))
+        archs = {r.config.sim.arch for r in runs}
+        if len(archs) > 1:
+            raise self.err(wheres[keys.index("sim.arch")] if "sim.arch" in keys else (),
+                           f"sim.arch: a sweep runs on one arch, got {', '.join(sorted(archs))}")
+        ids = collections.Counter(r.run_id for r in runs)
+        dup = next((i for i, n in ids.items() if n > 1), None)
+        if dup is not None:  # equal labels and equal 8-digit hash prefixes: next to never
+            raise self.err((), f"two runs would share the folder {dup}; change a value")
+        for r in runs:  # names carry the run id (metrics.json "config", ledmap.json "n")
+            r.config = Config(r.config.to_dict(), name=r.run_id, base_dir=base_dir)
+        notes = []
+        if dupes:
+            notes.append(f"{dupes} generated runs had the config of an earlier run and were "
+                         "dropped")
+        if repeats and not any(x.jitter > 0 for r in runs
+                               for x in (*r.config.scene.blocks, *r.config.scene.fills)):
+            notes.append("repeats set scene.seed, which only moves particles with a jitter > 0 "
+                         "(scene.blocks[].jitter, scene.fills[].jitter): these runs will be "
+                         "identical")
+        return Sweep(name=name.strip(), path=self.path, base=base_path, swept=keys, runs=runs,
+                     metrics=metrics, objective=objective, previews=previews, contact=contact,
+                     batch_size=batch_size, axes=axes, duplicates=dupes, notes=notes)
+
+    # -- sections of the spec -----------------------------------------------------------------
+
+    def _base(self):
+        data = self.data or {}
+        base = data.get("base")
+        if base is None:
+            raw, base_path, base_dir = {}, None, self.root
+        else:
+            if not isinstance(base, str) or not base:
+                raise self.err(("base",), f"base: {base!r} is not a config file path")
+            p = Path(base)
+            base_path = p if p.is_absolute() else self.root / p
+            try:
+                raw = read_yaml(base_path)
+            except ConfigError as err:
+                raise self.err(("base",), f"base: {err}") from None
+            base_dir = base_path.parent
+        raw = copy.deepcopy(raw)
+        sets = data.get("set") or {}
+        if not isinstance(sets, dict):
+            raise self.err(("set",), "set: expected a mapping of key path -> value")
+        for key, value in sets.items():
+            k = normalise_key(key)
+            self._set(raw, k, value, ("set", key), "set")
+        raw.setdefault("output", {})
+        if isinstance(raw["output"], dict):
+            raw["output"]["dir"] = ""  # the sweep chooses run folders; not part of the identity
+        try:
+            Config(raw, base_dir=base_dir)
+        except ConfigError as err:
+            msg = str(err)
+            epath = _config_error_path(msg)
+            for key in sets:
+                if _related(normalise_key(key), epath):
+                    rest = _strip_path(msg, normalise_key(key))
+                    raise self.err(("set", key), f"set.{key}: {rest if rest else msg}") from None
+            raise self.err(("base",) if base is not None else (),
+                           f"base{' ' + str(base) if base else ''}: {msg}") from None
+        return raw, base_path, base_dir
+
+    def _set(self, raw, key, value, where, section):
+        _materialise(raw, key)
+        try:
+            set_path(raw, key, value)
+        except ConfigError as err:
+            raise self.err(where, f"{section}.{err}") from None
+
+    def _sweep_key(self, key, where) -> str:
+        k = normalise_key(key)
+        if k in self.seen:
+            other = self.lines.of(self.seen[k])
+            raise self.err(where, f"{'.'.join(map(str, where))}: {k} is already swept"
+                                  f"{f' at line {other}' if other else ''}; sweep a key once")
+        self.seen[k] = where
+        sets = (self.data or {}).get("set") or {}
+        if isinstance(sets, dict) and k in {normalise_key(s) for s in sets}:
+            raise self.err(where, f"{'.'.join(map(str, where))}: {k} is also under set:; "
+                                  "give it in one place")
+        return k
+
+    def _list(self, value, where, what="a non-empty list of values"):
+        if not isinstance(value, list) or not value:
+            raise self.err(where, f"{'.'.join(map(str, where))}: expected {what}, "
+                                  f"got {value!r}")
+        return value
+
+    def _grid(self):
+        grid = (self.data or {}).get("grid")
+        if grid is None:
+            return []
+        if not isinstance(grid, dict) or not grid:
+            raise self.err(("grid",), "grid: expected a mapping of key path -> list of values")
+        out = []
+        for key, values in grid.items():
+            k = self._sweep_key(key, ("grid", key))
+            out.append((k, self._list(values, ("grid", key)), ("grid", key)))
+        return out
+
+    def _zip(self):
+        z = (self.data or {}).get("zip")
+        if z is None:
+            return [], []
+        if not isinstance(z, dict) or not z:
+            raise self.err(("zip",), "zip: expected a mapping of key path -> list of values")
+        keys, cols, first = [], [], None
+        for key, values in z.items():
+            k = self._sweep_key(key, ("zip", key))
+            vals = self._list(values, ("zip", key))
+            if first is None:
+                first = (key, len(vals))
+            elif len(vals) != first[1]:
+                raise self.err(("zip", key), f"zip.{key}: {len(vals)} values, but "
+                                             f"zip.{first[0]} has {first[1]}: zip lists walk "
+                                             "together and need equal lengths")
+            keys.append(k)
+            cols.append(vals)
+        return keys, [tuple(row) for row in zip(*cols, strict=True)]
+
+    def _random(self):
+        r = (self.data or {}).get("random")
+        if r is None:
+            return [], []
+        if not isinstance(r, dict):
+            raise self.err(("random",), "random: expected a mapping with n, seed, params")
+        for key in r:
+            if key not in RANDOM_KEYS:
+                raise self.err(("random", key), f"random.{key}: unknown key"
+                                                f"{_did_you_mean(str(key), RANDOM_KEYS)}; "
+                                                f"allowed: {', '.join(RANDOM_KEYS)}")
+        n = r.get("n")
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise self.err(("random", "n") if "n" in r else ("random",),
+                           f"random.n: {n!r} is not a number of samples (an integer >= 1)")
+        seed = r.get("seed", 0)
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise self.err(("random", "seed"), f"random.seed: {seed!r} is not an integer >= 0")
+        params = r.get("params")
+        if not isinstance(params, dict) or not params:
+            raise self.err(("random", "params") if "params" in r else ("random",),
+                           "random.params: expected a mapping of key path -> {range: [lo, hi]} "
+                           "| {log_range: [lo, hi]} | {choices: [...]}")
+        samplers = []
+        for key, spec in params.items():
+            where = ("random", "params", key)
+            k = self._sweep_key(key, where)
+            samplers.append((k, *self._sampler(k, key, spec, where)))
+        rng = np.random.default_rng(seed)
+        rows = []
+        for _ in range(n):
+            rows.append(tuple(draw(rng) for _, draw, _ in samplers))
+        return [k for k, _, _ in samplers], rows
+
+    def _sampler(self, k, key, spec, where):
+        label = f"random.params.{key}"
+        if not isinstance(spec, dict) or len(spec) != 1 or next(iter(spec)) not in SAMPLERS:
+            bad = next(iter(spec)) if isinstance(spec, dict) and spec else None
+            hint = _did_you_mean(str(bad), SAMPLERS) if bad is not None else ""
+            raise self.err(where, f"{label}: expected one of {{range: [lo, hi]}}, "
+                                  f"{{log_range: [lo, hi]}}, {{choices: [...]}}{hint}")
+        kind, arg = next(iter(spec.items()))
+        sub = where + (kind,)
+        p = param_of(k)
+        if kind == "choices":
+            values = self._list(arg, sub)
+            return (lambda rng, v=values: copy.deepcopy(v[int(rng.integers(len(v)))])), values
+        if p is None:
+            # An unknown key: set_path names it (with its did-you-mean) at the key's line.
+            self._set({}, k, 0, where, "random.params")
+        if p is None or p.kind not in ("float", "int"):
+            what = f"{k} is {p.allowed()}" if p is not None else f"{k} is not a parameter"
+            raise self.err(sub, f"{label}.{kind}: {what}; a range needs a number parameter "
+                                "(float or int): use choices")
+        ok = (isinstance(arg, list) and len(arg) == 2
+              and all(isinstance(a, (int, float)) and not isinstance(a, bool) for a in arg))
+        if not ok:
+            raise self.err(sub, f"{label}.{kind}: expected [lo, hi] numbers, got {arg!r}")
+        lo, hi = arg
+        if p.kind == "int" and (float(lo) != int(lo) or float(hi) != int(hi)):
+            raise self.err(sub, f"{label}.{kind}: {k} is an integer parameter; give integer "
+                                f"bounds, got {arg!r}")
+        if not lo < hi:
+            raise self.err(sub, f"{label}.{kind}: lo {lo} must be below hi {hi}")
+        if kind == "log_range" and lo <= 0:
+            raise self.err(sub, f"{label}.log_range: lo {lo} must be > 0 (use range)")
+        if p.kind == "int":
+            lo, hi = int(lo), int(hi)
+            if kind == "range":
+                return (lambda rng: int(rng.integers(lo, hi, endpoint=True))), [lo, hi]
+            return (lambda rng: int(min(hi, math.floor(math.exp(
+                rng.uniform(math.log(lo), math.log(hi + 1))))))), [lo, hi]
+        lo, hi = float(lo), float(hi)
+        if kind == "range":
+            return (lambda rng: _round6(rng.uniform(lo, hi))), [lo, hi]
+        return (lambda rng: _round6(math.exp(rng.uniform(math.log(lo), math.log(hi))))), [lo, hi]
+
+    def _repeats(self):
+        rep = (self.data or {}).get("repeats")
+        if rep is None:
+            return []
+        if isinstance(rep, bool):
+            raise self.err(("repeats",), f"repeats: {rep!r} is not a count or a list of seeds")
+        if isinstance(rep, int):
+            if rep < 1:
+                raise self.err(("repeats",), f"repeats: {rep} is not a count >= 1")
+            seeds = list(range(rep))
+        else:
+            seeds = self._list(rep, ("repeats",), "a count or a list of seeds")
+            for i, s in enumerate(seeds):
+                if isinstance(s, bool) or not isinstance(s, int) or s < 0:
+                    raise self.err(("repeats", i), f"repeats[{i}]: {s!r} is not a seed "
+                                                   "(an integer >= 0)")
+            if len(set(seeds)) != len(seeds):
+                raise self.err(("repeats",), f"repeats: seeds {seeds} repeat themselves")
+        self._sweep_key(SEED_KEY, ("repeats",))
+        return seeds
+
+    def _metrics(self):
+        m = (self.data or {}).get("metrics")
+        if m is None:
+            return list(DEFAULT_METRICS)
+        m = self._list(m, ("metrics",), "a list of summary metric names")
+        for i, name in enumerate(m):
+            if name not in KNOWN_METRICS:
+                raise self.err(("metrics", i), f"metrics[{i}]: unknown metric {name!r}"
+                                               f"{_did_you_mean(str(name), KNOWN_METRICS)}; "
+                                               f"known: {', '.join(KNOWN_METRICS)}")
+        return list(dict.fromkeys(m))
+
+    def _objective(self):
+        o = (self.data or {}).get("objective")
+        if o is None:
+            return dict(DEFAULT_OBJECTIVE)
+        if isinstance(o, str):
+            o = {"metric": o}
+        if not isinstance(o, dict):
+            raise self.err(("objective",), "objective: expected {metric: NAME, goal: min|max}")
+        for key in o:
+            if key not in OBJECTIVE_KEYS:
+                raise self.err(("objective", key), f"objective.{key}: unknown key"
+                                                   f"{_did_you_mean(str(key), OBJECTIVE_KEYS)}; "
+                                                   "allowed: metric, goal")
+        metric, goal = o.get("metric"), o.get("goal", "min")
+        if metric not in KNOWN_METRICS:
+            raise self.err(("objective", "metric") if "metric" in o else ("objective",),
+                           f"objective.metric: unknown metric {metric!r}"
+                           f"{_did_you_mean(str(metric), KNOWN_METRICS)}; known: "
+                           f"{', '.join(KNOWN_METRICS)}")
+        if goal not in ("min", "max"):
+            raise self.err(("objective", "goal"), f"objective.goal: {goal!r} is not one of "
+                                                  "min, max")
+        return {"metric": metric, "goal": goal}
+
+    def _contact(self):
+        c = (self.data or {}).get("contact")
+        out = dict(DEFAULT_CONTACT)
+        if c is None:
+            return out
+        if not isinstance(c, dict):
+            raise self.err(("contact",), "contact: expected a mapping with size, frames, "
+                                         "columns, gif")
+        for key, value in c.items():
+            if key not in CONTACT_KEYS:
+                raise self.err(("contact", key), f"contact.{key}: unknown key"
+                                                 f"{_did_you_mean(str(key), CONTACT_KEYS)}; "
+                                                 f"allowed: {', '.join(CONTACT_KEYS)}")
+            if key == "gif":
+                ok = isinstance(value, bool)
+            elif key == "columns":
+                ok = value is None or (isinstance(value, int) and not isinstance(value, bool)
+                                       and value >= 1)
+            else:
+                lo = 16 if key == "size" else 2
+                ok = isinstance(value, int) and not isinstance(value, bool) and value >= lo
+            if not ok:
+                what = {"gif": "true or false", "columns": "an integer >= 1 or null",
+                        "size": "a pixel height >= 16", "frames": "an integer >= 2"}[key]
+                raise self.err(("contact", key), f"contact.{key}: {value!r} is not {what}")
+            out[key] = value
+        return out
+
+    # -- runs ---------------------------------------------------------------------------------
+
+    def _all_values(self, grid, zipped, random_rows, repeats):
+        for k, values, where in grid:
+            yield k, values, where
+        zkeys, zrows = zipped
+        for j, k in enumerate(zkeys):
+            yield k, [row[j] for row in zrows], ("zip", self._raw_key("zip", k))
+        rkeys, rrows = random_rows
+        for j, k in enumerate(rkeys):
+            yield k, [row[j] for row in rrows], ("random", "params", self._raw_key("random", k))
+        if repeats:
+            yield SEED_KEY, repeats, ("repeats",)
+
+    def _raw_key(self, section, k):
+        where = self.seen.get(k)
+        return where[-1] if where else k
+
+    def _config(self, base_raw, params, base_dir, where_value, where_key, key):
+        raw = copy.deepcopy(base_raw)
+        spec_key = ".".join(map(str, where_key))
+        if where_key[0] == "random":  # sampled values have no line of their own
+            where_value = where_key
+        prefix = {"grid": "grid", "zip": "zip", "random": "random.params"}.get(where_key[0])
+        for k, v in params.items():
+            if prefix is None:
+                _materialise(raw, k)
+                set_path(raw, k, copy.deepcopy(v))
+            else:
+                self._set(raw, k, copy.deepcopy(v), where_key, prefix)
+        try:
+            return Config(raw, base_dir=base_dir)
+        except ConfigError as err:
+            msg = str(err)
+            rest = _strip_path(msg, key)
+            if rest is None:
+                # A path inside the value, e.g. scene.blocks.0.count[1] or a rule between params
+                raise self.err(where_value, f"{spec_key}: {format_value(params[key])}: "
+                                            f"{msg}") from None
+            raise self.err(where_value, f"{spec_key}: {rest}") from None
+
+    def _run_config(self, base_raw, params, base_dir, keys, wheres):
+        raw = copy.deepcopy(base_raw)
+        for k, v in params.items():
+            _materialise(raw, k)
+            set_path(raw, k, copy.deepcopy(v))  # each key was checked alone already
+        try:
+            cfg = Config(raw, base_dir=base_dir)
+        except ConfigError as err:
+            msg = str(err)
+            epath = _config_error_path(msg)
+            where = next((w for k, w in zip(keys, wheres, strict=True) if _related(k, epath)),
+                         wheres[0] if wheres else ())
+            run = ", ".join(f"{k}={format_value(v)}" for k, v in params.items())
+            raise self.err(where, f"run ({run}): {msg}") from None
+        # Normalise values to their declared types, so 3 and 3.0 give one config and one hash.
+        for k in params:
+            p = param_of(k)
+            if p is not None and p.kind != "records":
+                try:
+                    params[k] = check_value(p, params[k], k)
+                except ConfigError:
+                    pass
+        return cfg
