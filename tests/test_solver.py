@@ -227,3 +227,63 @@ def test_divergence_raises_naming_the_step():
 def test_memory_per_particle_is_small():
     sim = Simulation(tank_config())
     assert sim.memory_bytes() / sim.n < 200
+
+
+def moving_cluster(velocity_of, **sim):
+    """A free cluster at rest density, far from the walls, with initial velocities."""
+    g = np.arange(-8, 8) * 0.5 + 0.25
+    xx, yy = np.meshgrid(g, g)
+    rel = np.stack([xx.ravel(), yy.ravel()], axis=1)
+    pos = (rel + 20.0).astype(np.float32)
+    s = scene_with(pos, (40.0, 40.0), 1.0, tensile_k=0.0, **sim)
+    state = s._vec.to_numpy()
+    state[1] = pos - velocity_of(rel).astype(np.float32) * np.float32(0.01)
+    s._vec.from_numpy(state)
+    s.set_gravity(0.0, 0.0)
+    return s
+
+
+def roughness(sim) -> float:
+    v = sim.velocities()
+    nbrs = sim.neighbour_lists()
+    return float(np.mean([np.linalg.norm(v[i] - v[n].mean(axis=0))
+                          for i, n in enumerate(nbrs) if len(n)]))
+
+
+def test_xsph_smooths_velocities_and_keeps_momentum():
+    rng = np.random.default_rng(5)
+    noise = rng.normal(0.0, 2.0, size=(256, 2))
+    runs = {}
+    for c in (0.0, 0.2):
+        s = moving_cluster(lambda rel, noise=noise: noise + np.array([3.0, 0.0]), xsph=c)
+        p0 = s.velocities().sum(axis=0)
+        s.step(10)
+        runs[c] = (roughness(s), s.velocities().sum(axis=0), p0)
+    assert runs[0.2][0] < 0.7 * runs[0.0][0]  # viscosity evens out neighbouring velocities
+    np.testing.assert_allclose(runs[0.2][1], runs[0.2][2], rtol=2e-3)  # momentum kept
+
+
+def test_vorticity_confinement_feeds_the_swirl():
+    def swirl(rel):
+        return 3.0 * np.stack([-rel[:, 1], rel[:, 0]], axis=1) / 4.0
+
+    energy = {}
+    for eps in (0.0, 40.0):
+        s = moving_cluster(swirl, vorticity=eps, xsph=0.05)
+        s.step(20)
+        energy[eps] = s.diagnostics().kinetic_energy
+    assert energy[40.0] > 1.05 * energy[0.0]
+
+
+def test_an_unavailable_arch_is_a_clear_error():
+    import subprocess
+    import sys
+
+    code = ("from taichi_pbf import runtime\n"
+            "from taichi_pbf.errors import ConfigError\n"
+            "try:\n    runtime.init('cuda')\nexcept ConfigError as e:\n    print('ERR', e)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert "ERR sim.arch: 'cuda' is not available on this machine" in r.stdout
+    with pytest.raises(Exception, match="already runs Taichi on 'cpu'"):
+        from taichi_pbf import runtime
+        runtime.init("vulkan")
