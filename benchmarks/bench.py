@@ -71,9 +71,13 @@ def matched_config(n: int, arch: str = "cpu", overrides: dict | None = None):
     """taichi-pbf's config for the peer's problem at n particles: the same tank interior (the
     peer confines particles `wall_margin` = 0.3 inside its boundary, so our box is 0.6 smaller
     and shifted by 0.3), the same block of particles on the same lattice (spacing 0.8 h = 0.88),
-    h = 1.1, 5 iterations, dt = 1/20, |g| = 9.8, tensile k = 0.001 (the peer's corrK; dq = 0.3 h
-    and n = 4 are both codes' defaults), and mass / rest_density = spacing^2 so that the rest
-    spacing sqrt(mass / rest_density) is the peer's lattice spacing."""
+    h = 1.1, 5 iterations, |g| = 9.8, tensile k = 0.001 (the peer's corrK; dq = 0.3 h and n = 4
+    are both codes' defaults), and mass / rest_density = spacing^2 so that the rest spacing
+    sqrt(mass / rest_density) is the peer's lattice spacing. One thing differs: dt = 0.02, not
+    the peer's 1/20. With h only 1.25 lattice spacings, taichi-pbf's stiff constraint (eps 1e-6,
+    the seed's) blows up at dt = 0.05 and collapses into a dense heap, while the peer's soft one
+    (eps 100, 3D constants) lets its fluid compress instead; dt does not change the work of a
+    step, and at 0.02 our fluid stays at rest density (the neighbour counts are reported)."""
     from taichi_pbf.config import Config
 
     g = peer_pbf2d.geometry(n)
@@ -87,7 +91,7 @@ def matched_config(n: int, arch: str = "cpu", overrides: dict | None = None):
     upper = [lower[0] + (nx + 0.5) * sp, lower[1] + (rows + 0.5) * sp]
     values = {
         "sim.arch": arch, "sim.box": [bw - 2 * margin, bh - 2 * margin], "sim.h": h,
-        "sim.iterations": 5, "sim.dt": 1.0 / 20.0, "sim.mass": sp * sp, "sim.rest_density": 1.0,
+        "sim.iterations": 5, "sim.dt": 0.02, "sim.mass": sp * sp, "sim.rest_density": 1.0,
         "sim.tensile_k": 0.001, "gravity.magnitude": 9.8, "gravity.angle": -90.0,
         "scene.blocks": [], "scene.fills": [{"lower": lower, "upper": upper, "n": n}],
     }
@@ -650,8 +654,9 @@ def case_notes(result: dict) -> list[str]:
                 notes.append(f"{c['case']}: taichi-pbf's fluid is not at rest density at the "
                              f"end (mean rho/rho0 = {so['density_mean']:.2f}, "
                              f"{so.get('neighbours_mean') or 0:.0f} neighbours per particle): "
-                             "it collapsed at the peer's dt = 0.05, so its rate is for a much "
-                             "heavier neighbour load than the peer's.")
+                             "it collapsed (at the peer's dt = 0.05 it does; this run's dt is "
+                             "printed with the config), so its rate is for a much heavier "
+                             "neighbour load than the peer's.")
             if sp.get("cell_overflow"):
                 notes.append(f"{c['case']}: the peer's per-cell capacity overflowed "
                              f"({sp['cell_occupancy_max']} > 100), which it does not check.")
