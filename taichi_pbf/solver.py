@@ -41,8 +41,8 @@ ID, ID_NEW, CELL, PERM, SIM = 0, 1, 2, 3, 4  # i32 rows
 COUNT, START = 0, 1  # cell table rows
 # Per-simulation float parameters.
 (F_W, F_H, F_HK, F_M, F_RHO0, F_DT, F_CLAMP, F_EPS, F_TK, F_TN, F_DQW, F_REST, F_XSPH, F_VORT,
- F_VMAX, F_POLY6, F_SPIKY) = range(17)
-NF = 17
+ F_VMAX, F_POLY6, F_SPIKY, F_WALL) = range(18)
+NF = 18
 # Per-simulation int parameters.
 I_N, I_OFF, I_ITERS, I_NX, I_NY, I_COFF, I_OB0, I_OBN, I_PU0, I_PUN = range(10)
 NI = 10
@@ -140,6 +140,49 @@ def push_accel(p: vec2, b: int, t: ti.f32, simi: I2A, pushes: F2A) -> vec2:
             if 0.0 < r and r < radius:
                 a += d * (pushes[q, 5] * (1.0 - r / radius) / r)
     return a
+
+
+@ti.func
+def half_plane(d: ti.f32, h: ti.f32):
+    """Poly6 density (in units of rho0) of a half-plane of fluid at rest density whose edge is
+    d away, and its derivative in d: 1/2 - 128/(35 pi) F(asin(d/h)) with F = int cos^8."""
+    phi = 0.0
+    dphi = 0.0
+    if d < h:
+        q = ti.max(d, 0.0) / h
+        th = ti.asin(q)
+        f = (35.0 * th / 128.0 + 7.0 / 32.0 * ti.sin(2.0 * th) + 7.0 / 128.0 * ti.sin(4.0 * th)
+             + ti.sin(6.0 * th) / 96.0 + ti.sin(8.0 * th) / 1024.0)
+        phi = 0.5 - 128.0 / (35.0 * math.pi) * f
+        c = 1.0 - q * q
+        dphi = -128.0 / (35.0 * math.pi) * c * c * c * ti.sqrt(c) / h
+    return phi, dphi
+
+
+@ti.func
+def wall_density(p: vec2, b: int, simf: F2A):
+    """Density the box walls lend a particle (sim.wall_density) and its gradient: each wall
+    acts as fluid at rest density filling the half-plane beyond it, so particles near a wall
+    see a full kernel instead of piling onto the wall line."""
+    rho = 0.0
+    grad = vec2(0.0, 0.0)
+    if simf[b, F_WALL] > 0.0:
+        hk = simf[b, F_HK]
+        for k in ti.static(range(4)):
+            d = 0.0
+            nrm = vec2(0.0, 0.0)  # into the fluid
+            if ti.static(k == 0):
+                d, nrm = p.x, vec2(1.0, 0.0)
+            elif ti.static(k == 1):
+                d, nrm = simf[b, F_W] - p.x, vec2(-1.0, 0.0)
+            elif ti.static(k == 2):
+                d, nrm = p.y, vec2(0.0, 1.0)
+            else:
+                d, nrm = simf[b, F_H] - p.y, vec2(0.0, -1.0)
+            phi, dphi = half_plane(d, hk)
+            rho += phi
+            grad += dphi * nrm
+    return rho, grad
 
 
 @ti.func
@@ -271,7 +314,9 @@ def jacobi_iteration(it: int, n: int, width: int, vec: V2A, sca: F2A, ids: I2A, 
                 g = spiky_grad(d, ti.sqrt(r2), hk, cs)
                 gsum += g
                 g2 += g.norm_sqr()
-            c = ti.max(rho * m_rho0 - 1.0, simf[b, F_CLAMP])
+            wall, gwall = wall_density(p, b, simf)
+            gsum += gwall
+            c = ti.max(rho * m_rho0 + wall - 1.0, simf[b, F_CLAMP])
             sca[LAMBDA, k] = -c / (g2 + gsum.norm_sqr() + simf[b, F_EPS])
     for k in range(n):
         b = ids[SIM, k]
@@ -291,7 +336,8 @@ def jacobi_iteration(it: int, n: int, width: int, vec: V2A, sca: F2A, ids: I2A, 
                 r2 = d.norm_sqr()
                 scorr = -tk * ipow(poly6(r2, h2, c6) * dqw, tn)
                 dx += (lam + sca[LAMBDA, j] + scorr) * spiky_grad(d, ti.sqrt(r2), hk, cs)
-            p += dx * (simf[b, F_M] / simf[b, F_RHO0])
+            _w, gwall = wall_density(p, b, simf)
+            p += dx * (simf[b, F_M] / simf[b, F_RHO0]) + lam * gwall
             if nonfinite(p):
                 fail(status, b, status[b, S_STEPS] + 1, KIND_NONFINITE, ids[ID_NEW, k])
             t1 = ti.cast(status[b, S_STEPS] + 1, ti.f32) * simf[b, F_DT]
@@ -435,8 +481,10 @@ def measure_state(n: int, width: int, vec: V2A, sca: F2A, ids: I2A, ncount: I1A,
         rho = poly6(0.0, hk * hk, c6)
         for q in range(ncount[k]):
             rho += poly6((p - vec[P0, nbr[k * width + q]]).norm_sqr(), hk * hk, c6)
-        sca[DENS, k] = rho * simf[b, F_M]
-        dens[ids[ID_NEW, k]] = rho * simf[b, F_M]
+        wall, _g = wall_density(p, b, simf)
+        rho = rho * simf[b, F_M] + wall * simf[b, F_RHO0]
+        sca[DENS, k] = rho
+        dens[ids[ID_NEW, k]] = rho
     ti.loop_config(serialize=True)
     for k in range(n):
         b = ids[SIM, k]
@@ -551,7 +599,7 @@ class Simulation:
             w_dq = poly6_coef(hk) * (hk * hk - (s.tensile_dq * hk) ** 2) ** 3
             simf[b] = [s.box[0], s.box[1], hk, s.mass, s.rest_density, s.dt, s.clamp, s.eps,
                        s.tensile_k, s.tensile_n, 1.0 / w_dq, s.restitution, s.xsph, s.vorticity,
-                       s.max_speed, poly6_coef(hk), spiky_coef(hk)]
+                       s.max_speed, poly6_coef(hk), spiky_coef(hk), float(s.wall_density)]
             simi[b] = [self.counts[b], self.offsets[b], s.iterations, nx, ny, coff,
                        len(obst), len(c.scene.obstacles), len(pushes),
                        len(c.interaction.pushes)]

@@ -287,3 +287,20 @@ def test_an_unavailable_arch_is_a_clear_error():
     with pytest.raises(Exception, match="already runs Taichi on 'cpu'"):
         from taichi_pbf import runtime
         runtime.init("vulkan")
+
+
+def test_walls_with_density_hold_the_nominal_depth():
+    # 1920 particles at rest spacing 0.5 in rows of 80: nominal depth 12, centre of mass 6.
+    # With the plain clamp, particles pile onto the wall lines until their cut-off kernels reach
+    # rest density, so the tank comes out short; walls that lend half-plane density fix that.
+    found = {}
+    for wd in (False, True):
+        sim = Simulation(tank_config(wall_density=wd))
+        sim.step(600)
+        pos, d = sim.positions(), sim.diagnostics()
+        found[wd] = (d.center_of_mass[1], int((pos[:, 1] < 1e-4).sum()))
+        inner = interior(pos, (40.0, 14.0), 1.0, depth_margin=1.0)
+        assert np.abs(sim.densities()[inner] - 1.0).mean() < 0.01
+    assert found[False][1] > 50  # a row on the floor line
+    assert found[True][1] == 0  # nobody on it: the wall's density holds them off
+    assert abs(found[True][0] - 6.0) < 0.1 < abs(found[False][0] - 6.0)

@@ -35,6 +35,8 @@ SOLVER = Section("solver", "PBF settings shared by the cases, relative to the sp
           "force that grows as 1/dt^2)", "", lo=-1.0, hi=0.0),
     Param("restitution", "float", 0.0, "Wall restitution (0: a wall stops the normal motion)",
           "", lo=0.0, hi=1.0),
+    Param("wall_density", "bool", False, "sim.wall_density: walls lend half-plane density "
+          "(false: the plain clamp, particles pile onto the wall line)"),
 ))
 
 VARIANT = Section("variant", "One row of a parameter study: settings that differ from the "
@@ -51,6 +53,7 @@ VARIANT = Section("variant", "One row of a parameter study: settings that differ
     Param("xsph", "float", None, "solver.xsph", "", lo=0.0, hi=1.0, nullable=True),
     Param("restitution", "float", None, "solver.restitution", "", lo=0.0, hi=1.0,
           nullable=True),
+    Param("wall_density", "bool", None, "solver.wall_density", nullable=True),
 ))
 
 DAM_BREAK = Section("dam_break", "Martin & Moyce (1952) dam break: a column a wide and "
@@ -195,7 +198,8 @@ def solver_config(solver: Node, *, dx: float, rest_density: float, gravity: floa
             "rest_density": rest_density, "dt": dt, "iterations": solver.iterations,
             "xsph": solver.xsph, "tensile_k": solver.tensile_k_over_h2 * h * h,
             "tensile_n": solver.tensile_n, "tensile_dq": solver.tensile_dq,
-            "clamp": solver.clamp, "restitution": solver.restitution}
+            "clamp": solver.clamp, "restitution": solver.restitution,
+            "wall_density": solver.wall_density}
 
 
 def gravity_config(g: float) -> dict:

@@ -46,7 +46,9 @@ def _solver_rows(solver, dx_label: str) -> list[list]:
                              f"{solver.tensile_dq:g} h"],
         ["constraint clamp", f"{solver.clamp:g}"],
         ["wall restitution", f"{solver.restitution:g}"],
-        ["walls", "position clamp to the box (free slip), no boundary particles"],
+        ["walls", "position clamp to the box (free slip)" + (
+            ", lending half-plane density (sim.wall_density)" if solver.wall_density
+            else ", no boundary density")],
     ]
 
 
