@@ -17,11 +17,14 @@ A step (DESIGN.md §3):
   `iterations` Jacobi passes: density -> lambda, then the tensile-corrected position deltas,
   applied together into the other buffer of a ping-pong pair and projected onto the boundaries;
   velocity update with wall restitution, optional XSPH viscosity and vorticity confinement.
-Tiny problems run a whole batch of steps in one serialized kernel call (starting the thread pool
-costs more than 128 particles of work); larger ones run one parallel kernel call per step.
+Two drivers share these phases: simulations of up to PER_SIM_MAX particles are stepped one per
+thread, many steps per launch (a batch of patches fills every core, a lone patch pays no
+thread-pool start-up per phase); larger ones run each phase in parallel over all particles. Both
+compute the same bits.
 """
 
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -46,13 +49,17 @@ NF = 18
 # Per-simulation int parameters.
 I_N, I_OFF, I_ITERS, I_NX, I_NY, I_COFF, I_OB0, I_OBN, I_PU0, I_PUN = range(10)
 NI = 10
-# Status rows: first failing step (or NO_FAIL), kind, particle id, steps done.
-S_FAIL, S_KIND, S_WHO, S_STEPS = range(4)
+# Status rows: first failing step (or NO_FAIL), kind, particle id, steps done, neighbours needed
+# (0 when the table was wide enough).
+S_FAIL, S_KIND, S_WHO, S_STEPS, S_NEED = range(5)
 NO_FAIL = 2**31 - 1
 KIND_NONFINITE, KIND_ESCAPED = 1, 2
 
-SERIAL_MAX = 4096  # total particles up to which the serialized multi-step kernel is used
-GRAVITY_CHUNK = 256  # steps per call of the serialized kernel
+# Simulations up to this many particles each are stepped one per thread, many steps a launch
+# (measured here: a lone 10^4-particle tank ran 1.3x faster that way, 10^5 1.6x slower).
+PER_SIM_MAX = 20000
+GRAVITY_CHUNK = 256  # steps per launch of the per-simulation driver
+TASKS = 2048  # loop iterations the per-simulation driver spreads its simulations over
 
 V1A = ti.types.ndarray(dtype=vec2, ndim=1)
 V2A = ti.types.ndarray(dtype=vec2, ndim=2)
@@ -214,16 +221,27 @@ def ipow(x: ti.f32, e: int) -> ti.f32:
 
 
 @ti.func
-def begin_step(s: int, advance: int, n: int, ncell: int, width: int, vec: V2A, ids: I2A,
+def span(b0: int, b1: int, simi: I2A):
+    """Particles [lo, hi) and cells [c0, c1) of simulations b0 .. b1-1: each simulation's
+    particles and cells are contiguous, before and after every sort."""
+    last = b1 - 1
+    return (simi[b0, I_OFF], simi[last, I_OFF] + simi[last, I_N], simi[b0, I_COFF],
+            simi[last, I_COFF] + simi[last, I_NX] * simi[last, I_NY])
+
+
+@ti.func
+def begin_step(s: int, advance: int, b0: int, b1: int, width: int, vec: V2A, ids: I2A,
                cells: I2A, ncount: I1A, nbr: I1A, simf: F2A, simi: I2A, status: I2A, gseq: V2A,
                obst: F2A, pushes: F2A) -> int:
     """Predict (or, with advance = 0, take the current positions), bin, gather into cell order
     and build the neighbour table (`width` slots per particle). Touches no persistent state (X,
     XPREV, ID, step counters), so it is simply redone, wider, when a particle has more than
     `width` neighbours: it returns the largest such count (0 when everything fitted)."""
+    lo, hi, c0, c1 = span(b0, b1, simi)
     # 1. Predict and count particles per cell (the counts were left zeroed by the last bin).
-    cells[COUNT, ncell] = 0  # the overflow flag
-    for i in range(n):
+    for b in range(b0, b1):
+        status[b, S_NEED] = 0
+    for i in range(lo, hi):
         b = ids[SIM, i]
         dt = simf[b, F_DT]
         t = ti.cast(status[b, S_STEPS], ti.f32) * dt
@@ -242,32 +260,32 @@ def begin_step(s: int, advance: int, n: int, ncell: int, width: int, vec: V2A, i
     # 2. Counting sort: prefix sum, scatter, then sort each cell (the scatter's order within a
     # cell depends on thread timing; sorting makes runs bit-identical).
     ti.loop_config(serialize=True)
-    for c in range(ncell):
-        if c == 0:
-            cells[START, 0] = 0
+    for c in range(c0, c1):
+        if c == c0:
+            cells[START, c0] = lo
         cells[START, c + 1] = cells[START, c] + cells[COUNT, c]
         cells[COUNT, c] = 0
-    for i in range(n):
+    for i in range(lo, hi):
         c = ids[CELL, i]
         ids[PERM, cells[START, c] + ti.atomic_add(cells[COUNT, c], 1)] = i
-    for c in range(ncell):
-        lo, hi = cells[START, c], cells[START, c + 1]
-        for k in range(lo + 1, hi):
+    for c in range(c0, c1):
+        first, end = cells[START, c], cells[START, c + 1]
+        for k in range(first + 1, end):
             v = ids[PERM, k]
             j = k - 1
-            while j >= lo and ids[PERM, j] > v:
+            while j >= first and ids[PERM, j] > v:
                 ids[PERM, j + 1] = ids[PERM, j]
                 j -= 1
             ids[PERM, j + 1] = v
         cells[COUNT, c] = 0  # ready for the next bin
-    for k in range(n):
+    for k in range(lo, hi):
         i = ids[PERM, k]
         vec[XS, k] = vec[X, i]
         vec[P0, k] = vec[P1, i]
         ids[ID_NEW, k] = ids[ID, i]
     # 3. Neighbour table in one pass; the cells of a row are contiguous in sorted order, so each
     # of the 3 rows of the 3 x 3 block is one range of particles.
-    for k in range(n):
+    for k in range(lo, hi):
         b = ids[SIM, k]
         p = vec[P0, k]
         h2 = simf[b, F_HK] * simf[b, F_HK]
@@ -285,17 +303,22 @@ def begin_step(s: int, advance: int, n: int, ncell: int, width: int, vec: V2A, i
                     m += 1
         ncount[k] = m
         if m > width:
-            ti.atomic_max(cells[COUNT, ncell], m)
-    return cells[COUNT, ncell]
+            ti.atomic_max(status[b, S_NEED], m)
+    need = 0
+    ti.loop_config(serialize=True)
+    for b in range(b0, b1):
+        need = ti.max(need, status[b, S_NEED])
+    return need
 
 
 @ti.func
-def jacobi_iteration(it: int, n: int, width: int, vec: V2A, sca: F2A, ids: I2A, ncount: I1A,
-                     nbr: I1A, simf: F2A, simi: I2A, status: I2A, obst: F2A):
+def jacobi_iteration(it: int, b0: int, b1: int, width: int, vec: V2A, sca: F2A, ids: I2A,
+                     ncount: I1A, nbr: I1A, simf: F2A, simi: I2A, status: I2A, obst: F2A):
     """One Jacobi pass on the density constraint, from P0/P1 into the other (ping-pong)."""
     src = P0 + it % 2
     dst = P1 - it % 2
-    for k in range(n):
+    lo, hi, _c0, _c1 = span(b0, b1, simi)
+    for k in range(lo, hi):
         b = ids[SIM, k]
         if it < simi[b, I_ITERS]:
             hk = simf[b, F_HK]
@@ -318,7 +341,7 @@ def jacobi_iteration(it: int, n: int, width: int, vec: V2A, sca: F2A, ids: I2A, 
             gsum += gwall
             c = ti.max(rho * m_rho0 + wall - 1.0, simf[b, F_CLAMP])
             sca[LAMBDA, k] = -c / (g2 + gsum.norm_sqr() + simf[b, F_EPS])
-    for k in range(n):
+    for k in range(lo, hi):
         b = ids[SIM, k]
         p = vec[src, k]
         if it < simi[b, I_ITERS]:
@@ -346,12 +369,13 @@ def jacobi_iteration(it: int, n: int, width: int, vec: V2A, sca: F2A, ids: I2A, 
 
 
 @ti.func
-def finish_step(n: int, nsim: int, max_iters: int, width: int, vec: V2A, sca: F2A, ids: I2A,
+def finish_step(b0: int, b1: int, max_iters: int, width: int, vec: V2A, sca: F2A, ids: I2A,
                 ncount: I1A, nbr: I1A, simf: F2A, simi: I2A, status: I2A, obst: F2A):
     """Velocities (vorticity needs every omega first, then XSPH and wall restitution), and commit
     the step into X, XPREV, ID and the step counters."""
     fin = P0 + max_iters % 2
-    for k in range(n):
+    lo, hi, _c0, _c1 = span(b0, b1, simi)
+    for k in range(lo, hi):
         b = ids[SIM, k]
         sca[OMEGA, k] = 0.0
         if simf[b, F_VORT] > 0.0:
@@ -367,7 +391,7 @@ def finish_step(n: int, nsim: int, max_iters: int, width: int, vec: V2A, sca: F2
                 dv = (vec[fin, j] - vec[XS, j]) * inv_dt - vk
                 w += dv.x * g.y - dv.y * g.x  # (v_j - v_k) x grad_k W, z component
             sca[OMEGA, k] = w * simf[b, F_M] / simf[b, F_RHO0]
-    for k in range(n):
+    for k in range(lo, hi):
         b = ids[SIM, k]
         dt = simf[b, F_DT]
         p = vec[fin, k]
@@ -407,24 +431,27 @@ def finish_step(n: int, nsim: int, max_iters: int, width: int, vec: V2A, sca: F2
         vec[X, k] = p
         vec[XPREV, k] = p - v * dt
         ids[ID, k] = ids[ID_NEW, k]
-    for b in range(nsim):
+    for b in range(b0, b1):
         status[b, S_STEPS] += 1
 
 
-# Parallel driver: one launch per phase, because Taichi parallelises only a kernel's outermost
-# loops (an iteration loop around the particle loops would serialise them).
+# Two drivers. Large simulations: one launch per phase, parallel over particles, because Taichi
+# parallelises only a kernel's outermost loops (an iteration loop around the particle loops would
+# serialise them). Small ones: one launch for many steps, parallel over simulations, each
+# simulation stepped serially on one thread with its particles in cache and no barrier between
+# phases (thread-pool start-up costs more than a 128-particle phase).
 @ti.kernel
-def begin_parallel(advance: int, n: int, ncell: int, width: int, vec: V2A, ids: I2A,
-                   cells: I2A, ncount: I1A, nbr: I1A, simf: F2A, simi: I2A, status: I2A,
-                   gseq: V2A, obst: F2A, pushes: F2A) -> int:
-    return begin_step(0, advance, n, ncell, width, vec, ids, cells, ncount, nbr, simf, simi,
+def begin_parallel(advance: int, nsim: int, width: int, vec: V2A, ids: I2A, cells: I2A,
+                   ncount: I1A, nbr: I1A, simf: F2A, simi: I2A, status: I2A, gseq: V2A,
+                   obst: F2A, pushes: F2A) -> int:
+    return begin_step(0, advance, 0, nsim, width, vec, ids, cells, ncount, nbr, simf, simi,
                       status, gseq, obst, pushes)
 
 
 @ti.kernel
-def iterate_parallel(it: int, n: int, width: int, vec: V2A, sca: F2A, ids: I2A, ncount: I1A,
-                     nbr: I1A, simf: F2A, simi: I2A, status: I2A, obst: F2A):
-    jacobi_iteration(it, n, width, vec, sca, ids, ncount, nbr, simf, simi, status, obst)
+def iterate_parallel(it: int, nsim: int, width: int, vec: V2A, sca: F2A, ids: I2A,
+                     ncount: I1A, nbr: I1A, simf: F2A, simi: I2A, status: I2A, obst: F2A):
+    jacobi_iteration(it, 0, nsim, width, vec, sca, ids, ncount, nbr, simf, simi, status, obst)
 
 
 @ti.func
@@ -438,42 +465,48 @@ def count_failed(nsim: int, status: I2A) -> int:
 
 
 @ti.kernel
-def finish_parallel(n: int, nsim: int, max_iters: int, width: int, vec: V2A, sca: F2A,
-                    ids: I2A, ncount: I1A, nbr: I1A, simf: F2A, simi: I2A, status: I2A,
+def finish_parallel(nsim: int, max_iters: int, width: int, vec: V2A, sca: F2A, ids: I2A,
+                    ncount: I1A, nbr: I1A, simf: F2A, simi: I2A, status: I2A,
                     obst: F2A) -> int:
-    finish_step(n, nsim, max_iters, width, vec, sca, ids, ncount, nbr, simf, simi, status, obst)
+    finish_step(0, nsim, max_iters, width, vec, sca, ids, ncount, nbr, simf, simi, status, obst)
     return count_failed(nsim, status)
 
 
 @ti.kernel
-def steps_serial(steps: int, n: int, ncell: int, nsim: int, max_iters: int, width: int,
-                 vec: V2A, sca: F2A, ids: I2A, cells: I2A, ncount: I1A, nbr: I1A,
-                 simf: F2A, simi: I2A, status: I2A, gseq: V2A, obst: F2A,
-                 pushes: F2A) -> ti.types.vector(3, ti.i32):
-    """Up to `steps` steps in one call; stops early when the neighbour table is too narrow.
-    Returns (steps done, neighbours needed or 0, simulations failed so far)."""
-    done = 0
+def steps_per_sim(spread: int, base: int, target: int, nsim: int, width: int, vec: V2A,
+                  sca: F2A, ids: I2A, cells: I2A, ncount: I1A, nbr: I1A, simf: F2A, simi: I2A,
+                  status: I2A, gseq: V2A, obst: F2A, pushes: F2A) -> ti.types.vector(2, ti.i32):
+    """Step every simulation from its step count up to `target` (gravity row = step - base).
+    A simulation whose neighbour table is too narrow stops short (status S_NEED says how wide
+    it must be) and is resumed by the next call. Returns (simulations failed, width needed)."""
+    ti.loop_config(block_dim=1)
+    for task in range(nsim * spread):
+        b = task // spread
+        while task % spread == 0 and status[b, S_STEPS] < target:
+            need = begin_step(status[b, S_STEPS] - base, 1, b, b + 1, width, vec, ids, cells,
+                              ncount, nbr, simf, simi, status, gseq, obst, pushes)
+            if need > 0:
+                break
+            iters = simi[b, I_ITERS]
+            for it in range(iters):
+                jacobi_iteration(it, b, b + 1, width, vec, sca, ids, ncount, nbr, simf, simi,
+                                 status, obst)
+            finish_step(b, b + 1, iters, width, vec, sca, ids, ncount, nbr, simf, simi, status,
+                        obst)
     need = 0
     ti.loop_config(serialize=True)
-    for s in range(steps):
-        need = begin_step(s, 1, n, ncell, width, vec, ids, cells, ncount, nbr, simf, simi,
-                          status, gseq, obst, pushes)
-        if need > 0:
-            break
-        for it in range(max_iters):
-            jacobi_iteration(it, n, width, vec, sca, ids, ncount, nbr, simf, simi, status, obst)
-        finish_step(n, nsim, max_iters, width, vec, sca, ids, ncount, nbr, simf, simi, status,
-                    obst)
-        done += 1
-    return ti.Vector([done, need, count_failed(nsim, status)])
+    for b in range(nsim):
+        need = ti.max(need, status[b, S_NEED])
+    return ti.Vector([count_failed(nsim, status), need])
 
 
 @ti.func
-def measure_state(n: int, width: int, vec: V2A, sca: F2A, ids: I2A, ncount: I1A, nbr: I1A,
-                  simf: F2A, simi: I2A, obst: F2A, status: I2A, out: F2A, dens: F1A):
+def measure_state(b0: int, b1: int, width: int, vec: V2A, sca: F2A, ids: I2A, ncount: I1A,
+                  nbr: I1A, simf: F2A, simi: I2A, obst: F2A, status: I2A, out: F2A, dens: F1A):
     """Per-simulation diagnostics of the current state, summed in a fixed order. Expects the
     neighbour table of the current positions (begin_step with advance = 0: sorted copies in P0)."""
-    for k in range(n):
+    lo, hi, _c0, _c1 = span(b0, b1, simi)
+    for k in range(lo, hi):
         b = ids[SIM, k]
         hk = simf[b, F_HK]
         c6 = simf[b, F_POLY6]
@@ -486,7 +519,7 @@ def measure_state(n: int, width: int, vec: V2A, sca: F2A, ids: I2A, ncount: I1A,
         sca[DENS, k] = rho
         dens[ids[ID_NEW, k]] = rho
     ti.loop_config(serialize=True)
-    for k in range(n):
+    for k in range(lo, hi):
         b = ids[SIM, k]
         if k == simi[b, I_OFF]:
             for c in ti.static(range(8)):
@@ -510,19 +543,23 @@ def measure_state(n: int, width: int, vec: V2A, sca: F2A, ids: I2A, ncount: I1A,
 
 
 @ti.kernel
-def measure_parallel(n: int, width: int, vec: V2A, sca: F2A, ids: I2A, ncount: I1A, nbr: I1A,
-                     simf: F2A, simi: I2A, obst: F2A, status: I2A, out: F2A, dens: F1A):
-    measure_state(n, width, vec, sca, ids, ncount, nbr, simf, simi, obst, status, out, dens)
+def measure_parallel(nsim: int, width: int, vec: V2A, sca: F2A, ids: I2A, ncount: I1A,
+                     nbr: I1A, simf: F2A, simi: I2A, obst: F2A, status: I2A, out: F2A,
+                     dens: F1A):
+    measure_state(0, nsim, width, vec, sca, ids, ncount, nbr, simf, simi, obst, status, out,
+                  dens)
 
 
-# Serialized twins for tiny problems, where starting the thread pool for each of a dozen loops
-# costs far more than the work (a frame's diagnostics took 6 ms in parallel, 0.1 ms serial).
 @ti.kernel
-def measure_serial(n: int, width: int, vec: V2A, sca: F2A, ids: I2A, ncount: I1A, nbr: I1A,
-                   simf: F2A, simi: I2A, obst: F2A, status: I2A, out: F2A, dens: F1A):
-    ti.loop_config(serialize=True)
-    for _ in range(1):
-        measure_state(n, width, vec, sca, ids, ncount, nbr, simf, simi, obst, status, out, dens)
+def measure_per_sim(spread: int, nsim: int, width: int, vec: V2A, sca: F2A, ids: I2A,
+                    ncount: I1A, nbr: I1A, simf: F2A, simi: I2A, obst: F2A, status: I2A,
+                    out: F2A, dens: F1A):
+    ti.loop_config(block_dim=1)
+    for task in range(nsim * spread):
+        b = task // spread
+        if task % spread == 0:
+            measure_state(b, b + 1, width, vec, sca, ids, ncount, nbr, simf, simi, obst, status,
+                          out, dens)
 
 
 @ti.kernel
@@ -536,14 +573,19 @@ def export_state(n: int, vec: V2A, ids: I2A, simf: F2A, x: V1A, v: V1A):
 
 
 @ti.kernel
-def begin_serial(advance: int, n: int, ncell: int, width: int, vec: V2A, ids: I2A, cells: I2A,
-                 ncount: I1A, nbr: I1A, simf: F2A, simi: I2A, status: I2A, gseq: V2A,
-                 obst: F2A, pushes: F2A) -> int:
+def begin_per_sim(spread: int, advance: int, nsim: int, width: int, vec: V2A, ids: I2A,
+                  cells: I2A, ncount: I1A, nbr: I1A, simf: F2A, simi: I2A, status: I2A,
+                  gseq: V2A, obst: F2A, pushes: F2A) -> int:
+    ti.loop_config(block_dim=1)
+    for task in range(nsim * spread):
+        b = task // spread
+        if task % spread == 0:
+            begin_step(0, advance, b, b + 1, width, vec, ids, cells, ncount, nbr, simf, simi,
+                       status, gseq, obst, pushes)
     need = 0
     ti.loop_config(serialize=True)
-    for _ in range(1):
-        need = begin_step(0, advance, n, ncell, width, vec, ids, cells, ncount, nbr, simf, simi,
-                          status, gseq, obst, pushes)
+    for b in range(nsim):
+        need = ti.max(need, status[b, S_NEED])
     return need
 
 
@@ -576,7 +618,10 @@ class Simulation:
     (128, 2)
     """
 
-    def __init__(self, configs, *, arch: str | None = None):
+    def __init__(self, configs, *, arch: str | None = None, driver: str | None = None):
+        """`driver`: "per_sim" (each simulation on one thread, many steps a launch) or
+        "parallel" (every phase parallel over all particles); default: per_sim when every
+        simulation has at most PER_SIM_MAX particles. Both give the same physics."""
         configs = list(configs) if isinstance(configs, (list, tuple)) else [configs]
         if not configs:
             raise ValueError("Simulation needs at least one config")
@@ -610,7 +655,13 @@ class Simulation:
                        for p in c.interaction.pushes]
         self.ncell = coff
         self.max_iters = int(simi[:, I_ITERS].max())
-        self._serial = self.n <= SERIAL_MAX
+        if driver not in (None, "per_sim", "parallel"):
+            raise ValueError(f"driver {driver!r} is not per_sim or parallel")
+        self._per_sim = (driver == "per_sim" if driver
+                         else int(self.counts.max()) <= PER_SIM_MAX)
+        # Taichi runs a parallel loop of <= 512 iterations on one thread, and balances a few
+        # thousand well: the per-simulation loop gets idle iterations between simulations.
+        self._spread = 1 if self.nsim == 1 else -(-TASKS // self.nsim)
 
         self._vec = ti.ndarray(vec2, (5, self.n))
         self._sca = ti.ndarray(ti.f32, (3, self.n))
@@ -621,7 +672,7 @@ class Simulation:
         self._simi = _upload(ti.i32, simi)
         self._obst = _upload(ti.f32, np.array(obst or [[0.0] * 8], np.float32))
         self._pushes = _upload(ti.f32, np.array(pushes or [[0.0] * 6], np.float32))
-        self._status = _upload(ti.i32, np.tile(np.array([NO_FAIL, 0, -1, 0], np.int32),
+        self._status = _upload(ti.i32, np.tile(np.array([NO_FAIL, 0, -1, 0, 0], np.int32),
                                                (self.nsim, 1)))
         self._failed = 0
         # Room for a fluid at rest density (pi h^2 / spacing^2 neighbours); a compressed start
@@ -670,9 +721,11 @@ class Simulation:
         g = np.ascontiguousarray(g, np.float32)
         done = 0
         while done < n:
-            if self._serial:
+            if self._per_sim:
                 chunk = g[done:done + GRAVITY_CHUNK]
-                ran, need, failed = steps_serial(len(chunk), *self._args(chunk))
+                failed, need = steps_per_sim(self._spread, self._steps,
+                                             self._steps + len(chunk), *self._args(chunk))
+                ran = 0 if need > 0 else len(chunk)  # a sim that stopped short resumes next call
             else:
                 ran, need, failed = self._step_parallel(g[done:done + 1])
             done += int(ran)
@@ -685,15 +738,16 @@ class Simulation:
             raise SimulationError(self.failure(0), step=int(self._status.to_numpy()[0, S_FAIL]))
 
     def _args(self, gravity: np.ndarray):
-        return (self.n, self.ncell, self.nsim, self.max_iters, self._width, self._vec, self._sca,
-                self._ids, self._cells, self._ncount, self._nbr, self._simf, self._simi,
-                self._status, gravity, self._obst, self._pushes)
+        return (self.nsim, self._width, self._vec, self._sca, self._ids, self._cells,
+                self._ncount, self._nbr, self._simf, self._simi, self._status, gravity,
+                self._obst, self._pushes)
 
     def _begin(self, advance: int, gravity: np.ndarray | None = None) -> int:
-        kernel = begin_serial if self._serial else begin_parallel
         if gravity is None:
             gravity = np.zeros((1, self.nsim, 2), np.float32)
-        return kernel(advance, self.n, self.ncell, self._width, self._vec, self._ids, self._cells,
+        kernel = (functools.partial(begin_per_sim, self._spread) if self._per_sim
+                  else begin_parallel)
+        return kernel(advance, self.nsim, self._width, self._vec, self._ids, self._cells,
                       self._ncount, self._nbr, self._simf, self._simi, self._status, gravity,
                       self._obst, self._pushes)
 
@@ -719,8 +773,8 @@ class Simulation:
         common = (self._width, self._vec, self._sca, self._ids, self._ncount, self._nbr,
                   self._simf, self._simi, self._status, self._obst)
         for it in range(self.max_iters):
-            iterate_parallel(it, self.n, *common)
-        return 1, 0, finish_parallel(self.n, self.nsim, self.max_iters, *common)
+            iterate_parallel(it, self.nsim, *common)
+        return 1, 0, finish_parallel(self.nsim, self.max_iters, *common)
 
     def _widen(self, width: int) -> None:
         self._width = width
@@ -792,10 +846,11 @@ class Simulation:
         if "diag" in self._cache:
             return
         self._bin_current()
-        kernel = measure_serial if self._serial else measure_parallel
+        kernel = (functools.partial(measure_per_sim, self._spread) if self._per_sim
+                  else measure_parallel)
         dens = np.empty(self.n, np.float32)
         diag = np.empty((self.nsim, 8), np.float32)
-        kernel(self.n, self._width, self._vec, self._sca, self._ids, self._ncount, self._nbr,
+        kernel(self.nsim, self._width, self._vec, self._sca, self._ids, self._ncount, self._nbr,
                self._simf, self._simi, self._obst, self._status, diag, dens)
         self._cache["dens"] = dens
         self._cache["diag"] = diag.astype(np.float64)

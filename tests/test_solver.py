@@ -9,7 +9,9 @@ import taichi as ti
 from taichi_pbf import kernels
 from taichi_pbf.config import Config
 from taichi_pbf.errors import SimulationError
-from taichi_pbf.solver import SERIAL_MAX, Simulation
+from taichi_pbf.solver import Simulation
+
+DRIVERS = ("per_sim", "parallel")
 
 
 def evaluate(offsets: np.ndarray, h: float):
@@ -69,11 +71,11 @@ def brute_force_neighbours(pos: np.ndarray, h: float) -> list[np.ndarray]:
     return [np.flatnonzero(row) for row in near]
 
 
-def scene_with(positions: np.ndarray, box, h: float, **sim) -> Simulation:
+def scene_with(positions: np.ndarray, box, h: float, driver=None, **sim) -> Simulation:
     cfg = Config({"sim": {"box": list(box), "h": h, **sim},
                   "scene": {"blocks": [{"origin": [0, 0], "count": [len(positions), 1],
                                         "spacing": 1e-6}]}})
-    s = Simulation(cfg)
+    s = Simulation(cfg, driver=driver)
     state = s._vec.to_numpy()
     state[0] = positions
     state[1] = positions
@@ -82,8 +84,8 @@ def scene_with(positions: np.ndarray, box, h: float, **sim) -> Simulation:
     return s
 
 
-@pytest.mark.parametrize("n", [300, SERIAL_MAX + 700])
-def test_neighbour_search_equals_brute_force(n):
+@pytest.mark.parametrize("n, driver", [(300, "per_sim"), (2500, "per_sim"), (2500, "parallel")])
+def test_neighbour_search_equals_brute_force(n, driver):
     rng = np.random.default_rng(n)
     box, h = (9.0, 7.0), 1.0
     pos = rng.uniform([0, 0], box, size=(n, 2))
@@ -91,7 +93,7 @@ def test_neighbour_search_equals_brute_force(n):
     special = np.array([[0, 0], [0, 3], [1, 1], [2, 0], [9, 7], [9, 0], [0, 7], [8.0, 6.0],
                         [4.0, 3.5], [5.0, 3.5], [4.5, 4.0], [9, 3.2], [2.0, 7.0], [1e-7, 1e-7]])
     pos[: len(special)] = special
-    sim = scene_with(pos.astype(np.float32), box, h, mass=0.01)
+    sim = scene_with(pos.astype(np.float32), box, h, driver=driver, mass=0.01)
     got = sim.neighbour_lists()
     want = brute_force_neighbours(pos, h)
     assert len(got) == n
@@ -188,17 +190,16 @@ def test_gravity_swinging_never_lets_a_particle_escape_or_enter_an_obstacle():
                 assert not inside.any(), f"step {sim.steps}: particle inside an obstacle"
 
 
-@pytest.mark.parametrize("n_blocks", [1, 2])
-def test_two_runs_are_bit_identical(n_blocks):
-    # n_blocks = 2 puts the run above SERIAL_MAX: the parallel kernels, atomics and all.
+@pytest.mark.parametrize("driver", DRIVERS)
+def test_two_runs_are_bit_identical(driver):
+    # The parallel driver too: atomics in the binning, threads racing, and still the same bits.
     blocks = [{"origin": [1 + 0.05 * i, 1], "count": [50, 50], "spacing": 0.2, "jitter": 0.3}
-              for i in range(n_blocks)]
+              for i in range(2)]
     cfg = Config({"sim": {"box": [24.0, 14.0], "mass": 0.05},
                   "scene": {"blocks": blocks, "seed": 7}})
-    assert (Simulation(cfg).n > SERIAL_MAX) == (n_blocks == 2)
     runs = []
     for _ in range(2):
-        sim = Simulation(cfg)
+        sim = Simulation(cfg, driver=driver)
         sim.step(60)
         runs.append((sim.positions(), sim.velocities()))
     assert runs[0][0].tobytes() == runs[1][0].tobytes()
@@ -304,3 +305,14 @@ def test_walls_with_density_hold_the_nominal_depth():
     assert found[False][1] > 50  # a row on the floor line
     assert found[True][1] == 0  # nobody on it: the wall's density holds them off
     assert abs(found[True][0] - 6.0) < 0.1 < abs(found[False][0] - 6.0)
+
+
+def test_both_drivers_compute_the_same_steps():
+    cfgs = [Config().replace({"sim.tensile_k": k}) for k in (0.0, 0.01, 0.05)]
+    per_sim, parallel = Simulation(cfgs, driver="per_sim"), Simulation(cfgs, driver="parallel")
+    for s in (per_sim, parallel):
+        s.step(40)
+    for b in range(3):  # same operations in the same order: the same bits
+        assert per_sim.positions(b).tobytes() == parallel.positions(b).tobytes()
+        assert per_sim.velocities(b).tobytes() == parallel.velocities(b).tobytes()
+    assert per_sim.steps == parallel.steps == 40
