@@ -73,11 +73,12 @@ def matched_config(n: int, arch: str = "cpu", overrides: dict | None = None):
     and shifted by 0.3), the same block of particles on the same lattice (spacing 0.8 h = 0.88),
     h = 1.1, 5 iterations, |g| = 9.8, tensile k = 0.001 (the peer's corrK; dq = 0.3 h and n = 4
     are both codes' defaults), and mass / rest_density = spacing^2 so that the rest spacing
-    sqrt(mass / rest_density) is the peer's lattice spacing. One thing differs: dt = 0.02, not
+    sqrt(mass / rest_density) is the peer's lattice spacing. One thing differs: dt = 0.01, not
     the peer's 1/20. With h only 1.25 lattice spacings, taichi-pbf's stiff constraint (eps 1e-6,
-    the seed's) blows up at dt = 0.05 and collapses into a dense heap, while the peer's soft one
-    (eps 100, 3D constants) lets its fluid compress instead; dt does not change the work of a
-    step, and at 0.02 our fluid stays at rest density (the neighbour counts are reported)."""
+    the seed's) blows up at dt = 0.05 (and at 0.02 in the 10^4 tank) and collapses into a dense
+    heap, while the peer's soft one (eps 100, 3D constants) lets its fluid compress instead; dt
+    does not change the work of a step, and at 0.01 our fluid stays at rest density in every
+    case (the neighbour counts and densities are reported)."""
     from taichi_pbf.config import Config
 
     g = peer_pbf2d.geometry(n)
@@ -91,7 +92,7 @@ def matched_config(n: int, arch: str = "cpu", overrides: dict | None = None):
     upper = [lower[0] + (nx + 0.5) * sp, lower[1] + (rows + 0.5) * sp]
     values = {
         "sim.arch": arch, "sim.box": [bw - 2 * margin, bh - 2 * margin], "sim.h": h,
-        "sim.iterations": 5, "sim.dt": 0.02, "sim.mass": sp * sp, "sim.rest_density": 1.0,
+        "sim.iterations": 5, "sim.dt": 0.01, "sim.mass": sp * sp, "sim.rest_density": 1.0,
         "sim.tensile_k": 0.001, "gravity.magnitude": 9.8, "gravity.angle": -90.0,
         "scene.blocks": [], "scene.fills": [{"lower": lower, "upper": upper, "n": n}],
     }
@@ -119,11 +120,8 @@ def _timed_chunks(sim, ti, chunk_steps: list[int]) -> list[float]:
     return times
 
 
-def _neighbours(sim) -> float | None:
-    try:  # private, so guarded: the solver may change its neighbour list
-        return float(sim._nstart.to_numpy()[-1]) / sim.n
-    except Exception:
-        return None
+def _neighbours(sim) -> float:
+    return sim.diagnostics().neighbours_mean
 
 
 def worker_size(args) -> dict:

@@ -54,6 +54,7 @@ NI = 10
 S_FAIL, S_KIND, S_WHO, S_STEPS, S_NEED = range(5)
 NO_FAIL = 2**31 - 1
 KIND_NONFINITE, KIND_ESCAPED = 1, 2
+NDIAG = 9  # columns of the diagnostics table
 
 # Simulations up to this many particles each are stepped one per thread, many steps a launch
 # (measured here: a lone 10^4-particle tank ran 1.3x faster that way, 10^5 1.6x slower).
@@ -522,7 +523,7 @@ def measure_state(b0: int, b1: int, width: int, vec: V2A, sca: F2A, ids: I2A, nc
     for k in range(lo, hi):
         b = ids[SIM, k]
         if k == simi[b, I_OFF]:
-            for c in ti.static(range(8)):
+            for c in ti.static(range(NDIAG)):
                 out[b, c] = 0.0
         err = sca[DENS, k] / simf[b, F_RHO0] - 1.0
         compression = ti.max(err, 0.0)
@@ -540,6 +541,7 @@ def measure_state(b0: int, b1: int, width: int, vec: V2A, sca: F2A, ids: I2A, nc
             out[b, 3] += 1.0
         out[b, 4] += p.x
         out[b, 5] += p.y
+        out[b, 8] += ti.cast(ncount[k], ti.f32)
 
 
 @ti.kernel
@@ -605,6 +607,7 @@ class Diagnostics:
     on_wall: int  # particles touching a wall or an obstacle
     center_of_mass: tuple[float, float]
     iterations: int
+    neighbours_mean: float  # particles within h, per particle
 
     def to_dict(self) -> dict:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
@@ -849,7 +852,7 @@ class Simulation:
         kernel = (functools.partial(measure_per_sim, self._spread) if self._per_sim
                   else measure_parallel)
         dens = np.empty(self.n, np.float32)
-        diag = np.empty((self.nsim, 8), np.float32)
+        diag = np.empty((self.nsim, NDIAG), np.float32)
         kernel(self.nsim, self._width, self._vec, self._sca, self._ids, self._ncount, self._nbr,
                self._simf, self._simi, self._obst, self._status, diag, dens)
         self._cache["dens"] = dens
@@ -863,7 +866,8 @@ class Simulation:
             step=self._steps, time=self._steps * float(self.configs[sim].sim.dt),
             compression_mean=d[0] / n, compression_max=d[1], density_mean=d[6] / n,
             abs_error_max=d[7], kinetic_energy=d[2], on_wall=int(d[3]),
-            center_of_mass=(d[4] / n, d[5] / n), iterations=int(self.configs[sim].sim.iterations))
+            center_of_mass=(d[4] / n, d[5] / n), iterations=int(self.configs[sim].sim.iterations),
+            neighbours_mean=d[8] / n)
 
     def memory_bytes(self) -> int:
         """Bytes held by this simulation's Taichi arrays."""
