@@ -110,7 +110,22 @@ def gif_delays_cs(n_frames, fps):
     return np.diff(cum).tolist()
 
 
-class GifWriter:
+class _Writer:
+    """A streaming writer: `append` frames, then `close` (commit) or `abort` (leave nothing);
+    as a context manager it commits on success and aborts on an exception."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+        return False
+
+
+class GifWriter(_Writer):
     """Streaming GIF writer: append frames one at a time; loops forever by default.
 
     Each frame is quantised on its own (exact palette when it has <= 256 colours, else a fast
@@ -208,16 +223,6 @@ class GifWriter:
             self._file = None
         self._prev = None
 
-    def __enter__(self):
-        return self
-
-    def __exit__(self, exc_type, exc, tb):
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
-        return False
-
 
 def _changed_box(prev, cur):
     """(x0, y0, x1, y1) bounding the pixels that differ, or None when the frames are equal."""
@@ -314,7 +319,7 @@ def write_gif(path, frames, fps, *, loop=0):
     return w.path
 
 
-class Mp4Writer:
+class Mp4Writer(_Writer):
     """Streaming H.264 MP4 writer (needs imageio-ffmpeg); same interface as GifWriter."""
 
     def __init__(self, path, fps, *, crf=18):
@@ -390,16 +395,6 @@ class Mp4Writer:
             finally:
                 self._file.abort()
 
-    def __enter__(self):
-        return self
-
-    def __exit__(self, exc_type, exc, tb):
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
-        return False
-
 
 def write_mp4(path, frames, fps, *, crf=18):
     """Write frames as an H.264 MP4 (needs imageio-ffmpeg). Returns the path."""
@@ -409,7 +404,7 @@ def write_mp4(path, frames, fps, *, crf=18):
     return w.path
 
 
-class AnimationWriter:
+class AnimationWriter(_Writer):
     """Streaming animation writer whose format follows the file suffix: .gif or .mp4."""
 
     _KINDS = {".gif": GifWriter, ".mp4": Mp4Writer}
@@ -440,14 +435,8 @@ class AnimationWriter:
     def abort(self):
         self._w.abort()
 
-    def __enter__(self):
-        return self
 
-    def __exit__(self, exc_type, exc, tb):
-        return self._w.__exit__(exc_type, exc, tb)
-
-
-class BackgroundWriter:
+class BackgroundWriter(_Writer):
     """Runs another writer's append/close on a thread of its own, so encoding overlaps the
     caller's work (Pillow and numpy release the GIL while they encode). Frames keep their order;
     at most `queue_size` wait, so a slow encoder holds the caller back rather than memory."""
@@ -502,11 +491,3 @@ class BackgroundWriter:
         self._thread.join()
         self._w.abort()
 
-    def __enter__(self):
-        return self
-
-    def __exit__(self, exc_type, exc, tb):
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
