@@ -81,6 +81,14 @@ def test_bad_files_are_one_line_and_exit_2(tmp_path, capsys):
     assert code == 2 and "line 3" in err and err.count("\n") == 1
 
 
+def test_a_bad_ledmap_is_one_line_and_exit_2(tmp_path, capsys):
+    (tmp_path / "map.json").write_text('{"n": "x", "width": 8, "height": 8, "map": [0, 1]}')
+    code, _, err = run_cli(["run", PATCH, "--set", f"leds.ledmap={tmp_path / 'map.json'}",
+                            "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and err.startswith("taichi-pbf: error: leds.ledmap: ")
+    assert err.count("\n") == 1 and "Traceback" not in err
+
+
 def test_divergence_exits_1_naming_the_frame(tmp_path, capsys):
     cfg = tmp_path / "nan.yaml"
     cfg.write_text("sim: {eps: 0.0}\nscene:\n  blocks:\n"

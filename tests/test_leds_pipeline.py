@@ -3,11 +3,11 @@
 import json
 import math
 import time
-import types
 
 import numpy as np
 import pytest
 
+from taichi_pbf.config import Config
 from taichi_pbf.leds import LedStage, layout
 from taichi_pbf.leds.pipeline import (
     apply_brightness,
@@ -32,7 +32,7 @@ def section(**over):
                 color_order="RGB", ma_per_channel=20.0, idle_ma=1.0, max_ma=0.0, voltage=5.0,
                 battery_mah=1000.0)
     base.update(over)
-    return types.SimpleNamespace(**base)
+    return Config({"leds": base}).leds
 
 
 def stage(box=(4.0, 4.0), h=1.0, mass=0.25, rest_density=1.0, **over):

@@ -1,11 +1,11 @@
 """Tests for taichi_pbf.leds.power: current model, limiting, runtime; the seed's power figure."""
 
 import math
-import types
 
 import numpy as np
 import pytest
 
+from taichi_pbf.config import Config
 from taichi_pbf.leds import LedStage
 from taichi_pbf.leds.power import current_ma, limit_current, limit_scale, power_mw, runtime_hours
 
@@ -94,10 +94,10 @@ def test_seed_power_figure_half_the_leds_on():
     channels (cyan) give 32 * 40 + 64 = 1344 mA, white 32 * 60 + 64 = 1984 mA (0.5 h), and a
     16 x 16 matrix half lit in one channel 128 * 20 + 256 = 2816 mA.
     """
-    leds = types.SimpleNamespace(width=8, height=8, mode="occupancy", palette="solid",
-                                 color=[0, 0, 255], gamma=2.6, brightness=255,
-                                 color_order="GRB", ma_per_channel=20.0, idle_ma=1.0,
-                                 max_ma=0.0, voltage=5.0, battery_mah=1000.0)
+    leds = Config({"leds": dict(width=8, height=8, mode="occupancy", palette="solid",
+                                color=[0, 0, 255], gamma=2.6, brightness=255,
+                                color_order="GRB", ma_per_channel=20.0, idle_ma=1.0,
+                                max_ma=0.0, voltage=5.0, battery_mah=1000.0)}).leds
     stage = LedStage.from_section(leds, box=(8.0, 8.0), h=1.0, mass=0.25, rest_density=1.0)
     # 128 particles settled at rest density: a 16 x 8 lattice at spacing 0.5 filling y < 4
     xs = np.arange(0.25, 8.0, 0.5)

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from .. import sampler
+from ..errors import ConfigError
 from . import layout, power
 
 __all__ = [
@@ -205,38 +206,6 @@ class LedFrame:
     index: np.ndarray
 
 
-def _choice(key, value, allowed):
-    if value not in allowed:
-        raise ValueError(f"leds.{key}: {value!r} is not one of {', '.join(map(str, allowed))}")
-    return value
-
-
-def _number(key, value, lo=None, hi=None, lo_open=False):
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"leds.{key}: {value!r} is not a number") from None
-    if lo is not None and (v < lo or (lo_open and v == lo)):
-        raise ValueError(f"leds.{key}: {value!r} must be {'>' if lo_open else '>='} {lo}")
-    if hi is not None and v > hi:
-        raise ValueError(f"leds.{key}: {value!r} must be <= {hi}")
-    return v
-
-
-def _rgb(key, value):
-    arr = np.asarray(value)
-    if arr.shape != (3,) or arr.dtype.kind not in "iuf" or (arr < 0).any() or (arr > 255).any():
-        raise ValueError(f"leds.{key}: {value!r} is not an [r, g, b] colour with 0..255 entries")
-    return [int(round(float(c))) for c in arr]
-
-
-_FIELDS = ("width", "height", "start", "major", "serpentine", "ledmap", "shape", "rotate",
-           "flip_x", "flip_y", "margin", "mode", "on_level", "off_level", "count_full",
-           "splat", "smoothing", "palette", "color", "colors", "speed_max", "gamma",
-           "brightness", "color_order", "ma_per_channel", "idle_ma", "max_ma", "voltage",
-           "battery_mah")
-
-
 class LedStage:
     """Stateful LED pipeline for one matrix.  Build with ``LedStage.from_section(cfg.leds, ...)``.
 
@@ -245,74 +214,42 @@ class LedStage:
     from the simulation (the matrix shape before the mounting rotation).
     """
 
-    def __init__(self, *, box, h=1.0, mass=0.25, rest_density=1.0, width=8, height=8,
-                 start="top-left", major="rows", serpentine=True, ledmap="", shape="rect",
-                 rotate=0, flip_x=False, flip_y=False, margin=0.0, mode="density",
-                 on_level=0.5, off_level=0.2, count_full=2, splat="kernel", smoothing=0.0,
-                 palette="solid", color=(0, 0, 255), colors=((0, 0, 0), (0, 0, 255)),
-                 speed_max=5.0, gamma=2.6, brightness=255, color_order="GRB",
-                 ma_per_channel=20.0, idle_ma=1.0, max_ma=0.0, voltage=5.0, battery_mah=1000.0,
+    def __init__(self, leds: Any, *, box, h: float, mass: float, rest_density: float,
                  base_dir=None):
-        self.width = int(_number("width", width, 1))
-        self.height = int(_number("height", height, 1))
+        """`leds`: the validated `leds` section of a Config (taichi_pbf.config declares, checks
+        and documents every parameter; this class only uses them)."""
+        self.width, self.height = int(leds.width), int(leds.height)
         self.box = sampler.box_bounds(box)
-        self.h = _number("h", h, 0, lo_open=True)
-        self.mass = _number("mass", mass, 0, lo_open=True)
-        self.rest_density = _number("rest_density", rest_density, 0, lo_open=True)
-        self.rotate = int(_choice("rotate", int(rotate), layout.ROTATIONS))
-        self.flip_x, self.flip_y = bool(flip_x), bool(flip_y)
-        self.margin = _number("margin", margin, 0)
-        self.mode = _choice("mode", mode, MODES)
-        self.splat = _choice("splat", splat, SPLATS)
-        self.on_level = _number("on_level", on_level, 0)
-        self.off_level = _number("off_level", off_level, 0)
-        if self.off_level > self.on_level:
-            raise ValueError(f"leds.off_level: {off_level!r} must be <= leds.on_level "
-                             f"({on_level!r})")
-        self.count_full = _number("count_full", count_full, 0, lo_open=True)
-        self.smoothing = _number("smoothing", smoothing, 0, 1)
-        if self.smoothing >= 1:
-            raise ValueError("leds.smoothing: must be < 1 (1 would freeze the LEDs)")
-        self.palette = _choice("palette", palette, PALETTES)
-        self.color = _rgb("color", color)
-        cl = list(colors) if colors is not None else []
-        if not cl:
-            if self.palette != "solid":
-                raise ValueError(f"leds.colors: palette {self.palette!r} needs at least one "
-                                 "[r, g, b] colour")
-            cl = [[0, 0, 0], self.color]
-        self.colors = [_rgb(f"colors[{k}]", c) for k, c in enumerate(cl)]
-        self.speed_max = _number("speed_max", speed_max, 0, lo_open=True)
-        self.gamma = _number("gamma", gamma, 0, lo_open=True)
-        self.brightness = int(_number("brightness", brightness, 0, 255))
-        try:
-            self.color_order = str(color_order).upper()
-            self._perm = color_order_perm(self.color_order)
-        except ValueError:
-            raise ValueError(f"leds.color_order: {color_order!r} is not a permutation of RGB "
-                             "(e.g. GRB, RGB, BRG)") from None
-        self.ma_per_channel = _number("ma_per_channel", ma_per_channel, 0)
-        self.idle_ma = _number("idle_ma", idle_ma, 0)
-        self.max_ma = _number("max_ma", max_ma, 0)
-        self.voltage = _number("voltage", voltage, 0)
-        self.battery_mah = _number("battery_mah", battery_mah, 0)
-        self.shape = _choice("shape", shape, SHAPES)
+        self.h, self.mass, self.rest_density = float(h), float(mass), float(rest_density)
+        self.rotate, self.flip_x, self.flip_y = int(leds.rotate), leds.flip_x, leds.flip_y
+        self.margin, self.mode, self.splat = leds.margin, leds.mode, leds.splat
+        self.on_level, self.off_level = leds.on_level, leds.off_level
+        self.count_full, self.smoothing = leds.count_full, leds.smoothing
+        self.palette, self.color = leds.palette, list(leds.color)
+        self.colors = [list(c) for c in leds.colors]
+        self.speed_max, self.gamma, self.brightness = leds.speed_max, leds.gamma, leds.brightness
+        self.color_order = leds.color_order
+        self._perm = color_order_perm(self.color_order)
+        self.ma_per_channel, self.idle_ma, self.max_ma = (leds.ma_per_channel, leds.idle_ma,
+                                                          leds.max_ma)
+        self.voltage, self.battery_mah, self.shape = leds.voltage, leds.battery_mah, leds.shape
+        ledmap, start, major, serpentine = leds.ledmap, leds.start, leds.major, leds.serpentine
 
         if ledmap:
             path = os.fspath(ledmap)
             if base_dir is not None and not os.path.isabs(path):
                 path = os.path.join(os.fspath(base_dir), path)
-            index = layout.read_ledmap(path)
+            try:
+                index = layout.read_ledmap(path)
+            except (OSError, ValueError) as exc:
+                raise ConfigError(f"leds.ledmap: {exc}") from None
             if index.shape != (self.height, self.width):
-                raise ValueError(
+                raise ConfigError(
                     f"leds.ledmap: {path} is {index.shape[1]} x {index.shape[0]} but "
                     f"leds.width x leds.height is {self.width} x {self.height}")
         else:
-            try:
-                index = layout.wire_index(self.width, self.height, start=start, major=major,
-                                          serpentine=bool(serpentine))
-            except ValueError as exc:
-                raise ValueError(f"leds.{exc}") from None
+            index = layout.wire_index(self.width, self.height, start=start, major=major,
+                                      serpentine=bool(serpentine))
         if self.shape == "round":
             index = layout.apply_mask(index, layout.round_mask(self.width, self.height))
         self.index = index
@@ -326,9 +263,8 @@ class LedStage:
 
     @classmethod
     def from_section(cls, leds: Any, *, box, h, mass, rest_density, base_dir=None):
-        """Build from any object with the ``leds`` section attributes (missing ones default)."""
-        kw = {k: getattr(leds, k) for k in _FIELDS if hasattr(leds, k)}
-        return cls(box=box, h=h, mass=mass, rest_density=rest_density, base_dir=base_dir, **kw)
+        """The stage for a config's `leds` section and the solver's kernel settings."""
+        return cls(leds, box=box, h=h, mass=mass, rest_density=rest_density, base_dir=base_dir)
 
     def reset(self) -> None:
         """Forget hysteresis and smoothing state."""
