@@ -315,8 +315,19 @@ def _write_led_outputs(out: Path, cfg: Config, stage, led_frames, frames_t, curr
                             color_order=cfg.leds.color_order)
     led_export.write_ledmap(out / "ledmap.json", stage.index, name=cfg.name)
     led_export.write_power_csv(out / "power.csv", frames_t, current_ma)
-    render.write_png(out / "layout.png", render.layout_view(stage.unorient(stage.index)))
+    render.write_png(out / "layout.png", _layout_picture(stage.unorient(stage.index)))
     return ["leds.npz", "leds.h", "ledmap.json", "power.csv", "layout.png"]
+
+
+def _layout_picture(index: np.ndarray) -> np.ndarray:
+    """The wiring diagram, drawn once per distinct layout (a sweep's runs mostly share one)."""
+    key = (index.shape, index.tobytes())
+    if key not in _LAYOUTS:
+        _LAYOUTS[key] = render.layout_view(index)
+    return _LAYOUTS[key]
+
+
+_LAYOUTS: dict = {}
 
 
 class Views:
