@@ -1,0 +1,86 @@
+"""Rendering cost per frame: the field view at 512 x 512 from 10^4 and 10^5 particles (density
+sampling included), and the default patch's whole side-by-side frame (sampling, field view, LED
+view with glow, composition), against the same patch's simulation time per frame.
+
+    python benchmarks/render_times.py
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+import render
+from taichi_pbf import sampler
+from taichi_pbf.config import load_config
+from taichi_pbf.run import Frame, Views, led_stage
+from taichi_pbf.solver import Simulation
+
+
+def best_ms(fn, repeats: int = 15) -> float:
+    fn()
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return 1e3 * min(times)
+
+
+def field_case(n: int) -> dict:
+    side = np.sqrt(n) * 0.88 * 1.4  # a tank at the benchmark's spacing, fluid filling 1/2
+    rng = np.random.default_rng(0)
+    pos = rng.uniform([0, 0], [side, side / 2], size=(n, 2)).astype(np.float32)
+    box = (side, side)
+    grid = render.field_shape(box, (256, 256))
+
+    def frame():
+        rho = sampler.density_grid(pos, box, grid, h=1.1, mass=0.88**2, rest_density=1.0)
+        return render.field_view(rho, box=box, size_px=(512, 512), gravity=(0.0, -9.8))
+
+    return {"case": f"field view 512 x 512, {n:,} particles", "ms": best_ms(frame)}
+
+
+def patch_case() -> list[dict]:
+    cfg = load_config("configs/patch.yaml")
+    sim = Simulation(cfg)
+    sim.step(300)
+    stage = led_stage(cfg)
+
+    pos, vel = sim.positions(), sim.velocities()
+    fr = Frame(0, sim.time, pos, vel, np.array([0.0, -100.0]), sim.diagnostics(),
+               stage.frame(pos, vel))
+
+    class NoWriters(Views):
+        def __init__(self):  # the pictures of Views.add, without opening GIF files
+            self.cfg, self.stage = cfg, stage
+            r = cfg.render
+            self.pitch = max(8, int(round(r.width / cfg.leds.height)))
+            bw, bh = cfg.sim.box
+            self.size_px = (max(8, int(round(r.width * bw / bh))), r.width)
+            self.grid = render.field_shape(tuple(cfg.sim.box), (self.size_px[0] // 2,
+                                                                self.size_px[1] // 2))
+            self.preview_frame, self.preview, self.writers = 0, None, {}
+
+    v = NoWriters()
+    render_ms = best_ms(lambda: v.add(fr))
+
+    def sim_frame():  # what the run does per frame besides rendering
+        sim.step(2)
+        sim.positions(), sim.velocities(), sim.diagnostics()
+        stage.frame(sim.positions(), sim.velocities())
+
+    sim_ms = best_ms(sim_frame) * (1.0 / 60.0 / cfg.sim.dt) / 2.0  # 1.67 steps per frame
+    return [{"case": "patch side-by-side frame (320 px, glow)", "ms": render_ms},
+            {"case": "patch simulation per frame (steps, readback, LED stage)", "ms": sim_ms}]
+
+
+def main() -> None:
+    rows = [field_case(10_000), field_case(100_000), *patch_case()]
+    for r in rows:
+        print(f"{r['case']:<58} {r['ms']:7.2f} ms")
+
+
+if __name__ == "__main__":
+    main()
