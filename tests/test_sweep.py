@@ -418,3 +418,18 @@ def test_executor_choice():
     with pytest.raises(ConfigError, match="--workers"):
         execute.choose_executor(sw, "batched", 2, None)
     assert math.isclose(sw.runs[0].config.sim.tensile_k, 0.0)
+
+
+def test_the_shipped_tensile_sweep_expands_validates_and_runs_shortened(tmp_path):
+    import yaml
+
+    path = ROOT / "configs" / "sweep_tensile.yaml"
+    full = load_spec(path)
+    assert len(full.runs) == 18  # 6 tensile_k x 3 iterations, every one a valid Config
+    spec = yaml.safe_load(path.read_text())
+    spec["base"] = str(PATCH)
+    spec["set"].update({"output.frames": 6, "render.gif": False})
+    spec["grid"] = {k: v[:2] for k, v in spec["grid"].items()}
+    res = run_sweep(load_spec(spec, name="sweep_tensile"), tmp_path / "s", progress=False)
+    assert res.counts["done"] == 4
+    assert (res.out / "contact.png").stat().st_size > 0
