@@ -52,18 +52,7 @@ def patch_case() -> list[dict]:
     fr = Frame(0, sim.time, pos, vel, np.array([0.0, -100.0]), sim.diagnostics(),
                stage.frame(pos, vel))
 
-    class NoWriters(Views):
-        def __init__(self):  # the pictures of Views.add, without opening GIF files
-            self.cfg, self.stage = cfg, stage
-            r = cfg.render
-            self.pitch = max(8, int(round(r.width / cfg.leds.height)))
-            bw, bh = cfg.sim.box
-            self.size_px = (max(8, int(round(r.width * bw / bh))), r.width)
-            self.grid = render.field_shape(tuple(cfg.sim.box), (self.size_px[0] // 2,
-                                                                self.size_px[1] // 2))
-            self.preview_frame, self.preview, self.writers = 0, None, {}
-
-    v = NoWriters()
+    v = Views(cfg, stage, None)  # the pictures of a run's frame, no GIF files
     render_ms = best_ms(lambda: v.add(fr))
 
     def sim_frame():  # what the run does per frame besides rendering

@@ -333,7 +333,8 @@ _LAYOUTS: dict = {}
 class Views:
     """Field, LED and side-by-side pictures of the rendered frames, streamed into GIFs."""
 
-    def __init__(self, cfg: Config, stage: LedStage, out: Path):
+    def __init__(self, cfg: Config, stage: LedStage, out: Path | None):
+        """`out` None: pictures only (for measuring them), no animation files."""
         self.cfg, self.stage, self.out = cfg, stage, out
         r = cfg.render
         self.pitch = max(8, int(round(r.width / cfg.leds.height)))
@@ -345,8 +346,8 @@ class Views:
         # The preview still is taken 60% of the way in: the fluid is moving by then.
         self.preview_frame = int(round(0.6 * (cfg.output.frames - 1)))
         self.preview = None
-        names = ["field.gif", "leds.gif", "side_by_side.gif"] if r.gif else []
-        if r.mp4:
+        names = ["field.gif", "leds.gif", "side_by_side.gif"] if r.gif and out else []
+        if r.mp4 and out:
             names.append("side_by_side.mp4")
         fps = r.fps / r.stride
         # Each animation encodes on a thread of its own while the solver runs the next frame.
