@@ -432,6 +432,8 @@ def _alive(fr: Frame | None, sim: Simulation) -> Frame:
 
 
 def summary_line(result: RunResult) -> str:
-    s = result.metrics["summary"]
-    return (f"{result.frames} frames, {s['steps']} steps at {s['steps_per_s']:.0f} steps/s; "
-            f"mean current {s.get('mean_ma', 0):.0f} mA -> outputs in {result.out_dir}")
+    s, wall = result.metrics["summary"], result.metrics["wall_time_s"]["total"]
+    runtime = f", {s['runtime_h']:.1f} h on battery" if s.get("runtime_h") else ""
+    return (f"{result.frames} frames ({s['sim_time_s']:.2f} s simulated, {s['steps']} steps) in "
+            f"{wall:.1f} s; LEDs {s.get('mean_ma', 0):.0f} mA mean, "
+            f"{s.get('peak_ma', 0):.0f} mA peak{runtime} -> {result.out_dir}")
