@@ -826,6 +826,32 @@ class Simulation:
     def _range(self, sim: int) -> slice:
         return slice(int(self.offsets[sim]), int(self.offsets[sim + 1]))
 
+    def set_state(self, positions: np.ndarray, velocities: np.ndarray | None = None,
+                  sim: int = 0) -> None:
+        """Replace simulation `sim`'s particles (scene order, (N, 2), y-up) and velocities
+        (default: at rest), e.g. to release a settled column in another tank. Positions must
+        lie in the box; the particle count is fixed at construction."""
+        r = self._range(sim)
+        pos = np.asarray(positions, np.float32)
+        vel = np.zeros_like(pos) if velocities is None else np.asarray(velocities, np.float32)
+        n = r.stop - r.start
+        if pos.shape != (n, 2) or vel.shape != (n, 2):
+            raise ValueError(f"set_state: simulation {sim} has {n} particles: positions and "
+                             f"velocities must be ({n}, 2), got {pos.shape} and {vel.shape}")
+        w, h = self.configs[sim].sim.box
+        if not (np.isfinite(pos).all() and np.isfinite(vel).all()):
+            raise ValueError("set_state: positions and velocities must be finite")
+        if (pos < 0).any() or (pos[:, 0] > w).any() or (pos[:, 1] > h).any():
+            raise ValueError(f"set_state: positions must lie in the {w:g} x {h:g} box")
+        state = self._vec.to_numpy()
+        ids = self._ids.to_numpy()[ID]
+        k = np.flatnonzero((ids >= r.start) & (ids < r.stop))
+        scene = ids[k] - r.start
+        state[X, k] = pos[scene]
+        state[XPREV, k] = pos[scene] - vel[scene] * np.float32(self.configs[sim].sim.dt)
+        self._vec.from_numpy(state)
+        self._cache.clear()
+
     def positions(self, sim: int = 0) -> np.ndarray:
         """(N, 2) float32 positions of simulation `sim`, in the scene's particle order."""
         return self._state()[0][self._range(sim)].copy()

@@ -316,3 +316,24 @@ def test_both_drivers_compute_the_same_steps():
         assert per_sim.positions(b).tobytes() == parallel.positions(b).tobytes()
         assert per_sim.velocities(b).tobytes() == parallel.velocities(b).tobytes()
     assert per_sim.steps == parallel.steps == 40
+
+
+def test_set_state_replaces_positions_and_velocities_of_one_simulation():
+    cfgs = [Config(), Config().replace({"sim.tensile_k": 0.0})]
+    sim = Simulation(cfgs)
+    sim.step(30)  # particles are now stored in cell order, not scene order
+    rng = np.random.default_rng(2)
+    pos = rng.uniform([0.5, 0.5], [7.5, 7.5], size=(128, 2)).astype(np.float32)
+    vel = rng.normal(0, 1, size=(128, 2)).astype(np.float32)
+    other = sim.positions(0)
+    sim.set_state(pos, vel, sim=1)
+    np.testing.assert_array_equal(sim.positions(1), pos)
+    np.testing.assert_allclose(sim.velocities(1), vel, atol=1e-4)
+    np.testing.assert_array_equal(sim.positions(0), other)
+    sim.step(1)
+    # One step later the particles of simulation 1 moved from there by about v dt.
+    assert np.abs(sim.positions(1) - (pos + vel * 0.01)).mean() < 0.05
+    with pytest.raises(ValueError, match="must be \\(128, 2\\)"):
+        sim.set_state(pos[:5], sim=0)
+    with pytest.raises(ValueError, match="in the 8 x 8 box"):
+        sim.set_state(pos + 8.0, sim=0)
