@@ -88,6 +88,9 @@ SIM = Section("sim", "Solver: Position Based Fluids (Macklin & Mueller 2013) in 
     Param("xsph", "float", 0.0, "XSPH viscosity c (about 0.01); 0 = off", "", lo=0.0, hi=1.0),
     Param("vorticity", "float", 0.0, "Vorticity confinement strength epsilon; 0 = off",
           "units^2/s^2", lo=0.0),
+    Param("relaxation", "float", 1.0, "Scale of each Jacobi position correction (below 1 damps "
+          "the overshoot of simultaneous corrections: 'boiling' fluids, large dt)", "",
+          lo=0.05, hi=2.0),
     Param("wall_density", "bool", False, "Walls lend density, as fluid at rest density beyond "
           "them (false: the reference firmware's plain clamp, where particles pile onto the "
           "wall line)"),

@@ -44,8 +44,8 @@ ID, ID_NEW, CELL, PERM, SIM = 0, 1, 2, 3, 4  # i32 rows
 COUNT, START = 0, 1  # cell table rows
 # Per-simulation float parameters.
 (F_W, F_H, F_HK, F_M, F_RHO0, F_DT, F_CLAMP, F_EPS, F_TK, F_TN, F_DQW, F_REST, F_XSPH, F_VORT,
- F_VMAX, F_POLY6, F_SPIKY, F_WALL) = range(18)
-NF = 18
+ F_VMAX, F_POLY6, F_SPIKY, F_WALL, F_RELAX) = range(19)
+NF = 19
 # Per-simulation int parameters.
 I_N, I_OFF, I_ITERS, I_NX, I_NY, I_COFF, I_OB0, I_OBN, I_PU0, I_PUN = range(10)
 NI = 10
@@ -361,7 +361,7 @@ def jacobi_iteration(it: int, b0: int, b1: int, width: int, vec: V2A, sca: F2A, 
                 scorr = -tk * ipow(poly6(r2, h2, c6) * dqw, tn)
                 dx += (lam + sca[LAMBDA, j] + scorr) * spiky_grad(d, ti.sqrt(r2), hk, cs)
             _w, gwall = wall_density(p, b, simf)
-            p += dx * (simf[b, F_M] / simf[b, F_RHO0]) + lam * gwall
+            p += (dx * (simf[b, F_M] / simf[b, F_RHO0]) + lam * gwall) * simf[b, F_RELAX]
             if nonfinite(p):
                 fail(status, b, status[b, S_STEPS] + 1, KIND_NONFINITE, ids[ID_NEW, k])
             t1 = ti.cast(status[b, S_STEPS] + 1, ti.f32) * simf[b, F_DT]
@@ -647,7 +647,8 @@ class Simulation:
             w_dq = poly6_coef(hk) * (hk * hk - (s.tensile_dq * hk) ** 2) ** 3
             simf[b] = [s.box[0], s.box[1], hk, s.mass, s.rest_density, s.dt, s.clamp, s.eps,
                        s.tensile_k, s.tensile_n, 1.0 / w_dq, s.restitution, s.xsph, s.vorticity,
-                       s.max_speed, poly6_coef(hk), spiky_coef(hk), float(s.wall_density)]
+                       s.max_speed, poly6_coef(hk), spiky_coef(hk), float(s.wall_density),
+                       s.relaxation]
             simi[b] = [self.counts[b], self.offsets[b], s.iterations, nx, ny, coff,
                        len(obst), len(c.scene.obstacles), len(pushes),
                        len(c.interaction.pushes)]

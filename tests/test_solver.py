@@ -1,6 +1,7 @@
 """Physics of the solver: kernels, neighbour search, conservation, settling, boundaries."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -337,3 +338,21 @@ def test_set_state_replaces_positions_and_velocities_of_one_simulation():
         sim.set_state(pos[:5], sim=0)
     with pytest.raises(ValueError, match="in the 8 x 8 box"):
         sim.set_state(pos + 8.0, sim=0)
+
+
+def test_relaxation_keeps_a_collapsing_patch_at_rest_density():
+    # Tensile k = 0.05 with 2 iterations clumps under the patch's tilting script: simultaneous
+    # Jacobi corrections overshoot, particles pile up and the fluid collapses to several times
+    # rest density. Scaling each correction by 0.7 keeps it a liquid.
+    from taichi_pbf.config import load_config
+    from taichi_pbf.gravity import gravity_source
+
+    found = {}
+    for w in (1.0, 0.7):
+        cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "patch.yaml",
+                          ["sim.tensile_k=0.05", f"sim.relaxation={w}"])
+        sim, g = Simulation(cfg), gravity_source(cfg)
+        sim.step(300, gravity=g.at(np.arange(300) * 0.01))
+        found[w] = sim.diagnostics().density_mean
+    assert found[1.0] > 2.0  # the collapse this parameter exists for
+    assert abs(found[0.7] - 1.0) < 0.1
