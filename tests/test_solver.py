@@ -281,11 +281,13 @@ def test_an_unavailable_arch_is_a_clear_error():
     import subprocess
     import sys
 
-    code = ("from taichi_pbf import runtime\n"
-            "from taichi_pbf.errors import ConfigError\n"
-            "try:\n    runtime.init('cuda')\nexcept ConfigError as e:\n    print('ERR', e)\n")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert "ERR sim.arch: 'cuda' is not available on this machine" in r.stdout
+    for arch in ("cuda", "vulkan"):  # neither exists on the CI machine
+        code = ("from taichi_pbf import runtime\n"
+                "from taichi_pbf.errors import ConfigError\n"
+                f"try:\n    runtime.init({arch!r})\nexcept ConfigError as e:\n    print('ERR', e)\n")
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           timeout=120)
+        assert f"ERR sim.arch: '{arch}' is not available on this machine" in r.stdout
     with pytest.raises(Exception, match="already runs Taichi on 'cpu'"):
         from taichi_pbf import runtime
         runtime.init("vulkan")
