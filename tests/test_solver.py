@@ -284,7 +284,8 @@ def test_an_unavailable_arch_is_a_clear_error():
     for arch in ("cuda", "vulkan"):  # neither exists on the CI machine
         code = ("from taichi_pbf import runtime\n"
                 "from taichi_pbf.errors import ConfigError\n"
-                f"try:\n    runtime.init({arch!r})\nexcept ConfigError as e:\n    print('ERR', e)\n")
+                f"try:\n    runtime.init({arch!r})\n"
+                "except ConfigError as e:\n    print('ERR', e)\n")
         r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                            timeout=120)
         assert f"ERR sim.arch: '{arch}' is not available on this machine" in r.stdout
