@@ -21,7 +21,7 @@ import yaml
 import render
 
 from . import __version__, sampler
-from .atomic import atomic_path, write_json, write_text
+from .atomic import atomic_open, write_json, write_text
 from .config import Config
 from .errors import ConfigError, SimulationError
 from .gravity import gravity_source
@@ -224,7 +224,7 @@ class Record:
             files += _write_led_outputs(out, cfg, self.stage, self.led_frames, frames_t,
                                         current_ma)
         if cfg.output.particles and self.positions:
-            with atomic_path(out / "particles.npz") as tmp, open(tmp, "wb") as fh:
+            with atomic_open(out / "particles.npz") as fh:
                 np.savez_compressed(fh, positions=np.array(self.positions, np.float32),
                                     t=frames_t)
             files.append("particles.npz")

@@ -9,6 +9,7 @@ import subprocess
 import numpy as np
 import pytest
 
+from taichi_pbf import atomic
 from taichi_pbf.config import Config
 from taichi_pbf.leds import LedStage, export, read_ledmap
 
@@ -122,14 +123,14 @@ def test_write_power_csv(tmp_path):
 
 def test_atomic_write_keeps_old_file_on_error(tmp_path):
     path = tmp_path / "out.txt"
-    export.atomic_write_text(path, "old\n")
+    atomic.write_text(path, "old\n")
     with pytest.raises(RuntimeError):
-        with export._atomic(path, "w", encoding="utf-8") as f:
+        with atomic.atomic_open(path, "w", encoding="utf-8") as f:
             f.write("half-written")
             raise RuntimeError("boom")
     assert path.read_text() == "old\n"
     assert os.listdir(tmp_path) == ["out.txt"]  # no temp file left behind
-    export.atomic_write_bytes(path, b"new")
+    atomic.write_bytes(path, b"new")
     assert path.read_bytes() == b"new"
     assert os.listdir(tmp_path) == ["out.txt"]
-    assert (os.stat(path).st_mode & 0o777) == (0o666 & ~export._UMASK)
+    assert (os.stat(path).st_mode & 0o777) == (0o666 & ~atomic.UMASK)

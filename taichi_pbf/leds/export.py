@@ -1,71 +1,26 @@
 """Writers for LED frames: npz, C header for firmware, WLED ledmap.json, power CSV.
 
-Every writer is atomic: it writes a temporary file in the destination directory and renames
-it over the destination with ``os.replace``, so readers never see a half-written file.
+Every writer is atomic (taichi_pbf.atomic): readers never see a half-written file.
 """
 
 from __future__ import annotations
 
-import contextlib
 import io
-import os
 import re
-import tempfile
 from collections.abc import Sequence
 
 import numpy as np
 
+from ..atomic import write_bytes, write_text
 from . import layout
 
 __all__ = [
-    "atomic_write_bytes",
-    "atomic_write_text",
     "stack_frames",
     "write_leds_npz",
     "write_header",
     "write_ledmap",
     "write_power_csv",
 ]
-
-
-@contextlib.contextmanager
-def _atomic(path, mode="wb", encoding=None):
-    path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp",
-                               dir=directory)
-    try:
-        with os.fdopen(fd, mode, encoding=encoding, newline="" if "b" not in mode else None) as f:
-            yield f
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the usual permissions
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-_UMASK = _umask()  # read once at import: os.umask is process-wide, not thread-safe
-
-
-def atomic_write_bytes(path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically."""
-    with _atomic(path, "wb") as f:
-        f.write(data)
-
-
-def atomic_write_text(path, text: str) -> None:
-    """Write UTF-8 ``text`` to ``path`` atomically (newlines written as given)."""
-    with _atomic(path, "w", encoding="utf-8") as f:
-        f.write(text)
 
 
 def stack_frames(frames) -> dict:
@@ -89,7 +44,7 @@ def write_leds_npz(path, frames) -> None:
     arrays = frames if isinstance(frames, dict) else stack_frames(frames)
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
-    atomic_write_bytes(path, buf.getvalue())
+    write_bytes(path, buf.getvalue())
 
 
 def _c_identifier(name: str) -> str:
@@ -150,12 +105,12 @@ def write_header(path, frames, *, fps: float, width: int | None = None,
         lines.append(",\n".join(body))
         lines.append("  }" + sep)
     lines += ["};", "", f"#endif /* {guard} */", ""]
-    atomic_write_text(path, "\n".join(lines))
+    write_text(path, "\n".join(lines))
 
 
 def write_ledmap(path, index, name: str = "") -> None:
     """WLED ``ledmap.json``: ``{"n", "width", "height", "map"}``, map[y*W+x] = wire index."""
-    atomic_write_text(path, layout.format_ledmap(index, name))
+    write_text(path, layout.format_ledmap(index, name))
 
 
 def write_power_csv(path, t: Sequence[float], current_ma: Sequence[float]) -> None:
@@ -167,4 +122,4 @@ def write_power_csv(path, t: Sequence[float], current_ma: Sequence[float]) -> No
     rows = ["frame,t,mA"]
     pairs = zip(t.tolist(), c.tolist(), strict=True)
     rows += [f"{k},{tk:.6f},{ck:.3f}" for k, (tk, ck) in enumerate(pairs)]
-    atomic_write_text(path, "\n".join(rows) + "\n")
+    write_text(path, "\n".join(rows) + "\n")
