@@ -160,12 +160,8 @@ def worker_size(args) -> dict:
     return out
 
 
-def worker_patch(args) -> dict:
-    t_start = time.perf_counter()
-    from taichi_pbf.config import Config
-    from taichi_pbf.solver import Simulation
-
-    sim = Simulation(Config().replace({"sim.arch": args.arch}))
+def _time_steps(sim, args, t_start: float) -> dict:
+    """First step (compile or cache load), warm-up, then the timed chunks of args.steps."""
     import taichi as ti
 
     t_init = time.perf_counter()
@@ -174,7 +170,20 @@ def worker_patch(args) -> dict:
     t_first = time.perf_counter()
     sim.step(max(1, args.warmup))
     chunk_steps = _split(args.steps, args.chunks)
-    times = _timed_chunks(sim, ti, chunk_steps)
+    return {"solver": "taichi-pbf", "n": sim.n, "steps": args.steps, "arch": args.arch,
+            "chunk_steps": chunk_steps, "chunk_seconds": _timed_chunks(sim, ti, chunk_steps),
+            "import_init_s": t_init - t_start, "first_step_s": t_first - t_init}
+
+
+def worker_patch(args) -> dict:
+    t_start = time.perf_counter()
+    import taichi as ti
+
+    from taichi_pbf.config import Config
+    from taichi_pbf.solver import Simulation
+
+    sim = Simulation(Config().replace({"sim.arch": args.arch}))
+    out = _time_steps(sim, args, t_start)
     # One step per call, as a frame-by-frame driver with live gravity would call it.
     single = max(1, args.steps // 20)
     t0 = time.perf_counter()
@@ -182,10 +191,8 @@ def worker_patch(args) -> dict:
         sim.step(1)
     ti.sync()
     t_single = time.perf_counter() - t0
-    return {"solver": "taichi-pbf", "n": sim.n, "steps": args.steps, "arch": args.arch,
-            "chunk_steps": chunk_steps, "chunk_seconds": times, "import_init_s": t_init - t_start,
-            "first_step_s": t_first - t_init, "single_step_calls": single,
-            "single_step_seconds": t_single, "iterations": sim.configs[0].sim.iterations,
+    return {**out, "single_step_calls": single, "single_step_seconds": t_single,
+            "iterations": sim.configs[0].sim.iterations,
             "stats": {"neighbours_mean": _neighbours(sim),
                       "density_mean": sim.diagnostics().density_mean,
                       "failed": bool(sim.failed()[0])}}
@@ -201,19 +208,8 @@ def worker_batch(args) -> dict:
     ks = np.linspace(0.0, 0.02, args.batch)
     base = Config().replace({"sim.arch": args.arch})
     sim = Simulation([base.replace({"sim.tensile_k": float(k)}) for k in ks])
-    import taichi as ti
-
-    t_init = time.perf_counter()
-    sim.step(1)
-    ti.sync()
-    t_first = time.perf_counter()
-    sim.step(max(1, args.warmup))
-    chunk_steps = _split(args.steps, args.chunks)
-    times = _timed_chunks(sim, ti, chunk_steps)
-    return {"solver": "taichi-pbf", "n": sim.n, "batch": args.batch, "steps": args.steps,
-            "arch": args.arch, "tensile_k": [float(ks[0]), float(ks[-1])],
-            "chunk_steps": chunk_steps, "chunk_seconds": times, "import_init_s": t_init - t_start,
-            "first_step_s": t_first - t_init,
+    return {**_time_steps(sim, args, t_start), "batch": args.batch,
+            "tensile_k": [float(ks[0]), float(ks[-1])],
             "stats": {"neighbours_mean": _neighbours(sim), "failed": int(sim.failed().sum())}}
 
 

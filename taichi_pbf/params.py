@@ -245,12 +245,9 @@ def json_schema_of(section: Section) -> dict:
 
 def _param_schema(p: Param) -> dict:
     k = p.kind
+    bounds = {key: v for key, v in (("minimum", p.lo), ("maximum", p.hi)) if v is not None}
     if k in ("float", "int"):
-        s = {"type": "number" if k == "float" else "integer"}
-        if p.lo is not None:
-            s["minimum"] = p.lo
-        if p.hi is not None:
-            s["maximum"] = p.hi
+        s = {"type": "number" if k == "float" else "integer", **bounds}
     elif k == "bool":
         s = {"type": "boolean"}
     elif k in ("str", "path"):
@@ -258,11 +255,7 @@ def _param_schema(p: Param) -> dict:
     elif k == "choice":
         s = {"enum": list(p.choices)}
     elif k in ("vec2", "ivec2"):
-        item = {"type": "number" if k == "vec2" else "integer"}
-        if p.lo is not None:
-            item["minimum"] = p.lo
-        if p.hi is not None:
-            item["maximum"] = p.hi
+        item = {"type": "number" if k == "vec2" else "integer", **bounds}
         s = {"type": "array", "items": item, "minItems": 2, "maxItems": 2}
     elif k == "rgb":
         s = _rgb_schema()

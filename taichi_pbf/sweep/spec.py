@@ -275,6 +275,14 @@ class _Builder:
     def err(self, path, message) -> ConfigError:
         return self.lines.error(tuple(path), message)
 
+    def check_keys(self, section: str, mapping: dict, allowed) -> None:
+        """An unknown key of a spec section is an error at its line, with a did-you-mean."""
+        for key in mapping:
+            if key not in allowed:
+                raise self.err((section, key), f"{section}.{key}: unknown key"
+                                               f"{_did_you_mean(str(key), allowed)}; "
+                                               f"allowed: {', '.join(allowed)}")
+
     def build(self) -> Sweep:
         data = self.data
         if data is None:
@@ -463,11 +471,7 @@ class _Builder:
             return [], []
         if not isinstance(r, dict):
             raise self.err(("random",), "random: expected a mapping with n, seed, params")
-        for key in r:
-            if key not in RANDOM_KEYS:
-                raise self.err(("random", key), f"random.{key}: unknown key"
-                                                f"{_did_you_mean(str(key), RANDOM_KEYS)}; "
-                                                f"allowed: {', '.join(RANDOM_KEYS)}")
+        self.check_keys("random", r, RANDOM_KEYS)
         n = r.get("n")
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise self.err(("random", "n") if "n" in r else ("random",),
@@ -575,11 +579,7 @@ class _Builder:
             o = {"metric": o}
         if not isinstance(o, dict):
             raise self.err(("objective",), "objective: expected {metric: NAME, goal: min|max}")
-        for key in o:
-            if key not in OBJECTIVE_KEYS:
-                raise self.err(("objective", key), f"objective.{key}: unknown key"
-                                                   f"{_did_you_mean(str(key), OBJECTIVE_KEYS)}; "
-                                                   "allowed: metric, goal")
+        self.check_keys("objective", o, OBJECTIVE_KEYS)
         metric, goal = o.get("metric"), o.get("goal", "min")
         if metric not in KNOWN_METRICS:
             raise self.err(("objective", "metric") if "metric" in o else ("objective",),
@@ -599,11 +599,8 @@ class _Builder:
         if not isinstance(c, dict):
             raise self.err(("contact",), "contact: expected a mapping with size, frames, "
                                          "columns, gif")
+        self.check_keys("contact", c, CONTACT_KEYS)
         for key, value in c.items():
-            if key not in CONTACT_KEYS:
-                raise self.err(("contact", key), f"contact.{key}: unknown key"
-                                                 f"{_did_you_mean(str(key), CONTACT_KEYS)}; "
-                                                 f"allowed: {', '.join(CONTACT_KEYS)}")
             if key == "gif":
                 ok = isinstance(value, bool)
             elif key == "columns":
