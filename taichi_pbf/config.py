@@ -12,6 +12,8 @@ from pathlib import Path
 import yaml
 
 from .errors import ConfigError
+from .leds.layout import MAJORS, ROTATIONS, STARTS
+from .leds.pipeline import MODES, PALETTES, SHAPES, SPLATS
 from .params import (
     Node,
     Param,
@@ -148,22 +150,22 @@ LEDS = Section("leds", "The LED matrix: sampling, colour, power and wiring (DESI
     Param("width", "int", 8, "LEDs per row", "", lo=1, hi=1024),
     Param("height", "int", 8, "LEDs per column", "", lo=1, hi=1024),
     Param("start", "choice", "top-left", "Corner of LED 0 (the data input)",
-          choices=("top-left", "top-right", "bottom-left", "bottom-right")),
+          choices=STARTS),
     Param("major", "choice", "rows", "Whether the wire runs along rows or columns",
-          choices=("rows", "columns")),
+          choices=MAJORS),
     Param("serpentine", "bool", True, "Every other line runs backwards (zig-zag wiring)"),
     Param("ledmap", "path", "", "WLED ledmap.json overriding the rule (-1 = no LED)"),
     Param("shape", "choice", "rect", "rect, or round (LEDs outside the inscribed ellipse absent)",
-          choices=("rect", "round")),
+          choices=SHAPES),
     Param("rotate", "choice", 0, "Mounting rotation of the picture", "deg",
-          choices=(0, 90, 180, 270)),
+          choices=ROTATIONS),
     Param("flip_x", "bool", False, "Mirror the picture left-right before layout"),
     Param("flip_y", "bool", False, "Mirror the picture top-bottom before layout"),
     Param("margin", "float", 0.0, "Box border left outside the LED grid", "units", lo=0.0),
     Param("mode", "choice", "density", "How particles light an LED",
-          choices=("occupancy", "count", "density", "hysteresis")),
+          choices=MODES),
     Param("splat", "choice", "kernel", "mode=density: kernel density at the LED centre, or a "
-          "bilinear 2x2 splat", choices=("kernel", "bilinear")),
+          "bilinear 2x2 splat", choices=SPLATS),
     Param("on_level", "float", 0.5, "mode=hysteresis: on above this fraction of rest density", "",
           lo=0.0),
     Param("off_level", "float", 0.2, "mode=hysteresis: off below this fraction of rest density",
@@ -172,7 +174,7 @@ LEDS = Section("leds", "The LED matrix: sampling, colour, power and wiring (DESI
     Param("smoothing", "float", 0.0, "Temporal smoothing of levels (0 = none, 0.9 = slow)", "",
           lo=0.0, hi=0.99),
     Param("palette", "choice", "solid", "solid colour, colours by level, or by speed",
-          choices=("solid", "level", "speed")),
+          choices=PALETTES),
     Param("color", "rgb", [0, 90, 255], "palette=solid: colour at full level"),
     Param("colors", "rgb_list", [[0, 0, 80], [0, 120, 255], [180, 240, 255]],
           "palette=level/speed: colours from low to high"),
