@@ -359,10 +359,12 @@ class Views:
         box = tuple(cfg.sim.box)
         density = sampler.density_grid(fr.positions, box, self.grid, h=cfg.sim.h,
                                        mass=cfg.sim.mass, rest_density=cfg.sim.rest_density)
+        by_speed = cfg.render.color_by_speed
         field_img = render.field_view(
             density, box=box, size_px=self.size_px, threshold=cfg.render.threshold,
-            positions=fr.positions, speeds=np.linalg.norm(fr.velocities, axis=1),
-            dots=cfg.render.dots, color_by_speed=cfg.render.color_by_speed,
+            positions=fr.positions if by_speed or cfg.render.dots else None,
+            speeds=np.linalg.norm(fr.velocities, axis=1) if by_speed else None,
+            dots=cfg.render.dots, color_by_speed=by_speed,
             obstacles=[obstacle_at(o, fr.t) for o in cfg.scene.obstacles],
             gravity=tuple(fr.gravity))
         # The LED stage works in the matrix's mounted layout; previews show it upright.
