@@ -90,14 +90,18 @@ SIM = Section("sim", "Solver: Position Based Fluids (Macklin & Mueller 2013) in 
     Param("xsph", "float", 0.0, "XSPH viscosity c (about 0.01); 0 = off", "", lo=0.0, hi=1.0),
     Param("vorticity", "float", 0.0, "Vorticity confinement strength epsilon; 0 = off",
           "units^2/s^2", lo=0.0),
-    Param("relaxation", "float", 1.0, "Scale of each Jacobi position correction (below 1 damps "
-          "the overshoot of simultaneous corrections: 'boiling' fluids, large dt)", "",
-          lo=0.05, hi=2.0),
     Param("wall_density", "bool", False, "Walls lend density, as fluid at rest density beyond "
           "them (false: the reference firmware's plain clamp, where particles pile onto the "
           "wall line)"),
     Param("max_speed", "float", 0.0, "Velocity clamp (0 = none); a stability guard for "
           "aggressive motion", "units/s", lo=0.0),
+    Param("reynolds", "float", 200.0, "Reynolds number of the viscous decay: velocities are "
+          "scaled by clamp(1 - dt / reynolds, 0, 1) each step (the reference: 200; 0 = off)",
+          "", lo=0.0),
+    Param("skin", "float", 0.2, "Neighbour-list skin, as a fraction of h: the list holds "
+          "pairs within h (1 + skin) and is rebuilt once a particle has moved skin h / 2, so "
+          "every pass sees exactly the pairs within h (0 = rebuild before every pass). Speed "
+          "only, not physics", "", lo=0.0, hi=2.0),
 ))
 
 SCENE = Section("scene", "Initial particles and solid obstacles.", (

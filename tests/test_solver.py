@@ -1,26 +1,24 @@
 """Physics of the solver: kernels, neighbour search, conservation, settling, boundaries."""
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 import taichi as ti
 
-from taichi_pbf import kernels
 from taichi_pbf.config import Config
 from taichi_pbf.errors import SimulationError
-from taichi_pbf.solver import Simulation
+from taichi_pbf.solver import Simulation, sph
 
 DRIVERS = ("per_sim", "parallel")
 
 
 def evaluate(offsets: np.ndarray, h: float):
-    d = ti.ndarray(kernels.vec2, len(offsets))
+    d = ti.ndarray(sph.vec2, len(offsets))
     d.from_numpy(offsets.astype(np.float32))
     w = ti.ndarray(ti.f32, len(offsets))
-    g = ti.ndarray(kernels.vec2, len(offsets))
-    kernels.evaluate(d, h, w, g)
+    g = ti.ndarray(sph.vec2, len(offsets))
+    sph.evaluate(d, h, w, g)
     return w.to_numpy().astype(np.float64), g.to_numpy().astype(np.float64)
 
 
@@ -77,11 +75,7 @@ def scene_with(positions: np.ndarray, box, h: float, driver=None, **sim) -> Simu
                   "scene": {"blocks": [{"origin": [0, 0], "count": [len(positions), 1],
                                         "spacing": 1e-6}]}})
     s = Simulation(cfg, driver=driver)
-    state = s._vec.to_numpy()
-    state[0] = positions
-    state[1] = positions
-    s._vec.from_numpy(state)
-    s._cache.clear()
+    s.set_state(positions)
     return s
 
 
@@ -237,10 +231,8 @@ def moving_cluster(velocity_of, **sim):
     xx, yy = np.meshgrid(g, g)
     rel = np.stack([xx.ravel(), yy.ravel()], axis=1)
     pos = (rel + 20.0).astype(np.float32)
-    s = scene_with(pos, (40.0, 40.0), 1.0, tensile_k=0.0, **sim)
-    state = s._vec.to_numpy()
-    state[1] = pos - velocity_of(rel).astype(np.float32) * np.float32(0.01)
-    s._vec.from_numpy(state)
+    s = scene_with(pos, (40.0, 40.0), 1.0, tensile_k=0.0, reynolds=0.0, **sim)
+    s.set_state(pos, velocity_of(rel).astype(np.float32))
     s.set_gravity(0.0, 0.0)
     return s
 
@@ -281,14 +273,15 @@ def test_an_unavailable_arch_is_a_clear_error():
     import subprocess
     import sys
 
-    for arch in ("cuda", "vulkan"):  # neither exists on the CI machine
-        code = ("from taichi_pbf import runtime\n"
-                "from taichi_pbf.errors import ConfigError\n"
-                f"try:\n    runtime.init({arch!r})\n"
-                "except ConfigError as e:\n    print('ERR', e)\n")
-        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                           timeout=120)
-        assert f"ERR sim.arch: '{arch}' is not available on this machine" in r.stdout
+    # No CUDA device on the CI machine. (Vulkan is not asserted: installing a browser brings
+    # Mesa's software Vulkan driver, and then Taichi really does start on it.)
+    code = ("from taichi_pbf import runtime\n"
+            "from taichi_pbf.errors import ConfigError\n"
+            "try:\n    runtime.init('cuda')\n"
+            "except ConfigError as e:\n    print('ERR', e)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=120)
+    assert "ERR sim.arch: 'cuda' is not available on this machine" in r.stdout
     with pytest.raises(Exception, match="already runs Taichi on 'cpu'"):
         from taichi_pbf import runtime
         runtime.init("vulkan")
@@ -341,21 +334,3 @@ def test_set_state_replaces_positions_and_velocities_of_one_simulation():
         sim.set_state(pos[:5], sim=0)
     with pytest.raises(ValueError, match="in the 8 x 8 box"):
         sim.set_state(pos + 8.0, sim=0)
-
-
-def test_relaxation_keeps_a_collapsing_patch_at_rest_density():
-    # Tensile k = 0.05 with 2 iterations clumps under the patch's tilting script: simultaneous
-    # Jacobi corrections overshoot, particles pile up and the fluid collapses to several times
-    # rest density. Scaling each correction by 0.7 keeps it a liquid.
-    from taichi_pbf.config import load_config
-    from taichi_pbf.gravity import gravity_source
-
-    found = {}
-    for w in (1.0, 0.7):
-        cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "patch.yaml",
-                          ["sim.tensile_k=0.05", f"sim.relaxation={w}"])
-        sim, g = Simulation(cfg), gravity_source(cfg)
-        sim.step(300, gravity=g.at(np.arange(300) * 0.01))
-        found[w] = sim.diagnostics().density_mean
-    assert found[1.0] > 2.0  # the collapse this parameter exists for
-    assert abs(found[0.7] - 1.0) < 0.1

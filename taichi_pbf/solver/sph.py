@@ -1,10 +1,9 @@
-"""2D SPH smoothing kernels (DESIGN.md §3) as Taichi functions, plus a kernel to evaluate them.
+"""2D SPH smoothing kernels as Taichi functions (docs/physics.md), plus a kernel to evaluate them.
 
 poly6:          W(r)      =  4 / (pi h^8) (h^2 - r^2)^3          for r < h
 spiky gradient: grad W(d) = -30 / (pi h^5) (h - r)^2 d / r        for 0 < r < h
 The coefficients depend on h only, so the solver passes them in precomputed per simulation.
 """
-
 
 import math
 
@@ -37,6 +36,18 @@ def spiky_grad(d: vec2, r: ti.f32, h: ti.f32, coef: ti.f32) -> vec2:
         q = h - r
         g = d * (coef * q * q / r)
     return g
+
+
+@ti.func
+def ipow(x: ti.f32, e: int) -> ti.f32:
+    """x**e for 0 <= e <= 15 by squaring: branch-free, so neighbour loops stay vectorisable
+    (ti.pow with a runtime exponent is a libm call per neighbour)."""
+    r = 1.0
+    sq = x
+    for bit in ti.static(range(4)):
+        r *= sq if (e >> bit) & 1 else 1.0
+        sq *= sq
+    return r
 
 
 @ti.kernel

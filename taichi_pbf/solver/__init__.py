@@ -1,0 +1,14 @@
+"""The PBF solver, laid out as the algorithm (docs/physics.md):
+
+    tables.py      the per-simulation parameter, obstacle and push tables, declared by name
+    sph.py         the smoothing kernels (poly6, spiky gradient)
+    boundaries.py  walls, obstacles, walls that lend density, pushes
+    phases.py      predict, the neighbour list, the Jacobi pass, finish, measure
+    drivers.py     the kernels: per-simulation and parallel drivers over the same phases
+    simulation.py  Simulation and Diagnostics, the public surface
+"""
+
+from .drivers import PER_SIM_MAX
+from .simulation import Diagnostics, Simulation
+
+__all__ = ["Diagnostics", "PER_SIM_MAX", "Simulation"]

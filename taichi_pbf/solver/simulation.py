@@ -1,0 +1,396 @@
+"""`Simulation`: B independent PBF simulations advanced together, and their `Diagnostics`.
+
+The particles of all simulations share one set of arrays (simulation b owns the index range
+[offset_b, offset_b + n_b)), and every parameter lives in per-simulation tables (tables.py), so
+a sweep of small patches is one set of kernel launches and a run is B = 1. All state is held in
+Taichi ndarrays passed to module-level kernels as arguments: kernels compile once per process
+(and come from the offline cache after that), whatever the parameters, particle counts or number
+of Simulation objects (a `@ti.data_oriented` class or a Python global read inside a kernel would
+recompile or, worse, freeze values; docs/performance.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import taichi as ti
+
+from .. import runtime
+from ..errors import SimulationError
+from ..gravity import direction
+from ..scene import initial_positions
+from . import drivers
+from .tables import (
+    DIAG,
+    IDS,
+    INT,
+    KIND_NONFINITE,
+    NEVER,
+    NO_FAIL,
+    OBSTACLE,
+    PUSH,
+    STATE,
+    grid_of,
+    int_row,
+    obstacle_row,
+    param_row,
+    push_row,
+    table,
+)
+
+GRAVITY_CHUNK = 256  # steps per launch of the per-simulation driver (rows of gravity sent)
+
+
+@dataclass(frozen=True)
+class Diagnostics:
+    """State of one simulation after the last step. Densities are measured afresh from the
+    positions. `compression_*` is the violated part of the constraint, max(rho/rho0 - 1, 0): PBF
+    enforces rho <= rho0, and free-surface particles sit below rest density by design."""
+
+    step: int
+    time: float
+    compression_mean: float
+    compression_max: float
+    density_mean: float  # mean rho/rho0 over all particles (surface included)
+    abs_error_max: float  # max |rho/rho0 - 1| over all particles (surface included)
+    kinetic_energy: float
+    on_wall: int  # particles touching a wall or an obstacle
+    center_of_mass: tuple[float, float]
+    iterations: int
+    neighbours_mean: float  # particles within h, per particle
+
+    def to_dict(self) -> dict:
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
+
+
+class Simulation:
+    """B simulations advanced together (B = 1 for `Simulation(config)`).
+
+    >>> sim = Simulation(Config())
+    >>> sim.step(100); sim.positions().shape
+    (128, 2)
+    """
+
+    def __init__(self, configs, *, arch: str | None = None, driver: str | None = None):
+        """`driver`: "per_sim" (each simulation on one thread, many steps a launch) or
+        "parallel" (every phase parallel over all particles); default: per_sim when every
+        simulation has at most PER_SIM_MAX particles. Both give the same bits."""
+        configs = list(configs) if isinstance(configs, (list, tuple)) else [configs]
+        if not configs:
+            raise ValueError("Simulation needs at least one config")
+        if driver not in (None, "per_sim", "parallel"):
+            raise ValueError(f"driver {driver!r} is not per_sim or parallel")
+        runtime.init(arch or configs[0].sim.arch)
+        self.configs = configs
+        self.nsim = len(configs)
+        starts = [initial_positions(c) for c in configs]
+        self.counts = np.array([len(p) for p in starts], np.int64)
+        self.offsets = np.concatenate([[0], np.cumsum(self.counts)]).astype(np.int64)
+        self.n = int(self.offsets[-1])
+        self._pushes = [[push_row(p.t0, p.t1, *p.center, p.radius, p.strength)
+                         for p in c.interaction.pushes] for c in configs]
+        self._per_sim = (driver == "per_sim" if driver
+                         else int(self.counts.max()) <= drivers.PER_SIM_MAX)
+        # Taichi runs a parallel loop of <= 512 iterations on one thread, and balances a few
+        # thousand well: the per-simulation loop gets idle iterations between simulations.
+        self._spread = 1 if self.nsim == 1 else -(-drivers.TASKS // self.nsim)
+
+        simi = self._upload_tables(np.zeros((self.nsim, len(INT)), np.int32), fresh=True)
+        pos = np.concatenate(starts, axis=0).astype(np.float32)
+        st = np.zeros((len(STATE), self.n), np.float32)
+        st[STATE.x], st[STATE.y] = pos[:, 0], pos[:, 1]
+        st[STATE.px], st[STATE.py] = pos[:, 0], pos[:, 1]
+        st[STATE.lx], st[STATE.ly] = NEVER, NEVER
+        ids = np.zeros((len(IDS), self.n), np.int32)
+        ids[IDS.id] = np.arange(self.n)
+        ids[IDS.sim] = np.repeat(np.arange(self.nsim), self.counts)
+        self._st = _upload(ti.f32, st)
+        self._ids = _upload(ti.i32, ids)
+        self._simi = _upload(ti.i32, simi)
+        # Room for a fluid at rest density: pi (h + skin)^2 rho0 / m list neighbours. Denser
+        # spots scan their cells instead until the next launch widens the table.
+        rest = max(np.pi * (c.sim.h * (1 + c.sim.skin)) ** 2 * c.sim.rest_density / c.sim.mass
+                   for c in configs)
+        self._width = max(2, int(rest * 1.1) + 2)
+        self._nbr = ti.ndarray(ti.i32, (self.n * self._width,))
+        self._out = np.zeros((self.nsim, len(DIAG)), np.float32)
+        self._part = np.zeros((self.n, 5), np.float32)
+        self._gravity = np.array([c.gravity.magnitude * direction(c.gravity.angle)
+                                  for c in configs], np.float32).reshape(self.nsim, 2)
+        self._steps = 0
+        self._failed = 0
+        self._observed = False
+        self._bin(moved=False)
+
+    # --- tables ------------------------------------------------------------------------------
+
+    def _upload_tables(self, simi: np.ndarray, fresh: bool = False) -> np.ndarray:
+        """Pack every configuration into the parameter, obstacle and push tables; keeps the
+        status columns of `simi` unless `fresh`. Returns the int table (the caller uploads
+        it). Reallocates the cell table when the grids changed size."""
+        simf, obst = [], []
+        new = np.zeros_like(simi)
+        cell_offset = 0
+        push_first = 0
+        for b, c in enumerate(self.configs):
+            nx, ny = grid_of(c.sim)
+            simf.append(param_row(c.sim))
+            new[b] = int_row(c.sim, n=int(self.counts[b]), offset=int(self.offsets[b]),
+                             cell_offset=cell_offset,
+                             obstacles=(len(obst), len(c.scene.obstacles)),
+                             pushes=(push_first, len(self._pushes[b])))
+            cell_offset += nx * ny
+            push_first += len(self._pushes[b])
+            obst += [obstacle_row(o) for o in c.scene.obstacles]
+        if not fresh:
+            status = [INT.steps, INT.fail_step, INT.fail_kind, INT.fail_who, INT.need,
+                      INT.stale, INT.rebuilds]
+            new[:, status] = simi[:, status]
+        self.ncell = cell_offset
+        if getattr(self, "_cells", None) is None or self._cells.shape[1] != cell_offset + 1:
+            self._cells = _upload(ti.i32, np.zeros((2, cell_offset + 1), np.int32))
+        self._simf = _upload(ti.f32, np.array(simf, np.float32))
+        self._obst = _upload(ti.f32, table(obst, OBSTACLE, np.float32))
+        self._push_table = _upload(ti.f32, table(sum(self._pushes, []), PUSH, np.float32))
+        self.max_iters = int(new[:, INT.iterations].max())
+        return new
+
+    def set_config(self, cfg, sim: int = 0) -> None:
+        """Replace simulation `sim`'s parameters (solver, box, obstacles, pushes, gravity) by a
+        validated Config's, keeping its particles, their velocities and its step count: live
+        tuning, without recompiling. The particle count must stay the same."""
+        from ..config import particle_count
+
+        if particle_count(cfg) != self.counts[sim]:
+            raise ValueError(f"set_config: simulation {sim} has {self.counts[sim]} particles, "
+                             f"the new config {particle_count(cfg)}")
+        old = self.configs[sim]
+        self.configs = [*self.configs[:sim], cfg, *self.configs[sim + 1:]]
+        self._pushes[sim] = [push_row(p.t0, p.t1, *p.center, p.radius, p.strength)
+                             for p in cfg.interaction.pushes]
+        if cfg.gravity.to_dict() != old.gravity.to_dict():
+            self._gravity[sim] = cfg.gravity.magnitude * direction(cfg.gravity.angle)
+        regrid = grid_of(cfg.sim) != grid_of(old.sim) or cfg.sim.skin != old.sim.skin
+        simi = self._upload_tables(self._simi.to_numpy())
+        if regrid:
+            simi[:, INT.stale] = 1  # every simulation's cells moved within the cell table
+        self._simi.from_numpy(simi)
+        if regrid:
+            self._bin(moved=False)
+        self._observed = False
+
+    def set_pushes(self, pushes, sim: int = 0) -> None:
+        """Replace simulation `sim`'s pushes: (t0, t1, cx, cy, radius, strength) each, in
+        simulation time (s, compare `time`) and units; a live click is one push from now."""
+        self._pushes[sim] = [push_row(*map(float, p)) for p in pushes]
+        self._simi.from_numpy(self._upload_tables(self._simi.to_numpy()))
+
+    # --- stepping ----------------------------------------------------------------------------
+
+    def set_gravity(self, gx: float, gy: float, sim: int | None = None) -> None:
+        """Gravity (sim units/s^2, y-up) used by the following steps; for all sims or one."""
+        if sim is None:
+            self._gravity[:] = (gx, gy)
+        else:
+            self._gravity[sim] = (gx, gy)
+
+    def step(self, n: int = 1, gravity: np.ndarray | None = None,
+             observe: bool | None = None) -> None:
+        """Advance every simulation by n steps. `gravity`, if given, is one vector per step:
+        shape (n, 2) for all sims or (n, B, 2) per sim; it overrides set_gravity for these steps
+        and the last row becomes the current gravity. `observe` measures and reads out the
+        state in the same launch (default: for small simulations, where it is nearly free), so
+        positions(), velocities(), densities() and diagnostics() launch nothing."""
+        if n <= 0:
+            return
+        if gravity is None:
+            g = np.broadcast_to(self._gravity, (n, self.nsim, 2))
+        else:
+            g = np.asarray(gravity, np.float32)
+            g = np.broadcast_to(g.reshape(n, 1, 2) if g.ndim == 2 else g, (n, self.nsim, 2))
+            self._gravity[:] = g[-1]
+        g = np.ascontiguousarray(g, np.float32)  # handed to the kernels without a copy
+        observe = self._per_sim if observe is None else observe
+        done = 0
+        while done < n:
+            if self._per_sim:
+                chunk = g[done:done + GRAVITY_CHUNK]
+                last = done + len(chunk) >= n
+                failed, need = drivers.advance_per_sim(
+                    self._spread, self._steps, self._steps + len(chunk), int(observe and last),
+                    self._width, *self._arrays(), self._push_table, chunk, self._out,
+                    self._part)
+                ran = len(chunk)
+            else:
+                failed, need = self._step_parallel(g[done:done + 1])
+                ran = 1
+            done += ran
+            self._steps += ran
+            self._failed = int(failed)
+            if need > self._width:
+                self._widen(int(need))
+        self._observed = bool(observe and self._per_sim)
+        if observe and not self._per_sim:
+            self._observe()
+        if self._failed and self.nsim == 1:
+            raise SimulationError(self.failure(0), step=self._fail_step(0))
+
+    def _arrays(self):
+        return (self._st, self._ids, self._nbr, self._cells, self._simf, self._simi,
+                self._obst)
+
+    def _step_parallel(self, gravity: np.ndarray):
+        st, ids, nbr, cells, simf, simi, obst = self._arrays()
+        drivers.predict_parallel(st, ids, simf, simi, obst, self._push_table, gravity)
+        for it in range(self.max_iters):
+            drivers.pass_parallel(it, self._width, *self._arrays())
+        return drivers.finish_parallel(self.max_iters, self._width, *self._arrays())
+
+    def _widen(self, width: int) -> None:
+        self._width = max(width, 2)
+        self._nbr = ti.ndarray(ti.i32, (self.n * self._width,))
+        drivers.relist(self._width, self._st, self._ids, self._nbr, self._cells, self._simf,
+                       self._simi)
+
+    def _bin(self, moved: bool) -> None:
+        """Rebuild the stale lists (moved: also those the current positions outran)."""
+        _failed, need = drivers.bin_current(int(moved), self._width, self._st, self._ids,
+                                            self._nbr, self._cells, self._simf, self._simi)
+        if need > self._width:
+            self._widen(int(need))
+
+    # --- failures ----------------------------------------------------------------------------
+
+    def _fail_step(self, sim: int) -> int:
+        return int(self._simi.to_numpy()[sim, INT.fail_step])
+
+    def failure(self, sim: int = 0) -> str | None:
+        """Why simulation `sim` failed (None if it did not)."""
+        row = self._simi.to_numpy()[sim]
+        step, kind, who = int(row[INT.fail_step]), int(row[INT.fail_kind]), int(row[INT.fail_who])
+        if step == NO_FAIL:
+            return None
+        who -= int(self.offsets[sim])  # the index in this simulation's scene, not the batch's
+        t = step * float(self.configs[sim].sim.dt)
+        what = ("a position or velocity became NaN/inf" if kind == KIND_NONFINITE
+                else "a particle left the box")
+        return f"simulation diverged at step {step} (t = {t:.4g} s): {what} (particle {who})"
+
+    def failed(self) -> np.ndarray:
+        """Boolean per simulation: has it failed?"""
+        if not self._failed:
+            return np.zeros(self.nsim, bool)
+        return self._simi.to_numpy()[:, INT.fail_step] != NO_FAIL
+
+    # --- reading state -----------------------------------------------------------------------
+
+    @property
+    def time(self) -> float:
+        return self._steps * float(self.configs[0].sim.dt)
+
+    @property
+    def steps(self) -> int:
+        return self._steps
+
+    def times(self) -> np.ndarray:
+        return np.array([self._steps * c.sim.dt for c in self.configs])
+
+    def _range(self, sim: int) -> slice:
+        return slice(int(self.offsets[sim]), int(self.offsets[sim + 1]))
+
+    def _observe(self) -> None:
+        if self._observed:
+            return
+        if self._per_sim:
+            drivers.advance_per_sim(self._spread, self._steps, self._steps, 1, self._width,
+                                    *self._arrays(), self._push_table,
+                                    np.zeros((1, self.nsim, 2), np.float32), self._out,
+                                    self._part)
+        else:
+            drivers.observe_parallel(*self._arrays(), self._out, self._part)
+        self._observed = True
+
+    def positions(self, sim: int = 0) -> np.ndarray:
+        """(N, 2) float32 positions of simulation `sim`, in the scene's particle order."""
+        self._observe()
+        return self._part[self._range(sim), 0:2].copy()
+
+    def velocities(self, sim: int = 0) -> np.ndarray:
+        """(N, 2) float32 velocities (x - x_prev) / dt."""
+        self._observe()
+        return self._part[self._range(sim), 2:4].copy()
+
+    def densities(self, sim: int = 0) -> np.ndarray:
+        """(N,) float32 densities measured at the current positions."""
+        self._observe()
+        return self._part[self._range(sim), 4].copy()
+
+    def diagnostics(self, sim: int = 0) -> Diagnostics:
+        self._observe()
+        d = self._out[sim].astype(np.float64)
+        n = float(self.counts[sim])
+        return Diagnostics(
+            step=self._steps, time=self._steps * float(self.configs[sim].sim.dt),
+            compression_mean=d[DIAG.compression_sum] / n,
+            compression_max=d[DIAG.compression_max],
+            density_mean=d[DIAG.density_sum] / n, abs_error_max=d[DIAG.abs_error_max],
+            kinetic_energy=d[DIAG.kinetic], on_wall=int(d[DIAG.on_wall]),
+            center_of_mass=(d[DIAG.com_x] / n, d[DIAG.com_y] / n),
+            iterations=int(self.configs[sim].sim.iterations),
+            neighbours_mean=d[DIAG.neighbours_sum] / n)
+
+    def list_rebuilds(self, sim: int = 0) -> int:
+        """How many times simulation `sim`'s neighbour list was rebuilt so far."""
+        return int(self._simi.to_numpy()[sim, INT.rebuilds])
+
+    def set_state(self, positions: np.ndarray, velocities: np.ndarray | None = None,
+                  sim: int = 0) -> None:
+        """Replace simulation `sim`'s particles (scene order, (N, 2), y-up) and velocities
+        (default: at rest), e.g. to release a settled column in another tank. Positions must
+        lie in the box; the particle count is fixed at construction."""
+        r = self._range(sim)
+        pos = np.asarray(positions, np.float32)
+        vel = np.zeros_like(pos) if velocities is None else np.asarray(velocities, np.float32)
+        n = r.stop - r.start
+        if pos.shape != (n, 2) or vel.shape != (n, 2):
+            raise ValueError(f"set_state: simulation {sim} has {n} particles: positions and "
+                             f"velocities must be ({n}, 2), got {pos.shape} and {vel.shape}")
+        w, h = self.configs[sim].sim.box
+        if not (np.isfinite(pos).all() and np.isfinite(vel).all()):
+            raise ValueError("set_state: positions and velocities must be finite")
+        if (pos < 0).any() or (pos[:, 0] > w).any() or (pos[:, 1] > h).any():
+            raise ValueError(f"set_state: positions must lie in the {w:g} x {h:g} box")
+        drivers.scatter_state(self._st, self._ids, np.ascontiguousarray(np.stack([pos, vel], 1)),
+                              r.start, n, float(self.configs[sim].sim.dt))
+        simi = self._simi.to_numpy()
+        simi[sim, INT.stale] = 1
+        self._simi.from_numpy(simi)
+        self._bin(moved=False)
+        self._observed = False
+
+    def neighbour_lists(self, sim: int = 0) -> list[np.ndarray]:
+        """For each particle (scene order), the particles within h of it (scene order, sorted),
+        found by the Jacobi pass's own neighbour loop after the check a pass makes (the list is
+        rebuilt first if the current positions outran it)."""
+        self._bin(moved=True)
+        slots = int(self._ids.to_numpy()[IDS.count].max()) + 1
+        found = np.full(self.n * slots, -1, np.int32)
+        count = np.zeros(self.n, np.int32)
+        drivers.collect_within_h(slots, self._width, self._st, self._ids, self._nbr,
+                                 self._cells, self._simf, self._simi, found, count)
+        found = found.reshape(self.n, slots)
+        r = self._range(sim)
+        return [np.sort(found[i, :count[i]]) - r.start for i in range(r.start, r.stop)]
+
+    def memory_bytes(self) -> int:
+        """Bytes held by this simulation's Taichi arrays."""
+        arrays = [self._st, self._ids, self._nbr, self._cells, self._simf, self._simi,
+                  self._obst, self._push_table]
+        return sum(int(np.prod(a.shape)) * 4 for a in arrays)
+
+
+def _upload(dtype, array: np.ndarray):
+    a = ti.ndarray(dtype, array.shape)
+    a.from_numpy(array)
+    return a

@@ -1,0 +1,148 @@
+"""The solver's tables: every column declared once, by name, and packed by name.
+
+Kernels index the tables with these names as compile-time constants (`simf[b, PARAM.h]`), and
+the Python side fills a row from a mapping, which must name every column exactly once. Numpy
+only: the packing is tested without Taichi.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class Columns:
+    """Named columns of a table. `cols.name` is the column's index; `cols.row(values)` packs a
+    mapping that names every column exactly once."""
+
+    def __init__(self, table: str, names: tuple[str, ...]):
+        if len(set(names)) != len(names):
+            raise ValueError(f"{table}: a column is declared twice")
+        self.table, self.names = table, names
+        for i, n in enumerate(names):
+            setattr(self, n, i)
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def row(self, values: dict) -> list:
+        missing = [n for n in self.names if n not in values]
+        extra = [n for n in values if n not in self.names]
+        if missing or extra:
+            raise ValueError(f"{self.table} row: missing {missing}, undeclared {extra}")
+        return [values[n] for n in self.names]
+
+
+# Per-simulation float parameters.
+PARAM = Columns("param", (
+    "box_w", "box_h",  # the tank spans [0, box_w] x [0, box_h]
+    "h", "cell",  # kernel radius; binning cell = neighbour-list radius h + skin
+    "skin_half2",  # (skin / 2)^2: a particle that moved further since the build forces a rebuild
+    "mass", "rest_density", "dt", "clamp", "eps",
+    "tensile_k", "inv_w_dq",  # s_corr = -k (W(r) * inv_w_dq)^n
+    "restitution", "decay",  # velocity kept per step, clamp(1 - dt / Re, 0, 1) (1 = off)
+    "xsph", "vorticity", "max_speed", "wall_density",
+    "poly6", "spiky",  # kernel coefficients 4 / (pi h^8) and -30 / (pi h^5)
+))
+
+# Per-simulation integer parameters and the simulation's running status.
+INT = Columns("int", (
+    "n", "offset",  # particles [offset, offset + n) of the shared arrays
+    "iterations", "tensile_n",
+    "nx", "ny", "cell_offset",  # the cell grid and where its cells start in the cell table
+    "obstacle_first", "obstacle_count", "push_first", "push_count",
+    # status, written by the kernels
+    "steps", "fail_step", "fail_kind", "fail_who",
+    "need",  # the longest neighbour list seen (the table is widened to it between launches)
+    "stale",  # 1: rebuild the list before the next pass whatever the displacements
+    "rebuild",  # scratch: this pass rebuilds
+    "rebuilds",  # how many times the list was rebuilt (a statistic)
+))
+
+OBSTACLE = Columns("obstacle", (
+    "x0", "y0", "x1", "y1",  # corners at t = 0
+    "amp_x", "amp_y", "frequency",  # moves as corners + amplitude * sin(2 pi frequency t)
+))
+
+PUSH = Columns("push", ("t0", "t1", "cx", "cy", "radius", "strength"))
+
+# Per-simulation diagnostics, summed in a fixed order.
+DIAG = Columns("diag", (
+    "compression_sum", "compression_max", "kinetic", "on_wall", "com_x", "com_y",
+    "density_sum", "abs_error_max", "neighbours_sum",
+    "moved_max",  # furthest any particle moved since the list build
+))
+
+# Rows of the per-particle float state (structure of arrays: row r of particle k is
+# state[r, k]; particles are stored in cell order, rearranged at each list rebuild).
+STATE = Columns("state", (
+    "x", "y",  # position at the start of the step (committed at its end)
+    "px", "py",  # previous position (Verlet: x - px is the velocity times dt)
+    "ax", "ay", "bx", "by",  # predicted positions, ping-pong between Jacobi passes
+    "lx", "ly",  # positions at the last list build (skin check, build cells)
+    "lam",  # lambda within a pass; vorticity in the finish; density when measured
+))
+# Rows of the per-particle int state.
+IDS = Columns("ids", (
+    "id",  # the particle's index in the batch's scene order
+    "sim",  # the simulation it belongs to
+    "count",  # neighbours within the list radius (longer than the table: scanned instead)
+))
+
+NO_FAIL = 2**31 - 1
+KIND_NONFINITE, KIND_ESCAPED = 1, 2
+NEVER = 3.0e38  # a build position no particle can be near: the first pass rebuilds
+
+
+def param_row(s) -> list:
+    """The PARAM row of a validated `sim` section."""
+    h = s.h
+    poly6 = 4.0 / (math.pi * h**8)
+    w_dq = poly6 * (h * h - (s.tensile_dq * h) ** 2) ** 3
+    return PARAM.row({
+        "box_w": s.box[0], "box_h": s.box[1], "h": h, "cell": h * (1.0 + s.skin),
+        "skin_half2": (0.5 * s.skin * h) ** 2, "mass": s.mass, "rest_density": s.rest_density,
+        "dt": s.dt, "clamp": s.clamp, "eps": s.eps, "tensile_k": s.tensile_k,
+        "inv_w_dq": 1.0 / w_dq, "restitution": s.restitution,
+        "decay": min(max(1.0 - s.dt / s.reynolds, 0.0), 1.0) if s.reynolds > 0 else 1.0,
+        "xsph": s.xsph, "vorticity": s.vorticity, "max_speed": s.max_speed,
+        "wall_density": float(s.wall_density),
+        "poly6": poly6, "spiky": -30.0 / (math.pi * h**5),
+    })
+
+
+def grid_of(s) -> tuple[int, int]:
+    """Cells along x and y: cells of the list radius h (1 + skin) covering the box."""
+    cell = s.h * (1.0 + s.skin)
+    return (max(1, math.ceil(s.box[0] / cell - 1e-6)), max(1, math.ceil(s.box[1] / cell - 1e-6)))
+
+
+def int_row(s, *, n: int, offset: int, cell_offset: int, obstacles: tuple[int, int],
+            pushes: tuple[int, int]) -> list:
+    nx, ny = grid_of(s)
+    return INT.row({
+        "n": n, "offset": offset, "iterations": s.iterations, "tensile_n": s.tensile_n,
+        "nx": nx, "ny": ny, "cell_offset": cell_offset,
+        "obstacle_first": obstacles[0], "obstacle_count": obstacles[1],
+        "push_first": pushes[0], "push_count": pushes[1],
+        "steps": 0, "fail_step": NO_FAIL, "fail_kind": 0, "fail_who": -1, "need": 0,
+        "stale": 1, "rebuild": 0, "rebuilds": 0,
+    })
+
+
+def obstacle_row(o) -> list:
+    return OBSTACLE.row({"x0": o.lower[0], "y0": o.lower[1], "x1": o.upper[0],
+                         "y1": o.upper[1], "amp_x": o.amplitude[0], "amp_y": o.amplitude[1],
+                         "frequency": o.frequency})
+
+
+def push_row(t0: float, t1: float, cx: float, cy: float, radius: float,
+             strength: float) -> list:
+    return PUSH.row({"t0": t0, "t1": t1, "cx": cx, "cy": cy, "radius": radius,
+                     "strength": strength})
+
+
+def table(rows: list[list], cols: Columns, dtype) -> np.ndarray:
+    """Rows as an array; an empty table keeps one zero row (a Taichi array cannot be empty)."""
+    return np.array(rows or [[0] * len(cols)], dtype).reshape(-1, len(cols))
