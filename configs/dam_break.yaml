@@ -18,6 +18,8 @@ sim:
   tensile_k: 0.0
   restitution: 0.0
   xsph: 0.01
+  wall_density: true          # walls lend half-plane density: no film clinging to them
+  reynolds: 0.0               # the firmware's per-step decay is a patch-units rule; off
 scene:
   blocks:
     - {origin: [0.000714375, 0.000714375], count: [40, 80], spacing: 0.00142875}

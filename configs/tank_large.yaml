@@ -15,6 +15,8 @@ sim:
   tensile_k: 0.0
   restitution: 0.0
   xsph: 0.01
+  wall_density: true          # walls lend half-plane density: no film clinging to them
+  reynolds: 0.0               # the firmware's per-step decay is a patch-units rule; off
 scene:
   blocks: []
   fills:

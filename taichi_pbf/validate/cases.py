@@ -35,7 +35,7 @@ SOLVER = Section("solver", "PBF settings shared by the cases, relative to the sp
           "force that grows as 1/dt^2)", "", lo=-1.0, hi=0.0),
     Param("restitution", "float", 0.0, "Wall restitution (0: a wall stops the normal motion)",
           "", lo=0.0, hi=1.0),
-    Param("wall_density", "bool", False, "sim.wall_density: walls lend half-plane density "
+    Param("wall_density", "bool", True, "sim.wall_density: walls lend half-plane density "
           "(false: the plain clamp, particles pile onto the wall line)"),
 ))
 
@@ -199,7 +199,8 @@ def solver_config(solver: Node, *, dx: float, rest_density: float, gravity: floa
             "xsph": solver.xsph, "tensile_k": solver.tensile_k_over_h2 * h * h,
             "tensile_n": solver.tensile_n, "tensile_dq": solver.tensile_dq,
             "clamp": solver.clamp, "restitution": solver.restitution,
-            "wall_density": solver.wall_density}
+            "wall_density": solver.wall_density,
+            "reynolds": 0.0}  # the firmware's decay is a rule of the patch's units
 
 
 def gravity_config(g: float) -> dict:

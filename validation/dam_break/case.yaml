@@ -28,7 +28,7 @@ dam_break:
     - {label: "clamp -0.005, dt halved", clamp: -0.005, cfl: 0.1}
     - {label: "tensile k = 0.01 h^2", tensile_k_over_h2: 0.01}
     - {label: "h = 2 dx", h_over_dx: 2.0}
-    - {label: "walls lend density (sim.wall_density)", wall_density: true}
+    - {label: "plain clamped walls (the firmware's; sim.wall_density off)", wall_density: false}
 solver:
   h_over_dx: 1.8          # 2.0 and more: the resting tank jitters (README.md)
   cfl: 0.2
@@ -39,4 +39,4 @@ solver:
   tensile_dq: 0.3
   clamp: 0.0
   restitution: 0.0
-  wall_density: false
+  wall_density: true      # walls lend density: no film of particles on the walls

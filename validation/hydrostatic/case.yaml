@@ -23,7 +23,7 @@ hydrostatic:
     - {label: "clamp -0.005, dt halved", clamp: -0.005, cfl: 0.1}
     - {label: "tensile k = 0.01 h^2", tensile_k_over_h2: 0.01}
     - {label: "h = 2 dx", h_over_dx: 2.0}
-    - {label: "walls lend density (sim.wall_density)", wall_density: true}
+    - {label: "plain clamped walls (the firmware's; sim.wall_density off)", wall_density: false}
     - {label: "h = 2.5 dx", h_over_dx: 2.5}
     - {label: "2 iterations (package default)", iterations: 2}
     - {label: "XSPH 0 (package default)", xsph: 0.0}
@@ -38,4 +38,4 @@ solver:
   tensile_dq: 0.3
   clamp: 0.0
   restitution: 0.0
-  wall_density: false
+  wall_density: true      # walls lend density: no film of particles on the walls
