@@ -42,9 +42,9 @@ sys.path.insert(0, str(HERE))
 import peer_pbf2d  # noqa: E402  (the peer's geometry, shared with the taichi-pbf problem)
 
 MARK = "BENCH_JSON "
-ROOFLINE_LOW = 25e6  # particle-steps/s, low end of DESIGN.md §2b (10^5 particles, 5 iterations)
-RUST_PATCH_STEPS = 5474.0  # steps/s, reference Rust firmware, 128 particles, 1 core (DESIGN.md)
-DESIGN_PEER = {1200: 0.59e6, 100000: 1.40e6, 1000000: 1.30e6}  # DESIGN.md §2b, for reference
+ROOFLINE_LOW = 25e6  # particle-steps/s, low end of docs/performance.md (10^5, 5 iterations)
+RUST_PATCH_STEPS = 5474.0  # steps/s, Rust firmware, 128 particles, 1 core (docs/performance.md)
+DESIGN_PEER = {1200: 0.59e6, 100000: 1.40e6, 1000000: 1.30e6}  # docs/performance.md
 
 FULL_SIZES = [1200, 10_000, 100_000, 1_000_000]
 FULL_STEPS = {1200: 2500, 10_000: 350, 100_000: 40, 1_000_000: 8}
@@ -348,8 +348,8 @@ def _finish_case(case: dict) -> None:
     case["ours_rates"], case["peer_rates"] = ours, peer
     if case["kind"] == "patch" and ours:
         case["reference"] = {"steps_per_s": RUST_PATCH_STEPS, "rate": RUST_PATCH_STEPS * 128,
-                             "source": "reference Rust firmware, 1 core (DESIGN.md, documented, "
-                                       "not measured here)"}
+                             "source": "reference Rust firmware, 1 core (docs/performance.md, "
+                                       "documented, not measured here)"}
         case["ratio"] = ours["steps_per_s"] / RUST_PATCH_STEPS
         rec = case["ours"]
         if rec.get("single_step_seconds"):
@@ -622,8 +622,9 @@ def markdown(result: dict) -> str:
     md += ["**Columns.** p-steps/s = particle-steps per second (particles x steps / s), best "
            "timed chunk. *ratio* = taichi-pbf / peer (for the patch: taichi-pbf steps/s over "
            f"the reference Rust firmware's documented {RUST_PATCH_STEPS:,.0f} steps/s on one "
-           "core, DESIGN.md — quoted, not measured here). *of roofline* = taichi-pbf's rate "
-           "over 25 M particle-steps/s, the low end of DESIGN.md §2b's 25-65 M estimate, which "
+           "core, docs/performance.md — quoted, not measured here). *of roofline* = taichi-pbf's "
+           "rate over 25 M particle-steps/s, the low end of docs/performance.md's 25-65 M "
+           "estimate, which "
            "was worked out for 10^5 particles at 5 iterations (applied to the other 5-iteration "
            "sizes as a yardstick). *neighbours* = mean neighbour-list length per particle at "
            "the end of the run (a measure of the work per particle: the two codes settle at "
@@ -659,8 +660,8 @@ def case_notes(result: dict) -> list[str]:
                              "100-neighbour cap (lists silently truncated).")
             if c["n"] in DESIGN_PEER and c.get("peer_rates"):
                 notes.append(f"{c['case']}: peer measured {_fmt_rate(c['peer_rates']['rate'])}"
-                             f" p-steps/s here vs {_fmt_rate(DESIGN_PEER[c['n']])} in DESIGN.md "
-                             "§2b.")
+                             f" p-steps/s here vs {_fmt_rate(DESIGN_PEER[c['n']])} in "
+                             "docs/performance.md.")
         for who, label in (("ours", "taichi-pbf"), ("peer", "peer")):
             rec = c.get(who) or {}
             if rec.get("chunk_seconds"):

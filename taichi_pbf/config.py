@@ -1,6 +1,6 @@
 """Every parameter of a run, declared once, and the `Config` built from YAML + `--set` overrides.
 
-The defaults are the reference firmware's (macmv/fluid-sim, DESIGN.md §3) on an 8 x 8 serpentine
+The defaults are the reference firmware's (macmv/fluid-sim, docs/physics.md) on an 8 x 8 serpentine
 matrix, so `Config()` is the wearable patch.
 """
 
@@ -146,7 +146,7 @@ INTERACTION = Section("interaction", "Scripted interaction during the run.", (
     Param("pushes", "records", [], "Radial pushes", item=PUSH),
 ))
 
-LEDS = Section("leds", "The LED matrix: sampling, colour, power and wiring (DESIGN.md §4).", (
+LEDS = Section("leds", "The LED matrix: sampling, colour, power and wiring (docs/leds.md).", (
     Param("width", "int", 8, "LEDs per row", "", lo=1, hi=1024),
     Param("height", "int", 8, "LEDs per column", "", lo=1, hi=1024),
     Param("start", "choice", "top-left", "Corner of LED 0 (the data input)",

@@ -21,7 +21,7 @@ def init(arch: str = "cpu") -> str:
     import taichi as ti
 
     wanted = {"cpu": ti.cpu, "cuda": ti.cuda, "vulkan": ti.vulkan}[arch]
-    # fast_math: the solver's inner loops are 1.7-3x slower without it (DESIGN.md §2b).
+    # fast_math: the solver's inner loops are 1.7-3x slower without it (docs/performance.md).
     ti.init(arch=wanted, default_fp=ti.f32, fast_math=True, offline_cache=True,
             log_level=ti.WARN, random_seed=0)
     got = ti.lang.impl.current_cfg().arch

@@ -3,7 +3,7 @@
 Pure numpy; no Taichi.  Used by the LED stage (8 x 8 grids, ~128 particles) and by the
 image renderer (hundreds of pixels a side, up to ~10^5 particles).
 
-Coordinate convention (DESIGN.md section 2): the simulation is y-up in a box
+Coordinate convention (docs/architecture.md): the simulation is y-up in a box
 ``[x0, x1] x [y0, y1]`` (usually ``[0, W_box] x [0, H_box]``); grids are y-down, row 0 at the
 top, column 0 at the left.  This module is the one place where y is flipped.
 

@@ -16,7 +16,7 @@ from taichi_pbf.leds.layout import (
     wire_index,
 )
 
-# DESIGN.md section 4, W = 4, H = 3, rows are y = 0..2, entries are wire positions.
+# docs/leds.md, W = 4, H = 3, rows are y = 0..2, entries are wire positions.
 GOLDEN = {
     ("rows", "top-left"): [[0, 1, 2, 3],
                            [7, 6, 5, 4],

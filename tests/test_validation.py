@@ -4,8 +4,8 @@ Tolerances, stated once here:
 - dam break at R = 10 particles across the column: mean |dZ|/Z <= 10 % on 0.4 <= T <= 3.0 against
   Martin & Moyce (1952) with the gate shift (the simulation at T - 0.175 against the experiment at
   T); the full-size run (`taichi-pbf validate`, R = 80) is reported in runs/validation/report.md;
-- hydrostatic tank of 40 x 20 particles: interior mean |rho/rho0 - 1| < 1 %, max < 5 % (DESIGN.md
-  §5), centre-of-mass speed below 1e-3 sqrt(g D) after 1 s of settling.
+- hydrostatic tank of 40 x 20 particles: interior mean |rho/rho0 - 1| < 1 %, max < 5 %
+  (docs/validation.md), centre-of-mass speed below 1e-3 sqrt(g D) after 1 s of settling.
 """
 
 import math

@@ -4,7 +4,7 @@ Logical grid: x = 0..W-1 left to right, y = 0..H-1 top to bottom.  An index arra
 ``(H, W)``, dtype int32, ``index[y, x]`` = wire position of the LED at (x, y), ``-1`` = no LED
 there.  Present LEDs are numbered 0..count-1 contiguously along the wire.
 
-The NeoMatrix / WLED / FastLED rule (DESIGN.md section 4)::
+The NeoMatrix / WLED / FastLED rule (docs/leds.md)::
 
     xx = start_right ? W-1-x : x ;  yy = start_bottom ? H-1-y : y
     rows:    line = yy, pos = xx, L = W        columns: line = xx, pos = yy, L = H

@@ -1,6 +1,6 @@
 """LED current model, current limiting and battery runtime.
 
-Linear WS2812B model (DESIGN.md section 4): every LED present draws ``idle_ma`` (about 1 mA)
+Linear WS2812B model (docs/leds.md): every LED present draws ``idle_ma`` (about 1 mA)
 plus ``ma_per_channel`` (about 20 mA) times channel/255 for each of R, G and B, so full white
 is about 61 mA.
 

@@ -123,7 +123,7 @@ def _dam_section(run, study, *, dam, solver, T_ref, Z_ref) -> list[str]:
     L += [f"**R = {run.resolution}: without shift mean {_pct(e0['mean'])}, max "
           f"{_pct(e0['max'])}; with shift mean {_pct(e1['mean'])}, max {_pct(e1['max'])}.** "
           "Published CFD matches within about 3 % with the shift and 10 % without "
-          "(DESIGN.md §5).", ""]
+          "(docs/validation.md).", ""]
     L += ["![front](dam_break_front.png)", "", "![snapshots](dam_break_snapshots.png)", ""]
     if study:
         L += [f"### Parameter study (R = {study[0].resolution})", "",

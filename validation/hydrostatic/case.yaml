@@ -11,7 +11,7 @@ hydrostatic:
   window: 0.5             # s
   samples: 50
   bin_width: 2.0          # dx
-  tol_interior_mean: 0.01 # DESIGN.md §5: PBF holds |rho/rho0 - 1| under 1-2 %
+  tol_interior_mean: 0.01 # docs/validation.md: PBF holds |rho/rho0 - 1| under 1-2 %
   tol_interior_max: 0.05
   tol_drift: 1.0e-3       # centre-of-mass speed below 1e-3 sqrt(g D) = 1 mm/s here
   study_columns: 40
