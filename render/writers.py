@@ -1,9 +1,7 @@
 """Atomic image and animation writers: PNG, GIF, MP4.
 
-Every writer writes to a hidden temporary file in the destination directory and renames it onto
-the final name only once the file is complete (os.replace is atomic within one file system), so
-a run killed mid-write never leaves a truncated file under the final name. A killed process may
-leave its hidden ".<name>.<pid>.<token>.tmp<ext>" file behind; nothing else.
+Every writer goes through `render.atomic.AtomicFile` (the project's one atomic-write rule): a
+run killed mid-write never leaves a truncated file under the final name.
 
 GIFs are streamed: GifWriter keeps only the previous frame, encoding each frame as it arrives.
 """
@@ -11,13 +9,13 @@ GIFs are streamed: GifWriter keeps only the previous frame, encoding each frame 
 from __future__ import annotations
 
 import io
-import os
-import secrets
 import struct
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
+
+from .atomic import AtomicFile
 
 __all__ = [
     "write_png",
@@ -31,37 +29,6 @@ __all__ = [
 ]
 
 MP4_MISSING = "MP4 needs imageio-ffmpeg: pip install 'taichi-pbf[mp4]'"
-
-
-class _AtomicFile:
-    """A temporary file beside `path` that becomes `path` on commit() and vanishes on abort()."""
-
-    def __init__(self, path):
-        self.path = Path(path)
-        parent = self.path.parent
-        if not parent.is_dir():
-            raise FileNotFoundError(f"directory does not exist: {parent}")
-        # Keeping the real suffix last lets tools that sniff the extension (ffmpeg) work on it.
-        name = f".{self.path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp{self.path.suffix}"
-        self.tmp = parent / name
-        # Plain open (not mkstemp) so the final file gets the usual umask permissions, not 0600.
-        self.file = open(self.tmp, "xb")  # noqa: SIM115 - closed in commit/abort
-
-    def commit(self):
-        if not self.file.closed:
-            self.file.flush()
-            os.fsync(self.file.fileno())
-            self.file.close()
-        os.replace(self.tmp, self.path)
-        return self.path
-
-    def abort(self):
-        if not self.file.closed:
-            self.file.close()
-        try:
-            os.unlink(self.tmp)
-        except FileNotFoundError:
-            pass
 
 
 def _as_image_array(img):
@@ -87,7 +54,7 @@ def _as_rgb_frame(frame):
 def write_png(path, img, *, compress_level=6):
     """Write a uint8 (H, W), (H, W, 3) or (H, W, 4) image as PNG, atomically. Returns the path."""
     pil = Image.fromarray(_as_image_array(img))
-    f = _AtomicFile(path)
+    f = AtomicFile(path)
     try:
         pil.save(f.file, format="PNG", compress_level=int(compress_level))
     except BaseException:
@@ -142,7 +109,7 @@ class GifWriter(_Writer):
             raise ValueError(f"fps must be positive, got {fps}")
         self.path = Path(path)
         self._loop = int(loop)
-        self._file = _AtomicFile(path)
+        self._file = AtomicFile(path)
         self._prev = None
         self._count = 0
         self._elapsed_cs = 0
@@ -332,7 +299,7 @@ class Mp4Writer(_Writer):
         if not self.fps > 0:
             raise ValueError(f"fps must be positive, got {fps}")
         self.path = Path(path)
-        self._file = _AtomicFile(path)
+        self._file = AtomicFile(path)
         # ffmpeg writes the file itself, by name.
         self._file.file.close()
         self._writer = iio2.get_writer(

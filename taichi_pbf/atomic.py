@@ -1,14 +1,16 @@
-"""Atomic file output: write beside the target, fsync, then rename, so a killed run never leaves
-a truncated file under a final name (a stale hidden .tmp file at worst)."""
+"""Atomic file output for taichi_pbf: every file a run, sweep or validation writes goes through
+these helpers. The rule itself (a hidden temp file beside the target, fsync, rename) is
+`render.atomic.AtomicFile`, shared with the renderer's writers so there is one of it."""
 
 from __future__ import annotations
 
 import contextlib
 import json
 import os
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+
+from render.atomic import AtomicFile
 
 
 def _umask() -> int:
@@ -17,25 +19,20 @@ def _umask() -> int:
     return mask
 
 
-UMASK = _umask()  # read once at import: os.umask is process-wide, not thread-safe
+UMASK = _umask()  # what finished files get: 0666 & ~UMASK (read once: os.umask is process-wide)
 
 
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
-    """Yield a temporary path beside `path`; it replaces `path` if the block succeeds (for
-    writers that want a file name, such as numpy or matplotlib)."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
+    """Yield a temporary path beside `path`, with the same suffix; it replaces `path` if the
+    block succeeds (for writers that want a file name, such as numpy or matplotlib)."""
+    f = AtomicFile(path)
+    f.file.close()
     try:
-        yield Path(tmp)
-        with open(tmp, "rb+") as f:
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~UMASK)  # mkstemp makes 0600; give the usual permissions
-        os.replace(tmp, path)
+        yield f.tmp
+        f.commit()
     except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
+        f.abort()
         raise
 
 

@@ -24,6 +24,7 @@ from .params import (
     markdown_rows,
     validate_section,
 )
+from .runtime import ARCHS
 
 BLOCK = Section("block", "A rectangular block of particles on a square lattice.", (
     Param("origin", "vec2", [1.0, 1.0], "Lower-left particle position", "units"),
@@ -68,8 +69,7 @@ PUSH = Section("push", "A radial push like the post's mouse: particles within ra
 ))
 
 SIM = Section("sim", "Solver: Position Based Fluids (Macklin & Mueller 2013) in a box.", (
-    Param("arch", "choice", "cpu", "Taichi backend; never auto-detected",
-          choices=("cpu", "cuda", "vulkan")),
+    Param("arch", "choice", "cpu", "Taichi backend; never auto-detected", choices=ARCHS),
     Param("box", "vec2", [8.0, 8.0], "Tank width and height; the tank spans [0, w] x [0, h]",
           "units", lo=1e-3),
     Param("h", "float", 1.0, "Kernel radius (also the binning cell size)", "units", lo=1e-4),

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from taichi_pbf.leds import layout
+from taichi_pbf.leds import export, layout
 from taichi_pbf.leds.layout import (
     apply_mask,
     orient,
@@ -191,7 +191,7 @@ def test_ledmap_round_trip_with_gaps(tmp_path):
                     [5, 4, 3, 2],
                     [-1, 6, 7, -1]], dtype=np.int32)
     path = tmp_path / "ledmap.json"
-    layout.write_ledmap(path, idx, name="patch")
+    export.write_ledmap(path, idx, name="patch")
     obj = json.loads(path.read_text())
     assert obj == {"n": "patch", "width": 4, "height": 3,
                    "map": [-1, 0, 1, -1, 5, 4, 3, 2, -1, 6, 7, -1]}

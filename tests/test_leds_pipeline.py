@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from taichi_pbf.config import Config
-from taichi_pbf.leds import LedStage, layout
+from taichi_pbf.leds import LedStage, export, layout
 from taichi_pbf.leds.pipeline import (
     apply_brightness,
     apply_color_order,
@@ -241,7 +241,7 @@ def test_ledmap_with_gaps_used_by_stage(tmp_path):
                     [6, 7, 8, 9],
                     [-1, 11, 10, -1]], dtype=np.int32)
     path = tmp_path / "ledmap.json"
-    layout.write_ledmap(path, idx)
+    export.write_ledmap(path, idx)
     st = stage(ledmap=str(path), mode="occupancy", color_order="GRB", color=[255, 255, 255])
     np.testing.assert_array_equal(st.index, idx)
     assert st.count == 12

@@ -433,3 +433,28 @@ def test_the_shipped_tensile_sweep_expands_validates_and_runs_shortened(tmp_path
     res = run_sweep(load_spec(spec, name="sweep_tensile"), tmp_path / "s", progress=False)
     assert res.counts["done"] == 4
     assert (res.out / "contact.png").stat().st_size > 0
+
+
+# --- no solver to check a spec ---------------------------------------------------------------
+
+
+def test_loading_a_sweep_spec_does_not_import_taichi():
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "from taichi_pbf.sweep.spec import load_spec\n"
+            f"sweep = load_spec({str(ROOT / 'configs' / 'sweep_tensile.yaml')!r})\n"
+            "assert len(sweep.runs) == 18, len(sweep.runs)\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'taichi'))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=ROOT, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]", out.stdout
+
+
+def test_summary_metric_names_are_the_ones_a_run_writes():
+    from taichi_pbf import metrics
+    from taichi_pbf import run as run_module
+
+    assert run_module.SUMMARY_METRICS == metrics.SUMMARY_METRICS

@@ -34,7 +34,6 @@ __all__ = [
     "read_ledmap",
     "parse_ledmap",
     "format_ledmap",
-    "write_ledmap",
 ]
 
 STARTS = ("top-left", "top-right", "bottom-left", "bottom-right")
@@ -219,9 +218,3 @@ def format_ledmap(index: np.ndarray, name: str = "") -> str:
     return (f'{{"n": {json.dumps(d["n"])}, "width": {d["width"]}, "height": {d["height"]},'
             f' "map": [\n  {body}\n]}}\n')
 
-
-def write_ledmap(path, index: np.ndarray, name: str = "") -> None:
-    """Write ``index`` as a WLED ledmap.json (atomically); same as ``export.write_ledmap``."""
-    from .export import write_ledmap as _write
-
-    _write(path, index, name=name)

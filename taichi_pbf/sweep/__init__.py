@@ -7,9 +7,18 @@ resumable, then tabled, ranked, plotted and shown on a contact sheet. See docs/s
     result = run_sweep(sweep, "runs/tensile")          # SweepResult: rows, counts, best
 """
 
-from .execute import EXECUTORS, finished
-from .runner import SweepResult, main, run_sweep
-from .spec import DEFAULT_METRICS, KNOWN_METRICS, PlannedRun, Sweep, load_spec
+import importlib
 
-__all__ = ["DEFAULT_METRICS", "EXECUTORS", "KNOWN_METRICS", "PlannedRun", "Sweep",
-           "SweepResult", "finished", "load_spec", "main", "run_sweep"]
+# Names resolved on first use: `taichi_pbf.sweep.spec` (reading and checking a spec) must stay
+# free of the solver and Taichi, and importing this package must not pull them in for it.
+_LAZY = {"EXECUTORS": "execute", "finished": "execute", "SweepResult": "runner", "main": "runner",
+         "run_sweep": "runner", "DEFAULT_METRICS": "spec", "KNOWN_METRICS": "spec",
+         "PlannedRun": "spec", "Sweep": "spec", "load_spec": "spec"}
+
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -23,8 +23,8 @@ import yaml
 
 from ..config import SECTIONS, Config, read_yaml, set_path
 from ..errors import ConfigError
+from ..metrics import SUMMARY_METRICS
 from ..params import Param, _did_you_mean, check_value
-from ..run import SUMMARY_METRICS
 
 TOP_KEYS = ("name", "base", "set", "grid", "zip", "random", "repeats", "metrics", "objective",
             "previews", "contact", "batch_size")
