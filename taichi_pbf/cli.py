@@ -34,7 +34,7 @@ def parser() -> argparse.ArgumentParser:
         description="2D Position Based Fluids on a Neopixel LED matrix: simulate, preview, "
                     "export, sweep.")
     from . import __version__
-    from .sweep.execute import EXECUTORS
+    from .sweep.executors import EXECUTORS
 
     ap.add_argument("--version", action="version", version=f"taichi-pbf {__version__}")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
@@ -49,11 +49,9 @@ def parser() -> argparse.ArgumentParser:
     p = sub.add_parser("sweep", help="run a parameter sweep")
     p.add_argument("spec", help="sweep YAML (base config + grid/zip/random)")
     p.add_argument("--out", help="sweep folder (default: runs/<spec name>)")
-    p.add_argument("--executor", choices=EXECUTORS,
-                   default=None,
-                   help="how runs execute: batched (many sims in one set of kernels; default "
-                        "for <= 4096 particles), processes (large sims), dask (a cluster), "
-                        "sequential (one run after another in this process, for comparison)")
+    p.add_argument("--executor", choices=tuple(EXECUTORS), default=None,
+                   help="how runs execute: " + "; ".join(f"{name} ({what})"
+                                                        for name, what in EXECUTORS.items()))
     p.add_argument("--workers", type=int, default=None, help="worker processes")
     p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786")
     p.add_argument("--quiet", action="store_true")

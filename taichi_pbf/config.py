@@ -18,10 +18,10 @@ from .params import (
     Node,
     Param,
     Section,
-    _copy,
-    _did_you_mean,
+    check_keys,
     json_schema_of,
     markdown_rows,
+    resolve,
     validate_section,
 )
 from .runtime import ARCHS
@@ -229,11 +229,7 @@ class Config:
         raw = {} if raw is None else raw
         if not isinstance(raw, dict):
             raise ConfigError(f"config: expected a mapping of sections, got {type(raw).__name__}")
-        names = [s.name for s in SECTIONS]
-        for key in raw:
-            if key not in names:
-                hint = _did_you_mean(str(key), names)
-                raise ConfigError(f"{key}: unknown section{hint}; allowed: {', '.join(names)}")
+        check_keys(raw, [s.name for s in SECTIONS], "", what="section")
         self.name = name
         self.base_dir = Path(base_dir) if base_dir is not None else Path.cwd()
         for s in SECTIONS:
@@ -255,7 +251,7 @@ class Config:
         """A new config with `{"sim.h": 1.1, ...}` applied (the same rules as `--set`)."""
         raw = self.to_dict()
         for key, value in overrides.items():
-            set_path(raw, key, value)
+            resolve(SECTIONS, key, raw).set(value)
         return Config(raw, name=self.name, base_dir=self.base_dir)
 
     def resolve_path(self, value: str) -> Path:
@@ -264,41 +260,6 @@ class Config:
 
     def __eq__(self, other):
         return isinstance(other, Config) and self.to_dict() == other.to_dict()
-
-
-def set_path(raw: dict, key: str, value) -> None:
-    """Set `section.key` (or `section.list.0.key`) in a raw mapping, checking the path exists."""
-    parts = key.split(".")
-    if len(parts) < 2:
-        raise ConfigError(f"{key}: an override needs section.key (e.g. sim.h=1.1)")
-    sections = {s.name: s for s in SECTIONS}
-    if parts[0] not in sections:
-        hint = _did_you_mean(parts[0], list(sections))
-        raise ConfigError(f"{key}: unknown section {parts[0]!r}{hint}; allowed: "
-                          + ", ".join(sections))
-    node, section = raw.setdefault(parts[0], {}), sections[parts[0]]
-    for depth, part in enumerate(parts[1:], start=1):
-        last = depth == len(parts) - 1
-        if isinstance(node, list):
-            if not part.isdigit() or int(part) >= len(node):
-                raise ConfigError(f"{key}: {part!r} is not an index of the {len(node)}-entry list")
-            if last:
-                node[int(part)] = value
-            else:
-                node = node[int(part)]
-            continue
-        names = [p.name for p in section.params]
-        if part not in names:
-            raise ConfigError(f"{key}: unknown key{_did_you_mean(part, names)}; allowed: "
-                              + ", ".join(names))
-        param = section.param(part)
-        if last:
-            node[part] = value
-        else:
-            if param.kind != "records":
-                raise ConfigError(f"{key}: {'.'.join(parts[:depth + 1])} is not a list of records")
-            node = node.setdefault(part, _copy(param.default or []))
-            section = param.item
 
 
 def parse_override(text: str) -> tuple[str, object]:
@@ -319,7 +280,7 @@ def load_config(path: str | Path, overrides: list[str] | tuple = ()) -> Config:
     raw = read_yaml(path)
     for text in overrides:
         key, value = parse_override(text)
-        set_path(raw, key, value)
+        resolve(SECTIONS, key, raw).set(value)
     return Config(raw, name=path.stem, base_dir=path.parent)
 
 
@@ -351,49 +312,50 @@ def _check_combinations(cfg: Config) -> None:
         x1 = b.origin[0] + (nx - 1) * b.spacing
         y1 = b.origin[1] + (ny - 1) * b.spacing
         if b.origin[0] < 0 or b.origin[1] < 0 or x1 > w or y1 > h:
-            raise ConfigError(f"{path}: block spans ({b.origin[0]:g}, {b.origin[1]:g})-"
-                              f"({x1:g}, {y1:g}), outside the {w:g} x {h:g} box")
+            raise ConfigError(f"block spans ({b.origin[0]:g}, {b.origin[1]:g})-({x1:g}, {y1:g}), "
+                              f"outside the {w:g} x {h:g} box", path)
         n += nx * ny
     for i, f in enumerate(cfg.scene.fills):
         path = f"scene.fills[{i}]"
         (x0, y0), (x1, y1) = f.lower, f.upper
         if not (0 <= x0 < x1 <= w and 0 <= y0 < y1 <= h):
-            raise ConfigError(f"{path}: region ({x0:g}, {y0:g})-({x1:g}, {y1:g}) is not a "
-                              f"non-empty part of the {w:g} x {h:g} box")
+            raise ConfigError(f"region ({x0:g}, {y0:g})-({x1:g}, {y1:g}) is not a non-empty "
+                              f"part of the {w:g} x {h:g} box", path)
         cols = int((x1 - x0) / spacing + 1e-6)
         rows = int((y1 - y0) / spacing + 1e-6)
         if cols * rows < f.n:
-            raise ConfigError(f"{path}.n: {f.n} particles do not fit the region at rest density "
-                              f"(spacing {spacing:.4g}: at most {cols * rows})")
+            raise ConfigError(f"{f.n} particles do not fit the region at rest density "
+                              f"(spacing {spacing:.4g}: at most {cols * rows})", f"{path}.n")
         n += f.n
     if n == 0:
-        raise ConfigError("scene: no particles: give at least one of scene.blocks, scene.fills")
+        raise ConfigError("no particles: give at least one of scene.blocks, scene.fills", "scene")
     capacity = w * h / spacing**2
     if n > capacity * 1.0001:
-        raise ConfigError(f"scene: {n} particles do not fit the {w:g} x {h:g} box at rest density "
-                          f"(at most {int(capacity)})")
+        raise ConfigError(f"{n} particles do not fit the {w:g} x {h:g} box at rest density "
+                          f"(at most {int(capacity)})", "scene")
     for i, o in enumerate(cfg.scene.obstacles):
         if not (o.lower[0] < o.upper[0] and o.lower[1] < o.upper[1]):
-            raise ConfigError(f"scene.obstacles[{i}]: lower {o.lower} must be below-left of "
-                              f"upper {o.upper}")
+            raise ConfigError(f"lower {o.lower} must be below-left of upper {o.upper}",
+                              f"scene.obstacles[{i}]")
     for i, p in enumerate(cfg.interaction.pushes):
         if p.t1 < p.t0:
-            raise ConfigError(f"interaction.pushes[{i}].t1: {p.t1:g} is before t0 = {p.t0:g}")
+            raise ConfigError(f"{p.t1:g} is before t0 = {p.t0:g}", f"interaction.pushes[{i}].t1")
     g = cfg.gravity
     if g.source == "keyframes" and not g.keyframes:
-        raise ConfigError("gravity.keyframes: source is keyframes but no keyframes are given")
+        raise ConfigError("source is keyframes but no keyframes are given", "gravity.keyframes")
     times = [k.t for k in g.keyframes]
     if times != sorted(times):
-        raise ConfigError(f"gravity.keyframes: times {times} are not in increasing order")
+        raise ConfigError(f"times {times} are not in increasing order", "gravity.keyframes")
     if g.source == "trace" and not g.trace:
-        raise ConfigError("gravity.trace: source is trace but no trace file is given")
+        raise ConfigError("source is trace but no trace file is given", "gravity.trace")
     if g.source == "rotate" and g.period == 0:
-        raise ConfigError("gravity.period: 0 is not allowed for source rotate (seconds per turn)")
+        raise ConfigError("0 is not allowed for source rotate (seconds per turn)",
+                          "gravity.period")
     if cfg.leds.off_level > cfg.leds.on_level:
-        raise ConfigError(f"leds.off_level: {cfg.leds.off_level:g} is above leds.on_level = "
-                          f"{cfg.leds.on_level:g}")
+        raise ConfigError(f"{cfg.leds.off_level:g} is above leds.on_level = "
+                          f"{cfg.leds.on_level:g}", "leds.off_level")
     if 2 * cfg.leds.margin >= min(w, h):
-        raise ConfigError(f"leds.margin: {cfg.leds.margin:g} leaves no box for the LED grid")
+        raise ConfigError(f"{cfg.leds.margin:g} leaves no box for the LED grid", "leds.margin")
 
 
 def particle_count(cfg: Config) -> int:

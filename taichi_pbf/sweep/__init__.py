@@ -11,7 +11,7 @@ import importlib
 
 # Names resolved on first use: `taichi_pbf.sweep.spec` (reading and checking a spec) must stay
 # free of the solver and Taichi, and importing this package must not pull them in for it.
-_LAZY = {"EXECUTORS": "execute", "finished": "execute", "SweepResult": "runner", "main": "runner",
+_LAZY = {"EXECUTORS": "executors", "finished": "execute", "SweepResult": "runner", "main": "runner",
          "run_sweep": "runner", "DEFAULT_METRICS": "spec", "KNOWN_METRICS": "spec",
          "PlannedRun": "spec", "Sweep": "spec", "load_spec": "spec"}
 

@@ -24,10 +24,10 @@ from .. import runtime
 from ..atomic import write_json, write_text
 from ..config import Config, particle_count
 from ..errors import ConfigError
+from ..run import batch_key, run_batch
+from .executors import EXECUTORS, SMALL_SIM
 from .spec import PlannedRun, Sweep
 
-EXECUTORS = ("batched", "sequential", "processes", "dask")
-SMALL_SIM = 4096  # particles per run up to which the default executor batches runs together
 OUTCOME_KEYS = ("status", "error", "summary", "wall_time_s", "batch_size")
 
 _lock = threading.Lock()  # Taichi is not thread-safe: one batch at a time per process
@@ -64,8 +64,6 @@ def execute_runs(cfgs: list[Config], outs: list[Path], previews: bool) -> list[d
         if o.exists():
             shutil.rmtree(o)  # an unfinished folder of this run: start it afresh
         o.mkdir(parents=True)
-    from ..run import run_batch  # the solver and Taichi: only once runs execute
-
     t0 = time.perf_counter()
     try:
         results = run_batch(cfgs, outs, progress=False, previews=previews)
@@ -143,8 +141,6 @@ def choose_executor(sweep: Sweep, executor: str | None, workers: int | None,
 
 def groups(runs: list[PlannedRun], size: int) -> list[list[PlannedRun]]:
     """Runs with equal batch keys, in sweep order, in chunks of at most `size`."""
-    from ..run import batch_key
-
     by_key: dict = {}
     for r in runs:
         by_key.setdefault(batch_key(r.config), []).append(r)

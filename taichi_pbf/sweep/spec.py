@@ -21,26 +21,51 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ..config import SECTIONS, Config, read_yaml, set_path
+from ..config import SECTIONS, Config, read_yaml
 from ..errors import ConfigError
 from ..metrics import SUMMARY_METRICS
-from ..params import Param, _did_you_mean, check_value
+from ..params import (
+    Param,
+    Section,
+    check_keys,
+    check_value,
+    did_you_mean,
+    normalise_key,
+    resolve,
+    validate_section,
+)
 
 TOP_KEYS = ("name", "base", "set", "grid", "zip", "random", "repeats", "metrics", "objective",
             "previews", "contact", "batch_size")
-RANDOM_KEYS = ("n", "seed", "params")
 SAMPLERS = ("range", "log_range", "choices")
-CONTACT_KEYS = ("size", "frames", "columns", "gif")
-OBJECTIVE_KEYS = ("metric", "goal")
 
 # The per-run summary metrics that `run_batch` writes to metrics.json ("summary").
 KNOWN_METRICS = SUMMARY_METRICS
 DEFAULT_METRICS = ("compression_mean", "compression_max", "kinetic_energy_mean", "lit_mean",
                    "flicker", "mean_ma", "peak_ma", "runtime_h")
-DEFAULT_OBJECTIVE = {"metric": "flicker", "goal": "min"}
-DEFAULT_CONTACT = {"size": 96, "frames": 48, "columns": None, "gif": True}
-DEFAULT_BATCH_SIZE = 256
 SEED_KEY = "scene.seed"
+
+# The spec's own sections and settings, declared like a run's parameters (docs/sweeps.md).
+RANDOM = Section("random", "Random samples: every listed key drawn n times, reproducibly.", (
+    Param("n", "int", 1, "Number of samples", lo=1, required=True),
+    Param("seed", "int", 0, "Seed of the random generator", lo=0),
+    Param("params", "mapping", {}, "Key path -> {range: [lo, hi]}, {log_range: [lo, hi]} or "
+          "{choices: [...]}", required=True),
+))
+OBJECTIVE = Section("objective", "What ranking.md and the contact sheet rank the runs by.", (
+    Param("metric", "choice", "flicker", "Summary metric to rank by", choices=KNOWN_METRICS),
+    Param("goal", "choice", "min", "min: lower is better, max: higher is better",
+          choices=("min", "max")),
+))
+CONTACT = Section("contact", "The contact sheet: one labelled picture per run.", (
+    Param("size", "int", 96, "Height of each run's picture", "px", lo=16),
+    Param("frames", "int", 48, "Frames of contact.gif", "", lo=2),
+    Param("columns", "int", None, "Pictures per row (null: the innermost loops of the expansion "
+          "on one row)", "", lo=1, nullable=True),
+    Param("gif", "bool", True, "Write contact.gif as well as contact.png"),
+))
+PREVIEWS = Param("previews", "bool", True, "Let each run write its GIFs and preview.png")
+BATCH_SIZE = Param("batch_size", "int", 256, "Most runs in one batched simulation", "", lo=1)
 
 
 @dataclass
@@ -144,74 +169,24 @@ def _read_spec(path: Path) -> tuple[object, _Lines]:
 # --- key paths -------------------------------------------------------------------------------
 
 
-def normalise_key(key) -> str:
-    """`scene.blocks[0].spacing` -> `scene.blocks.0.spacing` (the form set_path takes)."""
-    return re.sub(r"\[(\d+)\]", r".\1", str(key)).strip()
+def _where(path: str | None) -> tuple:
+    """A ConfigError's key path as a spec location: `contact.size` -> ("contact", "size")."""
+    if not path:
+        return ()
+    return tuple(int(p) if p.isdigit() else p for p in normalise_key(path).split("."))
 
 
-def param_of(key: str) -> Param | None:
-    """The declaration a key path ends on (list indices skipped), or None if there is none."""
-    parts = normalise_key(key).split(".")
-    sections = {s.name: s for s in SECTIONS}
-    if len(parts) < 2 or parts[0] not in sections:
-        return None
-    section, param = sections[parts[0]], None
-    for part in parts[1:]:
-        if param is not None and param.kind == "records" and part.isdigit():
-            section, param = param.item, None
-            continue
-        if section is None:
-            return None
-        try:
-            param = section.param(part)
-        except KeyError:
-            return None
-        section = None
-    return param
+def _detail_about(err: ConfigError, key: str) -> str | None:
+    """What a config error says about exactly `key`, or None if it is about another path."""
+    return err.detail if err.path is not None and normalise_key(err.path) == key else None
 
 
-def _materialise(raw: dict, key: str) -> None:
-    """Copy declared default record lists into `raw` before set_path indexes into them
-    (set_path would otherwise write into the declaration's own default list)."""
-    parts = key.split(".")
-    sections = {s.name: s for s in SECTIONS}
-    if len(parts) < 3 or parts[0] not in sections or not isinstance(raw, dict):
-        return
-    node, section = raw.setdefault(parts[0], {}), sections[parts[0]]
-    i = 1
-    while i < len(parts) - 1:
-        if not isinstance(node, dict):
-            return
-        try:
-            param = section.param(parts[i])
-        except KeyError:
-            return
-        if param.kind != "records":
-            return
-        if parts[i] not in node:
-            node[parts[i]] = copy.deepcopy(param.default or [])
-        items, index = node[parts[i]], parts[i + 1]
-        if not isinstance(items, list) or not index.isdigit() or int(index) >= len(items):
-            return
-        node, section = items[int(index)], param.item
-        i += 2
-
-
-def _config_error_path(message: str) -> str:
-    head = message.split(":", 1)[0]
-    return normalise_key(head)
+def _error_key(err: ConfigError) -> str | None:
+    return normalise_key(err.path) if err.path is not None else None
 
 
 def _related(a: str, b: str) -> bool:
     return a == b or a.startswith(b + ".") or b.startswith(a + ".")
-
-
-def _strip_path(message: str, key: str) -> str | None:
-    """The rest of a config error about exactly `key`, or None if it names another path."""
-    if ":" not in message:
-        return None
-    head, rest = message.split(":", 1)
-    return rest.strip() if normalise_key(head) == key else None
 
 
 # --- values ----------------------------------------------------------------------------------
@@ -275,13 +250,22 @@ class _Builder:
     def err(self, path, message) -> ConfigError:
         return self.lines.error(tuple(path), message)
 
-    def check_keys(self, section: str, mapping: dict, allowed) -> None:
-        """An unknown key of a spec section is an error at its line, with a did-you-mean."""
-        for key in mapping:
-            if key not in allowed:
-                raise self.err((section, key), f"{section}.{key}: unknown key"
-                                               f"{_did_you_mean(str(key), allowed)}; "
-                                               f"allowed: {', '.join(allowed)}")
+    def located(self, err: ConfigError) -> ConfigError:
+        """A declaration's error about a spec key (`contact.size: ...`) at that key's line."""
+        return self.err(_where(err.path), str(err))
+
+    def section(self, section: Section, raw) -> dict:
+        try:
+            return validate_section(section, raw, section.name).to_dict()
+        except ConfigError as err:
+            raise self.located(err) from None
+
+    def setting(self, param: Param):
+        try:
+            return check_value(param, (self.data or {}).get(param.name, param.default),
+                               param.name)
+        except ConfigError as err:
+            raise self.located(err) from None
 
     def build(self) -> Sweep:
         data = self.data
@@ -290,11 +274,10 @@ class _Builder:
         if not isinstance(data, dict):
             raise self.err((), "a sweep spec is a mapping with base, set, grid, zip, random, "
                                 "repeats, metrics, objective")
-        for key in data:
-            if key not in TOP_KEYS:
-                hint = _did_you_mean(str(key), TOP_KEYS)
-                raise self.err((key,), f"{key}: unknown sweep key{hint}; allowed: "
-                                       f"{', '.join(TOP_KEYS)}")
+        try:
+            check_keys(data, TOP_KEYS, "", what="sweep key")
+        except ConfigError as err:
+            raise self.located(err) from None
         name = data.get("name", self.stem)
         if not isinstance(name, str) or not name.strip() or sanitise(name) != name.strip():
             raise self.err(("name",), f"name: {name!r} is not a plain folder name "
@@ -308,13 +291,9 @@ class _Builder:
         objective = self._objective()
         if objective["metric"] not in metrics:
             metrics.append(objective["metric"])
-        previews = data.get("previews", True)
-        if not isinstance(previews, bool):
-            raise self.err(("previews",), f"previews: {previews!r} is not true or false")
-        contact = self._contact()
-        batch_size = data.get("batch_size", DEFAULT_BATCH_SIZE)
-        if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
-            raise self.err(("batch_size",), f"batch_size: {batch_size!r} is not an integer >= 1")
+        previews = self.setting(PREVIEWS)
+        contact = self.section(CONTACT, data.get("contact"))
+        batch_size = self.setting(BATCH_SIZE)
 
         # Each value alone on the base: a bad value is reported at its own line.
         for key, values, where in self._all_values(grid, zipped, random_rows, repeats):
@@ -397,20 +376,25 @@ class _Builder:
         try:
             Config(raw, base_dir=base_dir)
         except ConfigError as err:
-            msg = str(err)
-            epath = _config_error_path(msg)
+            epath = _error_key(err)
             for key in sets:
-                if _related(normalise_key(key), epath):
-                    rest = _strip_path(msg, normalise_key(key))
-                    raise self.err(("set", key), f"set.{key}: {rest if rest else msg}") from None
+                if epath is not None and _related(normalise_key(key), epath):
+                    rest = _detail_about(err, normalise_key(key))
+                    raise self.err(("set", key), f"set.{key}: {rest or err}") from None
             raise self.err(("base",) if base is not None else (),
-                           f"base{' ' + str(base) if base else ''}: {msg}") from None
+                           f"base{' ' + str(base) if base else ''}: {err}") from None
         return raw, base_path, base_dir
 
     def _set(self, raw, key, value, where, section):
-        _materialise(raw, key)
         try:
-            set_path(raw, key, value)
+            resolve(SECTIONS, key, raw).set(value)
+        except ConfigError as err:
+            raise self.err(where, f"{section}.{err}") from None
+
+    def _declaration(self, key, where, section) -> Param | None:
+        """What `key` ends on (None: a whole list entry); an unknown key is an error here."""
+        try:
+            return resolve(SECTIONS, key).param
         except ConfigError as err:
             raise self.err(where, f"{section}.{err}") from None
 
@@ -469,19 +453,10 @@ class _Builder:
         r = (self.data or {}).get("random")
         if r is None:
             return [], []
-        if not isinstance(r, dict):
-            raise self.err(("random",), "random: expected a mapping with n, seed, params")
-        self.check_keys("random", r, RANDOM_KEYS)
-        n = r.get("n")
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise self.err(("random", "n") if "n" in r else ("random",),
-                           f"random.n: {n!r} is not a number of samples (an integer >= 1)")
-        seed = r.get("seed", 0)
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            raise self.err(("random", "seed"), f"random.seed: {seed!r} is not an integer >= 0")
-        params = r.get("params")
-        if not isinstance(params, dict) or not params:
-            raise self.err(("random", "params") if "params" in r else ("random",),
+        r = self.section(RANDOM, r)
+        n, seed, params = r["n"], r["seed"], r["params"]
+        if not params:
+            raise self.err(("random", "params"),
                            "random.params: expected a mapping of key path -> {range: [lo, hi]} "
                            "| {log_range: [lo, hi]} | {choices: [...]}")
         samplers = []
@@ -499,20 +474,17 @@ class _Builder:
         label = f"random.params.{key}"
         if not isinstance(spec, dict) or len(spec) != 1 or next(iter(spec)) not in SAMPLERS:
             bad = next(iter(spec)) if isinstance(spec, dict) and spec else None
-            hint = _did_you_mean(str(bad), SAMPLERS) if bad is not None else ""
+            hint = did_you_mean(str(bad), SAMPLERS) if bad is not None else ""
             raise self.err(where, f"{label}: expected one of {{range: [lo, hi]}}, "
                                   f"{{log_range: [lo, hi]}}, {{choices: [...]}}{hint}")
         kind, arg = next(iter(spec.items()))
         sub = where + (kind,)
-        p = param_of(k)
+        p = self._declaration(k, where, "random.params")
         if kind == "choices":
             values = self._list(arg, sub)
             return (lambda rng, v=values: copy.deepcopy(v[int(rng.integers(len(v)))])), values
-        if p is None:
-            # An unknown key: set_path names it (with its did-you-mean) at the key's line.
-            self._set({}, k, 0, where, "random.params")
         if p is None or p.kind not in ("float", "int"):
-            what = f"{k} is {p.allowed()}" if p is not None else f"{k} is not a parameter"
+            what = f"{k} is {p.allowed()}" if p is not None else f"{k} is a whole list entry"
             raise self.err(sub, f"{label}.{kind}: {what}; a range needs a number parameter "
                                 "(float or int): use choices")
         ok = (isinstance(arg, list) and len(arg) == 2
@@ -567,54 +539,15 @@ class _Builder:
         for i, name in enumerate(m):
             if name not in KNOWN_METRICS:
                 raise self.err(("metrics", i), f"metrics[{i}]: unknown metric {name!r}"
-                                               f"{_did_you_mean(str(name), KNOWN_METRICS)}; "
+                                               f"{did_you_mean(str(name), KNOWN_METRICS)}; "
                                                f"known: {', '.join(KNOWN_METRICS)}")
         return list(dict.fromkeys(m))
 
     def _objective(self):
         o = (self.data or {}).get("objective")
-        if o is None:
-            return dict(DEFAULT_OBJECTIVE)
-        if isinstance(o, str):
+        if isinstance(o, str):  # the short form: just the metric
             o = {"metric": o}
-        if not isinstance(o, dict):
-            raise self.err(("objective",), "objective: expected {metric: NAME, goal: min|max}")
-        self.check_keys("objective", o, OBJECTIVE_KEYS)
-        metric, goal = o.get("metric"), o.get("goal", "min")
-        if metric not in KNOWN_METRICS:
-            raise self.err(("objective", "metric") if "metric" in o else ("objective",),
-                           f"objective.metric: unknown metric {metric!r}"
-                           f"{_did_you_mean(str(metric), KNOWN_METRICS)}; known: "
-                           f"{', '.join(KNOWN_METRICS)}")
-        if goal not in ("min", "max"):
-            raise self.err(("objective", "goal"), f"objective.goal: {goal!r} is not one of "
-                                                  "min, max")
-        return {"metric": metric, "goal": goal}
-
-    def _contact(self):
-        c = (self.data or {}).get("contact")
-        out = dict(DEFAULT_CONTACT)
-        if c is None:
-            return out
-        if not isinstance(c, dict):
-            raise self.err(("contact",), "contact: expected a mapping with size, frames, "
-                                         "columns, gif")
-        self.check_keys("contact", c, CONTACT_KEYS)
-        for key, value in c.items():
-            if key == "gif":
-                ok = isinstance(value, bool)
-            elif key == "columns":
-                ok = value is None or (isinstance(value, int) and not isinstance(value, bool)
-                                       and value >= 1)
-            else:
-                lo = 16 if key == "size" else 2
-                ok = isinstance(value, int) and not isinstance(value, bool) and value >= lo
-            if not ok:
-                what = {"gif": "true or false", "columns": "an integer >= 1 or null",
-                        "size": "a pixel height >= 16", "frames": "an integer >= 2"}[key]
-                raise self.err(("contact", key), f"contact.{key}: {value!r} is not {what}")
-            out[key] = value
-        return out
+        return self.section(OBJECTIVE, o)
 
     # -- runs ---------------------------------------------------------------------------------
 
@@ -642,38 +575,35 @@ class _Builder:
         prefix = {"grid": "grid", "zip": "zip", "random": "random.params"}.get(where_key[0])
         for k, v in params.items():
             if prefix is None:
-                _materialise(raw, k)
-                set_path(raw, k, copy.deepcopy(v))
+                resolve(SECTIONS, k, raw).set(copy.deepcopy(v))
             else:
                 self._set(raw, k, copy.deepcopy(v), where_key, prefix)
         try:
             return Config(raw, base_dir=base_dir)
         except ConfigError as err:
-            msg = str(err)
-            rest = _strip_path(msg, key)
+            rest = _detail_about(err, key)
             if rest is None:
                 # A path inside the value, e.g. scene.blocks.0.count[1] or a rule between params
                 raise self.err(where_value, f"{spec_key}: {format_value(params[key])}: "
-                                            f"{msg}") from None
+                                            f"{err}") from None
             raise self.err(where_value, f"{spec_key}: {rest}") from None
 
     def _run_config(self, base_raw, params, base_dir, keys, wheres):
         raw = copy.deepcopy(base_raw)
         for k, v in params.items():
-            _materialise(raw, k)
-            set_path(raw, k, copy.deepcopy(v))  # each key was checked alone already
+            resolve(SECTIONS, k, raw).set(copy.deepcopy(v))  # each key was checked alone already
         try:
             cfg = Config(raw, base_dir=base_dir)
         except ConfigError as err:
-            msg = str(err)
-            epath = _config_error_path(msg)
-            where = next((w for k, w in zip(keys, wheres, strict=True) if _related(k, epath)),
+            epath = _error_key(err)
+            where = next((w for k, w in zip(keys, wheres, strict=True)
+                          if epath is not None and _related(k, epath)),
                          wheres[0] if wheres else ())
             run = ", ".join(f"{k}={format_value(v)}" for k, v in params.items())
-            raise self.err(where, f"run ({run}): {msg}") from None
+            raise self.err(where, f"run ({run}): {err}") from None
         # Normalise values to their declared types, so 3 and 3.0 give one config and one hash.
         for k in params:
-            p = param_of(k)
+            p = resolve(SECTIONS, k).param
             if p is not None and p.kind != "records":
                 try:
                     params[k] = check_value(p, params[k], k)

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import ConfigError
-from ..params import _did_you_mean
+from ..params import did_you_mean
 
 CASE_NAMES = ("dam_break", "convergence", "hydrostatic")
 
@@ -69,7 +69,7 @@ def _check_cases(cases) -> list[str]:
     names = list(cases) if cases else list(CASE_NAMES)
     for c in names:
         if c not in CASE_NAMES:
-            raise ConfigError(f"validate: unknown case {c!r}{_did_you_mean(c, CASE_NAMES)}; "
+            raise ConfigError(f"validate: unknown case {c!r}{did_you_mean(c, CASE_NAMES)}; "
                               f"allowed: {', '.join(CASE_NAMES)}")
     return [c for c in CASE_NAMES if c in names]  # fixed order, no repeats
 

@@ -17,7 +17,7 @@ import numpy as np
 import yaml
 
 from ..errors import ConfigError
-from ..params import Node, Param, Section, _did_you_mean, validate_section
+from ..params import Node, Param, Section, did_you_mean, validate_section
 
 SOLVER = Section("solver", "PBF settings shared by the cases, relative to the spacing dx.", (
     Param("h_over_dx", "float", 1.8, "Kernel radius h in particle spacings", "", lo=1.0, hi=4.0),
@@ -163,7 +163,7 @@ def load_case(name: str, root: Path | None = None) -> tuple[Node, Node]:
         raise ConfigError(f"{path}: expected a mapping with keys {name}, solver")
     for key in raw:
         if key not in (name, "solver"):
-            hint = _did_you_mean(str(key), [name, "solver"])
+            hint = did_you_mean(str(key), [name, "solver"])
             raise ConfigError(f"{path}: {key}: unknown section{hint}; allowed: {name}, solver")
     return (validate_section(section, raw.get(name), f"{path.name}:{name}"),
             validate_section(SOLVER, raw.get("solver"), f"{path.name}:solver"))
