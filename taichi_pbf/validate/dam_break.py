@@ -24,8 +24,9 @@ import numpy as np
 
 from ..config import Config
 from ..solver import Simulation
-from . import measure
-from .cases import gravity_config, particles_scene, solver_config
+from . import measure, plots
+from .cases import gravity_config, particles_scene, solver_config, with_variant
+from .runner import CaseResult, Check
 
 MATCH_PASSES = 3  # at most this many add-rows-and-resettle rounds
 
@@ -161,3 +162,46 @@ def score(run: DamBreakRun, case, T_ref: np.ndarray, Z_ref: np.ndarray) -> DamBr
         "shift": measure.front_errors(run.T, run.Z, T_ref, Z_ref, window, case.gate_shift),
     }
     return run
+
+
+# --- the case ----------------------------------------------------------------------------------
+
+
+def scored_run(ctx, R: int, variant=None) -> DamBreakRun:
+    """The case at resolution R, or with a parameter-study variant, simulated and scored once
+    per validation (convergence reuses dam_break's runs)."""
+    key = (R, None if variant is None else variant.label)
+    if key not in ctx.dam_runs:
+        solver = ctx.solver if variant is None else with_variant(ctx.solver, variant)
+        settle = None if variant is None else variant.settle
+        fresh = simulate(ctx.dam, solver, R, settle=settle,
+                         match_height=False if settle is False else None,
+                         label="" if variant is None else variant.label, log=ctx.log)
+        fresh.label = fresh.label or "case settings"
+        ctx.dam_runs[key] = score(fresh, ctx.dam, ctx.T_ref, ctx.Z_ref)
+    return ctx.dam_runs[key]
+
+
+def run(ctx) -> CaseResult:
+    """The front at the case's R against the experiment, plus the parameter study."""
+    dam = ctx.dam
+    R = ctx.resolution or dam.resolution
+    ctx.log(f"dam_break: R = {R}")
+    main = scored_run(ctx, R)
+    study = []
+    R_study = min(dam.study_resolution, R)
+    if R_study and dam.variants:
+        ctx.log(f"  parameter study: {len(dam.variants)} runs at R = {R_study}")
+        study = [scored_run(ctx, R_study)] + [scored_run(ctx, R_study, v) for v in dam.variants]
+    files = [plots.dam_break_front(ctx.out / "dam_break_front.png", main, ctx.T_ref, ctx.Z_ref,
+                                   dam),
+             plots.dam_break_snapshots(ctx.out / "dam_break_snapshots.png", main, dam)]
+    if study:
+        files.append(plots.dam_break_study(ctx.out / "dam_break_study.png", study, ctx.T_ref,
+                                           ctx.Z_ref, dam))
+    e = main.errors["shift"]
+    checks = [Check("dam_break", f"mean |dZ|/Z with shift, R = {R}", e["mean"],
+                    dam.tol_mean_shifted, e["mean"] <= dam.tol_mean_shifted),
+              Check("dam_break", f"max |dZ|/Z with shift, R = {R}", e["max"],
+                    dam.tol_max_shifted, e["max"] <= dam.tol_max_shifted)]
+    return CaseResult(checks, files, (main, study))

@@ -19,8 +19,9 @@ import numpy as np
 
 from ..config import Config
 from ..solver import Simulation
-from . import measure
-from .cases import gravity_config, solver_config
+from . import measure, plots
+from .cases import gravity_config, solver_config, with_variant
+from .runner import CaseResult, Check
 
 
 @dataclass
@@ -123,3 +124,37 @@ def simulate(case, solver, *, columns: int, rows: int, spacing: float, label: st
     if keep_state:
         run.positions, run.rho = p, rho
     return run
+
+
+# --- the case ----------------------------------------------------------------------------------
+
+
+def run(ctx) -> CaseResult:
+    """The case's tank (density with depth, interior error, drift), plus the parameter study."""
+    tank, solver = ctx.tank, ctx.tank_solver
+    ctx.log(f"hydrostatic: {tank.columns} x {tank.rows} tank")
+    main = simulate(tank, solver, columns=tank.columns, rows=tank.rows, spacing=tank.spacing,
+                    label="case settings", keep_state=True)
+    ctx.log(f"  settled depth {main.depth / main.depth_nominal:.4f} D, interior mean "
+            f"{100 * main.interior_mean:.2f} %, max {100 * main.interior_max:.2f} %, "
+            f"{main.seconds:.1f} s")
+    study = []
+    if tank.study_columns:
+        variants = [None, *tank.variants]  # None: the case's own settings
+        ctx.log(f"  parameter study: {len(variants)} runs at {tank.study_columns} x "
+                f"{tank.study_rows}")
+        for v in variants:
+            s = solver if v is None else with_variant(solver, v)
+            study.append((v, simulate(tank, s, columns=tank.study_columns, rows=tank.study_rows,
+                                      spacing=tank.study_spacing,
+                                      label="case settings" if v is None else v.label)))
+    files = [plots.hydrostatic(ctx.out / "hydrostatic_density.png", main, tank),
+             plots.hydrostatic_com(ctx.out / "hydrostatic_com.png", main)]
+    checks = [
+        Check("hydrostatic", "interior mean |rho/rho0 - 1|", main.interior_mean,
+              tank.tol_interior_mean, main.interior_mean < tank.tol_interior_mean),
+        Check("hydrostatic", "interior max |rho/rho0 - 1|", main.interior_max,
+              tank.tol_interior_max, main.interior_max < tank.tol_interior_max),
+        Check("hydrostatic", "centre-of-mass speed / sqrt(g D) over the window",
+              main.drift_ratio, tank.tol_drift, main.drift_ratio < tank.tol_drift)]
+    return CaseResult(checks, files, (main, study))
