@@ -26,12 +26,15 @@ from .params import (
 )
 from .runtime import ARCHS
 
+# Blocks and fills place particles on a lattice; both may jitter them the same way.
+JITTER = Param("jitter", "float", 0.0, "Uniform random offset, as a fraction of the spacing "
+               "(seeded)", "", lo=0.0, hi=0.49)
+
 BLOCK = Section("block", "A rectangular block of particles on a square lattice.", (
     Param("origin", "vec2", [1.0, 1.0], "Lower-left particle position", "units"),
     Param("count", "ivec2", [16, 8], "Particles along x and y", "", lo=1),
     Param("spacing", "float", 0.25, "Lattice spacing", "units", lo=1e-6),
-    Param("jitter", "float", 0.0, "Uniform random offset, as a fraction of the spacing (seeded)",
-          "", lo=0.0, hi=0.49),
+    JITTER,
 ))
 
 FILL = Section("fill", "N particles placed row by row from the region's lower-left corner at the "
@@ -39,8 +42,7 @@ FILL = Section("fill", "N particles placed row by row from the region's lower-le
     Param("lower", "vec2", [0.0, 0.0], "Lower-left corner of the region", "units"),
     Param("upper", "vec2", [8.0, 8.0], "Upper-right corner of the region", "units"),
     Param("n", "int", 128, "Number of particles", "", lo=1),
-    Param("jitter", "float", 0.0, "Uniform random offset, as a fraction of the spacing (seeded)",
-          "", lo=0.0, hi=0.49),
+    JITTER,
 ))
 
 OBSTACLE = Section("obstacle", "An axis-aligned solid box inside the tank, optionally oscillating "
