@@ -9,6 +9,8 @@
 
 from importlib import metadata
 
+from .lazy import lazy_getattr
+
 try:
     __version__ = metadata.version("taichi-pbf")
 except metadata.PackageNotFoundError:  # running from a source tree that was not installed
@@ -21,11 +23,4 @@ _LAZY = {  # importing taichi costs ~0.3 s: only pay it when the solver is used
 
 __all__ = sorted(_LAZY) + ["__version__"]
 
-
-def __getattr__(name):
-    if name in _LAZY:
-        import importlib
-
-        module = importlib.import_module(f".{_LAZY[name]}", __name__)
-        return getattr(module, name)
-    raise AttributeError(f"module 'taichi_pbf' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _LAZY)

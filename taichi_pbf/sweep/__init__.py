@@ -7,7 +7,7 @@ resumable, then tabled, ranked, plotted and shown on a contact sheet. See docs/s
     result = run_sweep(sweep, "runs/tensile")          # SweepResult: rows, counts, best
 """
 
-import importlib
+from ..lazy import lazy_getattr
 
 # Names resolved on first use: `taichi_pbf.sweep.spec` (reading and checking a spec) must stay
 # free of the solver and Taichi, and importing this package must not pull them in for it.
@@ -17,8 +17,4 @@ _LAZY = {"EXECUTORS": "executors", "finished": "execute", "SweepResult": "runner
 
 __all__ = sorted(_LAZY)
 
-
-def __getattr__(name):
-    if name in _LAZY:
-        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _LAZY)

@@ -24,7 +24,7 @@ Layout, as in `sweep/`: `cases.py` declares the settings and reads the files; `d
 `runner.py` runs the requested cases and writes the report (`report.py`, `plots.py`).
 """
 
-import importlib
+from ..lazy import lazy_getattr
 
 # Names resolved on first use: the case modules import the solver (and Taichi), which reading
 # and checking the case files (`cases.py`) does not need.
@@ -34,8 +34,4 @@ _LAZY = {"CASE_NAMES": "runner", "CaseResult": "runner", "Check": "runner", "Con
 
 __all__ = sorted(_LAZY)
 
-
-def __getattr__(name):
-    if name in _LAZY:
-        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _LAZY)
