@@ -139,7 +139,7 @@ def choose_executor(sweep: Sweep, executor: str | None, workers: int | None,
     return executor
 
 
-def groups(runs: list[PlannedRun], size: int) -> list[list[PlannedRun]]:
+def batch_groups(runs: list[PlannedRun], size: int) -> list[list[PlannedRun]]:
     """Runs with equal batch keys, in sweep order, in chunks of at most `size`."""
     by_key: dict = {}
     for r in runs:
@@ -154,7 +154,7 @@ def _worker_chunks(runs: list[PlannedRun], batch_size: int, workers: int):
     """For workers: big sims one per task; small ones batched, with enough tasks to keep
     every worker busy and a result coming back often."""
     out = []
-    for g in groups(runs, len(runs) or 1):
+    for g in batch_groups(runs, len(runs) or 1):
         if max(particle_count(r.config) for r in g) > SMALL_SIM:
             out += [[r] for r in g]
         else:
@@ -172,7 +172,7 @@ def execute(sweep: Sweep, runs: list[PlannedRun], out: Path, executor: str,
     if executor in ("batched", "sequential"):
         runtime.init(runs[0].config.sim.arch)
         size = sweep.batch_size if executor == "batched" else 1
-        for chunk in groups(runs, size):
+        for chunk in batch_groups(runs, size):
             outcomes = execute_runs([r.config for r in chunk], [out / r.run_id for r in chunk],
                                     sweep.previews)
             yield list(zip(chunk, outcomes, strict=True))

@@ -10,7 +10,7 @@ import math
 from pathlib import Path
 
 from ..atomic import write_bytes, write_json, write_text
-from .spec import PlannedRun, Sweep, format_value, sanitise
+from .spec import PlannedRun, Sweep, folder_safe, format_value
 
 STATUSES = ("done", "failed", "pending")
 
@@ -143,7 +143,7 @@ def _is_number(v) -> bool:
 
 
 def plot_name(metric: str, key: str, names: dict) -> str:
-    return f"{metric}_vs_{sanitise(names[key].replace('.', '_'))}.png"
+    return f"{metric}_vs_{folder_safe(names[key].replace('.', '_'))}.png"
 
 
 def write_plots(out: Path, sweep: Sweep, rows: list[dict]) -> list[str]:

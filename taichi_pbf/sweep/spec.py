@@ -204,7 +204,7 @@ def format_value(value) -> str:
     return str(value)
 
 
-def sanitise(text: str, limit: int = 96) -> str:
+def folder_safe(text: str, limit: int = 96) -> str:
     text = re.sub(r"[^A-Za-z0-9._,=+-]+", "_", text).strip("._") or "run"
     return text[:limit].rstrip("._,=") or "run"
 
@@ -279,7 +279,7 @@ class _Builder:
         except ConfigError as err:
             raise self.located(err) from None
         name = data.get("name", self.stem)
-        if not isinstance(name, str) or not name.strip() or sanitise(name) != name.strip():
+        if not isinstance(name, str) or not name.strip() or folder_safe(name) != name.strip():
             raise self.err(("name",), f"name: {name!r} is not a plain folder name "
                                       "(letters, digits, . _ - , = +)")
         base_raw, base_path, base_dir = self._base()
@@ -315,7 +315,7 @@ class _Builder:
             values = [v for part in combo for v in part]
             params = dict(zip(keys, values, strict=True))
             cfg = self._run_config(base_raw, params, base_dir, keys, wheres)
-            label = sanitise(",".join(f"{names[k]}={format_value(v)}" for k, v in params.items())
+            label = folder_safe(",".join(f"{names[k]}={format_value(v)}" for k, v in params.items())
                              or "base")
             digest = digest_of(cfg.to_dict())
             if digest in digests:
