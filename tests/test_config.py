@@ -110,3 +110,38 @@ def test_json_schema_covers_every_parameter():
 def test_readme_parameter_reference_is_in_sync():
     text = (ROOT / "README.md").read_text()
     assert readme_with_table(text) == text, "run: taichi-pbf params --update README.md"
+
+
+def test_config_errors_carry_the_key_path_apart_from_the_message():
+    import pickle
+
+    with pytest.raises(ConfigError) as err:
+        Config({"scene": {"blocks": [{"count": [16, 0]}]}})
+    e = err.value
+    assert e.path == "scene.blocks[0].count[1]"
+    assert str(e) == f"{e.path}: {e.detail}" and e.detail.startswith("0 is out of range")
+    back = pickle.loads(pickle.dumps(e))  # as a worker process sends it back
+    assert (back.path, back.detail, str(back)) == (e.path, e.detail, str(e))
+    with pytest.raises(ConfigError) as err:  # a rule between parameters names its key too
+        Config({"leds": {"on_level": 0.1, "off_level": 0.3}})
+    assert err.value.path == "leds.off_level"
+    assert ConfigError("no such file").path is None
+
+
+def test_resolve_walks_declarations_and_copies_default_lists_before_a_write():
+    from taichi_pbf.config import SCENE
+    from taichi_pbf.params import resolve
+
+    before = json.dumps(SCENE.param("blocks").default)
+    assert resolve(SECTIONS, "scene.blocks[0].spacing").param.unit == "units"
+    assert resolve(SECTIONS, "scene.blocks.0").param is None  # a whole record
+    raw: dict = {}
+    resolve(SECTIONS, "scene.blocks.0.spacing", raw).set(0.3)
+    assert raw["scene"]["blocks"][0]["spacing"] == 0.3
+    assert json.dumps(SCENE.param("blocks").default) == before  # the declaration is untouched
+    for key, message in (("sim", "section.key"), ("simm.h", "unknown section 'simm'"),
+                         ("sim.box.0", "sim.box is not a list of records"),
+                         ("scene.blocks.x.spacing", "'x' is not an index")):
+        with pytest.raises(ConfigError, match=message) as err:
+            resolve(SECTIONS, key, {})
+        assert err.value.path == key

@@ -187,6 +187,32 @@ def test_spec_errors_name_the_line(tmp_path, body, message):
     assert "\n" not in str(err.value)
 
 
+@pytest.mark.parametrize("body, message", [
+    ("""
+     base: BASE
+     random:
+       seed: 1
+       params: {sim.h: {range: [1, 2]}}
+     """, "spec.yaml:2: random.n: missing: give an integer >= 1"),
+    ("""
+     base: BASE
+     grid: {sim.h: [1]}
+     contact:
+       frames: 3
+       size: 8
+     """, "spec.yaml:5: contact.size: 8 is out of range: allowed is an integer >= 16"),
+    ("""
+     base: BASE
+     grid: {sim.h: [1]}
+     objective: flikker
+     """, "spec.yaml:3: objective.metric: 'flikker' is not one of"),
+])
+def test_the_spec_sections_are_checked_by_their_declarations(tmp_path, body, message):
+    with pytest.raises(ConfigError) as err:
+        load_spec(spec_file(tmp_path, body))
+    assert str(err.value).startswith(message), str(err.value)
+
+
 def test_cli_prints_one_line_and_exits_2_on_a_bad_spec(tmp_path, capsys):
     p = spec_file(tmp_path, """
         base: BASE
