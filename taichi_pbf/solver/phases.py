@@ -172,7 +172,8 @@ def mark_stale(it: int, moved: int, src: int, b0: int, b1: int, st: F2A, ids: I2
         b = ids[IDS.sim, k]
         if moved and it < simi[b, INT.iterations]:
             d = get(st, src, k) - get(st, STATE.lx, k)
-            if d.norm_sqr() > simf[b, PARAM.skin_half2]:
+            # Written once: batched simulations share cache lines of this table.
+            if d.norm_sqr() > simf[b, PARAM.skin_half2] and simi[b, INT.rebuild] == 0:
                 simi[b, INT.rebuild] = 1
 
 
