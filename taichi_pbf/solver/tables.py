@@ -46,19 +46,26 @@ PARAM = Columns("param", (
     "poly6", "spiky",  # kernel coefficients 4 / (pi h^8) and -30 / (pi h^5)
 ))
 
-# Per-simulation integer parameters and the simulation's running status.
-INT = Columns("int", (
+
+def _padded(names: tuple[str, ...], to: int, tag: str) -> tuple[str, ...]:
+    return names + tuple(f"_{tag}{i}" for i in range(to - len(names)))
+
+
+# Per-simulation integer parameters, then the simulation's running status, each in a 64-byte
+# cache line of its own: in a batch, each thread writes its simulation's status every pass, and
+# a status line shared with another simulation's parameters would bounce between the cores.
+INT = Columns("int", _padded((
     "n", "offset",  # particles [offset, offset + n) of the shared arrays
     "iterations", "tensile_n",
     "nx", "ny", "cell_offset",  # the cell grid and where its cells start in the cell table
     "obstacle_first", "obstacle_count", "push_first", "push_count",
-    # status, written by the kernels
+), 16, "param") + _padded((  # status, written by the kernels
     "steps", "fail_step", "fail_kind", "fail_who",
     "need",  # the longest neighbour list seen (the table is widened to it between launches)
     "stale",  # 1: rebuild the list before the next pass whatever the displacements
     "rebuild",  # scratch: this pass rebuilds
     "rebuilds",  # how many times the list was rebuilt (a statistic)
-))
+), 16, "status"))
 
 OBSTACLE = Columns("obstacle", (
     "x0", "y0", "x1", "y1",  # corners at t = 0
@@ -128,6 +135,7 @@ def int_row(s, *, n: int, offset: int, cell_offset: int, obstacles: tuple[int, i
         "push_first": pushes[0], "push_count": pushes[1],
         "steps": 0, "fail_step": NO_FAIL, "fail_kind": 0, "fail_who": -1, "need": 0,
         "stale": 1, "rebuild": 0, "rebuilds": 0,
+        **{name: 0 for name in INT.names if name.startswith("_")},
     })
 
 
