@@ -21,12 +21,11 @@ from .phases import (
     I2A,
     V2A,
     collect_body,
-    copy_rows,
     fill_list,
     finish,
     fold_neighbours,
     jacobi_pass,
-    mark_stale,
+    mark_current,
     measure,
     pass_rows,
     predict,
@@ -54,12 +53,12 @@ def status(simi: I2A) -> Status:
 
 
 @ti.func
-def pass_with_list(it: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A,
-                   cells: I2A, simf: F2A, simi: I2A, obst: F2A):
-    src, _dst = pass_rows(it)
-    mark_stale(it, 1, src, b0, b1, st, ids, simf, simi)
-    rebuild(src, width, b0, b1, st, ids, nbr, cells, simf, simi)
-    jacobi_pass(it, width, b0, b1, st, ids, nbr, cells, simf, simi, obst)
+def any_rebuild(simi: I2A) -> int:
+    found = 0
+    ti.loop_config(serialize=True)
+    for b in range(simi.shape[0]):
+        found = ti.max(found, simi[b, INT.rebuild])
+    return found
 
 
 @ti.kernel
@@ -77,7 +76,10 @@ def advance_per_sim(spread: int, base: int, target: int, observe: int, width: in
                         gseq)
                 iters = simi[b, INT.iterations]
                 for it in range(iters):
-                    pass_with_list(it, width, b, b + 1, st, ids, nbr, cells, simf, simi, obst)
+                    src, _dst = pass_rows(it)
+                    if simi[b, INT.rebuild]:
+                        rebuild(src, width, b, b + 1, st, ids, nbr, cells, simf, simi)
+                    jacobi_pass(it, width, b, b + 1, st, ids, nbr, cells, simf, simi, obst)
                 finish(STATE.ax + 2 * (iters % 2), width, b, b + 1, st, ids, nbr, cells, simf,
                        simi, obst)
             if observe:
@@ -85,16 +87,27 @@ def advance_per_sim(spread: int, base: int, target: int, observe: int, width: in
     return status(simi)
 
 
+# A pass of the parallel driver is one launch, plus a rebuild launch before it only when the
+# phase before (predict, or the last pass) flagged a simulation whose list it outran.
 @ti.kernel
 def predict_parallel(st: F2A, ids: I2A, simf: F2A, simi: I2A, obst: F2A, pushes: F2A,
-                     gseq: V2A):
+                     gseq: V2A) -> int:
     predict(0, 0, simi.shape[0], st, ids, simf, simi, obst, pushes, gseq)
+    return any_rebuild(simi)
 
 
 @ti.kernel
-def pass_parallel(it: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I2A, simf: F2A,
-                  simi: I2A, obst: F2A):
-    pass_with_list(it, width, 0, simi.shape[0], st, ids, nbr, cells, simf, simi, obst)
+def rebuild_parallel(it: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I2A, simf: F2A,
+                     simi: I2A):
+    src, _dst = pass_rows(it)
+    rebuild(src, width, 0, simi.shape[0], st, ids, nbr, cells, simf, simi)
+
+
+@ti.kernel
+def jacobi_parallel(it: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I2A, simf: F2A,
+                    simi: I2A, obst: F2A) -> int:
+    jacobi_pass(it, width, 0, simi.shape[0], st, ids, nbr, cells, simf, simi, obst)
+    return any_rebuild(simi)
 
 
 @ti.kernel
@@ -116,8 +129,7 @@ def bin_current(moved: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I2A,
                 simi: I2A) -> Status:
     """Refresh the list of the current positions where it may be stale (a new simulation, new
     state, a new grid), exactly as a pass would; nothing else changes."""
-    copy_rows(STATE.ax, STATE.x, 0, simi.shape[0], st, simi)
-    mark_stale(0, moved, STATE.ax, 0, simi.shape[0], st, ids, simf, simi)
+    mark_current(moved, 0, simi.shape[0], st, ids, simf, simi)
     rebuild(STATE.ax, width, 0, simi.shape[0], st, ids, nbr, cells, simf, simi)
     return status(simi)
 
@@ -139,20 +151,17 @@ def collect_within_h(slots: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells:
         b = ids[IDS.sim, k]
         hk = simf[b, PARAM.h]
         c = ti.Vector([hk * hk, ti.cast(slots, ti.f32), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
-        got = fold_neighbours(k, ti.Vector([0]), collect_body, STATE.x, width, st, ids, nbr,
+        got = fold_neighbours(k, ti.Vector([0]), collect_body, STATE.ax, width, st, ids, nbr,
                               cells, simf, simi, c, out)
         count[ids[IDS.id, k]] = got[0]
 
 
 @ti.kernel
-def scatter_state(st: F2A, ids: I2A, x: V2A, offset: int, n: int, dt: ti.f32):
-    """Replace the positions and velocities (x[i] = (position, velocity) of scene particle
-    offset + i) of one simulation."""
-    for k in range(st.shape[1]):
-        i = ids[IDS.id, k] - offset
-        if 0 <= i and i < n:
-            p, v = x[i, 0], x[i, 1]
-            st[STATE.x, k], st[STATE.x + 1, k] = p.x, p.y
-            q = p - v * dt
-            st[STATE.px, k], st[STATE.px + 1, k] = q.x, q.y
-
+def scatter_state(st: F2A, x: V2A, offset: int, dt: ti.f32):
+    """Replace the positions and velocities of scene particles offset + i (x[i] = (position,
+    velocity)); x and x_prev are kept in scene order."""
+    for i in range(x.shape[0]):
+        p, v = x[i, 0], x[i, 1]
+        q = p - v * dt
+        st[STATE.x, offset + i], st[STATE.x + 1, offset + i] = p.x, p.y
+        st[STATE.px, offset + i], st[STATE.px + 1, offset + i] = q.x, q.y

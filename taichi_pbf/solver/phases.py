@@ -143,38 +143,56 @@ def fold_neighbours(k: int, acc, body: ti.template(), src: int, width: int, st: 
 @ti.func
 def predict(s: int, b0: int, b1: int, st: F2A, ids: I2A, simf: F2A, simi: I2A, obst: F2A,
             pushes: F2A, gseq: V2A):
-    """x* into row a; gravity of this step is gseq[s, b]."""
+    """x* into row a (gravity of this step: gseq[s, b]), flagging the lists it outran."""
     lo, hi, _c0, _c1 = span(b0, b1, simi)
+    reset_flags(0, b0, b1, simi)
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         dt = simf[b, PARAM.dt]
         t = time_of(b, simf, simi)
-        x = get(st, STATE.x, k)
-        disp = x - get(st, STATE.px, k)
+        i = ids[IDS.id, k]
+        x = get(st, STATE.x, i)
+        disp = x - get(st, STATE.px, i)
         vmax = simf[b, PARAM.max_speed] * dt
         if vmax > 0.0 and disp.norm_sqr() > vmax * vmax:
             disp *= vmax / disp.norm()
         acc = gseq[s, b] + push_accel(x, b, t, simi, pushes)
-        put(st, STATE.ax, k, project(x + disp + acc * (dt * dt), b, t + dt, simf, simi, obst))
+        p = project(x + disp + acc * (dt * dt), b, t + dt, simf, simi, obst)
+        put(st, STATE.ax, k, p)
+        flag_if_outran(0, p, k, b, st, simf, simi)
 
 
 # --- the neighbour list ----------------------------------------------------------------------
 
 @ti.func
-def mark_stale(it: int, moved: int, src: int, b0: int, b1: int, st: F2A, ids: I2A, simf: F2A,
-               simi: I2A):
-    """Flag the simulations whose list no longer covers every pair within h at row src (moved
-    = 0: only those marked stale)."""
-    lo, hi, _c0, _c1 = span(b0, b1, simi)
+def reset_flags(it: int, b0: int, b1: int, simi: I2A):
+    """Before the positions of pass `it` are written: rebuild then only if marked stale (a
+    simulation with fewer passes never rebuilds for a pass it does not make)."""
     for b in range(b0, b1):
         simi[b, INT.rebuild] = simi[b, INT.stale] if it < simi[b, INT.iterations] else 0
+
+
+@ti.func
+def flag_if_outran(it: int, p: vec2, k: int, b: int, st: F2A, simf: F2A, simi: I2A):
+    """Flag simulation b for a rebuild before pass `it` if particle k, now at p, moved more
+    than skin/2 from where its list was built: then a pair within h could be missing."""
+    if it < simi[b, INT.iterations] and simi[b, INT.rebuild] == 0:
+        # Written once: batched simulations share cache lines of this table.
+        if (p - get(st, STATE.lx, k)).norm_sqr() > simf[b, PARAM.skin_half2]:
+            simi[b, INT.rebuild] = 1
+
+
+@ti.func
+def mark_current(moved: int, b0: int, b1: int, st: F2A, ids: I2A, simf: F2A, simi: I2A):
+    """The current positions into row a (cell order), flagging the stale lists (moved = 1:
+    also those the positions outran)."""
+    lo, hi, _c0, _c1 = span(b0, b1, simi)
+    reset_flags(0, b0, b1, simi)
     for k in range(lo, hi):
-        b = ids[IDS.sim, k]
-        if moved and it < simi[b, INT.iterations]:
-            d = get(st, src, k) - get(st, STATE.lx, k)
-            # Written once: batched simulations share cache lines of this table.
-            if d.norm_sqr() > simf[b, PARAM.skin_half2] and simi[b, INT.rebuild] == 0:
-                simi[b, INT.rebuild] = 1
+        p = get(st, STATE.x, ids[IDS.id, k])
+        put(st, STATE.ax, k, p)
+        if moved:
+            flag_if_outran(0, p, k, ids[IDS.sim, k], st, simf, simi)
 
 
 @ti.func
@@ -216,26 +234,19 @@ def rebuild(src: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A,
                 j -= 1
             nbr[(j + 1) * width + SCRATCH_PERM] = v
         cells[COUNT, cell] = 0
-    # Gather every live row into cell order, through the free rows.
+    # Gather the cell-ordered rows (src and ids; x and px stay in scene order) through the free
+    # buffer.
     for k in range(lo, hi):
         if simi[ids[IDS.sim, k], INT.rebuild]:
             old = nbr[k * width + SCRATCH_PERM]
-            put(st, free, k, get(st, STATE.x, old))
-            put(st, STATE.lx, k, get(st, STATE.px, old))
+            put(st, free, k, get(st, src, old))
             nbr[k * width + SCRATCH_CELL] = ids[IDS.id, old]
-    for k in range(lo, hi):
-        if simi[ids[IDS.sim, k], INT.rebuild]:
-            put(st, STATE.x, k, get(st, free, k))
-            put(st, STATE.px, k, get(st, STATE.lx, k))
-            ids[IDS.id, k] = nbr[k * width + SCRATCH_CELL]
-    for k in range(lo, hi):
-        if simi[ids[IDS.sim, k], INT.rebuild]:
-            put(st, free, k, get(st, src, nbr[k * width + SCRATCH_PERM]))
     for k in range(lo, hi):
         if simi[ids[IDS.sim, k], INT.rebuild]:
             p = get(st, free, k)
             put(st, src, k, p)
             put(st, STATE.lx, k, p)
+            ids[IDS.id, k] = nbr[k * width + SCRATCH_CELL]
     fill_list(0, width, b0, b1, st, ids, nbr, cells, simf, simi)
     for b in range(b0, b1):
         if simi[b, INT.rebuild]:
@@ -281,8 +292,10 @@ def lambda_body(acc: ti.types.vector(4, ti.f32), k: int, j: int, src: int, st: F
     """Density, gradient sum and squared gradients: c = (h, h^2, poly6, spiky m/rho0)."""
     d = get(st, src, k) - get(st, src, j)
     r2 = d.norm_sqr()
-    g = spiky_grad(d, ti.sqrt(r2), c[0], c[3])
-    return acc + ti.Vector([poly6(r2, c[1], c[2]), g.x, g.y, g.norm_sqr()])
+    if r2 < c[1]:  # list entries out to h + skin: most of the loop is this test
+        g = spiky_grad(d, ti.sqrt(r2), c[0], c[3])
+        acc += ti.Vector([poly6(r2, c[1], c[2]), g.x, g.y, g.norm_sqr()])
+    return acc
 
 
 @ti.func
@@ -298,7 +311,7 @@ def delta_body(acc: ti.types.vector(3, ti.f32), k: int, j: int, src: int, st: F2
         # reference pushes the lower id along +x.
         if ids[IDS.id, k] < ids[IDS.id, j]:
             acc[2] += pair
-    else:
+    elif r2 < c[1]:
         scorr = -c[5] * ipow(poly6(r2, c[1], c[2]) * c[6], ti.cast(c[7], ti.i32))
         g = spiky_grad(d, ti.sqrt(r2), c[0], c[3])
         acc[0] += (pair + scorr) * g.x
@@ -328,6 +341,7 @@ def jacobi_pass(it: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I
             gsum = vec2(acc[1], acc[2]) + obst_grad
             con = ti.max(acc[0] * m_rho0 + obst_rho - 1.0, simf[b, PARAM.clamp])
             st[STATE.lam, k] = -con / (acc[3] + gsum.norm_sqr() + simf[b, PARAM.eps])
+    reset_flags(it + 1, b0, b1, simi)
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         p = get(st, src, k)
@@ -347,14 +361,16 @@ def jacobi_pass(it: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I
             if nonfinite(p):
                 fail(simi, b, simi[b, INT.steps] + 1, KIND_NONFINITE, ids[IDS.id, k])
             p = project(p, b, t, simf, simi, obst)
+            flag_if_outran(it + 1, p, k, b, st, simf, simi)
         put(st, dst, k, p)
 
 
 # --- finish ----------------------------------------------------------------------------------
 
 @ti.func
-def velocity(st: F2A, fin: int, j: int, inv_dt: ti.f32) -> vec2:
-    return (get(st, fin, j) - get(st, STATE.x, j)) * inv_dt
+def velocity(st: F2A, ids: I2A, fin: int, j: int, inv_dt: ti.f32) -> vec2:
+    """Velocity over the step of the particle in slot j (fin: its final position)."""
+    return (get(st, fin, j) - get(st, STATE.x, ids[IDS.id, j])) * inv_dt
 
 
 @ti.func
@@ -363,7 +379,7 @@ def vorticity_body(acc: ti.types.vector(1, ti.f32), k: int, j: int, src: int, st
     """(v_j - v_k) x grad_k W, z component: c = (h, h^2, poly6, spiky, 1/dt, v_k.x, v_k.y)."""
     d = get(st, src, k) - get(st, src, j)
     g = spiky_grad(d, d.norm(), c[0], c[3])
-    dv = velocity(st, src, j, c[4]) - vec2(c[5], c[6])
+    dv = velocity(st, ids, src, j, c[4]) - vec2(c[5], c[6])
     return acc + ti.Vector([dv.x * g.y - dv.y * g.x])
 
 
@@ -373,7 +389,7 @@ def viscosity_body(acc: ti.types.vector(4, ti.f32), k: int, j: int, src: int, st
     """XSPH's sum of (v_j - v_k) W and the |omega| gradient: c as for vorticity_body."""
     d = get(st, src, k) - get(st, src, j)
     r2 = d.norm_sqr()
-    dv = (velocity(st, src, j, c[4]) - vec2(c[5], c[6])) * poly6(r2, c[1], c[2])
+    dv = (velocity(st, ids, src, j, c[4]) - vec2(c[5], c[6])) * poly6(r2, c[1], c[2])
     eta = ti.abs(st[STATE.lam, j]) * spiky_grad(d, ti.sqrt(r2), c[0], c[3])
     return acc + ti.Vector([dv.x, dv.y, eta.x, eta.y])
 
@@ -390,7 +406,7 @@ def finish(fin: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A, 
         st[STATE.lam, k] = 0.0
         if simf[b, PARAM.vorticity] > 0.0:
             inv_dt = 1.0 / simf[b, PARAM.dt]
-            vk = velocity(st, fin, k, inv_dt)
+            vk = velocity(st, ids, fin, k, inv_dt)
             c = C8(simf[b, PARAM.h], 0.0, 0.0, simf[b, PARAM.spiky], inv_dt, vk.x, vk.y, 0.0)
             w = fold_neighbours(k, ti.Vector([0.0]), vorticity_body, fin, width, st, ids, nbr,
                                 cells, simf, simi, c, nbr)
@@ -399,7 +415,7 @@ def finish(fin: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A, 
         b = ids[IDS.sim, k]
         dt = simf[b, PARAM.dt]
         p = get(st, fin, k)
-        v = velocity(st, fin, k, 1.0 / dt)
+        v = velocity(st, ids, fin, k, 1.0 / dt)
         xsph, vort = simf[b, PARAM.xsph], simf[b, PARAM.vorticity]
         if xsph > 0.0 or vort > 0.0:
             hk = simf[b, PARAM.h]
@@ -428,8 +444,9 @@ def finish(fin: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A, 
     # Commit only once every velocity is known: the loop above reads its neighbours' x.
     for k in range(lo, hi):
         p = get(st, fin, k)
-        put(st, STATE.x, k, p)
-        put(st, STATE.px, k, p - get(st, spare, k) * simf[ids[IDS.sim, k], PARAM.dt])
+        i = ids[IDS.id, k]
+        put(st, STATE.x, i, p)
+        put(st, STATE.px, i, p - get(st, spare, k) * simf[ids[IDS.sim, k], PARAM.dt])
     for b in range(b0, b1):
         simi[b, INT.steps] += 1
 
@@ -466,21 +483,22 @@ def measure(b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A, cells: I2A, simf: F2A
             out[b, col] = 0.0
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
-        ti.atomic_max(out[b, DIAG.moved_max],
-                      (get(st, STATE.x, k) - get(st, STATE.lx, k)).norm())
+        p = get(st, STATE.x, ids[IDS.id, k])
+        put(st, STATE.ax, k, p)  # row a is scratch between steps
+        ti.atomic_max(out[b, DIAG.moved_max], (p - get(st, STATE.lx, k)).norm())
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         hk = simf[b, PARAM.h]
         c = C8(hk, hk * hk, simf[b, PARAM.poly6], 0.0, 0.0, 0.0, 0.0, 0.0)
         reach, r2max = within_h(b, out, simf)
-        acc = scan_cells(k, ti.Vector([poly6(0.0, c[1], c[2]), 0.0]), density_body, STATE.x,
+        acc = scan_cells(k, ti.Vector([poly6(0.0, c[1], c[2]), 0.0]), density_body, STATE.ax,
                          reach, r2max, st, ids, cells, simf, simi, c, nbr)
-        p = get(st, STATE.x, k)
+        p = get(st, STATE.ax, k)
         lent, _g = lent_density(p, b, time_of(b, simf, simi), simf, simi, obst)
         rho = acc[0] * simf[b, PARAM.mass] + lent * simf[b, PARAM.rest_density]
         st[STATE.lam, k] = rho
         i = ids[IDS.id, k]
-        v = (p - get(st, STATE.px, k)) / simf[b, PARAM.dt]
+        v = (p - get(st, STATE.px, i)) / simf[b, PARAM.dt]
         part[i, 0], part[i, 1], part[i, 2], part[i, 3], part[i, 4] = p.x, p.y, v.x, v.y, rho
         ti.atomic_add(out[b, DIAG.neighbours_sum], acc[1])  # integers: exact in any order
     ti.loop_config(serialize=True)
@@ -492,8 +510,8 @@ def measure(b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A, cells: I2A, simf: F2A
         out[b, DIAG.compression_max] = ti.max(out[b, DIAG.compression_max], compression)
         out[b, DIAG.density_sum] += err + 1.0
         out[b, DIAG.abs_error_max] = ti.max(out[b, DIAG.abs_error_max], ti.abs(err))
-        p = get(st, STATE.x, k)
-        v = (p - get(st, STATE.px, k)) / simf[b, PARAM.dt]
+        p = get(st, STATE.ax, k)
+        v = (p - get(st, STATE.px, ids[IDS.id, k])) / simf[b, PARAM.dt]
         out[b, DIAG.kinetic] += 0.5 * simf[b, PARAM.mass] * v.norm_sqr()
         if touching(p, b, time_of(b, simf, simi), simf, simi, obst):
             out[b, DIAG.on_wall] += 1.0
@@ -509,10 +527,3 @@ def collect_body(acc: ti.types.vector(1, ti.i32), k: int, j: int, src: int, st: 
         aux[ids[IDS.id, k] * ti.cast(c[1], ti.i32) + acc[0]] = ids[IDS.id, j]
         acc[0] += 1
     return acc
-
-
-@ti.func
-def copy_rows(dst: int, src: int, b0: int, b1: int, st: F2A, simi: I2A):
-    lo, hi, _c0, _c1 = span(b0, b1, simi)
-    for k in range(lo, hi):
-        put(st, dst, k, get(st, src, k))

@@ -242,9 +242,11 @@ class Simulation:
 
     def _step_parallel(self, gravity: np.ndarray):
         st, ids, nbr, cells, simf, simi, obst = self._arrays()
-        drivers.predict_parallel(st, ids, simf, simi, obst, self._push_table, gravity)
+        stale = drivers.predict_parallel(st, ids, simf, simi, obst, self._push_table, gravity)
         for it in range(self.max_iters):
-            drivers.pass_parallel(it, self._width, *self._arrays())
+            if stale:
+                drivers.rebuild_parallel(it, self._width, st, ids, nbr, cells, simf, simi)
+            stale = drivers.jacobi_parallel(it, self._width, *self._arrays())
         return drivers.finish_parallel(self.max_iters, self._width, *self._arrays())
 
     def _widen(self, width: int) -> None:
@@ -361,8 +363,8 @@ class Simulation:
             raise ValueError("set_state: positions and velocities must be finite")
         if (pos < 0).any() or (pos[:, 0] > w).any() or (pos[:, 1] > h).any():
             raise ValueError(f"set_state: positions must lie in the {w:g} x {h:g} box")
-        drivers.scatter_state(self._st, self._ids, np.ascontiguousarray(np.stack([pos, vel], 1)),
-                              r.start, n, float(self.configs[sim].sim.dt))
+        drivers.scatter_state(self._st, np.ascontiguousarray(np.stack([pos, vel], 1)), r.start,
+                              float(self.configs[sim].sim.dt))
         simi = self._simi.to_numpy()
         simi[sim, INT.stale] = 1
         self._simi.from_numpy(simi)

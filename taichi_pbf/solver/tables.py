@@ -81,11 +81,13 @@ DIAG = Columns("diag", (
     "moved_max",  # furthest any particle moved since the list build
 ))
 
-# Rows of the per-particle float state (structure of arrays: row r of particle k is
-# state[r, k]; particles are stored in cell order, rearranged at each list rebuild).
+# Rows of the per-particle float state (structure of arrays: state[row, slot]). x and px are
+# indexed by particle id (scene order); every other row by the particle's slot in cell order
+# (ids[IDS.id, slot] is its id), rearranged at each list rebuild so that the neighbour loops
+# read memory in order.
 STATE = Columns("state", (
-    "x", "y",  # position at the start of the step (committed at its end)
-    "px", "py",  # previous position (Verlet: x - px is the velocity times dt)
+    "x", "y",  # position at the start of the step (committed at its end), by id
+    "px", "py",  # previous position (Verlet: x - px is the velocity times dt), by id
     "ax", "ay", "bx", "by",  # predicted positions, ping-pong between Jacobi passes
     "lx", "ly",  # positions at the last list build (skin check, build cells)
     "lam",  # lambda within a pass; vorticity in the finish; density when measured
