@@ -1,5 +1,10 @@
 """The kernels: two drivers over the same phases, and the small kernels around them.
 
+Arguments are few, because each costs microseconds of marshalling per launch: the parameter,
+obstacle and push tables are one table (`simf`, whose obstacle and push rows follow the
+simulations' rows), and the measured diagnostics and particles come back in one array (`obs`:
+a row per simulation, then a row per particle).
+
 Per-simulation driver (simulations up to PER_SIM_MAX particles): one launch advances every
 simulation by many steps, one simulation per thread, its phases serial with its particles in
 cache and no barrier between them (thread-pool start-up costs more than a 128-particle phase).
@@ -61,38 +66,46 @@ def any_rebuild(simi: I2A) -> int:
     return found
 
 
-@ti.kernel
-def advance_per_sim(spread: int, base: int, target: int, observe: int, width: int, st: F2A,
-                    ids: I2A, nbr: I1A, cells: I2A, simf: F2A, simi: I2A, obst: F2A,
-                    pushes: F2A, gseq: V2A, out: F2A, part: F2A) -> Status:
-    """Step every simulation up to `target` steps (gravity row = step - base), then measure
-    and read out when `observe`."""
-    ti.loop_config(block_dim=1)
-    for task in range(simi.shape[0] * spread):
-        b = task // spread
-        if task % spread == 0:
-            while simi[b, INT.steps] < target:
-                predict(simi[b, INT.steps] - base, b, b + 1, st, ids, simf, simi, obst, pushes,
-                        gseq)
-                iters = simi[b, INT.iterations]
-                for it in range(iters):
-                    src, _dst = pass_rows(it)
-                    if simi[b, INT.rebuild]:
-                        rebuild(src, width, b, b + 1, st, ids, nbr, cells, simf, simi)
-                    jacobi_pass(it, width, b, b + 1, st, ids, nbr, cells, simf, simi, obst)
-                finish(STATE.ax + 2 * (iters % 2), width, b, b + 1, st, ids, nbr, cells, simf,
-                       simi, obst)
-            if observe:
-                measure(b, b + 1, st, ids, nbr, cells, simf, simi, obst, out, part)
-    return status(simi)
+def _advance_kernel(serial: bool):
+    @ti.kernel
+    def advance(spread: int, base: int, target: int, observe: int, width: int, st: F2A,
+                ids: I2A, nbr: I1A, cells: I2A, simf: F2A, simi: I2A, gseq: V2A,
+                obs: F2A) -> Status:
+        """Step every simulation up to `target` steps (gravity row = step - base), then
+        measure and read out when `observe`."""
+        ti.loop_config(block_dim=1, serialize=serial)
+        for task in range(simi.shape[0] * spread):
+            b = task // spread
+            if task % spread == 0:
+                while simi[b, INT.steps] < target:
+                    predict(simi[b, INT.steps] - base, b, b + 1, st, ids, simf, simi, simf,
+                            simf, gseq)
+                    iters = simi[b, INT.iterations]
+                    for it in range(iters):
+                        src, _dst = pass_rows(it)
+                        if simi[b, INT.rebuild]:
+                            rebuild(src, width, b, b + 1, st, ids, nbr, cells, simf, simi)
+                        jacobi_pass(it, width, b, b + 1, st, ids, nbr, cells, simf, simi, simf)
+                    finish(STATE.ax + 2 * (iters % 2), width, b, b + 1, st, ids, nbr, cells,
+                           simf, simi, simf)
+                if observe:
+                    measure(b, b + 1, st, ids, nbr, cells, simf, simi, simf, obs, obs)
+        return status(simi)
+
+    return advance
+
+
+# The same kernel twice: a lone simulation runs on the calling thread (no thread-pool wake-up,
+# which costs 60-90 us on a quiet machine and milliseconds on a loaded one), a batch on all.
+advance_alone = _advance_kernel(serial=True)
+advance_per_sim = _advance_kernel(serial=False)
 
 
 # A pass of the parallel driver is one launch, plus a rebuild launch before it only when the
 # phase before (predict, or the last pass) flagged a simulation whose list it outran.
 @ti.kernel
-def predict_parallel(st: F2A, ids: I2A, simf: F2A, simi: I2A, obst: F2A, pushes: F2A,
-                     gseq: V2A) -> int:
-    predict(0, 0, simi.shape[0], st, ids, simf, simi, obst, pushes, gseq)
+def predict_parallel(st: F2A, ids: I2A, simf: F2A, simi: I2A, gseq: V2A) -> int:
+    predict(0, 0, simi.shape[0], st, ids, simf, simi, simf, simf, gseq)
     return any_rebuild(simi)
 
 
@@ -105,23 +118,23 @@ def rebuild_parallel(it: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I2
 
 @ti.kernel
 def jacobi_parallel(it: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I2A, simf: F2A,
-                    simi: I2A, obst: F2A) -> int:
-    jacobi_pass(it, width, 0, simi.shape[0], st, ids, nbr, cells, simf, simi, obst)
+                    simi: I2A) -> int:
+    jacobi_pass(it, width, 0, simi.shape[0], st, ids, nbr, cells, simf, simi, simf)
     return any_rebuild(simi)
 
 
 @ti.kernel
 def finish_parallel(passes: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I2A,
-                    simf: F2A, simi: I2A, obst: F2A) -> Status:
+                    simf: F2A, simi: I2A) -> Status:
     finish(STATE.ax + 2 * (passes % 2), width, 0, simi.shape[0], st, ids, nbr, cells, simf,
-           simi, obst)
+           simi, simf)
     return status(simi)
 
 
 @ti.kernel
 def observe_parallel(st: F2A, ids: I2A, nbr: I1A, cells: I2A, simf: F2A, simi: I2A,
-                     obst: F2A, out: F2A, part: F2A):
-    measure(0, simi.shape[0], st, ids, nbr, cells, simf, simi, obst, out, part)
+                     obs: F2A):
+    measure(0, simi.shape[0], st, ids, nbr, cells, simf, simi, simf, obs, obs)
 
 
 @ti.kernel

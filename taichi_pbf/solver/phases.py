@@ -474,7 +474,8 @@ def within_h(b: int, out: F2A, simf: F2A):
 def measure(b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A, cells: I2A, simf: F2A, simi: I2A,
             obst: F2A, out: F2A, part: F2A):
     """Diagnostics of the current state, each simulation's sums in a fixed order, and every
-    particle's position, velocity and density in scene order (part rows: x, y, vx, vy, rho).
+    particle's position, velocity and density in scene order (part row B + i: x, y, vx, vy,
+    rho).
     Changes no solver state: it scans the last build's cells far enough to cover how far the
     particles moved since."""
     lo, hi, _c0, _c1 = span(b0, b1, simi)
@@ -499,7 +500,8 @@ def measure(b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A, cells: I2A, simf: F2A
         st[STATE.lam, k] = rho
         i = ids[IDS.id, k]
         v = (p - get(st, STATE.px, i)) / simf[b, PARAM.dt]
-        part[i, 0], part[i, 1], part[i, 2], part[i, 3], part[i, 4] = p.x, p.y, v.x, v.y, rho
+        r = simi.shape[0] + i  # particle rows follow the simulations' in the same array
+        part[r, 0], part[r, 1], part[r, 2], part[r, 3], part[r, 4] = p.x, p.y, v.x, v.y, rho
         ti.atomic_add(out[b, DIAG.neighbours_sum], acc[1])  # integers: exact in any order
     ti.loop_config(serialize=True)
     for k in range(lo, hi):

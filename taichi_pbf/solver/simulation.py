@@ -29,6 +29,7 @@ from .tables import (
     NEVER,
     NO_FAIL,
     OBSTACLE,
+    PARAM,
     PUSH,
     STATE,
     grid_of,
@@ -36,7 +37,6 @@ from .tables import (
     obstacle_row,
     param_row,
     push_row,
-    table,
 )
 
 GRAVITY_CHUNK = 256  # steps per launch of the per-simulation driver (rows of gravity sent)
@@ -95,6 +95,7 @@ class Simulation:
         # Taichi runs a parallel loop of <= 512 iterations on one thread, and balances a few
         # thousand well: the per-simulation loop gets idle iterations between simulations.
         self._spread = 1 if self.nsim == 1 else -(-drivers.TASKS // self.nsim)
+        self._advance = drivers.advance_alone if self.nsim == 1 else drivers.advance_per_sim
 
         simi = self._upload_tables(np.zeros((self.nsim, len(INT)), np.int32), fresh=True)
         pos = np.concatenate(starts, axis=0).astype(np.float32)
@@ -114,8 +115,11 @@ class Simulation:
                    for c in configs)
         self._width = max(2, int(rest * 1.1) + 2)
         self._nbr = ti.ndarray(ti.i32, (self.n * self._width,))
-        self._out = np.zeros((self.nsim, len(DIAG)), np.float32)
-        self._part = np.zeros((self.n, 5), np.float32)
+        # What a measurement reads out: a row per simulation (DIAG), then a row per particle
+        # (x, y, vx, vy, rho), in one array so that a launch hands over one argument.
+        self._obs = np.zeros((self.nsim + self.n, max(len(DIAG), 5)), np.float32)
+        self._out = self._obs[:self.nsim]
+        self._part = self._obs[self.nsim:]
         self._gravity = np.array([c.gravity.magnitude * direction(c.gravity.angle)
                                   for c in configs], np.float32).reshape(self.nsim, 2)
         self._steps = 0
@@ -132,13 +136,14 @@ class Simulation:
         simf, obst = [], []
         new = np.zeros_like(simi)
         cell_offset = 0
-        push_first = 0
+        # One table: the simulations' parameter rows, then every obstacle's, then every push's.
+        push_first = self.nsim + sum(len(c.scene.obstacles) for c in self.configs)
         for b, c in enumerate(self.configs):
             nx, ny = grid_of(c.sim)
             simf.append(param_row(c.sim))
             new[b] = int_row(c.sim, n=int(self.counts[b]), offset=int(self.offsets[b]),
                              cell_offset=cell_offset,
-                             obstacles=(len(obst), len(c.scene.obstacles)),
+                             obstacles=(self.nsim + len(obst), len(c.scene.obstacles)),
                              pushes=(push_first, len(self._pushes[b])))
             cell_offset += nx * ny
             push_first += len(self._pushes[b])
@@ -150,9 +155,10 @@ class Simulation:
         self.ncell = cell_offset
         if getattr(self, "_cells", None) is None or self._cells.shape[1] != cell_offset + 1:
             self._cells = _upload(ti.i32, np.zeros((2, cell_offset + 1), np.int32))
-        self._simf = _upload(ti.f32, np.array(simf, np.float32))
-        self._obst = _upload(ti.f32, table(obst, OBSTACLE, np.float32))
-        self._push_table = _upload(ti.f32, table(sum(self._pushes, []), PUSH, np.float32))
+        rows = [*simf, *obst, *sum(self._pushes, [])]
+        wide = max(len(PARAM), len(OBSTACLE), len(PUSH))
+        self._simf = _upload(ti.f32, np.array([r + [0.0] * (wide - len(r)) for r in rows],
+                                              np.float32))
         self.max_iters = int(new[:, INT.iterations].max())
         return new
 
@@ -217,10 +223,9 @@ class Simulation:
             if self._per_sim:
                 chunk = g[done:done + GRAVITY_CHUNK]
                 last = done + len(chunk) >= n
-                failed, need = drivers.advance_per_sim(
+                failed, need = self._advance(
                     self._spread, self._steps, self._steps + len(chunk), int(observe and last),
-                    self._width, *self._arrays(), self._push_table, chunk, self._out,
-                    self._part)
+                    self._width, *self._arrays(), chunk, self._obs)
                 ran = len(chunk)
             else:
                 failed, need = self._step_parallel(g[done:done + 1])
@@ -237,12 +242,11 @@ class Simulation:
             raise SimulationError(self.failure(0), step=self._fail_step(0))
 
     def _arrays(self):
-        return (self._st, self._ids, self._nbr, self._cells, self._simf, self._simi,
-                self._obst)
+        return self._st, self._ids, self._nbr, self._cells, self._simf, self._simi
 
     def _step_parallel(self, gravity: np.ndarray):
-        st, ids, nbr, cells, simf, simi, obst = self._arrays()
-        stale = drivers.predict_parallel(st, ids, simf, simi, obst, self._push_table, gravity)
+        st, ids, nbr, cells, simf, simi = self._arrays()
+        stale = drivers.predict_parallel(st, ids, simf, simi, gravity)
         for it in range(self.max_iters):
             if stale:
                 drivers.rebuild_parallel(it, self._width, st, ids, nbr, cells, simf, simi)
@@ -305,12 +309,10 @@ class Simulation:
         if self._observed:
             return
         if self._per_sim:
-            drivers.advance_per_sim(self._spread, self._steps, self._steps, 1, self._width,
-                                    *self._arrays(), self._push_table,
-                                    np.zeros((1, self.nsim, 2), np.float32), self._out,
-                                    self._part)
+            self._advance(self._spread, self._steps, self._steps, 1, self._width,
+                          *self._arrays(), np.zeros((1, self.nsim, 2), np.float32), self._obs)
         else:
-            drivers.observe_parallel(*self._arrays(), self._out, self._part)
+            drivers.observe_parallel(*self._arrays(), self._obs)
         self._observed = True
 
     def positions(self, sim: int = 0) -> np.ndarray:
@@ -387,8 +389,7 @@ class Simulation:
 
     def memory_bytes(self) -> int:
         """Bytes held by this simulation's Taichi arrays."""
-        arrays = [self._st, self._ids, self._nbr, self._cells, self._simf, self._simi,
-                  self._obst, self._push_table]
+        arrays = [self._st, self._ids, self._nbr, self._cells, self._simf, self._simi]
         return sum(int(np.prod(a.shape)) * 4 for a in arrays)
 
 

@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 
 class Columns:
     """Named columns of a table. `cols.name` is the column's index; `cols.row(values)` packs a
@@ -151,8 +149,3 @@ def push_row(t0: float, t1: float, cx: float, cy: float, radius: float,
              strength: float) -> list:
     return PUSH.row({"t0": t0, "t1": t1, "cx": cx, "cy": cy, "radius": radius,
                      "strength": strength})
-
-
-def table(rows: list[list], cols: Columns, dtype) -> np.ndarray:
-    """Rows as an array; an empty table keeps one zero row (a Taichi array cannot be empty)."""
-    return np.array(rows or [[0] * len(cols)], dtype).reshape(-1, len(cols))
