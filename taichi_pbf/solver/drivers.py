@@ -41,6 +41,7 @@ from .tables import IDS, INT, NO_FAIL, PARAM, STATE
 
 PER_SIM_MAX = 20000
 TASKS = 2048  # loop iterations the per-simulation driver spreads its simulations over
+OVERFLOW_SHARE = 64  # widen once more than 1/64 of a simulation's particles overflow the table
 
 Status = ti.types.vector(2, ti.i32)  # (simulations failed, longest list seen)
 
@@ -53,7 +54,10 @@ def status(simi: I2A) -> Status:
     for b in range(simi.shape[0]):
         if simi[b, INT.fail_step] != NO_FAIL:
             failed += 1
-        need = ti.max(need, simi[b, INT.need])
+        # Widen the table (between launches) only once a simulation's overflow is more than
+        # a few dense spots: each byte of width costs memory on every particle.
+        if simi[b, INT.overflow] * OVERFLOW_SHARE > simi[b, INT.n]:
+            need = ti.max(need, simi[b, INT.need])
     return Status(failed, need)
 
 
@@ -69,7 +73,7 @@ def any_rebuild(simi: I2A) -> int:
 def _advance_kernel(serial: bool):
     @ti.kernel
     def advance(spread: int, base: int, target: int, observe: int, width: int, st: F2A,
-                ids: I2A, nbr: I1A, cells: I2A, simf: F2A, simi: I2A, gseq: V2A,
+                ids: I2A, nbr: I1A, cells: I1A, simf: F2A, simi: I2A, gseq: V2A,
                 obs: F2A) -> Status:
         """Step every simulation up to `target` steps (gravity row = step - base), then
         measure and read out when `observe`."""
@@ -110,21 +114,21 @@ def predict_parallel(st: F2A, ids: I2A, simf: F2A, simi: I2A, gseq: V2A) -> int:
 
 
 @ti.kernel
-def rebuild_parallel(it: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I2A, simf: F2A,
+def rebuild_parallel(it: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A,
                      simi: I2A):
     src, _dst = pass_rows(it)
     rebuild(src, width, 0, simi.shape[0], st, ids, nbr, cells, simf, simi)
 
 
 @ti.kernel
-def jacobi_parallel(it: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I2A, simf: F2A,
+def jacobi_parallel(it: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A,
                     simi: I2A) -> int:
     jacobi_pass(it, width, 0, simi.shape[0], st, ids, nbr, cells, simf, simi, simf)
     return any_rebuild(simi)
 
 
 @ti.kernel
-def finish_parallel(passes: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I2A,
+def finish_parallel(passes: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A,
                     simf: F2A, simi: I2A) -> Status:
     finish(STATE.ax + 2 * (passes % 2), width, 0, simi.shape[0], st, ids, nbr, cells, simf,
            simi, simf)
@@ -132,13 +136,13 @@ def finish_parallel(passes: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells:
 
 
 @ti.kernel
-def observe_parallel(st: F2A, ids: I2A, nbr: I1A, cells: I2A, simf: F2A, simi: I2A,
+def observe_parallel(st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A, simi: I2A,
                      obs: F2A):
     measure(0, simi.shape[0], st, ids, nbr, cells, simf, simi, simf, obs, obs)
 
 
 @ti.kernel
-def bin_current(moved: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I2A, simf: F2A,
+def bin_current(moved: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A,
                 simi: I2A) -> Status:
     """Refresh the list of the current positions where it may be stale (a new simulation, new
     state, a new grid), exactly as a pass would; nothing else changes."""
@@ -148,18 +152,18 @@ def bin_current(moved: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I2A,
 
 
 @ti.kernel
-def relist(width: int, st: F2A, ids: I2A, nbr: I1A, cells: I2A, simf: F2A, simi: I2A):
+def relist(width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A, simi: I2A):
     """Lay every list out again at a new table width, from the same build: the same entries in
     the same order, so widening the table never changes a result."""
     fill_list(1, width, 0, simi.shape[0], st, ids, nbr, cells, simf, simi)
 
 
 @ti.kernel
-def collect_within_h(slots: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I2A,
+def collect_within_h(slots: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A,
                      simf: F2A, simi: I2A, out: I1A, count: I1A):
     """For the tests: through the pass's own neighbour loop, the ids of every particle within
     h of each particle's current position (expects a list valid for them: bin_current)."""
-    lo, hi, _c0, _c1 = span(0, simi.shape[0], simi)
+    lo, hi = span(0, simi.shape[0], simi)
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         hk = simf[b, PARAM.h]

@@ -36,7 +36,6 @@ I1A = ti.types.ndarray(dtype=ti.i32, ndim=1)
 I2A = ti.types.ndarray(dtype=ti.i32, ndim=2)
 V2A = ti.types.ndarray(dtype=vec2, ndim=2)
 C8 = ti.types.vector(8, ti.f32)  # per-simulation constants handed to a neighbour-loop body
-COUNT, START = 0, 1  # rows of the cell table
 # Counting-sort scratch, kept in the first two slots of each particle's stretch of the
 # neighbour table (rebuilt right after the sort anyway): the table is at least 2 wide.
 SCRATCH_CELL, SCRATCH_PERM = 0, 1
@@ -79,12 +78,10 @@ def fail(simi: I2A, b: int, step: int, kind: int, who: int):
 
 @ti.func
 def span(b0: int, b1: int, simi: I2A):
-    """Particles [lo, hi) and cells [c0, c1) of simulations b0 .. b1-1 (each simulation's
-    particles and cells are contiguous)."""
+    """Particles [lo, hi) of simulations b0 .. b1-1 (each simulation's particles are
+    contiguous, in scene order and in cell order alike)."""
     last = b1 - 1
-    return (simi[b0, INT.offset], simi[last, INT.offset] + simi[last, INT.n],
-            simi[b0, INT.cell_offset],
-            simi[last, INT.cell_offset] + simi[last, INT.nx] * simi[last, INT.ny])
+    return simi[b0, INT.offset], simi[last, INT.offset] + simi[last, INT.n]
 
 
 @ti.func
@@ -104,7 +101,7 @@ def time_of(b: int, simf: F2A, simi: I2A) -> ti.f32:
 
 @ti.func
 def scan_cells(k: int, acc, body: ti.template(), src: int, reach: int, r2max: ti.f32, st: F2A,
-               ids: I2A, cells: I2A, simf: F2A, simi: I2A, c: C8, aux: I1A):
+               ids: I2A, cells: I1A, simf: F2A, simi: I2A, c: C8, aux: I1A):
     """Fold body over the particles j != k whose build positions lie within sqrt(r2max) of
     k's, found in the (2 reach + 1)^2 cells around k's build cell; cell rows are contiguous in
     sorted order, so each row of cells is one range of particles."""
@@ -115,7 +112,7 @@ def scan_cells(k: int, acc, body: ti.template(), src: int, reach: int, r2max: ti
     x0, x1 = ti.max(cx - reach, 0), ti.min(cx + reach + 1, nx)
     for yy in range(ti.max(cy - reach, 0), ti.min(cy + reach + 1, simi[b, INT.ny])):
         row = coff + yy * nx
-        for j in range(cells[START, row + x0], cells[START, row + x1]):
+        for j in range(cells[row + x0], cells[row + x1]):
             if j != k and (lk - get(st, STATE.lx, j)).norm_sqr() < r2max:
                 acc = body(acc, k, j, src, st, ids, c, aux)
     return acc
@@ -123,7 +120,7 @@ def scan_cells(k: int, acc, body: ti.template(), src: int, reach: int, r2max: ti
 
 @ti.func
 def fold_neighbours(k: int, acc, body: ti.template(), src: int, width: int, st: F2A, ids: I2A,
-                    nbr: I1A, cells: I2A, simf: F2A, simi: I2A, c: C8, aux: I1A):
+                    nbr: I1A, cells: I1A, simf: F2A, simi: I2A, c: C8, aux: I1A):
     """Fold body over k's list neighbours (every particle within h + skin of it at the build),
     from the table, or by scanning when the table was too narrow for k."""
     count = ids[IDS.count, k]
@@ -144,7 +141,7 @@ def fold_neighbours(k: int, acc, body: ti.template(), src: int, width: int, st: 
 def predict(s: int, b0: int, b1: int, st: F2A, ids: I2A, simf: F2A, simi: I2A, obst: F2A,
             pushes: F2A, gseq: V2A):
     """x* into row a (gravity of this step: gseq[s, b]), flagging the lists it outran."""
-    lo, hi, _c0, _c1 = span(b0, b1, simi)
+    lo, hi = span(b0, b1, simi)
     reset_flags(0, b0, b1, simi)
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
@@ -186,7 +183,7 @@ def flag_if_outran(it: int, p: vec2, k: int, b: int, st: F2A, simf: F2A, simi: I
 def mark_current(moved: int, b0: int, b1: int, st: F2A, ids: I2A, simf: F2A, simi: I2A):
     """The current positions into row a (cell order), flagging the stale lists (moved = 1:
     also those the positions outran)."""
-    lo, hi, _c0, _c1 = span(b0, b1, simi)
+    lo, hi = span(b0, b1, simi)
     reset_flags(0, b0, b1, simi)
     for k in range(lo, hi):
         p = get(st, STATE.x, ids[IDS.id, k])
@@ -196,44 +193,56 @@ def mark_current(moved: int, b0: int, b1: int, st: F2A, ids: I2A, simf: F2A, sim
 
 
 @ti.func
-def rebuild(src: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A, cells: I2A,
+def rebuild(src: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A,
             simf: F2A, simi: I2A):
     """For the flagged simulations: counting sort by cell of row src, every row rearranged into
     cell order, the build positions (lx, ly) taken, the list refilled."""
-    lo, hi, c0, c1 = span(b0, b1, simi)
+    lo, hi = span(b0, b1, simi)
     free = STATE.ax + STATE.bx - src  # the other ping-pong buffer holds nothing live now
+    # One int per cell: the count, then (inclusive prefix) the end of the cell's slots, then
+    # (counting down while scattering) its first slot. Each grid has a sentinel cell of its
+    # own after its last, holding its simulation's end, so no two simulations share a word.
+    for b in range(b0, b1):
+        if simi[b, INT.rebuild]:
+            first = simi[b, INT.cell_offset]
+            for cell in range(first, first + simi[b, INT.nx] * simi[b, INT.ny]):
+                cells[cell] = 0
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         if simi[b, INT.rebuild]:
             cx, cy = cell_of(get(st, src, k), b, simf, simi)
             cell = simi[b, INT.cell_offset] + cy * simi[b, INT.nx] + cx
             nbr[k * width + SCRATCH_CELL] = cell
-            ti.atomic_add(cells[COUNT, cell], 1)
+            ti.atomic_add(cells[cell], 1)
     ti.loop_config(serialize=True)
     for b in range(b0, b1):
         if simi[b, INT.rebuild]:
             first = simi[b, INT.cell_offset]
-            cells[START, first] = simi[b, INT.offset]
-            for cell in range(first, first + simi[b, INT.nx] * simi[b, INT.ny]):
-                cells[START, cell + 1] = cells[START, cell] + cells[COUNT, cell]
-                cells[COUNT, cell] = 0
+            last = first + simi[b, INT.nx] * simi[b, INT.ny]
+            end = simi[b, INT.offset]
+            for cell in range(first, last):
+                end += cells[cell]
+                cells[cell] = end
+            cells[last] = end
     for k in range(lo, hi):
         if simi[ids[IDS.sim, k], INT.rebuild]:
             cell = nbr[k * width + SCRATCH_CELL]
-            slot = cells[START, cell] + ti.atomic_add(cells[COUNT, cell], 1)
+            slot = ti.atomic_sub(cells[cell], 1) - 1
             nbr[slot * width + SCRATCH_PERM] = k
-    # The scatter's order within a cell depends on thread timing: sort each cell by id.
-    for cell in range(c0, c1):
-        first, n = cells[START, cell], cells[COUNT, cell]
-        for q in range(first + 1, first + n):
-            v = nbr[q * width + SCRATCH_PERM]
-            key = ids[IDS.id, v]
-            j = q - 1
-            while j >= first and ids[IDS.id, nbr[j * width + SCRATCH_PERM]] > key:
-                nbr[(j + 1) * width + SCRATCH_PERM] = nbr[j * width + SCRATCH_PERM]
-                j -= 1
-            nbr[(j + 1) * width + SCRATCH_PERM] = v
-        cells[COUNT, cell] = 0
+    # The scatter's order within a cell depends on thread timing: sort each cell by id (the
+    # cell's first slot sorts it).
+    for q in range(lo, hi):
+        if simi[ids[IDS.sim, q], INT.rebuild]:
+            cell = nbr[nbr[q * width + SCRATCH_PERM] * width + SCRATCH_CELL]
+            if cells[cell] == q:
+                for r in range(q + 1, cells[cell + 1]):
+                    v = nbr[r * width + SCRATCH_PERM]
+                    key = ids[IDS.id, v]
+                    j = r - 1
+                    while j >= q and ids[IDS.id, nbr[j * width + SCRATCH_PERM]] > key:
+                        nbr[(j + 1) * width + SCRATCH_PERM] = nbr[j * width + SCRATCH_PERM]
+                        j -= 1
+                    nbr[(j + 1) * width + SCRATCH_PERM] = v
     # Gather the cell-ordered rows (src and ids; x and px stay in scene order) through the free
     # buffer.
     for k in range(lo, hi):
@@ -256,11 +265,14 @@ def rebuild(src: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A,
 
 @ti.func
 def fill_list(every: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A,
-              cells: I2A, simf: F2A, simi: I2A):
+              cells: I1A, simf: F2A, simi: I2A):
     """The list of every particle of the flagged simulations (every = 1: of all of them, from
     the last build, when the table is widened): the particles within h + skin of its build
     position, in cell order; the count even where it exceeds the table's width."""
-    lo, hi, _c0, _c1 = span(b0, b1, simi)
+    lo, hi = span(b0, b1, simi)
+    for b in range(b0, b1):
+        if every or simi[b, INT.rebuild]:
+            simi[b, INT.overflow] = 0
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         if every or simi[b, INT.rebuild]:
@@ -274,7 +286,7 @@ def fill_list(every: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: 
             m = 0
             for yy in range(ti.max(cy - 1, 0), ti.min(cy + 2, simi[b, INT.ny])):
                 row = coff + yy * nx
-                for j in range(cells[START, row + x0], cells[START, row + x1]):
+                for j in range(cells[row + x0], cells[row + x1]):
                     if j != k and (p - get(st, STATE.lx, j)).norm_sqr() < rl2:
                         if m < width:
                             nbr[base + m] = j
@@ -282,6 +294,7 @@ def fill_list(every: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: 
             ids[IDS.count, k] = m
             if m > width:
                 ti.atomic_max(simi[b, INT.need], m)
+                ti.atomic_add(simi[b, INT.overflow], 1)
 
 
 # --- the Jacobi pass -------------------------------------------------------------------------
@@ -321,11 +334,11 @@ def delta_body(acc: ti.types.vector(3, ti.f32), k: int, j: int, src: int, st: F2
 
 @ti.func
 def jacobi_pass(it: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A,
-                cells: I2A, simf: F2A, simi: I2A, obst: F2A):
+                cells: I1A, simf: F2A, simi: I2A, obst: F2A):
     """Lambda for every particle, then every correction, from row src into row dst (a
     simulation with fewer iterations than `it` copies its positions through)."""
     src, dst = pass_rows(it)
-    lo, hi, _c0, _c1 = span(b0, b1, simi)
+    lo, hi = span(b0, b1, simi)
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         if it < simi[b, INT.iterations]:
@@ -395,11 +408,11 @@ def viscosity_body(acc: ti.types.vector(4, ti.f32), k: int, j: int, src: int, st
 
 
 @ti.func
-def finish(fin: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A, cells: I2A,
+def finish(fin: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A,
            simf: F2A, simi: I2A, obst: F2A):
     """Velocities from row fin (vorticity needs every omega first), XSPH, wall reflection and
     viscous decay; commit x and x_prev and count the step."""
-    lo, hi, _c0, _c1 = span(b0, b1, simi)
+    lo, hi = span(b0, b1, simi)
     spare = STATE.ax + STATE.bx - fin  # the other ping-pong buffer: the new velocities
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
@@ -471,14 +484,14 @@ def within_h(b: int, out: F2A, simf: F2A):
 
 
 @ti.func
-def measure(b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A, cells: I2A, simf: F2A, simi: I2A,
+def measure(b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A, simi: I2A,
             obst: F2A, out: F2A, part: F2A):
     """Diagnostics of the current state, each simulation's sums in a fixed order, and every
     particle's position, velocity and density in scene order (part row B + i: x, y, vx, vy,
     rho).
     Changes no solver state: it scans the last build's cells far enough to cover how far the
     particles moved since."""
-    lo, hi, _c0, _c1 = span(b0, b1, simi)
+    lo, hi = span(b0, b1, simi)
     for b in range(b0, b1):
         for col in ti.static(range(len(DIAG))):
             out[b, col] = 0.0

@@ -11,6 +11,7 @@ recompile or, worse, freeze values; docs/performance.md).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -110,10 +111,10 @@ class Simulation:
         self._ids = _upload(ti.i32, ids)
         self._simi = _upload(ti.i32, simi)
         # Room for a fluid at rest density: pi (h + skin)^2 rho0 / m list neighbours. Denser
-        # spots scan their cells instead until the next launch widens the table.
+        # spots scan their cells instead; the table widens once they are more than a few.
         rest = max(np.pi * (c.sim.h * (1 + c.sim.skin)) ** 2 * c.sim.rest_density / c.sim.mass
                    for c in configs)
-        self._width = max(2, int(rest * 1.1) + 2)
+        self._width = max(2, math.ceil(rest))
         self._nbr = ti.ndarray(ti.i32, (self.n * self._width,))
         # What a measurement reads out: a row per simulation (DIAG), then a row per particle
         # (x, y, vx, vy, rho), in one array so that a launch hands over one argument.
@@ -145,16 +146,16 @@ class Simulation:
                              cell_offset=cell_offset,
                              obstacles=(self.nsim + len(obst), len(c.scene.obstacles)),
                              pushes=(push_first, len(self._pushes[b])))
-            cell_offset += nx * ny
+            cell_offset += nx * ny + 1  # the grid's cells and its sentinel
             push_first += len(self._pushes[b])
             obst += [obstacle_row(o) for o in c.scene.obstacles]
         if not fresh:
             status = [INT.steps, INT.fail_step, INT.fail_kind, INT.fail_who, INT.need,
-                      INT.stale, INT.rebuilds]
+                      INT.overflow, INT.stale, INT.rebuilds]
             new[:, status] = simi[:, status]
         self.ncell = cell_offset
-        if getattr(self, "_cells", None) is None or self._cells.shape[1] != cell_offset + 1:
-            self._cells = _upload(ti.i32, np.zeros((2, cell_offset + 1), np.int32))
+        if getattr(self, "_cells", None) is None or self._cells.shape[0] != cell_offset:
+            self._cells = _upload(ti.i32, np.zeros(cell_offset, np.int32))
         rows = [*simf, *obst, *sum(self._pushes, [])]
         wide = max(len(PARAM), len(OBSTACLE), len(PUSH))
         self._simf = _upload(ti.f32, np.array([r + [0.0] * (wide - len(r)) for r in rows],

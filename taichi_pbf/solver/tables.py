@@ -59,7 +59,8 @@ INT = Columns("int", _padded((
     "obstacle_first", "obstacle_count", "push_first", "push_count",
 ), 16, "param") + _padded((  # status, written by the kernels
     "steps", "fail_step", "fail_kind", "fail_who",
-    "need",  # the longest neighbour list seen (the table is widened to it between launches)
+    "need",  # the longest neighbour list seen
+    "overflow",  # particles whose list outgrew the table at the last build (they scan instead)
     "stale",  # 1: rebuild the list before the next pass whatever the displacements
     "rebuild",  # scratch: this pass rebuilds
     "rebuilds",  # how many times the list was rebuilt (a statistic)
@@ -133,7 +134,7 @@ def int_row(s, *, n: int, offset: int, cell_offset: int, obstacles: tuple[int, i
         "nx": nx, "ny": ny, "cell_offset": cell_offset,
         "obstacle_first": obstacles[0], "obstacle_count": obstacles[1],
         "push_first": pushes[0], "push_count": pushes[1],
-        "steps": 0, "fail_step": NO_FAIL, "fail_kind": 0, "fail_who": -1, "need": 0,
+        "steps": 0, "fail_step": NO_FAIL, "fail_kind": 0, "fail_who": -1, "need": 0, "overflow": 0,
         "stale": 1, "rebuild": 0, "rebuilds": 0,
         **{name: 0 for name in INT.names if name.startswith("_")},
     })
