@@ -1,0 +1,15 @@
+#include "clock.h"
+
+void fw_clock_start(void)
+{
+}
+
+uint64_t fw_ticks(void)
+{
+    return 0;
+}
+
+double fw_ticks_per_instruction(void)
+{
+    return 0.0;
+}

@@ -1,0 +1,262 @@
+/* LED stage; see led.h. Where the Python stage (numpy) computes in float64 this code does too,
+ * and where it computes in float32 (the kernel-density stencil) so does this: a byte that
+ * differs from leds.npz is a bug, not rounding. On a Cortex-M4F the float64 steps run in
+ * software; they are a few per particle and per LED, not per pair. No libm: floor and
+ * round-half-even are written out below for the non-negative, small values they see. */
+#include "led.h"
+
+#include <stddef.h>
+
+#define LED_NCELL (LED_ROWS * LED_COLS)
+
+static double level_prev[LED_COUNT]; /* smoothing state */
+static uint8_t lit_state[LED_COUNT]; /* hysteresis state */
+static int have_prev;
+static double cell_level[LED_NCELL];
+#if LED_MODE == LED_MODE_DENSITY || LED_MODE == LED_MODE_HYSTERESIS
+#if LED_SPLAT == LED_SPLAT_BILINEAR
+static double cell_part[LED_NCELL];
+#else
+static int16_t base_col[PBF_N], base_row[PBF_N];
+static float frac_col[PBF_N], frac_row[PBF_N];
+#endif
+#endif
+
+void led_reset(void)
+{
+    have_prev = 0;
+    for (int k = 0; k < LED_COUNT; k++) {
+        level_prev[k] = 0.0;
+        lit_state[k] = 0;
+    }
+}
+
+static double floor_d(double v)
+{
+    double t = (double)(long long)v;
+    return t > v ? t - 1.0 : t;
+}
+
+static double clip_d(double v, double lo, double hi)
+{
+    return v < lo ? lo : (v > hi ? hi : v);
+}
+
+/* numpy.rint: round half to even, for 0 <= v <= 255. */
+static uint8_t rint_u8(double v)
+{
+    int i = (int)v;
+    double f = v - (double)i;
+    if (f > 0.5 || (f == 0.5 && (i & 1)))
+        i++;
+    return (uint8_t)i;
+}
+
+#if LED_MODE == LED_MODE_OCCUPANCY || LED_MODE == LED_MODE_COUNT
+static int cell_of_position(pbf_vec2 p)
+{
+    int col = (int)floor_d(((double)p.x - LED_GX0) / LED_CW);
+    int row = (int)floor_d((LED_GY1 - (double)p.y) / LED_CH);
+    col = col < 0 ? 0 : (col > LED_COLS - 1 ? LED_COLS - 1 : col);
+    row = row < 0 ? 0 : (row > LED_ROWS - 1 ? LED_ROWS - 1 : row);
+    return row * LED_COLS + col;
+}
+#endif
+
+#if LED_MODE == LED_MODE_DENSITY || LED_MODE == LED_MODE_HYSTERESIS
+#if LED_SPLAT == LED_SPLAT_KERNEL
+/* Squared distance (float32) from a particle to grid line `base + off` of one axis, or h^2
+ * (zero weight) where that line is outside the grid. */
+static float stencil_d2(int base, float frac, int off, float step, int n, int *index)
+{
+    int idx = base + off;
+    float d = ((float)off - frac) * step;
+    float d2 = d * d;
+    if (idx < 0 || idx >= n) {
+        d2 = LED_H2;
+        idx = idx < 0 ? 0 : n - 1;
+    }
+    *index = idx;
+    return d2;
+}
+
+/* rho/rho0 at every cell centre by poly6: each particle reaches the (2k+2)^2 centres around it.
+ * The float64 sums run over (stencil row, stencil column, particle) in that order, the order
+ * numpy's bincount adds them in, so every sum has the same bits. */
+static void density_cells(const pbf_vec2 *p)
+{
+    for (int c = 0; c < LED_NCELL; c++)
+        cell_level[c] = 0.0;
+    for (int i = 0; i < PBF_N; i++) {
+        double x = (double)p[i].x, y = (double)p[i].y;
+        base_col[i] = -1000; /* marks a particle too far from the grid to matter */
+        if (!(x > LED_KEEP_X0 && x < LED_KEEP_X1 && y < LED_KEEP_Y1 && y > LED_KEEP_Y0))
+            continue;
+        double u = (x - LED_GX0) / LED_CW - 0.5;
+        double b = floor_d(u);
+        base_col[i] = (int16_t)b;
+        frac_col[i] = (float)(u - b);
+        u = (LED_GY1 - y) / LED_CH - 0.5;
+        b = floor_d(u);
+        base_row[i] = (int16_t)b;
+        frac_row[i] = (float)(u - b);
+    }
+    for (int a = -LED_KY; a <= LED_KY + 1; a++) {
+        for (int b = -LED_KX; b <= LED_KX + 1; b++) {
+            for (int i = 0; i < PBF_N; i++) {
+                if (base_col[i] == -1000)
+                    continue;
+                int row, col;
+                float dy2 = stencil_d2(base_row[i], frac_row[i], a, LED_CH_F, LED_ROWS, &row);
+                float dx2 = stencil_d2(base_col[i], frac_col[i], b, LED_CW_F, LED_COLS, &col);
+                float w = LED_H2 - (dy2 + dx2);
+                if (w > 0.0f) /* adding 0 changes no sum */
+                    cell_level[row * LED_COLS + col] += (double)(w * (w * w));
+            }
+        }
+    }
+    for (int c = 0; c < LED_NCELL; c++)
+        cell_level[c] *= LED_DENSITY_SCALE;
+}
+#else
+static int clip_i(int v, int n)
+{
+    return v < 0 ? 0 : (v > n - 1 ? n - 1 : v);
+}
+
+/* Bilinear 2x2 splat of particle mass onto cell centres; the four corner weights are summed
+ * one corner at a time over all particles, then added, as the Python stage does. */
+static void density_cells(const pbf_vec2 *p)
+{
+    for (int c = 0; c < LED_NCELL; c++)
+        cell_level[c] = 0.0;
+    for (int a = 0; a < 2; a++) {
+        for (int b = 0; b < 2; b++) {
+            for (int c = 0; c < LED_NCELL; c++)
+                cell_part[c] = 0.0;
+            for (int i = 0; i < PBF_N; i++) {
+                double u = ((double)p[i].x - LED_GX0) / LED_CW - 0.5;
+                double v = (LED_GY1 - (double)p[i].y) / LED_CH - 0.5;
+                double c0 = floor_d(u), r0 = floor_d(v);
+                double fx = u - c0, fy = v - r0;
+                int col = clip_i((int)c0 + b, LED_COLS), row = clip_i((int)r0 + a, LED_ROWS);
+                double wx = b ? fx : 1.0 - fx, wy = a ? fy : 1.0 - fy;
+                cell_part[row * LED_COLS + col] += wy * wx;
+            }
+            for (int c = 0; c < LED_NCELL; c++)
+                cell_level[c] += cell_part[c];
+        }
+    }
+    for (int c = 0; c < LED_NCELL; c++)
+        cell_level[c] *= LED_BILINEAR_SCALE;
+}
+#endif
+#endif
+
+/* Level of every grid cell: occupancy or count in [0, 1], density clamped to [0, 1], or the raw
+ * rho/rho0 for hysteresis. */
+static void levels(const pbf_vec2 *p)
+{
+#if LED_MODE == LED_MODE_OCCUPANCY || LED_MODE == LED_MODE_COUNT
+    for (int c = 0; c < LED_NCELL; c++)
+        cell_level[c] = 0.0;
+    for (int i = 0; i < PBF_N; i++)
+        cell_level[cell_of_position(p[i])] += 1.0;
+    for (int c = 0; c < LED_NCELL; c++) {
+#if LED_MODE == LED_MODE_OCCUPANCY
+        cell_level[c] = cell_level[c] > 0.0 ? 1.0 : 0.0;
+#else
+        cell_level[c] = clip_d(cell_level[c] / LED_COUNT_FULL, 0.0, 1.0);
+#endif
+    }
+#else
+    density_cells(p);
+#if LED_MODE == LED_MODE_DENSITY
+    for (int c = 0; c < LED_NCELL; c++)
+        cell_level[c] = clip_d(cell_level[c], 0.0, 1.0);
+#endif
+#endif
+}
+
+static void colour(double level, double rgb[3])
+{
+#if LED_PALETTE == LED_PALETTE_SOLID
+    for (int c = 0; c < 3; c++)
+        rgb[c] = level * LED_COLOR[c];
+#else
+    /* Piecewise-linear ramp through LED_COLORS. */
+    double t = clip_d(level, 0.0, 1.0);
+#if LED_NCOLORS == 1
+    (void)t;
+    for (int c = 0; c < 3; c++)
+        rgb[c] = LED_COLORS[0][c];
+#else
+    double x = t * (LED_NCOLORS - 1);
+    int i0 = (int)floor_d(x);
+    if (i0 > LED_NCOLORS - 2)
+        i0 = LED_NCOLORS - 2;
+    double f = x - i0;
+    for (int c = 0; c < 3; c++)
+        rgb[c] = LED_COLORS[i0][c] * (1.0 - f) + LED_COLORS[i0 + 1][c] * f;
+#endif
+#endif
+}
+
+double led_frame(const pbf_vec2 *positions, uint8_t *wire)
+{
+    static uint8_t rgb8[LED_COUNT][3];
+    unsigned long channel_sum = 0;
+    levels(positions);
+    for (int k = 0; k < LED_COUNT; k++) {
+        double lv = cell_level[LED_WIRE_CELL[k]];
+#if LED_MODE == LED_MODE_HYSTERESIS
+        if (lv > LED_ON_LEVEL)
+            lit_state[k] = 1;
+        else if (lv < LED_OFF_LEVEL)
+            lit_state[k] = 0;
+        lv = lit_state[k] ? 1.0 : 0.0;
+#endif
+#if LED_SMOOTHING_ON
+        if (have_prev)
+            lv = LED_SMOOTHING * level_prev[k] + (1.0 - LED_SMOOTHING) * lv;
+        level_prev[k] = lv;
+#endif
+        double rgb[3];
+        colour(lv, rgb);
+        for (int c = 0; c < 3; c++) {
+            unsigned v = LED_GAMMA[rint_u8(clip_d(rgb[c], 0.0, 255.0))];
+#if LED_BRIGHTNESS < 255
+            v = (v * LED_BRIGHTNESS + 127) / 255;
+#endif
+            rgb8[k][c] = (uint8_t)v;
+            channel_sum += v;
+        }
+    }
+    have_prev = 1;
+    /* Current model: idle current per LED plus current per channel value; frames over the
+     * budget are scaled down, each channel rounded down, so the budget holds. */
+    double requested = LED_IDLE_MA * LED_COUNT + LED_MA_PER_CHANNEL * (double)channel_sum / 255.0;
+    double current = requested;
+    if (LED_MAX_MA > 0.0 && requested > LED_MAX_MA) {
+        double idle_total = LED_IDLE_MA * LED_COUNT;
+        double controllable = requested - idle_total, headroom = LED_MAX_MA - idle_total;
+        double scale = 0.0;
+        if (controllable > 0.0 && headroom > 0.0)
+            scale = headroom / controllable < 1.0 ? headroom / controllable : 1.0;
+        if (scale < 1.0) {
+            double s = scale * (1.0 - 1e-12);
+            channel_sum = 0;
+            for (int k = 0; k < LED_COUNT; k++) {
+                for (int c = 0; c < 3; c++) {
+                    rgb8[k][c] = (uint8_t)floor_d((double)rgb8[k][c] * s);
+                    channel_sum += rgb8[k][c];
+                }
+            }
+            current = LED_IDLE_MA * LED_COUNT + LED_MA_PER_CHANNEL * (double)channel_sum / 255.0;
+        }
+    }
+    for (int k = 0; k < LED_COUNT; k++)
+        for (int c = 0; c < 3; c++)
+            wire[3 * k + c] = rgb8[k][LED_ORDER[c]];
+    return current;
+}

@@ -1,0 +1,344 @@
+/* PBF solver for a microcontroller; see pbf.h for the step. Every constant comes from
+ * fluid_config.h, generated from a resolved taichi-pbf config. The arithmetic mirrors the
+ * Taichi solver's expression by expression (same operand order, divisions kept as divisions,
+ * the tensile power by squaring), so that float32 results stay close to the Taichi run. Build
+ * with -ffp-contract=off: fused multiply-adds would round differently on each target. */
+#include "pbf.h"
+
+#include <math.h>
+#include <stddef.h>
+
+#define PBF_NCELL (PBF_NX * PBF_NY)
+
+#if PBF_N <= 65535 && PBF_NCELL < 65535
+typedef uint16_t pbf_index; /* halves the binning tables: RAM is the scarce resource */
+#else
+typedef uint32_t pbf_index;
+#endif
+
+int pbf_iterations = PBF_ITERATIONS;
+
+static pbf_vec2 pos[PBF_N];      /* x */
+static pbf_vec2 prev[PBF_N];     /* x_prev */
+static pbf_vec2 pred[2][PBF_N];  /* x*: ping-pong between Jacobi passes */
+static float lambda[PBF_N];
+#if PBF_XSPH_ON
+static pbf_vec2 vel[PBF_N];
+#endif
+/* Counting sort: particles of cell c are order[cell_start[c] .. cell_start[c + 1]), each cell
+ * in increasing particle index (a stable scatter), so sums run in a fixed order. */
+static pbf_index cell_of[PBF_N];
+static pbf_index order[PBF_N];
+static pbf_index cell_start[PBF_NCELL + 1];
+
+static const float m_rho0 = PBF_MASS / PBF_REST_DENSITY;
+
+static float poly6(float r2)
+{
+    float w = 0.0f;
+    if (r2 < PBF_H * PBF_H) {
+        float q = PBF_H * PBF_H - r2;
+        w = PBF_POLY6 * q * q * q;
+    }
+    return w;
+}
+
+static pbf_vec2 spiky_grad(pbf_vec2 d, float r, float coef)
+{
+    pbf_vec2 g = {0.0f, 0.0f};
+    if (0.0f < r && r < PBF_H) {
+        float q = PBF_H - r;
+        float s = coef * q * q / r;
+        g.x = d.x * s;
+        g.y = d.y * s;
+    }
+    return g;
+}
+
+/* x^n for 1 <= n <= 15 by squaring, the same products in the same order as the Taichi solver. */
+static float ipow(float x, int n)
+{
+    float r = 1.0f, sq = x;
+    for (int bit = 0; bit < 4; bit++) {
+        r *= ((n >> bit) & 1) ? sq : 1.0f;
+        sq *= sq;
+    }
+    return r;
+}
+
+static float clampf(float v, float lo, float hi)
+{
+    return v <= lo ? lo : (v >= hi ? hi : v);
+}
+
+static int cell_index(pbf_vec2 p, int *cx, int *cy)
+{
+    const float inv = 1.0f / PBF_H;
+    int x = (int)(p.x * inv), y = (int)(p.y * inv);
+    x = x < 0 ? 0 : (x > PBF_NX - 1 ? PBF_NX - 1 : x);
+    y = y < 0 ? 0 : (y > PBF_NY - 1 ? PBF_NY - 1 : y);
+    *cx = x;
+    *cy = y;
+    return y * PBF_NX + x;
+}
+
+static void bin(const pbf_vec2 *p)
+{
+    int cx, cy;
+    for (int c = 0; c <= PBF_NCELL; c++)
+        cell_start[c] = 0;
+    for (int i = 0; i < PBF_N; i++) {
+        int c = cell_index(p[i], &cx, &cy);
+        cell_of[i] = (pbf_index)c;
+        cell_start[c + 1]++;
+    }
+    for (int c = 0; c < PBF_NCELL; c++)
+        cell_start[c + 1] += cell_start[c];
+    /* cell_start[c] is advanced while scattering and ends at the old cell_start[c + 1]; the
+     * shift below restores the starts without a second table. */
+    for (int i = 0; i < PBF_N; i++)
+        order[cell_start[cell_of[i]]++] = (pbf_index)i;
+    for (int c = PBF_NCELL; c > 0; c--)
+        cell_start[c] = cell_start[c - 1];
+    cell_start[0] = 0;
+}
+
+/* Calls body(j, d, r2) for every particle j (i itself included) within h of p[i]; cells are
+ * visited row by row, as the Taichi solver's neighbour search does. */
+#define FOR_NEIGHBOURS(p, i, BODY)                                                             \
+    do {                                                                                       \
+        int cx_, cy_;                                                                          \
+        (void)cell_index((p)[i], &cx_, &cy_);                                                  \
+        int x0_ = cx_ > 0 ? cx_ - 1 : 0, x1_ = cx_ + 2 < PBF_NX ? cx_ + 2 : PBF_NX;            \
+        int y0_ = cy_ > 0 ? cy_ - 1 : 0, y1_ = cy_ + 2 < PBF_NY ? cy_ + 2 : PBF_NY;            \
+        for (int yy_ = y0_; yy_ < y1_; yy_++) {                                                \
+            int row_ = yy_ * PBF_NX;                                                           \
+            for (int k_ = cell_start[row_ + x0_]; k_ < cell_start[row_ + x1_]; k_++) {         \
+                int j = order[k_];                                                             \
+                pbf_vec2 d = {(p)[i].x - (p)[j].x, (p)[i].y - (p)[j].y};                       \
+                float r2 = d.x * d.x + d.y * d.y;                                              \
+                if (r2 < PBF_H * PBF_H) {                                                      \
+                    BODY                                                                       \
+                }                                                                              \
+            }                                                                                  \
+        }                                                                                      \
+    } while (0)
+
+float pbf_asinf(float q)
+{
+    /* asin(s) = s + s^3 P(s^2) on [0, 1/2], P a degree-4 Chebyshev fit of (asin(s)/s - 1)/s^2
+     * (max error 1.6e-7 over [0, 1] in float32); above 1/2, asin(q) = pi/2 - 2 asin(s) with
+     * s = sqrt((1 - q)/2). */
+    int big = q > 0.5f;
+    float z = big ? (1.0f - q) * 0.5f : q * q;
+    float s = big ? sqrtf(z) : q;
+    float p = 0x1.39011cp-5f;
+    p = p * z + 0x1.b210b8p-6f;
+    p = p * z + 0x1.70baa2p-5f;
+    p = p * z + 0x1.3326b4p-4f;
+    p = p * z + 0x1.55555ep-3f;
+    float r = s + s * z * p;
+    return big ? 1.57079637f - 2.0f * r : r;
+}
+
+#if PBF_WALL_DENSITY
+/* Poly6 density (rho/rho0) of a half-plane of fluid at rest density whose edge is d away, and
+ * its derivative in d: 1/2 - 128/(35 pi) F(asin(d/h)), F = int cos^8. The sines of multiples
+ * of theta come from sin/cos of theta by the double-angle formulas (no sinf in libm's place). */
+static float half_plane(float d, float *dphi)
+{
+    float phi = 0.0f;
+    *dphi = 0.0f;
+    if (d < PBF_H) {
+        float q = (d > 0.0f ? d : 0.0f) / PBF_H;
+        float th = pbf_asinf(q);
+        float c1 = sqrtf(1.0f - q * q);
+        float s2 = 2.0f * q * c1, c2 = 1.0f - 2.0f * q * q;
+        float s4 = 2.0f * s2 * c2, c4 = 1.0f - 2.0f * s2 * s2;
+        float s6 = s4 * c2 + c4 * s2, s8 = 2.0f * s4 * c4;
+        float f = (35.0f * th / 128.0f + 7.0f / 32.0f * s2 + 7.0f / 128.0f * s4 + s6 / 96.0f
+                   + s8 / 1024.0f);
+        phi = 0.5f - (float)(128.0 / (35.0 * 3.14159265358979323846)) * f;
+        float c = 1.0f - q * q;
+        *dphi = -(float)(128.0 / (35.0 * 3.14159265358979323846)) * c * c * c * sqrtf(c) / PBF_H;
+    }
+    return phi;
+}
+#endif
+
+float pbf_wall_density(pbf_vec2 p, pbf_vec2 *grad)
+{
+    float dphi, rho = 0.0f;
+    grad->x = grad->y = 0.0f;
+#if PBF_WALL_DENSITY
+    /* Each wall acts as fluid at rest density filling the half-plane beyond it; the gradient
+     * points along the wall's inward normal. */
+    rho += half_plane(p.x, &dphi);
+    grad->x += dphi;
+    rho += half_plane(PBF_BOX_W - p.x, &dphi);
+    grad->x -= dphi;
+    rho += half_plane(p.y, &dphi);
+    grad->y += dphi;
+    rho += half_plane(PBF_BOX_H - p.y, &dphi);
+    grad->y -= dphi;
+#else
+    (void)p;
+    (void)dphi;
+#endif
+    return rho;
+}
+
+static pbf_vec2 clamp_box(pbf_vec2 p)
+{
+    p.x = clampf(p.x, 0.0f, PBF_BOX_W);
+    p.y = clampf(p.y, 0.0f, PBF_BOX_H);
+    return p;
+}
+
+/* One Jacobi pass from src into dst. */
+static void jacobi_pass(const pbf_vec2 *src, pbf_vec2 *dst)
+{
+    const float cs_lambda = PBF_SPIKY * m_rho0;
+    bin(src);
+    for (int i = 0; i < PBF_N; i++) {
+        float rho = 0.0f, g2 = 0.0f;
+        pbf_vec2 gsum = {0.0f, 0.0f}, gwall;
+        FOR_NEIGHBOURS(src, i, {
+            rho += poly6(r2);
+            pbf_vec2 g = spiky_grad(d, sqrtf(r2), cs_lambda);
+            gsum.x += g.x;
+            gsum.y += g.y;
+            g2 += g.x * g.x + g.y * g.y;
+        });
+        float wall = pbf_wall_density(src[i], &gwall);
+        gsum.x += gwall.x;
+        gsum.y += gwall.y;
+        float c = rho * m_rho0 + wall - 1.0f;
+        if (c < PBF_CLAMP)
+            c = PBF_CLAMP;
+        lambda[i] = -c / (g2 + (gsum.x * gsum.x + gsum.y * gsum.y) + PBF_EPS);
+    }
+    for (int i = 0; i < PBF_N; i++) {
+        const float lam = lambda[i];
+        pbf_vec2 dx = {0.0f, 0.0f}, gwall;
+        FOR_NEIGHBOURS(src, i, {
+            if (r2 == 0.0f) {
+                /* Coincident pair: no gradient to follow, so the lower index pushes along +x
+                 * (the pair separates; a particle with itself adds nothing). */
+                if (i < j)
+                    dx.x += lam + lambda[j];
+            } else {
+                float scorr = -PBF_TENSILE_K * ipow(poly6(r2) * PBF_TENSILE_INV_WDQ, PBF_TENSILE_N);
+                pbf_vec2 g = spiky_grad(d, sqrtf(r2), PBF_SPIKY);
+                float s = lam + lambda[j] + scorr;
+                dx.x += s * g.x;
+                dx.y += s * g.y;
+            }
+        });
+        (void)pbf_wall_density(src[i], &gwall);
+        pbf_vec2 p = src[i];
+        p.x += (dx.x * m_rho0 + lam * gwall.x) * PBF_RELAXATION;
+        p.y += (dx.y * m_rho0 + lam * gwall.y) * PBF_RELAXATION;
+        dst[i] = clamp_box(p);
+    }
+}
+
+/* Per axis: a particle at or beyond a wall moving outward keeps -restitution of that
+ * component (in a corner both components reflect). */
+static float reflect(float x, float v, float hi)
+{
+    if ((x <= 0.0f && v < 0.0f) || (x >= hi && v > 0.0f))
+        v *= -PBF_RESTITUTION;
+    return v;
+}
+
+void pbf_step(float gx, float gy)
+{
+    const float dt = PBF_DT;
+    pbf_vec2 *p = pred[0];
+    for (int i = 0; i < PBF_N; i++) {
+        pbf_vec2 q;
+        q.x = pos[i].x + (pos[i].x - prev[i].x) + gx * (dt * dt);
+        q.y = pos[i].y + (pos[i].y - prev[i].y) + gy * (dt * dt);
+        p[i] = clamp_box(q);
+    }
+    for (int it = 0; it < pbf_iterations; it++) {
+        jacobi_pass(pred[it & 1], pred[(it + 1) & 1]);
+    }
+    p = pred[pbf_iterations & 1];
+#if PBF_XSPH_ON
+    for (int i = 0; i < PBF_N; i++) {
+        vel[i].x = (p[i].x - pos[i].x) / dt;
+        vel[i].y = (p[i].y - pos[i].y) / dt;
+    }
+    bin(p);
+#endif
+    for (int i = 0; i < PBF_N; i++) {
+        pbf_vec2 v;
+#if PBF_XSPH_ON
+        /* XSPH: blend towards the neighbours' velocities, weighted by poly6 at x*. */
+        pbf_vec2 dv = {0.0f, 0.0f};
+        v = vel[i];
+        FOR_NEIGHBOURS(p, i, {
+            if (j != i) {
+                float w = poly6(r2);
+                dv.x += (vel[j].x - v.x) * w;
+                dv.y += (vel[j].y - v.y) * w;
+            }
+        });
+        v.x += dv.x * (PBF_XSPH * m_rho0);
+        v.y += dv.y * (PBF_XSPH * m_rho0);
+#else
+        v.x = (p[i].x - pos[i].x) / dt;
+        v.y = (p[i].y - pos[i].y) / dt;
+#endif
+        v.x = reflect(p[i].x, v.x, PBF_BOX_W);
+        v.y = reflect(p[i].y, v.y, PBF_BOX_H);
+#if PBF_REYNOLDS > 0
+        {
+            const float decay = clampf(1.0f - dt / PBF_REYNOLDS, 0.0f, 1.0f);
+            v.x *= decay;
+            v.y *= decay;
+        }
+#endif
+        prev[i].x = p[i].x - v.x * dt;
+        prev[i].y = p[i].y - v.y * dt;
+        pos[i] = p[i];
+    }
+}
+
+void pbf_init(const pbf_vec2 *xy, const pbf_vec2 *v)
+{
+    for (int i = 0; i < PBF_N; i++) {
+        pos[i] = clamp_box(xy[i]);
+        prev[i] = pos[i];
+        if (v) {
+            prev[i].x = pos[i].x - v[i].x * PBF_DT;
+            prev[i].y = pos[i].y - v[i].y * PBF_DT;
+        }
+    }
+}
+
+const pbf_vec2 *pbf_positions(void)
+{
+    return pos;
+}
+
+pbf_vec2 pbf_velocity(int i)
+{
+    pbf_vec2 v = {(pos[i].x - prev[i].x) / PBF_DT, (pos[i].y - prev[i].y) / PBF_DT};
+    return v;
+}
+
+static float imu_axis(int axis, float ax, float ay, float az)
+{
+    return axis == 0 ? ax : (axis == 1 ? ay : az);
+}
+
+pbf_vec2 pbf_gravity_from_accel(float ax_g, float ay_g, float az_g)
+{
+    pbf_vec2 g;
+    g.x = -PBF_GRAVITY_SCALE * PBF_IMU_X_SIGN * imu_axis(PBF_IMU_X_AXIS, ax_g, ay_g, az_g);
+    g.y = -PBF_GRAVITY_SCALE * PBF_IMU_Y_SIGN * imu_axis(PBF_IMU_Y_AXIS, ax_g, ay_g, az_g);
+    return g;
+}
