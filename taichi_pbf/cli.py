@@ -14,6 +14,7 @@ EPILOG = """commands:
   sweep SPEC        many simulations (grid/zip/random) -> summary table, plots, contact sheet
   validate [CASE]   dam break against Martin & Moyce, hydrostatic tank -> report.md
   stream CONFIG     play a run's LED frames live to a WLED matrix over DDP
+  firmware CONFIG   C solver + LED stage for a microcontroller, golden test, cost report
   schema            JSON Schema of the config files (for editor completion)
   params            the parameter reference as Markdown
 
@@ -70,6 +71,14 @@ def parser() -> argparse.ArgumentParser:
                    help="RGB payload in wire order (WLED as a plain strip, default) or "
                         "row-major logical order (WLED set up as a 2D matrix)")
     p.add_argument("--loop", action="store_true", help="repeat until interrupted")
+    _common(p)
+
+    p = sub.add_parser("firmware", help="write a C99 folder (solver, LED stage, golden test, "
+                       "Makefile, report.md) for a microcontroller")
+    p.add_argument("config")
+    p.add_argument("--out", required=True, help="folder to write")
+    p.add_argument("--no-measure", action="store_true",
+                   help="skip make arm / make emulate and the cost table (report.md says so)")
     _common(p)
 
     sub.add_parser("schema", help="print the JSON Schema of config files")
@@ -142,6 +151,22 @@ def cmd_stream(args) -> int:
     return 0
 
 
+def cmd_firmware(args) -> int:
+    cfg = _load(args)
+    from .firmware import write_folder
+
+    out = Path(args.out)
+    try:
+        figures = write_folder(cfg, out, measure=not args.no_measure)
+    except RuntimeError as err:  # a build or emulator run that failed: its output says why
+        print(f"taichi-pbf: firmware: {err}", file=sys.stderr)
+        return 1
+    print(f"wrote {out}/: make -C {out} test" + (
+        f" (not measured: {', '.join(figures['missing'])} missing)" if "missing" in figures
+        else ""))
+    return 0
+
+
 def cmd_schema(args) -> int:
     from .config import json_schema
 
@@ -160,4 +185,4 @@ def cmd_params(args) -> int:
 
 
 COMMANDS = {"run": cmd_run, "sweep": cmd_sweep, "validate": cmd_validate, "stream": cmd_stream,
-            "schema": cmd_schema, "params": cmd_params}
+            "firmware": cmd_firmware, "schema": cmd_schema, "params": cmd_params}

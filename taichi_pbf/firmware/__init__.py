@@ -375,8 +375,11 @@ def missing_tools() -> list[str]:
 
 
 def _make(folder: Path, target: str, log=None) -> str:
-    proc = subprocess.run(["make", "-s", "-C", str(folder), target], capture_output=True,
-                          text=True, timeout=QEMU_TIMEOUT_S)
+    try:
+        proc = subprocess.run(["make", "-s", "-C", str(folder), target], capture_output=True,
+                              text=True, timeout=QEMU_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        raise RuntimeError(f"make {target} in {folder} took more than {QEMU_TIMEOUT_S} s") from None
     if log:
         log(proc.stdout + proc.stderr)
     if proc.returncode != 0:
