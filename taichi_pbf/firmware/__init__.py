@@ -191,6 +191,10 @@ def config_header(cfg: Config, scene: np.ndarray | None = None) -> str:
         _define("PBF_RELAXATION", f32(s.relaxation)),
         _define("PBF_WALL_DENSITY", int(bool(s.wall_density))),
         _define("PBF_POLY6", f32(poly6_coef(hk))), _define("PBF_SPIKY", f32(spiky_coef(hk))),
+        "/* Pairs kept per pass: 1.5 x the pairs of a fluid at rest density (more only cost a",
+        "   second scan of the cells, for the particles that do not fit). */",
+        _define("PBF_NB_POOL", n * math.ceil(1.5 * (math.pi * hk * hk * s.rest_density / s.mass
+                                                     + 1))),
         "",
         "/* Gravity from the IMU: g = -PBF_GRAVITY_SCALE * (sign * acceleration in g) on the",
         "   IMU axis (0 = X, 1 = Y, 2 = Z) that is sim x, and likewise sim y. */",
@@ -235,6 +239,9 @@ def _led_lines(cfg: Config, n: int) -> list[str]:
         _define("LED_H2", f32(h * h)), _define("LED_KX", kx), _define("LED_KY", ky),
         _define("LED_KEEP_X0", f64(gx0 - h)), _define("LED_KEEP_X1", f64(gx0 + cols * cw + h)),
         _define("LED_KEEP_Y1", f64(gy1 + h)), _define("LED_KEEP_Y0", f64(gy1 - rows * ch - h)),
+        _define("LED_KEEP_ALL", int(gx0 - h < 0.0 and gx0 + cols * cw + h > stage.box[2]
+                                    and gy1 + h > stage.box[3]
+                                    and gy1 - rows * ch - h < 0.0)),
         _define("LED_DENSITY_SCALE",
                 f64(4.0 / (math.pi * h**8) * float(stage.mass) / float(stage.rest_density))),
         _define("LED_BILINEAR_SCALE", f64(float(stage.mass) / (float(stage.rest_density)

@@ -31,9 +31,10 @@ void led_reset(void)
     }
 }
 
+/* floor for the small values seen here (grid coordinates, colour channels): |v| < 2^31. */
 static double floor_d(double v)
 {
-    double t = (double)(long long)v;
+    double t = (double)(int)v;
     return t > v ? t - 1.0 : t;
 }
 
@@ -90,8 +91,10 @@ static void density_cells(const pbf_vec2 *p)
     for (int i = 0; i < PBF_N; i++) {
         double x = (double)p[i].x, y = (double)p[i].y;
         base_col[i] = -1000; /* marks a particle too far from the grid to matter */
+#if !LED_KEEP_ALL /* else every position in the box reaches the grid */
         if (!(x > LED_KEEP_X0 && x < LED_KEEP_X1 && y < LED_KEEP_Y1 && y > LED_KEEP_Y0))
             continue;
+#endif
         double u = (x - LED_GX0) / LED_CW - 0.5;
         double b = floor_d(u);
         base_col[i] = (int16_t)b;
@@ -108,6 +111,8 @@ static void density_cells(const pbf_vec2 *p)
                     continue;
                 int row, col;
                 float dy2 = stencil_d2(base_row[i], frac_row[i], a, LED_CH_F, LED_ROWS, &row);
+                if (dy2 >= LED_H2) /* then w <= 0 whatever dx2 >= 0 is, rounding included */
+                    continue;
                 float dx2 = stencil_d2(base_col[i], frac_col[i], b, LED_CW_F, LED_COLS, &col);
                 float w = LED_H2 - (dy2 + dx2);
                 if (w > 0.0f) /* adding 0 changes no sum */

@@ -30,6 +30,16 @@ static pbf_vec2 vel[PBF_N];
 static pbf_index cell_of[PBF_N];
 static pbf_index order[PBF_N];
 static pbf_index cell_start[PBF_NCELL + 1];
+/* The pairs a pass finds while computing lambda, kept for its position deltas (the second
+ * scan of the cells cost a third of a step). A particle whose pairs do not fit the pool is
+ * marked NB_RESCAN and its cells are scanned again: the pool bounds RAM, not correctness. */
+#ifndef PBF_NB_POOL
+#define PBF_NB_POOL (PBF_N * 24)
+#endif
+#define NB_RESCAN 0xFFFFu
+static pbf_index nb_list[PBF_NB_POOL];
+static uint32_t nb_first[PBF_N];
+static uint16_t nb_count[PBF_N];
 
 static const float m_rho0 = PBF_MASS / PBF_REST_DENSITY;
 
@@ -199,11 +209,17 @@ static pbf_vec2 clamp_box(pbf_vec2 p)
 static void jacobi_pass(const pbf_vec2 *src, pbf_vec2 *dst)
 {
     const float cs_lambda = PBF_SPIKY * m_rho0;
+    uint32_t fill = 0;
     bin(src);
     for (int i = 0; i < PBF_N; i++) {
         float rho = 0.0f, g2 = 0.0f;
         pbf_vec2 gsum = {0.0f, 0.0f}, gwall;
+        uint32_t count = 0;
+        nb_first[i] = fill;
         FOR_NEIGHBOURS(src, i, {
+            if (fill + count < PBF_NB_POOL && count < NB_RESCAN)
+                nb_list[fill + count] = (pbf_index)j;
+            count++;
             rho += poly6(r2);
             pbf_vec2 g = spiky_grad(d, sqrtf(r2), cs_lambda);
             gsum.x += g.x;
@@ -217,24 +233,41 @@ static void jacobi_pass(const pbf_vec2 *src, pbf_vec2 *dst)
         if (c < PBF_CLAMP)
             c = PBF_CLAMP;
         lambda[i] = -c / (g2 + (gsum.x * gsum.x + gsum.y * gsum.y) + PBF_EPS);
+        if (fill + count <= PBF_NB_POOL && count < NB_RESCAN) {
+            nb_count[i] = (uint16_t)count;
+            fill += count;
+        } else {
+            nb_count[i] = NB_RESCAN;
+        }
     }
     for (int i = 0; i < PBF_N; i++) {
         const float lam = lambda[i];
         pbf_vec2 dx = {0.0f, 0.0f}, gwall;
-        FOR_NEIGHBOURS(src, i, {
-            if (r2 == 0.0f) {
-                /* Coincident pair: no gradient to follow, so the lower index pushes along +x
-                 * (the pair separates; a particle with itself adds nothing). */
-                if (i < j)
-                    dx.x += lam + lambda[j];
-            } else {
-                float scorr = -PBF_TENSILE_K * ipow(poly6(r2) * PBF_TENSILE_INV_WDQ, PBF_TENSILE_N);
-                pbf_vec2 g = spiky_grad(d, sqrtf(r2), PBF_SPIKY);
-                float s = lam + lambda[j] + scorr;
-                dx.x += s * g.x;
-                dx.y += s * g.y;
+#define DELTA_BODY                                                                             \
+    if (r2 == 0.0f) {                                                                          \
+        /* Coincident pair: no gradient to follow, so the lower index pushes along +x (the     \
+         * pair separates; a particle with itself adds nothing). */                            \
+        if (i < j)                                                                             \
+            dx.x += lam + lambda[j];                                                           \
+    } else {                                                                                   \
+        float scorr = -PBF_TENSILE_K * ipow(poly6(r2) * PBF_TENSILE_INV_WDQ, PBF_TENSILE_N);  \
+        pbf_vec2 g = spiky_grad(d, sqrtf(r2), PBF_SPIKY);                                      \
+        float s = lam + lambda[j] + scorr;                                                     \
+        dx.x += s * g.x;                                                                       \
+        dx.y += s * g.y;                                                                       \
+    }
+        if (nb_count[i] != NB_RESCAN) {
+            const pbf_index *nb = nb_list + nb_first[i];
+            for (int q = 0; q < nb_count[i]; q++) {
+                int j = nb[q];
+                pbf_vec2 d = {src[i].x - src[j].x, src[i].y - src[j].y};
+                float r2 = d.x * d.x + d.y * d.y;
+                DELTA_BODY
             }
-        });
+        } else {
+            FOR_NEIGHBOURS(src, i, { DELTA_BODY });
+        }
+#undef DELTA_BODY
         (void)pbf_wall_density(src[i], &gwall);
         pbf_vec2 p = src[i];
         p.x += (dx.x * m_rho0 + lam * gwall.x) * PBF_RELAXATION;
