@@ -156,3 +156,15 @@ def test_sources_ship_with_the_package():
     pyproject = (ROOT / "pyproject.toml").read_text()
     for pattern in ("firmware/*.c", "firmware/*.h", "firmware/*.ld", "firmware/Makefile"):
         assert pattern in pyproject
+
+
+def test_cycle_model():
+    from taichi_pbf.firmware.cpi import _cycles
+
+    assert _cycles("vsqrt.f32", "s0, s1", False, False, False) == 14
+    assert _cycles("vadd.f32", "s0, s1, s2", False, False, True) == 1
+    assert _cycles("bne", "#0x8000", True, False, False) == 2  # refill on an ART hit
+    assert _cycles("bne", "#0x8000", True, False, True) == 6  # 3 + 2 wait states
+    assert _cycles("bne", "#0x8000", False, False, True) == 1  # not taken
+    assert _cycles("pop", "{r4, r5, pc}", True, False, False) == 5
+    assert _cycles("ldr", "r0, [r1]", False, True, False) == 1  # pipelined after a load

@@ -47,8 +47,11 @@ GOLDEN_STEPS = 10
 TOL_5, TOL_10, WIRE_TOL = 1e-4, 1e-3, 1e-5  # the issue's acceptance limits
 MCU_HZ = 84e6  # STM32F401 at its top clock
 FRAME_BUDGET_MS = 1000.0 / 60.0
-# Cycles per instruction assumed for a Cortex-M4F running from flash; see report_text.
-CPI_RANGE = (1.3, 2.0)
+# Cycles per instruction assumed for a Cortex-M4F running from flash at 84 MHz. The executed
+# instruction mix of the patch's golden test, weighed by the M4's cycle tables
+# (`python -m taichi_pbf.firmware.cpi FOLDER`), gives 1.38 at best and 1.75 at worst; the top
+# leaves room for what that model cannot see (see _assumption_lines).
+CPI_RANGE = (1.4, 2.0)
 TABLE_N = (64, 128, 256, 512)
 TABLE_ITERATIONS = (1, 2, 3, 4)
 # The Python LED stage adds density in chunks of this many stencil entries (sampler.py).
@@ -542,23 +545,24 @@ def _table_lines(cfg: Config, table: dict, spf: float) -> list[str]:
 
 
 def _assumption_lines() -> list[str]:
+    lo, hi = CPI_RANGE
     return [
         "## Assumptions", "",
-        "Instructions are not cycles. The estimate multiplies the counted instructions by "
-        f"{CPI_RANGE[0]}-{CPI_RANGE[1]} cycles per instruction for a Cortex-M4F at 84 MHz "
-        "(STM32F401) running from flash:", "",
-        "- most of the solver's instructions are single-cycle (integer ALU, FPU add and "
-        "multiply, VMOV), so no honest figure is below 1.0;",
-        "- loads take 2 cycles (1 when pipelined back to back), taken branches 2-4 (pipeline "
-        "refill), and VSQRT and VDIV 14 each: the pair loops need one square root and one "
-        "division per pair in reach, in about 30-40 instructions, which alone adds about "
-        "0.3-0.4 cycles per instruction there; so 1.3 at the fast end;",
-        "- at 84 MHz the flash needs 2 wait states; the ART accelerator's prefetch and 1 KiB "
-        "instruction cache hide them in tight loops (the pair loops are a few hundred bytes) "
-        "but not on cache misses, calls into libgcc's software float64 (the LED stage) or "
-        "constant loads; 2.0 at the slow end allows for that.", "",
-        "Not counted: the MPU-6050 read over I2C and the WS2812 output (DMA or a timer: "
-        "about 30 us per LED on the wire, 1.9 ms for 64 LEDs, which can overlap the next "
-        "step when it runs from DMA). No hardware was tested: these are emulator counts and "
-        "an assumed cycle range, not measurements on a board.", "",
+        f"Instructions are not cycles. The estimate multiplies the counted instructions by {lo}-"
+        f"{hi} cycles per instruction, for a Cortex-M4F at 84 MHz (STM32F401) running from "
+        "flash with 2 wait states. Why that range:", "",
+        "- `python -m taichi_pbf.firmware.cpi .` (after `make arm`) replays the golden test in "
+        "QEMU, logs every executed instruction of the solver, the LED stage and the soft-float "
+        "helpers, and weighs each with the Cortex-M4 cycle tables. For the patch it gave 1.38 "
+        "cycles per instruction at best and 1.75 at worst: most instructions are single-cycle "
+        "(FPU add and multiply, integer ALU); loads take 1-2 cycles; taken branches refill the "
+        "pipeline (1-3 cycles, plus 2 wait states on an ART accelerator miss); VSQRT and VDIV "
+        "take 14 cycles each but are about 1% of the instructions;",
+        f"- {lo} is the best case rounded; {hi} adds to the worst case what the model cannot "
+        "see: literal-pool loads from flash that miss the ART data cache, bus contention with "
+        "the WS2812 DMA, and the I-cache misses of a firmware larger than this test.", "",
+        "Not counted: the MPU-6050 read over I2C and the WS2812 output (a timer with DMA: "
+        "about 30 us per LED on the wire, 1.9 ms for 64 LEDs, which overlaps the next step). "
+        "No hardware was tested: these are emulator counts and a modelled cycle range, not "
+        "timings on a board.", "",
     ]
