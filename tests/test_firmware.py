@@ -168,3 +168,19 @@ def test_cycle_model():
     assert _cycles("bne", "#0x8000", False, False, True) == 1  # not taken
     assert _cycles("pop", "{r4, r5, pc}", True, False, False) == 5
     assert _cycles("ldr", "r0, [r1]", False, True, False) == 1  # pipelined after a load
+
+
+def test_coincident_pairs_and_corners_match_the_taichi_run(tmp_path):
+    """The rules the gentle start never reaches: two particles at the same point (the lower
+    index is pushed along +x), particles in a corner moving into both walls (each axis
+    reflects), pulled sideways so the fluid piles into the bottom-left corner."""
+    _need("cc", "make")
+    cfg = load_config(PATCH)
+    start = firmware.gentle_start(cfg)
+    start[5] = start[6]
+    start[40] = start[41]
+    start[0] = (0.0, 0.0)
+    gravity = np.tile(np.float32([-60.0, -80.0]), (firmware.GOLDEN_STEPS, 1))
+    golden = firmware.golden_vectors(cfg, start=start, gravity=gravity)
+    firmware.write_folder(cfg, tmp_path, measure=False, golden=golden)
+    assert "golden: PASS" in _make(tmp_path, "test")

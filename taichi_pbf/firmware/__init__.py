@@ -189,7 +189,7 @@ def config_header(cfg: Config, scene: np.ndarray | None = None) -> str:
         _define("PBF_TENSILE_N", s.tensile_n),
         _define("PBF_TENSILE_INV_WDQ", f32(1.0 / w_dq)),
         _define("PBF_RESTITUTION", f32(s.restitution)),
-        _define("PBF_REYNOLDS", f32(reynolds) if reynolds > 0 else "0"),
+        _define("PBF_REYNOLDS", f32(reynolds)), _define("PBF_REYNOLDS_ON", int(reynolds > 0)),
         _define("PBF_XSPH", f32(s.xsph)), _define("PBF_XSPH_ON", int(s.xsph > 0)),
         _define("PBF_RELAXATION", f32(s.relaxation)),
         _define("PBF_WALL_DENSITY", int(bool(s.wall_density))),
@@ -300,16 +300,20 @@ def frame_steps(cfg: Config, steps: int) -> list[int]:
     return out
 
 
-def golden_vectors(cfg: Config, steps: int = GOLDEN_STEPS) -> dict:
-    """A Taichi run of `cfg` from the gentle start: positions at the checked steps and the wire
-    bytes of the frames taken on the way."""
+def golden_vectors(cfg: Config, steps: int = GOLDEN_STEPS, start: np.ndarray | None = None,
+                   gravity: np.ndarray | None = None) -> dict:
+    """A Taichi run of `cfg` from the gentle start (or `start`, at rest) under the config's
+    gravity (or `gravity`, one row per step): positions at the checked steps and the wire bytes
+    of the frames taken on the way."""
     from ..gravity import gravity_source
     from ..solver import Simulation
 
-    start = gentle_start(cfg)
+    start = gentle_start(cfg) if start is None else np.asarray(start, np.float32)
     sim = Simulation(cfg)
     sim.set_state(start, np.zeros_like(start))
-    gravity = gravity_source(cfg).at(np.arange(steps) * cfg.sim.dt).astype(np.float32)
+    if gravity is None:
+        gravity = gravity_source(cfg).at(np.arange(steps) * cfg.sim.dt)
+    gravity = np.asarray(gravity, np.float32).reshape(steps, 2)
     fsteps = frame_steps(cfg, steps)
     checks = sorted({1, 5, steps} | {s for s in fsteps if s > 0})
     stage = led_stage(cfg)

@@ -327,7 +327,7 @@ void pbf_step(float gx, float gy)
 #endif
         v.x = reflect(p[i].x, v.x, PBF_BOX_W);
         v.y = reflect(p[i].y, v.y, PBF_BOX_H);
-#if PBF_REYNOLDS > 0
+#if PBF_REYNOLDS_ON
         {
             const float decay = clampf(1.0f - dt / PBF_REYNOLDS, 0.0f, 1.0f);
             v.x *= decay;
