@@ -4,6 +4,7 @@
 #   make emulate   the golden test inside QEMU's netduinoplus2 (STM32F405) with semihosting;
 #                  counts instructions per step and per frame
 #   make bench     instructions per step for iterations 1-4 under QEMU (scene of fluid_config.h)
+#   make size      flash and RAM of the solver and LED stage alone
 # -ffp-contract=off everywhere: no fused multiply-adds, so host and target round alike.
 
 CC ?= cc
@@ -22,7 +23,7 @@ QEMU_FLAGS = -M netduinoplus2 -nographic -semihosting-config enable=on,target=na
 SOLVER = pbf.c led.c
 HEADERS = pbf.h led.h clock.h fluid_config.h
 
-.PHONY: test arm emulate bench clean
+.PHONY: test arm size emulate bench clean
 
 test: build/golden_host
 	./build/golden_host
@@ -42,16 +43,22 @@ build/bench.elf: build/bench.o build/startup_stm32f405.o build/pbf.o build/led.o
 	$(ARM_CC) $(ARM_LDFLAGS) -o $@ $(filter %.o,$^) -lm
 
 # Flash = code + constants + initial data; RAM = data + bss (the stack comes on top).
-arm: build/golden.elf
-	@$(ARM_SIZE) -A build/pbf.o build/led.o build/golden.elf | awk ' \
+SIZES = awk ' \
 	  /^build.*:/ { f = $$1 } \
 	  $$1 ~ /^\.(text|rodata|isr_vector|ARM\.ex|init_array|fini_array|preinit_array)/ { fl[f] += $$2 } \
 	  $$1 ~ /^\.data/ { fl[f] += $$2; ram[f] += $$2 } \
 	  $$1 ~ /^\.bss/ { ram[f] += $$2 } \
 	  END { printf "solver + LED stage (pbf.o, led.o): flash %d bytes, RAM %d bytes\n", \
 	          fl["build/pbf.o"] + fl["build/led.o"], ram["build/pbf.o"] + ram["build/led.o"]; \
-	        printf "golden test image (build/golden.elf, with newlib and golden.h): flash %d bytes, RAM %d bytes\n", \
-	          fl["build/golden.elf"], ram["build/golden.elf"] }'
+	        if ("build/golden.elf" in fl) \
+	          printf "golden test image (build/golden.elf, with newlib and golden.h): flash %d bytes, RAM %d bytes\n", \
+	            fl["build/golden.elf"], ram["build/golden.elf"] }'
+
+arm: build/golden.elf
+	@$(ARM_SIZE) -A build/pbf.o build/led.o build/golden.elf | $(SIZES)
+
+size: build/pbf.o build/led.o
+	@$(ARM_SIZE) -A build/pbf.o build/led.o | $(SIZES)
 
 emulate: build/golden.elf
 	$(QEMU) $(QEMU_FLAGS) -kernel build/golden.elf | tee build/emulate.log

@@ -442,8 +442,9 @@ def measure_table(cfg: Config, log=None) -> dict:
                 shutil.copy(source_dir() / name, folder / name)
             (folder / "fluid_config.h").write_text(config_header(bc, gentle_start(bc)))
             (folder / "golden.h").write_text("")
-            text = _make(folder, "bench", log)
-            row = {}
+            text = _make(folder, "bench", log) + _make(folder, "size", log)
+            sizes = re.search(r"solver \+ LED stage.*?flash (\d+) bytes, RAM (\d+) bytes", text)
+            row = {"flash": int(sizes[1]), "ram": int(sizes[2])}
             for it, val in re.findall(r"^bench \d+ (\w+) (\d+)$", text, re.M):
                 row[it] = int(val)
             table[n] = row
@@ -537,15 +538,44 @@ def _table_lines(cfg: Config, table: dict, spf: float) -> list[str]:
             fit[(n, it)] = (lo, hi)
         led_lo, led_hi = ms_range(row["led"])
         lines.append(f"| {n} | " + " | ".join(cells) + f" | {led_lo:.2f}-{led_hi:.2f} |")
-    lines += ["", "Instructions per step (iterations 1-4) and per LED frame:", "",
-              "| N | " + " | ".join(str(it) for it in TABLE_ITERATIONS) + " | LED |",
-              "| --- " * (len(TABLE_ITERATIONS) + 2) + "|"]
+    lines += ["", "Instructions per step (iterations 1-4) and per LED frame, and the static RAM "
+              "and flash of the solver and LED stage (pbf.o + led.o) at each N:", "",
+              "| N | " + " | ".join(str(it) for it in TABLE_ITERATIONS) + " | LED | RAM | flash |",
+              "| --- " * (len(TABLE_ITERATIONS) + 4) + "|"]
     for n in TABLE_N:
         row = table[n]
         lines.append(f"| {n} | " + " | ".join(f"{row[str(it)]:,}" for it in TABLE_ITERATIONS)
-                     + f" | {row['led']:,} |")
-    lines.append("")
+                     + f" | {row['led']:,} | {row['ram']:,} B | {row['flash']:,} B |")
+    lines += ["", *_limit_lines(cfg, table, fit), ""]
     return lines
+
+
+def _limit_lines(cfg: Config, table: dict, fit: dict) -> list[str]:
+    """What sets the largest N that keeps 60 fps at the config's iterations."""
+    it = min(max(cfg.sim.iterations, TABLE_ITERATIONS[0]), TABLE_ITERATIONS[-1])
+    sure = [n for n in TABLE_N if fit[(n, it)][1] <= FRAME_BUDGET_MS]
+    maybe = [n for n in TABLE_N if fit[(n, it)][0] <= FRAME_BUDGET_MS]
+    big = TABLE_N[-1]
+    per_particle = (table[big][str(it)] - table[TABLE_N[0]][str(it)]) / (big - TABLE_N[0])
+    pass_cost = table[big]["2"] - table[big]["1"]
+    rest = table[big]["1"] - pass_cost
+    ram_per_particle = (table[big]["ram"] - table[TABLE_N[0]]["ram"]) / (big - TABLE_N[0])
+    fits = (f"at most {sure[-1]} particles fit 60 fps for certain" if sure
+            else "no N of the table fits 60 fps for certain")
+    fits += (f", {maybe[-1]} at the fast end of the range" if maybe and maybe != sure
+             else "")
+    return [
+        f"**What limits N at 60 fps.** With {it} iteration{'s' if it > 1 else ''}, {fits}. "
+        "The limit is processor time, not memory: the step costs about "
+        f"{per_particle:,.0f} instructions per particle (every particle keeps its neighbours, "
+        "so the cost grows linearly in N), while the static RAM grows by about "
+        f"{ram_per_particle:,.0f} bytes per particle: {table[big]['ram'] / 1024:.1f} KiB at "
+        f"N = {big}, inside the 64-96 KiB of an STM32F401 (the pairs pool, 2 bytes per kept "
+        "pair, is the largest part; `-DPBF_NB_POOL=...` shrinks it at the cost of rescans). "
+        f"A step is almost all Jacobi passes (at N = {big}: {pass_cost:,.0f} instructions a "
+        f"pass, {max(rest, 0):,.0f} for the rest), so fewer iterations, a longer dt (fewer "
+        "steps a frame) or a lower frame rate are what buy particles.",
+    ]
 
 
 def _assumption_lines() -> list[str]:
