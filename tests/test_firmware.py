@@ -94,7 +94,7 @@ VARIANTS = {
                          "leds.palette": "level", "leds.smoothing": 0.5, "leds.shape": "round",
                          "leds.margin": 0.5, "leds.start": "top-right", "leds.major": "columns"},
     "count_walls_xsph": {"leds.mode": "count", "sim.wall_density": True, "sim.xsph": 0.01,
-                         "sim.relaxation": 0.8, "leds.gamma": 2.2, "leds.width": 16,
+                         "sim.reynolds": 0.0, "leds.gamma": 2.2, "leds.width": 16,
                          "leds.height": 16},
 }
 

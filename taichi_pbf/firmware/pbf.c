@@ -243,12 +243,13 @@ static void jacobi_pass(const pbf_vec2 *src, pbf_vec2 *dst)
     for (int i = 0; i < PBF_N; i++) {
         const float lam = lambda[i];
         pbf_vec2 dx = {0.0f, 0.0f}, gwall;
+        float coincident = 0.0f;
 #define DELTA_BODY                                                                             \
     if (r2 == 0.0f) {                                                                          \
         /* Coincident pair: no gradient to follow, so the lower index pushes along +x (the     \
          * pair separates; a particle with itself adds nothing). */                            \
         if (i < j)                                                                             \
-            dx.x += lam + lambda[j];                                                           \
+            coincident += lam + lambda[j];                                                     \
     } else {                                                                                   \
         float scorr = -PBF_TENSILE_K * ipow(poly6(r2) * PBF_TENSILE_INV_WDQ, PBF_TENSILE_N);  \
         pbf_vec2 g = spiky_grad(d, sqrtf(r2), PBF_SPIKY);                                      \
@@ -270,8 +271,8 @@ static void jacobi_pass(const pbf_vec2 *src, pbf_vec2 *dst)
 #undef DELTA_BODY
         (void)pbf_wall_density(src[i], &gwall);
         pbf_vec2 p = src[i];
-        p.x += (dx.x * m_rho0 + lam * gwall.x) * PBF_RELAXATION;
-        p.y += (dx.y * m_rho0 + lam * gwall.y) * PBF_RELAXATION;
+        p.x += (dx.x + coincident) * m_rho0 + lam * gwall.x;
+        p.y += dx.y * m_rho0 + lam * gwall.y;
         dst[i] = clamp_box(p);
     }
 }
@@ -287,7 +288,7 @@ static float reflect(float x, float v, float hi)
 
 void pbf_step(float gx, float gy)
 {
-    const float dt = PBF_DT;
+    const float dt = PBF_DT, inv_dt = 1.0f / PBF_DT;
     pbf_vec2 *p = pred[0];
     for (int i = 0; i < PBF_N; i++) {
         pbf_vec2 q;
@@ -301,8 +302,8 @@ void pbf_step(float gx, float gy)
     p = pred[pbf_iterations & 1];
 #if PBF_XSPH_ON
     for (int i = 0; i < PBF_N; i++) {
-        vel[i].x = (p[i].x - pos[i].x) / dt;
-        vel[i].y = (p[i].y - pos[i].y) / dt;
+        vel[i].x = (p[i].x - pos[i].x) * inv_dt;
+        vel[i].y = (p[i].y - pos[i].y) * inv_dt;
     }
     bin(p);
 #endif
@@ -319,21 +320,15 @@ void pbf_step(float gx, float gy)
                 dv.y += (vel[j].y - v.y) * w;
             }
         });
-        v.x += dv.x * (PBF_XSPH * m_rho0);
-        v.y += dv.y * (PBF_XSPH * m_rho0);
+        v.x += dv.x * (PBF_XSPH * PBF_MASS / PBF_REST_DENSITY);
+        v.y += dv.y * (PBF_XSPH * PBF_MASS / PBF_REST_DENSITY);
 #else
-        v.x = (p[i].x - pos[i].x) / dt;
-        v.y = (p[i].y - pos[i].y) / dt;
+        v.x = (p[i].x - pos[i].x) * inv_dt;
+        v.y = (p[i].y - pos[i].y) * inv_dt;
 #endif
-        v.x = reflect(p[i].x, v.x, PBF_BOX_W);
-        v.y = reflect(p[i].y, v.y, PBF_BOX_H);
-#if PBF_REYNOLDS_ON
-        {
-            const float decay = clampf(1.0f - dt / PBF_REYNOLDS, 0.0f, 1.0f);
-            v.x *= decay;
-            v.y *= decay;
-        }
-#endif
+        /* Viscous decay (sim.reynolds; 1 = off) after the wall reflection. */
+        v.x = reflect(p[i].x, v.x, PBF_BOX_W) * PBF_DECAY;
+        v.y = reflect(p[i].y, v.y, PBF_BOX_H) * PBF_DECAY;
         prev[i].x = p[i].x - v.x * dt;
         prev[i].y = p[i].y - v.y * dt;
         pos[i] = p[i];
