@@ -184,3 +184,19 @@ def test_coincident_pairs_and_corners_match_the_taichi_run(tmp_path):
     golden = firmware.golden_vectors(cfg, start=start, gravity=gravity)
     firmware.write_folder(cfg, tmp_path, measure=False, golden=golden)
     assert "golden: PASS" in _make(tmp_path, "test")
+
+
+def test_a_wrong_byte_fails(tmp_path):
+    """The golden test is not lenient: one wrong byte in the golden frames fails both the LED
+    check on the Taichi positions and the one on the C positions (identical positions leave no
+    rounding edge to blame)."""
+    _need("cc", "make")
+    cfg = load_config(PATCH)
+    golden = firmware.golden_vectors(cfg)
+    golden["wire"][0][10] ^= 0x40
+    firmware.write_folder(cfg, tmp_path, measure=False, golden=golden)
+    proc = subprocess.run(["make", "-s", "-C", str(tmp_path), "test"], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode != 0 and "golden: FAIL" in proc.stdout
+    assert "leds frame 0 (step 0) from the Taichi positions: FAIL, 1 of 192 bytes" in proc.stdout
+    assert "leds frame 0 (step 0) from the C positions: 1 bytes differ, FAIL" in proc.stdout

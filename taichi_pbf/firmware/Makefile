@@ -30,13 +30,23 @@ test: build/golden_host
 
 build/golden_host: golden_test.c clock_host.c $(SOLVER) $(HEADERS) golden.h
 	@mkdir -p build
-	$(CC) $(HOST_CFLAGS) -o $@ golden_test.c clock_host.c $(SOLVER) -lm
+	$(CC) $(HOST_CFLAGS) -DLED_DIAGNOSTICS -o $@ golden_test.c clock_host.c $(SOLVER) -lm
 
 build/%.o: %.c $(HEADERS) golden.h
 	@mkdir -p build
 	$(ARM_CC) $(ARM_CFLAGS) -c -o $@ $<
 
-build/golden.elf: build/golden_test.o build/startup_stm32f405.o build/pbf.o build/led.o stm32f405.ld
+# The golden test's LED stage keeps what it needs to explain a differing byte (led.h); the
+# sizes and the bench use the plain one.
+build/led_diag.o: led.c $(HEADERS)
+	@mkdir -p build
+	$(ARM_CC) $(ARM_CFLAGS) -DLED_DIAGNOSTICS -c -o $@ led.c
+
+build/golden_test.o: golden_test.c $(HEADERS) golden.h
+	@mkdir -p build
+	$(ARM_CC) $(ARM_CFLAGS) -DLED_DIAGNOSTICS -c -o $@ golden_test.c
+
+build/golden.elf: build/golden_test.o build/startup_stm32f405.o build/pbf.o build/led_diag.o stm32f405.ld
 	$(ARM_CC) $(ARM_LDFLAGS) -o $@ $(filter %.o,$^) -lm
 
 build/bench.elf: build/bench.o build/startup_stm32f405.o build/pbf.o build/led.o stm32f405.ld

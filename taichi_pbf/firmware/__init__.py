@@ -324,6 +324,34 @@ def golden_vectors(cfg: Config, steps: int = GOLDEN_STEPS, start: np.ndarray | N
             "positions": np.stack(xy), "frame_steps": fsteps, "wire": np.stack(wire)}
 
 
+def level_lipschitz(cfg: Config) -> float:
+    """A bound on how much the raw LED level (rho/rho0 at a cell) changes when every particle
+    moves by at most 1 unit (to first order): the particles in reach of a cell, taken as 4x a
+    fluid at rest density, times the steepest slope of one particle's weight."""
+    s, led = cfg.sim, cfg.leds
+    stage = led_stage(cfg)
+    _gx0, _gy1, cw, ch, _r, _c = grid_geometry(stage.box, stage.sample_shape, led.margin)
+    per_area = 4.0 * s.rest_density / s.mass  # particles per unit area, compressed 4x
+    if led.splat == "bilinear":
+        n = per_area * 4.0 * cw * ch  # the 2 x 2 cells around a centre
+        return n * s.mass / (s.rest_density * cw * ch) * (1.0 / cw + 1.0 / ch)
+    h = s.h
+    poly6 = 4.0 / (math.pi * h**8)
+    steepest = 6.0 * poly6 * (h / math.sqrt(5.0)) * (0.8 * h * h) ** 2  # max |dW/dr|
+    return per_area * math.pi * h * h * s.mass / s.rest_density * steepest
+
+
+def channel_slope(cfg: Config) -> float:
+    """The steepest change of a channel value (0-255) per unit of level."""
+    led = cfg.leds
+    if led.palette == "solid":
+        return float(max(led.color))
+    cols = np.asarray(led.colors, np.float64).reshape(-1, 3)
+    if len(cols) == 1:
+        return 0.0
+    return float(np.abs(np.diff(cols, axis=0)).max() * (len(cols) - 1))
+
+
 def golden_header(cfg: Config, golden: dict) -> str:
     checks, fsteps = golden["check_steps"], golden["frame_steps"]
     frame_check = [checks.index(s) if s in checks else -1 for s in fsteps]
@@ -337,6 +365,10 @@ def golden_header(cfg: Config, golden: dict) -> str:
         _define("GOLDEN_CHECKS", len(checks)), _define("GOLDEN_FRAMES", len(fsteps)),
         _define("GOLDEN_TOL_5", f64(TOL_5)), _define("GOLDEN_TOL_10", f64(TOL_10)),
         _define("GOLDEN_WIRE_TOL", f64(WIRE_TOL)),
+        "/* How far a move of GOLDEN_WIRE_TOL can shift a channel value before rounding, and a",
+        "   raw density, at most (see level_lipschitz in taichi_pbf/firmware). */",
+        _define("GOLDEN_EDGE", f64(channel_slope(cfg) * level_lipschitz(cfg) * WIRE_TOL)),
+        _define("GOLDEN_EDGE_RATIO", f64(level_lipschitz(cfg) * WIRE_TOL)),
         _define("GOLDEN_STEPS_PER_FRAME", f64(1.0 / (cfg.render.fps * cfg.sim.dt))),
         "",
         f"static const pbf_vec2 GOLDEN_INIT_XY[{n}] = {_vec_list(golden['start'])};",

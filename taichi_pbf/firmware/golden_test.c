@@ -36,6 +36,62 @@ static int bytes_differing(const uint8_t *a, const uint8_t *b, int n)
 
 static uint8_t wire[LED_COUNT * 3];
 
+/* The LED stage on the Taichi positions, per frame: the channels before gamma, and the raw
+ * levels. */
+static uint8_t ref_rounded[GOLDEN_FRAMES][LED_COUNT][3];
+static double ref_raw[GOLDEN_FRAMES][LED_COUNT];
+static uint8_t excused[LED_COUNT];
+
+#if LED_MODE == LED_MODE_OCCUPANCY || LED_MODE == LED_MODE_COUNT
+static int count_in(int cell, const pbf_vec2 *xy)
+{
+    int n = 0;
+    for (int i = 0; i < PBF_N; i++)
+        n += led_diag_cell(xy[i]) == cell;
+    return n;
+}
+#endif
+
+/* Positions that agree within GOLDEN_WIRE_TOL may still light a different byte where a level
+ * sits on a discontinuity such a move can cross: a channel within GOLDEN_EDGE of a rounding
+ * edge (density), a density within GOLDEN_EDGE_RATIO of a hysteresis threshold, a particle
+ * changing cell (occupancy, count). Everything after the rounding is byte-exact (part 1), so
+ * a frame passes when each LED whose rounded channels differ is explained so; with smoothing
+ * or hysteresis an explained difference may persist. Returns the LEDs left unexplained. */
+static int unexplained(int f, const pbf_vec2 *xy, const pbf_vec2 *ref_xy)
+{
+    int bad = 0, differing = 0;
+    (void)xy;
+    (void)ref_xy;
+    for (int k = 0; k < LED_COUNT; k++) {
+        int differs = memcmp(led_diag_rounded[k], ref_rounded[f][k], 3) != 0;
+        differing += differs;
+#if !(LED_SMOOTHING_ON || LED_MODE == LED_MODE_HYSTERESIS)
+        excused[k] = 0;
+#endif
+#if LED_MODE == LED_MODE_DENSITY
+        for (int c = 0; c < 3; c++) {
+            double v = led_diag_value[k][c], frac = v - (double)(long)v;
+            double edge = frac > 0.5 ? frac - 0.5 : 0.5 - frac;
+            if (led_diag_rounded[k][c] != ref_rounded[f][k][c] && edge > GOLDEN_EDGE)
+                bad++;
+        }
+        (void)ref_raw;
+#else
+#if LED_MODE == LED_MODE_HYSTERESIS
+        double on = led_diag_raw[k] - LED_ON_LEVEL, off = led_diag_raw[k] - LED_OFF_LEVEL;
+        if ((on < 0 ? -on : on) <= GOLDEN_EDGE_RATIO || (off < 0 ? -off : off) <= GOLDEN_EDGE_RATIO)
+            excused[k] = 1;
+#else
+        if (count_in(LED_WIRE_CELL[k], xy) != count_in(LED_WIRE_CELL[k], ref_xy))
+            excused[k] = 1;
+#endif
+        bad += differs && !excused[k];
+#endif
+    }
+    return differing ? bad : 1; /* bytes differ but no channel does: a bug after rounding */
+}
+
 int main(void)
 {
     int failures = 0;
@@ -51,6 +107,8 @@ int main(void)
         uint64_t t0 = fw_ticks();
         led_frame(xy, wire);
         led_ticks += fw_ticks() - t0;
+        memcpy(ref_rounded[f], led_diag_rounded, sizeof ref_rounded[f]);
+        memcpy(ref_raw[f], led_diag_raw, sizeof ref_raw[f]);
         int d = bytes_differing(wire, GOLDEN_WIRE[f], LED_COUNT * 3);
         printf("leds frame %d (step %d) from the Taichi positions: %s", f, GOLDEN_FRAME_STEP[f],
                d ? "FAIL" : "identical");
@@ -84,10 +142,20 @@ int main(void)
         if (frame < GOLDEN_FRAMES && GOLDEN_FRAME_STEP[frame] == s) {
             led_frame(pbf_positions(), wire);
             int d = bytes_differing(wire, GOLDEN_WIRE[frame], LED_COUNT * 3);
-            if (diff <= GOLDEN_WIRE_TOL) {
-                printf("leds frame %d (step %d) from the C positions: %s\n", frame, s,
-                       d ? "FAIL" : "identical");
-                failures += d != 0;
+            if (diff <= GOLDEN_WIRE_TOL && d == 0) {
+                printf("leds frame %d (step %d) from the C positions: identical\n", frame, s);
+            } else if (diff <= GOLDEN_WIRE_TOL) {
+                const pbf_vec2 *ref = GOLDEN_FRAME_CHECK[frame] < 0
+                                          ? GOLDEN_INIT_XY
+                                          : GOLDEN_XY[GOLDEN_FRAME_CHECK[frame]];
+                int bad = unexplained(frame, pbf_positions(), ref);
+                printf("leds frame %d (step %d) from the C positions: %d bytes differ, %s\n",
+                       frame, s, d,
+                       bad ? "FAIL: not explained by a rounding edge, threshold or cell line "
+                             "within reach of the position difference"
+                           : "each on a rounding edge, threshold or cell line within reach of "
+                             "the position difference");
+                failures += bad != 0;
             } else {
                 printf("leds frame %d (step %d) from the C positions: %d bytes differ (not "
                        "compared: positions differ by %.3g > %.0e)\n",

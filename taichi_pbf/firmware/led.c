@@ -53,7 +53,7 @@ static uint8_t rint_u8(double v)
     return (uint8_t)i;
 }
 
-#if LED_MODE == LED_MODE_OCCUPANCY || LED_MODE == LED_MODE_COUNT
+#if LED_MODE == LED_MODE_OCCUPANCY || LED_MODE == LED_MODE_COUNT || defined(LED_DIAGNOSTICS)
 static int cell_of_position(pbf_vec2 p)
 {
     int col = (int)floor_d(((double)p.x - LED_GX0) / LED_CW);
@@ -61,6 +61,17 @@ static int cell_of_position(pbf_vec2 p)
     col = col < 0 ? 0 : (col > LED_COLS - 1 ? LED_COLS - 1 : col);
     row = row < 0 ? 0 : (row > LED_ROWS - 1 ? LED_ROWS - 1 : row);
     return row * LED_COLS + col;
+}
+#endif
+
+#ifdef LED_DIAGNOSTICS
+double led_diag_raw[LED_COUNT];
+double led_diag_value[LED_COUNT][3];
+uint8_t led_diag_rounded[LED_COUNT][3];
+
+int led_diag_cell(pbf_vec2 p)
+{
+    return cell_of_position(p);
 }
 #endif
 
@@ -214,6 +225,9 @@ double led_frame(const pbf_vec2 *positions, uint8_t *wire)
     levels(positions);
     for (int k = 0; k < LED_COUNT; k++) {
         double lv = cell_level[LED_WIRE_CELL[k]];
+#ifdef LED_DIAGNOSTICS
+        led_diag_raw[k] = lv;
+#endif
 #if LED_MODE == LED_MODE_HYSTERESIS
         if (lv > LED_ON_LEVEL)
             lit_state[k] = 1;
@@ -229,7 +243,12 @@ double led_frame(const pbf_vec2 *positions, uint8_t *wire)
         double rgb[3];
         colour(lv, rgb);
         for (int c = 0; c < 3; c++) {
-            unsigned v = LED_GAMMA[rint_u8(clip_d(rgb[c], 0.0, 255.0))];
+            uint8_t rounded = rint_u8(clip_d(rgb[c], 0.0, 255.0));
+#ifdef LED_DIAGNOSTICS
+            led_diag_value[k][c] = rgb[c];
+            led_diag_rounded[k][c] = rounded;
+#endif
+            unsigned v = LED_GAMMA[rounded];
 #if LED_BRIGHTNESS < 255
             v = (v * LED_BRIGHTNESS + 127) / 255;
 #endif

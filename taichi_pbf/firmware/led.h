@@ -17,4 +17,15 @@ void led_reset(void);
  * current in mA after the current limit. */
 double led_frame(const pbf_vec2 *positions, uint8_t *wire);
 
+#ifdef LED_DIAGNOSTICS
+/* What the golden test needs to tell an honest rounding-edge flip from a bug (not in a
+ * firmware build): of the last frame, per wire LED, the raw level (rho/rho0 in the density
+ * modes, before hysteresis and smoothing), each channel before rounding and after it (before
+ * gamma), and the grid cell of a position. */
+extern double led_diag_raw[LED_COUNT];
+extern double led_diag_value[LED_COUNT][3];
+extern uint8_t led_diag_rounded[LED_COUNT][3];
+int led_diag_cell(pbf_vec2 p);
+#endif
+
 #endif
