@@ -93,6 +93,9 @@ VARIANTS = {
     "hysteresis_round": {"leds.mode": "hysteresis", "leds.splat": "bilinear",
                          "leds.palette": "level", "leds.smoothing": 0.5, "leds.shape": "round",
                          "leds.margin": 0.5, "leds.start": "top-right", "leds.major": "columns"},
+    "obstacles_walls": {"scene.obstacles": [{"lower": [3.0, 0.0], "upper": [5.0, 1.2]},
+                                            {"lower": [0.0, 2.5], "upper": [1.5, 3.0]}],
+                        "sim.wall_density": True},
     "count_walls_xsph": {"leds.mode": "count", "sim.wall_density": True, "sim.xsph": 0.01,
                          "sim.reynolds": 0.0, "leds.gamma": 2.2, "leds.width": 16,
                          "leds.height": 16},
@@ -134,9 +137,10 @@ def test_refuses_what_the_c_lacks(key, value, tmp_path, capsys):
     assert not (tmp_path / "x").exists()
 
 
-def test_refuses_obstacles_and_pushes():
-    cfg = Config().replace({"scene.obstacles": [{"lower": [3, 0], "upper": [5, 2]}]})
-    with pytest.raises(ConfigError, match=r"scene\.obstacles"):
+def test_refuses_moving_obstacles_and_pushes():
+    cfg = Config().replace({"scene.obstacles": [{"lower": [3, 0], "upper": [5, 2],
+                                                 "amplitude": [1, 0], "frequency": 0.5}]})
+    with pytest.raises(ConfigError, match=r"scene\.obstacles\[0\]\.frequency"):
         firmware.check_supported(cfg)
     cfg = Config().replace({"interaction.pushes": [{"t0": 0.0, "t1": 1.0}]})
     with pytest.raises(ConfigError, match=r"interaction\.pushes"):

@@ -71,9 +71,11 @@ def source_dir() -> Path:
 def check_supported(cfg: Config) -> None:
     """Raise ConfigError (one line naming the key) for what the C code does not implement."""
     s = cfg.sim
-    if cfg.scene.obstacles:
-        raise ConfigError("scene.obstacles: the C solver has no obstacles; allowed: an empty "
-                          "list")
+    for i, o in enumerate(cfg.scene.obstacles):
+        if o.frequency != 0 and any(a != 0 for a in o.amplitude):
+            raise ConfigError(f"scene.obstacles[{i}].frequency: {o.frequency:g} Hz moves the "
+                              "obstacle; the C solver has fixed obstacles only (allowed: 0, or "
+                              "amplitude [0, 0])")
     if cfg.interaction.pushes:
         raise ConfigError("interaction.pushes: the C solver has no scripted pushes; allowed: an "
                           "empty list")
@@ -194,6 +196,12 @@ def config_header(cfg: Config, scene: np.ndarray | None = None) -> str:
         _define("PBF_NB_POOL", n * math.ceil(1.5 * (math.pi * hk * hk * s.rest_density / s.mass
                                                      + 1))),
         "",
+        "/* Fixed obstacles: {lower-left, upper-right} corners. */",
+        _define("PBF_NOBSTACLES", len(cfg.scene.obstacles)),
+        _define("PBF_OBSTACLES", "{" + ", ".join(
+            f"{{{{{f32(o.lower[0])}, {f32(o.lower[1])}}}, {{{f32(o.upper[0])}, "
+            f"{f32(o.upper[1])}}}}}" for o in cfg.scene.obstacles) + "}"),
+        "",
         "/* Gravity from the IMU: g = -PBF_GRAVITY_SCALE * (sign * acceleration in g) on the",
         "   IMU axis (0 = X, 1 = Y, 2 = Z) that is sim x, and likewise sim y. */",
         _define("PBF_GRAVITY_SCALE", f32(cfg.gravity.magnitude)),
@@ -273,17 +281,26 @@ def _led_lines(cfg: Config, n: int) -> list[str]:
 
 def gentle_start(cfg: Config) -> np.ndarray:
     """The config's particle count at rest density, row by row on the floor of the box, each
-    particle centred in its lattice cell (the scene's `fills` rule): no initial compression,
-    so the first steps are smooth and two float32 solvers stay comparable."""
+    particle centred in its lattice cell (the scene's `fills` rule) and none inside an
+    obstacle: no initial compression, so the first steps are smooth and two float32 solvers
+    stay comparable."""
     n = len(initial_positions(cfg))
     spacing = math.sqrt(cfg.sim.mass / cfg.sim.rest_density)
     w, h = cfg.sim.box
     cols = max(1, int(w / spacing + 1e-6))
-    k = np.arange(n)
-    xy = np.stack([(k % cols + 0.5) * spacing, (k // cols + 0.5) * spacing], axis=1)
-    xy[:, 0] = np.clip(xy[:, 0], 0.0, w)
-    xy[:, 1] = np.clip(xy[:, 1], 0.0, h)
-    return xy.astype(np.float32)
+    boxes = [(o.lower, o.upper) for o in cfg.scene.obstacles]
+    xy, k = [], 0
+    while len(xy) < n:
+        p = ((k % cols + 0.5) * spacing, (k // cols + 0.5) * spacing)
+        k += 1
+        if p[1] < h and any(lo[0] <= p[0] <= hi[0] and lo[1] <= p[1] <= hi[1]
+                            for lo, hi in boxes):
+            continue
+        xy.append(p)
+    out = np.array(xy, np.float64)
+    out[:, 0] = np.clip(out[:, 0], 0.0, w)
+    out[:, 1] = np.clip(out[:, 1], 0.0, h)
+    return out.astype(np.float32)
 
 
 def frame_steps(cfg: Config, steps: int) -> list[int]:

@@ -43,6 +43,12 @@ static uint16_t nb_count[PBF_N];
 
 static const float m_rho0 = PBF_MASS / PBF_REST_DENSITY;
 
+#if PBF_NOBSTACLES > 0
+static const pbf_box pbf_obstacles[PBF_NOBSTACLES] = PBF_OBSTACLES;
+#else
+static const pbf_box pbf_obstacles[1] = {{{0.0f, 0.0f}, {0.0f, 0.0f}}};
+#endif
+
 static float poly6(float r2)
 {
     float w = 0.0f;
@@ -191,6 +197,33 @@ float pbf_wall_density(pbf_vec2 p, pbf_vec2 *grad)
     grad->y += dphi;
     rho += half_plane(PBF_BOX_H - p.y, &dphi);
     grad->y -= dphi;
+    /* An obstacle lends through the face the particle is in front of (within its span). */
+    for (int o = 0; o < PBF_NOBSTACLES; o++) {
+        const pbf_box *b = &pbf_obstacles[o];
+        float d = 3.0e38f, nx = 0.0f, ny = 0.0f;
+        if (b->lo.y <= p.y && p.y <= b->hi.y) {
+            if (p.x <= b->lo.x) {
+                d = b->lo.x - p.x;
+                nx = -1.0f;
+            } else if (p.x >= b->hi.x) {
+                d = p.x - b->hi.x;
+                nx = 1.0f;
+            }
+        } else if (b->lo.x <= p.x && p.x <= b->hi.x) {
+            if (p.y <= b->lo.y) {
+                d = b->lo.y - p.y;
+                ny = -1.0f;
+            } else if (p.y >= b->hi.y) {
+                d = p.y - b->hi.y;
+                ny = 1.0f;
+            }
+        }
+        if (d < PBF_H) {
+            rho += half_plane(d, &dphi);
+            grad->x += dphi * nx;
+            grad->y += dphi * ny;
+        }
+    }
 #else
     (void)p;
     (void)dphi;
@@ -198,10 +231,34 @@ float pbf_wall_density(pbf_vec2 p, pbf_vec2 *grad)
     return rho;
 }
 
-static pbf_vec2 clamp_box(pbf_vec2 p)
+/* Clamp into the box per axis, then out of any obstacle through its nearest face that opens
+ * into the tank (a face lying on a wall would push the particle out of the box). */
+static pbf_vec2 project(pbf_vec2 p)
 {
     p.x = clampf(p.x, 0.0f, PBF_BOX_W);
     p.y = clampf(p.y, 0.0f, PBF_BOX_H);
+    for (int o = 0; o < PBF_NOBSTACLES; o++) {
+        const pbf_box *b = &pbf_obstacles[o];
+        if (b->lo.x < p.x && p.x < b->hi.x && b->lo.y < p.y && p.y < b->hi.y) {
+            const float inf = 3.0e38f;
+            float dl = b->lo.x > 0.0f ? p.x - b->lo.x : inf;
+            float dr = b->hi.x < PBF_BOX_W ? b->hi.x - p.x : inf;
+            float dd = b->lo.y > 0.0f ? p.y - b->lo.y : inf;
+            float du = b->hi.y < PBF_BOX_H ? b->hi.y - p.y : inf;
+            float m = dl < dr ? dl : dr, m2 = dd < du ? dd : du;
+            m = m < m2 ? m : m2;
+            if (m < inf) {
+                if (m == du)
+                    p.y = b->hi.y;
+                else if (m == dd)
+                    p.y = b->lo.y;
+                else if (m == dl)
+                    p.x = b->lo.x;
+                else
+                    p.x = b->hi.x;
+            }
+        }
+    }
     return p;
 }
 
@@ -273,16 +330,46 @@ static void jacobi_pass(const pbf_vec2 *src, pbf_vec2 *dst)
         pbf_vec2 p = src[i];
         p.x += (dx.x + coincident) * m_rho0 + lam * gwall.x;
         p.y += dx.y * m_rho0 + lam * gwall.y;
-        dst[i] = clamp_box(p);
+        dst[i] = project(p);
     }
 }
 
-/* Per axis: a particle at or beyond a wall moving outward keeps -restitution of that
- * component (in a corner both components reflect). */
-static float reflect(float x, float v, float hi)
+/* v reflected with the restitution when it points into a surface (into = +1: moving along
+ * +axis goes into it). */
+static float reflect_into(float v, float into)
 {
-    if ((x <= 0.0f && v < 0.0f) || (x >= hi && v > 0.0f))
-        v *= -PBF_RESTITUTION;
+    return v * into > 0.0f ? -(PBF_RESTITUTION * v) : v;
+}
+
+/* Per axis: a velocity component pointing out of a wall the particle touches keeps
+ * -restitution of itself (in a corner both do); obstacle faces within 1e-5 reflect alike. */
+static pbf_vec2 reflect(pbf_vec2 p, pbf_vec2 v)
+{
+    const float eps = 1e-5f;
+    if (p.x <= 0.0f)
+        v.x = reflect_into(v.x, -1.0f);
+    else if (p.x >= PBF_BOX_W)
+        v.x = reflect_into(v.x, 1.0f);
+    if (p.y <= 0.0f)
+        v.y = reflect_into(v.y, -1.0f);
+    else if (p.y >= PBF_BOX_H)
+        v.y = reflect_into(v.y, 1.0f);
+    for (int o = 0; o < PBF_NOBSTACLES; o++) {
+        const pbf_box *b = &pbf_obstacles[o];
+        int in_y = b->lo.y - eps <= p.y && p.y <= b->hi.y + eps;
+        int in_x = b->lo.x - eps <= p.x && p.x <= b->hi.x + eps;
+        float dlo = p.x - b->lo.x, dhi = p.x - b->hi.x;
+        if (in_y && (dlo < 0.0f ? -dlo : dlo) <= eps)
+            v.x = reflect_into(v.x, 1.0f);
+        else if (in_y && (dhi < 0.0f ? -dhi : dhi) <= eps)
+            v.x = reflect_into(v.x, -1.0f);
+        dlo = p.y - b->lo.y;
+        dhi = p.y - b->hi.y;
+        if (in_x && (dlo < 0.0f ? -dlo : dlo) <= eps)
+            v.y = reflect_into(v.y, 1.0f);
+        else if (in_x && (dhi < 0.0f ? -dhi : dhi) <= eps)
+            v.y = reflect_into(v.y, -1.0f);
+    }
     return v;
 }
 
@@ -294,7 +381,7 @@ void pbf_step(float gx, float gy)
         pbf_vec2 q;
         q.x = pos[i].x + (pos[i].x - prev[i].x) + gx * (dt * dt);
         q.y = pos[i].y + (pos[i].y - prev[i].y) + gy * (dt * dt);
-        p[i] = clamp_box(q);
+        p[i] = project(q);
     }
     for (int it = 0; it < pbf_iterations; it++) {
         jacobi_pass(pred[it & 1], pred[(it + 1) & 1]);
@@ -327,8 +414,9 @@ void pbf_step(float gx, float gy)
         v.y = (p[i].y - pos[i].y) * inv_dt;
 #endif
         /* Viscous decay (sim.reynolds; 1 = off) after the wall reflection. */
-        v.x = reflect(p[i].x, v.x, PBF_BOX_W) * PBF_DECAY;
-        v.y = reflect(p[i].y, v.y, PBF_BOX_H) * PBF_DECAY;
+        v = reflect(p[i], v);
+        v.x *= PBF_DECAY;
+        v.y *= PBF_DECAY;
         prev[i].x = p[i].x - v.x * dt;
         prev[i].y = p[i].y - v.y * dt;
         pos[i] = p[i];
@@ -338,7 +426,7 @@ void pbf_step(float gx, float gy)
 void pbf_init(const pbf_vec2 *xy, const pbf_vec2 *v)
 {
     for (int i = 0; i < PBF_N; i++) {
-        pos[i] = clamp_box(xy[i]);
+        pos[i] = xy[i]; /* as given: the first prediction projects, as in the Taichi run */
         prev[i] = pos[i];
         if (v) {
             prev[i].x = pos[i].x - v[i].x * PBF_DT;

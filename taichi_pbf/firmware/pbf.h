@@ -19,7 +19,13 @@ typedef struct {
     float x, y;
 } pbf_vec2;
 
-/* Start from positions `xy` (PBF_N of them) with velocities `v` (NULL: at rest). */
+/* A solid obstacle: an axis-aligned box from lo to hi (fixed: the C has no moving ones). */
+typedef struct {
+    pbf_vec2 lo, hi;
+} pbf_box;
+
+/* Start from positions `xy` (PBF_N of them, inside the box) with velocities `v` (NULL: at
+ * rest). */
 void pbf_init(const pbf_vec2 *xy, const pbf_vec2 *v);
 
 /* One step of PBF_DT seconds under gravity (gx, gy) in simulation units/s^2, y up. */
@@ -33,7 +39,8 @@ pbf_vec2 pbf_velocity(int i);
  * gravity.magnitude, gravity = -acceleration. */
 pbf_vec2 pbf_gravity_from_accel(float ax_g, float ay_g, float az_g);
 
-/* The density the walls lend (exposed for tests): rho/rho0 and its gradient at p. */
+/* The density the walls and obstacles lend with sim.wall_density (exposed for tests):
+ * rho/rho0 and its gradient at p. */
 float pbf_wall_density(pbf_vec2 p, pbf_vec2 *grad);
 
 /* asin for 0 <= q <= 1 from sqrtf and a polynomial (exposed for tests). */
