@@ -96,6 +96,12 @@ VARIANTS = {
     "obstacles_walls": {"scene.obstacles": [{"lower": [3.0, 0.0], "upper": [5.0, 1.2]},
                                             {"lower": [0.0, 2.5], "upper": [1.5, 3.0]}],
                         "sim.wall_density": True},
+    "pushes_max_speed": {"interaction.pushes": [
+                             {"t0": 0.02, "t1": 0.07, "center": [4.0, 0.5], "radius": 1.5,
+                              "strength": 2000.0},
+                             {"t0": 0.0, "t1": 0.04, "center": [1.0, 1.0], "radius": 1.0,
+                              "strength": -500.0}],
+                         "sim.max_speed": 8.0},
     "count_walls_xsph": {"leds.mode": "count", "sim.wall_density": True, "sim.xsph": 0.01,
                          "sim.reynolds": 0.0, "leds.gamma": 2.2, "leds.width": 16,
                          "leds.height": 16},
@@ -125,8 +131,7 @@ def test_wire_cells_follow_the_stage():
     assert len(cells) == stage.count < 35
 
 
-@pytest.mark.parametrize("key, value", [("sim.vorticity", 0.5), ("sim.max_speed", 20.0),
-                                        ("leds.palette", "speed")])
+@pytest.mark.parametrize("key, value", [("sim.vorticity", 0.5), ("leds.palette", "speed")])
 def test_refuses_what_the_c_lacks(key, value, tmp_path, capsys):
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         firmware.check_supported(Config().replace({key: value}))
@@ -137,13 +142,10 @@ def test_refuses_what_the_c_lacks(key, value, tmp_path, capsys):
     assert not (tmp_path / "x").exists()
 
 
-def test_refuses_moving_obstacles_and_pushes():
+def test_refuses_moving_obstacles():
     cfg = Config().replace({"scene.obstacles": [{"lower": [3, 0], "upper": [5, 2],
                                                  "amplitude": [1, 0], "frequency": 0.5}]})
     with pytest.raises(ConfigError, match=r"scene\.obstacles\[0\]\.frequency"):
-        firmware.check_supported(cfg)
-    cfg = Config().replace({"interaction.pushes": [{"t0": 0.0, "t1": 1.0}]})
-    with pytest.raises(ConfigError, match=r"interaction\.pushes"):
         firmware.check_supported(cfg)
 
 

@@ -76,14 +76,8 @@ def check_supported(cfg: Config) -> None:
             raise ConfigError(f"scene.obstacles[{i}].frequency: {o.frequency:g} Hz moves the "
                               "obstacle; the C solver has fixed obstacles only (allowed: 0, or "
                               "amplitude [0, 0])")
-    if cfg.interaction.pushes:
-        raise ConfigError("interaction.pushes: the C solver has no scripted pushes; allowed: an "
-                          "empty list")
     if s.vorticity != 0:
         raise ConfigError(f"sim.vorticity: {s.vorticity:g} is not supported by the C solver; "
-                          "allowed: 0")
-    if s.max_speed != 0:
-        raise ConfigError(f"sim.max_speed: {s.max_speed:g} is not supported by the C solver; "
                           "allowed: 0")
     if cfg.leds.palette == "speed":
         raise ConfigError("leds.palette: 'speed' is not supported by the C LED stage; allowed: "
@@ -201,6 +195,13 @@ def config_header(cfg: Config, scene: np.ndarray | None = None) -> str:
         _define("PBF_OBSTACLES", "{" + ", ".join(
             f"{{{{{f32(o.lower[0])}, {f32(o.lower[1])}}}, {{{f32(o.upper[0])}, "
             f"{f32(o.upper[1])}}}}}" for o in cfg.scene.obstacles) + "}"),
+        "",
+        "/* Scripted pushes: {t0, t1, centre x, centre y, radius, strength}. */",
+        _define("PBF_NPUSHES", len(cfg.interaction.pushes)),
+        _define("PBF_PUSHES", "{" + ", ".join(
+            "{" + ", ".join(f32(v) for v in (u.t0, u.t1, *u.center, u.radius, u.strength))
+            + "}" for u in cfg.interaction.pushes) + "}"),
+        _define("PBF_MAX_SPEED", f32(s.max_speed)),
         "",
         "/* Gravity from the IMU: g = -PBF_GRAVITY_SCALE * (sign * acceleration in g) on the",
         "   IMU axis (0 = X, 1 = Y, 2 = Z) that is sim x, and likewise sim y. */",

@@ -43,6 +43,12 @@ static uint16_t nb_count[PBF_N];
 
 static const float m_rho0 = PBF_MASS / PBF_REST_DENSITY;
 
+/* Scripted pushes: {t0, t1, centre x, centre y, radius, strength}. */
+#if PBF_NPUSHES > 0
+static const float pbf_pushes[PBF_NPUSHES][6] = PBF_PUSHES;
+#endif
+static int32_t steps_done; /* the pushes' clock: time = steps_done * dt */
+
 #if PBF_NOBSTACLES > 0
 static const pbf_box pbf_obstacles[PBF_NOBSTACLES] = PBF_OBSTACLES;
 #else
@@ -373,14 +379,53 @@ static pbf_vec2 reflect(pbf_vec2 p, pbf_vec2 v)
     return v;
 }
 
+/* Radial pushes active at t: strength * (1 - r / radius) outward, within the radius. */
+static pbf_vec2 push_accel(pbf_vec2 x, float t)
+{
+    pbf_vec2 a = {0.0f, 0.0f};
+#if PBF_NPUSHES > 0
+    for (int q = 0; q < PBF_NPUSHES; q++) {
+        const float *u = pbf_pushes[q];
+        if (u[0] <= t && t < u[1]) {
+            pbf_vec2 d = {x.x - u[2], x.y - u[3]};
+            float r = sqrtf(d.x * d.x + d.y * d.y);
+            if (0.0f < r && r < u[4]) {
+                float s = u[5] * (1.0f - r / u[4]) / r;
+                a.x += d.x * s;
+                a.y += d.y * s;
+            }
+        }
+    }
+#else
+    (void)x;
+    (void)t;
+#endif
+    return a;
+}
+
+/* sim.max_speed: scale v down to at most vmax. */
+static pbf_vec2 limit_speed(pbf_vec2 v, float vmax)
+{
+    float v2 = v.x * v.x + v.y * v.y;
+    if (vmax > 0.0f && v2 > vmax * vmax) {
+        float s = vmax / sqrtf(v2);
+        v.x *= s;
+        v.y *= s;
+    }
+    return v;
+}
+
 void pbf_step(float gx, float gy)
 {
     const float dt = PBF_DT, inv_dt = 1.0f / PBF_DT;
+    const float t = (float)steps_done * dt;
     pbf_vec2 *p = pred[0];
     for (int i = 0; i < PBF_N; i++) {
-        pbf_vec2 q;
-        q.x = pos[i].x + (pos[i].x - prev[i].x) + gx * (dt * dt);
-        q.y = pos[i].y + (pos[i].y - prev[i].y) + gy * (dt * dt);
+        pbf_vec2 disp = {pos[i].x - prev[i].x, pos[i].y - prev[i].y}, q;
+        disp = limit_speed(disp, PBF_MAX_SPEED * dt);
+        pbf_vec2 push = push_accel(pos[i], t);
+        q.x = pos[i].x + disp.x + (gx + push.x) * (dt * dt);
+        q.y = pos[i].y + disp.y + (gy + push.y) * (dt * dt);
         p[i] = project(q);
     }
     for (int it = 0; it < pbf_iterations; it++) {
@@ -417,14 +462,17 @@ void pbf_step(float gx, float gy)
         v = reflect(p[i], v);
         v.x *= PBF_DECAY;
         v.y *= PBF_DECAY;
+        v = limit_speed(v, PBF_MAX_SPEED);
         prev[i].x = p[i].x - v.x * dt;
         prev[i].y = p[i].y - v.y * dt;
         pos[i] = p[i];
     }
+    steps_done++;
 }
 
 void pbf_init(const pbf_vec2 *xy, const pbf_vec2 *v)
 {
+    steps_done = 0;
     for (int i = 0; i < PBF_N; i++) {
         pos[i] = xy[i]; /* as given: the first prediction projects, as in the Taichi run */
         prev[i] = pos[i];
