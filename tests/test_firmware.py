@@ -102,6 +102,8 @@ VARIANTS = {
                              {"t0": 0.0, "t1": 0.04, "center": [1.0, 1.0], "radius": 1.0,
                               "strength": -500.0}],
                          "sim.max_speed": 8.0},
+    "vorticity": {"sim.vorticity": 2.0, "gravity.source": "constant", "gravity.angle": -30.0},
+    "vorticity_xsph": {"sim.vorticity": 0.5, "sim.xsph": 0.02, "sim.wall_density": True},
     "count_walls_xsph": {"leds.mode": "count", "sim.wall_density": True, "sim.xsph": 0.01,
                          "sim.reynolds": 0.0, "leds.gamma": 2.2, "leds.width": 16,
                          "leds.height": 16},
@@ -131,7 +133,7 @@ def test_wire_cells_follow_the_stage():
     assert len(cells) == stage.count < 35
 
 
-@pytest.mark.parametrize("key, value", [("sim.vorticity", 0.5), ("leds.palette", "speed")])
+@pytest.mark.parametrize("key, value", [("leds.palette", "speed")])
 def test_refuses_what_the_c_lacks(key, value, tmp_path, capsys):
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         firmware.check_supported(Config().replace({key: value}))

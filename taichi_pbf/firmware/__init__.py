@@ -70,15 +70,11 @@ def source_dir() -> Path:
 
 def check_supported(cfg: Config) -> None:
     """Raise ConfigError (one line naming the key) for what the C code does not implement."""
-    s = cfg.sim
     for i, o in enumerate(cfg.scene.obstacles):
         if o.frequency != 0 and any(a != 0 for a in o.amplitude):
             raise ConfigError(f"scene.obstacles[{i}].frequency: {o.frequency:g} Hz moves the "
                               "obstacle; the C solver has fixed obstacles only (allowed: 0, or "
                               "amplitude [0, 0])")
-    if s.vorticity != 0:
-        raise ConfigError(f"sim.vorticity: {s.vorticity:g} is not supported by the C solver; "
-                          "allowed: 0")
     if cfg.leds.palette == "speed":
         raise ConfigError("leds.palette: 'speed' is not supported by the C LED stage; allowed: "
                           "solid, level")
@@ -182,6 +178,8 @@ def config_header(cfg: Config, scene: np.ndarray | None = None) -> str:
         _define("PBF_RESTITUTION", f32(s.restitution)),
         _define("PBF_DECAY", f32(param[PARAM.decay])),
         _define("PBF_XSPH", f32(s.xsph)), _define("PBF_XSPH_ON", int(s.xsph > 0)),
+        _define("PBF_VORTICITY", f32(s.vorticity)),
+        _define("PBF_VORTICITY_ON", int(s.vorticity > 0)),
         _define("PBF_WALL_DENSITY", int(bool(s.wall_density))),
         _define("PBF_POLY6", f32(param[PARAM.poly6])),
         _define("PBF_SPIKY", f32(param[PARAM.spiky])),

@@ -22,8 +22,11 @@ static pbf_vec2 pos[PBF_N];      /* x */
 static pbf_vec2 prev[PBF_N];     /* x_prev */
 static pbf_vec2 pred[2][PBF_N];  /* x*: ping-pong between Jacobi passes */
 static float lambda[PBF_N];
-#if PBF_XSPH_ON
+#if PBF_XSPH_ON || PBF_VORTICITY_ON
 static pbf_vec2 vel[PBF_N];
+#endif
+#if PBF_VORTICITY_ON
+static float omega[PBF_N];
 #endif
 /* Counting sort: particles of cell c are order[cell_start[c] .. cell_start[c + 1]), each cell
  * in increasing particle index (a stable scatter), so sums run in a fixed order. */
@@ -432,28 +435,60 @@ void pbf_step(float gx, float gy)
         jacobi_pass(pred[it & 1], pred[(it + 1) & 1]);
     }
     p = pred[pbf_iterations & 1];
-#if PBF_XSPH_ON
+#if PBF_XSPH_ON || PBF_VORTICITY_ON
     for (int i = 0; i < PBF_N; i++) {
         vel[i].x = (p[i].x - pos[i].x) * inv_dt;
         vel[i].y = (p[i].y - pos[i].y) * inv_dt;
     }
     bin(p);
 #endif
+#if PBF_VORTICITY_ON
+    /* Vorticity (2D: a scalar), every particle's before any is confined. */
+    for (int i = 0; i < PBF_N; i++) {
+        float w = 0.0f;
+        FOR_NEIGHBOURS(p, i, {
+            if (j != i) {
+                pbf_vec2 g = spiky_grad(d, sqrtf(r2), PBF_SPIKY);
+                float dvx = vel[j].x - vel[i].x; /* no commas: a macro argument */
+                float dvy = vel[j].y - vel[i].y;
+                w += dvx * g.y - dvy * g.x; /* (v_j - v_i) x grad_i W */
+            }
+        });
+        omega[i] = w * PBF_MASS / PBF_REST_DENSITY;
+    }
+#endif
     for (int i = 0; i < PBF_N; i++) {
         pbf_vec2 v;
-#if PBF_XSPH_ON
-        /* XSPH: blend towards the neighbours' velocities, weighted by poly6 at x*. */
-        pbf_vec2 dv = {0.0f, 0.0f};
+#if PBF_XSPH_ON || PBF_VORTICITY_ON
+        /* XSPH: blend towards the neighbours' velocities, weighted by poly6 at x*; and the
+         * gradient of |omega| for the confinement. */
+        pbf_vec2 dv = {0.0f, 0.0f}, eta = {0.0f, 0.0f};
         v = vel[i];
         FOR_NEIGHBOURS(p, i, {
             if (j != i) {
                 float w = poly6(r2);
                 dv.x += (vel[j].x - v.x) * w;
                 dv.y += (vel[j].y - v.y) * w;
+#if PBF_VORTICITY_ON
+                pbf_vec2 g = spiky_grad(d, sqrtf(r2), PBF_SPIKY);
+                float a = omega[j] < 0.0f ? -omega[j] : omega[j];
+                eta.x += a * g.x;
+                eta.y += a * g.y;
+#endif
             }
         });
         v.x += dv.x * (PBF_XSPH * PBF_MASS / PBF_REST_DENSITY);
         v.y += dv.y * (PBF_XSPH * PBF_MASS / PBF_REST_DENSITY);
+#if PBF_VORTICITY_ON
+        /* Confinement pushes along N x omega, N pointing up the |omega| gradient. */
+        float e2 = eta.x * eta.x + eta.y * eta.y;
+        if (e2 > 1e-20f) {
+            float inv = 1.0f / sqrtf(e2), w = omega[i];
+            v.x += PBF_VORTICITY * dt * (eta.y * inv * w);
+            v.y += PBF_VORTICITY * dt * (-(eta.x * inv) * w);
+        }
+#endif
+        (void)eta;
 #else
         v.x = (p[i].x - pos[i].x) * inv_dt;
         v.y = (p[i].y - pos[i].y) * inv_dt;

@@ -2,10 +2,12 @@
  * time (fluid_config.h), no malloc, sqrtf the only libm call.
  *
  * The step follows the rules of taichi-pbf's solver (and of the reference firmware):
- *   predict x* = x + (x - x_prev) + g dt^2, clamp each axis to the box;
+ *   predict x* = x + (x - x_prev) + (g + pushes) dt^2, clamp each axis to the box, project
+ *   out of the fixed obstacles;
  *   `iterations` Jacobi passes, each over the particles within h of the pass's current
  *   positions (binned afresh by a counting sort over cells of size h);
- *   velocity with per-axis wall reflection, optional XSPH, viscous decay; x_prev = x* - v dt.
+ *   velocity with optional vorticity confinement and XSPH, per-axis wall (and obstacle face)
+ *   reflection, viscous decay, optional speed limit; x_prev = x* - v dt.
  * Particles keep their scene order in every array: pbf_positions()[i] is particle i.
  */
 #ifndef PBF_SOLVER_H
