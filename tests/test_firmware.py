@@ -62,7 +62,9 @@ def test_host_golden_test_passes(patch_folder):
 
 def test_arm_build_and_emulator(patch_folder, tmp_path):
     _need("make", "arm-none-eabi-gcc", "arm-none-eabi-size", "qemu-system-arm")
-    sizes = firmware.parse_sizes(_make(patch_folder, "arm"))
+    text = _make(patch_folder, "arm")
+    sizes = firmware.parse_sizes(text)
+    assert "No such file" not in text
     assert 0 < sizes["flash"] < sizes["image_flash"] < 1024 * 1024
     assert 0 < sizes["ram"] < sizes["image_ram"] < 128 * 1024
     cost = firmware.parse_emulate(_make(patch_folder, "emulate"))  # raises unless it passed

@@ -64,7 +64,7 @@ SIZES = awk ' \
 	          printf "golden test image (build/golden.elf, with newlib and golden.h): flash %d bytes, RAM %d bytes\n", \
 	            fl["build/golden.elf"], ram["build/golden.elf"] }'
 
-arm: build/golden.elf
+arm: build/golden.elf build/led.o
 	@$(ARM_SIZE) -A build/pbf.o build/led.o build/golden.elf | $(SIZES)
 
 size: build/pbf.o build/led.o

@@ -439,7 +439,7 @@ def _make(folder: Path, target: str, log=None) -> str:
         raise RuntimeError(f"make {target} in {folder} took more than {QEMU_TIMEOUT_S} s") from None
     if log:
         log(proc.stdout + proc.stderr)
-    if proc.returncode != 0:
+    if proc.returncode != 0 or "No such file" in proc.stderr:
         raise RuntimeError(f"make {target} in {folder} failed:\n{proc.stdout}{proc.stderr}")
     return proc.stdout
 
