@@ -49,7 +49,7 @@ MCU_HZ = 84e6  # STM32F401 at its top clock
 FRAME_BUDGET_MS = 1000.0 / 60.0
 # Cycles per instruction assumed for a Cortex-M4F running from flash at 84 MHz. The executed
 # instruction mix of the patch's golden test, weighed by the M4's cycle tables
-# (`python -m taichi_pbf.firmware.cpi FOLDER`), gives 1.38 at best and 1.75 at worst; the top
+# (`python -m taichi_pbf.firmware.cpi FOLDER`), gives 1.38 at best and 1.74 at worst; the top
 # leaves room for what that model cannot see (see _assumption_lines).
 CPI_RANGE = (1.4, 2.0)
 TABLE_N = (64, 128, 256, 512)
@@ -631,7 +631,7 @@ def _assumption_lines() -> list[str]:
         "- `python -m taichi_pbf.firmware.cpi .` (after `make arm`) replays the golden test in "
         "QEMU, logs every executed instruction of the solver, the LED stage and the soft-float "
         "helpers, and weighs each with the Cortex-M4 cycle tables. For the patch it gave 1.38 "
-        "cycles per instruction at best and 1.75 at worst: most instructions are single-cycle "
+        "cycles per instruction at best and 1.74 at worst: most instructions are single-cycle "
         "(FPU add and multiply, integer ALU); loads take 1-2 cycles; taken branches refill the "
         "pipeline (1-3 cycles, plus 2 wait states on an ART accelerator miss); VSQRT and VDIV "
         "take 14 cycles each but are about 1% of the instructions;",
