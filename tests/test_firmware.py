@@ -210,3 +210,11 @@ def test_a_wrong_byte_fails(tmp_path):
     assert proc.returncode != 0 and "golden: FAIL" in proc.stdout
     assert "leds frame 0 (step 0) from the Taichi positions: FAIL, 1 of 192 bytes" in proc.stdout
     assert "leds frame 0 (step 0) from the C positions: 1 bytes differ, FAIL" in proc.stdout
+
+
+def test_out_must_be_a_folder(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    code = cli.main(["firmware", str(PATCH), "--out", str(blocker), "--no-measure"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "--out" in err[0]

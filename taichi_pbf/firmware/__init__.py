@@ -412,7 +412,11 @@ def write_folder(cfg: Config, out: Path, *, measure: bool = True, golden: dict |
     without `measure` or without the tools)."""
     check_supported(cfg)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--out: {out}: {exc.strerror or exc}; allowed: a folder that can be "
+                          "created or written") from None
     src = source_dir()
     for name in SOURCES:
         write_text(out / name, (src / name).read_text())
