@@ -59,9 +59,9 @@ def _cycles(mnemonic: str, operands: str, taken: bool, prev_load: bool, worst: b
     return 1
 
 
-def instruction_mix(log: Path) -> tuple[int, float, float, Counter]:
-    """(instructions, best-case cycles, worst-case cycles, mnemonic counts) of the firmware's
-    own blocks in a QEMU in_asm + exec log."""
+def instruction_mix(log: Path) -> tuple[int, float, float, Counter, Counter]:
+    """(instructions, best-case cycles, worst-case cycles, mnemonic counts, instructions per
+    function) of the firmware's own blocks in a QEMU in_asm + exec log."""
     blocks: dict[int, list[tuple[int, int, str, str]]] = {}
     names: dict[int, str] = {}
     cur: list | None = None
@@ -90,10 +90,12 @@ def instruction_mix(log: Path) -> tuple[int, float, float, Counter]:
     count = 0
     best = worst = 0.0
     mix: Counter = Counter()
+    per_function: Counter = Counter()
     for k, pc in enumerate(execs):
         block = blocks.get(pc)
         if not block or not _OWN.match(names.get(pc, "")):
             continue
+        per_function[names[pc]] += len(block)
         last_addr, last_size = block[-1][0], block[-1][1]
         nxt = execs[k + 1] if k + 1 < len(execs) else None
         taken = nxt is not None and nxt != last_addr + last_size
@@ -106,10 +108,10 @@ def instruction_mix(log: Path) -> tuple[int, float, float, Counter]:
             prev_load = mnem.startswith("ldr") or mnem.startswith("vldr")
             mix[mnem.split(".")[0]] += 1
             count += 1
-    return count, best, worst, mix
+    return count, best, worst, mix, per_function
 
 
-def run(folder: Path, elf: str = "build/golden.elf") -> tuple[int, float, float, Counter]:
+def run(folder: Path, elf: str = "build/golden.elf"):
     folder = Path(folder)
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "qemu.log"
@@ -125,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     if not argv:
         print("usage: python -m taichi_pbf.firmware.cpi FOLDER [ELF]", file=sys.stderr)
         return 2
-    count, best, worst, mix = run(Path(argv[0]), *argv[1:2])
+    count, best, worst, mix, per_function = run(Path(argv[0]), *argv[1:2])
     print(f"{count} instructions of the solver, LED stage and soft-float helpers")
     print(f"cycles per instruction: {best / count:.2f} (best case) - {worst / count:.2f} "
           "(worst case)")
@@ -135,6 +137,8 @@ def main(argv: list[str] | None = None) -> int:
     loads = sum(v for k, v in mix.items() if k.startswith(("ldr", "vldr")))
     print(f"loads: {loads / count:.1%}; most frequent: "
           + ", ".join(f"{k} {v / count:.1%}" for k, v in mix.most_common(8)))
+    print("instructions by function: "
+          + ", ".join(f"{k} {v / count:.1%}" for k, v in per_function.most_common(10)))
     return 0
 
 
