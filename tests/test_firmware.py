@@ -60,6 +60,17 @@ def test_host_golden_test_passes(patch_folder):
     assert "leds frame 3 (step 5) from the C positions: identical" in text
 
 
+def test_pairs_pool_overflow_rescans(tmp_path):
+    """With a pool of one pair every particle falls back to scanning its cells again: the
+    same answer, only slower."""
+    _need("cc", "make")
+    firmware.write_folder(load_config(PATCH), tmp_path, measure=False)
+    proc = subprocess.run(["make", "-s", "-C", str(tmp_path), "test",
+                           "EXTRA_CFLAGS=-DPBF_NB_POOL=1"], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0 and "golden: PASS" in proc.stdout, proc.stdout + proc.stderr
+
+
 def test_arm_build_and_emulator(patch_folder, tmp_path):
     _need("make", "arm-none-eabi-gcc", "arm-none-eabi-size", "qemu-system-arm")
     text = _make(patch_folder, "arm")

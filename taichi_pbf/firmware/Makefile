@@ -12,7 +12,8 @@ ARM_CC ?= arm-none-eabi-gcc
 ARM_SIZE ?= arm-none-eabi-size
 QEMU ?= qemu-system-arm
 
-CSTD = -std=c99 -ffp-contract=off -Wall -Wextra
+# EXTRA_CFLAGS: say -DPBF_NB_POOL=4000 (see pbf.c).
+CSTD = -std=c99 -ffp-contract=off -Wall -Wextra $(EXTRA_CFLAGS)
 HOST_CFLAGS = $(CSTD) -O2
 ARM_ARCH = -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
 ARM_CFLAGS = $(CSTD) -O2 $(ARM_ARCH) -ffunction-sections -fdata-sections

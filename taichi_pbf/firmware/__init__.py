@@ -184,9 +184,12 @@ def config_header(cfg: Config, scene: np.ndarray | None = None) -> str:
         _define("PBF_POLY6", f32(param[PARAM.poly6])),
         _define("PBF_SPIKY", f32(param[PARAM.spiky])),
         "/* Pairs kept per pass: 1.5 x the pairs of a fluid at rest density (more only cost a",
-        "   second scan of the cells, for the particles that do not fit). */",
+        "   second scan of the cells, for the particles that do not fit); -DPBF_NB_POOL=...",
+        "   trades RAM for time. */",
+        "#ifndef PBF_NB_POOL",
         _define("PBF_NB_POOL", n * math.ceil(1.5 * (math.pi * hk * hk * s.rest_density / s.mass
                                                      + 1))),
+        "#endif",
         "",
         "/* Fixed obstacles: {lower-left, upper-right} corners. */",
         _define("PBF_NOBSTACLES", len(cfg.scene.obstacles)),

@@ -1,8 +1,10 @@
 /* PBF solver for a microcontroller; see pbf.h for the step. Every constant comes from
  * fluid_config.h, generated from a resolved taichi-pbf config. The arithmetic mirrors the
- * Taichi solver's expression by expression (same operand order, divisions kept as divisions,
- * the tensile power by squaring), so that float32 results stay close to the Taichi run. Build
- * with -ffp-contract=off: fused multiply-adds would round differently on each target. */
+ * Taichi solver's expression by expression (the same operand order, a division where it
+ * divides and a multiplication by 1/dt where it multiplies, the tensile power by squaring), so
+ * that float32 results stay close to the Taichi run; only the order of the neighbour sums
+ * differs (the Taichi list is ordered by cells of h + skin). Build with -ffp-contract=off:
+ * fused multiply-adds would round differently on each target. */
 #include "pbf.h"
 
 #include <math.h>
@@ -33,12 +35,10 @@ static float omega[PBF_N];
 static pbf_index cell_of[PBF_N];
 static pbf_index order[PBF_N];
 static pbf_index cell_start[PBF_NCELL + 1];
-/* The pairs a pass finds while computing lambda, kept for its position deltas (the second
- * scan of the cells cost a third of a step). A particle whose pairs do not fit the pool is
- * marked NB_RESCAN and its cells are scanned again: the pool bounds RAM, not correctness. */
-#ifndef PBF_NB_POOL
-#define PBF_NB_POOL (PBF_N * 24)
-#endif
+/* The pairs a pass finds while computing lambda, kept for its position deltas (scanning the
+ * cells again cost a tenth of a step). A particle whose pairs do not fit the pool is marked
+ * NB_RESCAN and its cells are scanned again: the pool bounds RAM, not correctness. The
+ * generator sizes it (fluid_config.h); -DPBF_NB_POOL=... overrides. */
 #define NB_RESCAN 0xFFFFu
 static pbf_index nb_list[PBF_NB_POOL];
 static uint32_t nb_first[PBF_N];
