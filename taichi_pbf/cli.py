@@ -153,7 +153,7 @@ def cmd_stream(args) -> int:
 
 def cmd_firmware(args) -> int:
     cfg = _load(args)
-    from .firmware import write_folder
+    from .firmware import ms_range, write_folder
 
     out = Path(args.out)
     try:
@@ -161,9 +161,15 @@ def cmd_firmware(args) -> int:
     except RuntimeError as err:  # a build or emulator run that failed: its output says why
         print(f"taichi-pbf: firmware: {err}", file=sys.stderr)
         return 1
-    print(f"wrote {out}/: make -C {out} test" + (
-        f" (not measured: {', '.join(figures['missing'])} missing)" if "missing" in figures
-        else ""))
+    if "missing" in figures:
+        note = f" (not measured: {', '.join(figures['missing'])} missing)"
+    elif figures:
+        lo, hi = ms_range(figures["emulate"]["frame"])
+        note = (f"; solver + LEDs: flash {figures['flash']:,} B, RAM {figures['ram']:,} B, "
+                f"{lo:.1f}-{hi:.1f} ms a frame at 84 MHz (report.md)")
+    else:
+        note = ""
+    print(f"wrote {out}/: make -C {out} test{note}")
     return 0
 
 

@@ -35,7 +35,7 @@ from ..config import Config
 from ..errors import ConfigError
 from ..leds import LedStage
 from ..leds.pipeline import color_order_perm, gamma_table
-from ..sampler import grid_geometry
+from ..sampler import _CHUNK_ELEMENTS, grid_geometry  # the chunk the C must not exceed
 from ..scene import initial_positions
 from ..solver.tables import PARAM, param_row
 
@@ -54,8 +54,6 @@ FRAME_BUDGET_MS = 1000.0 / 60.0
 CPI_RANGE = (1.4, 2.0)
 TABLE_N = (64, 128, 256, 512)
 TABLE_ITERATIONS = (1, 2, 3, 4)
-# The Python LED stage adds density in chunks of this many stencil entries (sampler.py).
-_SAMPLER_CHUNK_ELEMENTS = 1 << 17
 QEMU_TIMEOUT_S = 120
 
 MODES = {"occupancy": 0, "count": 1, "density": 2, "hysteresis": 3}
@@ -83,7 +81,7 @@ def check_supported(cfg: Config) -> None:
         raise ConfigError(f"scene: {n} particles are more than the C solver's 65535")
     if cfg.leds.mode in ("density", "hysteresis") and cfg.leds.splat == "kernel":
         kx, ky = _stencil(cfg)
-        chunk = max(1, _SAMPLER_CHUNK_ELEMENTS // ((2 * kx + 2) * (2 * ky + 2)))
+        chunk = max(1, _CHUNK_ELEMENTS // ((2 * kx + 2) * (2 * ky + 2)))
         if n > chunk:
             raise ConfigError(f"scene: {n} particles are more than the C LED stage sums in one "
                               f"pass ({chunk} for leds.splat kernel)")
@@ -409,8 +407,8 @@ def golden_header(cfg: Config, golden: dict) -> str:
 
 # --- the folder ----------------------------------------------------------------------------
 
-def write_folder(cfg: Config, out: Path, *, measure: bool = True, golden: dict | None = None,
-                 log=None) -> dict:
+def write_folder(cfg: Config, out: Path, *, measure: bool = True,
+                 golden: dict | None = None) -> dict:
     """Write the firmware folder for `cfg` into `out`; return the measured figures (empty
     without `measure` or without the tools)."""
     check_supported(cfg)
@@ -425,7 +423,7 @@ def write_folder(cfg: Config, out: Path, *, measure: bool = True, golden: dict |
         write_text(out / name, (src / name).read_text())
     write_text(out / "fluid_config.h", config_header(cfg))
     write_text(out / "golden.h", golden_header(cfg, golden or golden_vectors(cfg)))
-    figures = measure_folder(cfg, out, log=log) if measure else {}
+    figures = measure_folder(cfg, out) if measure else {}
     write_text(out / "report.md", report_text(cfg, figures))
     return figures
 
@@ -438,14 +436,12 @@ def missing_tools() -> list[str]:
             if shutil.which(t) is None]
 
 
-def _make(folder: Path, target: str, log=None) -> str:
+def _make(folder: Path, target: str) -> str:
     try:
         proc = subprocess.run(["make", "-s", "-C", str(folder), target], capture_output=True,
                               text=True, timeout=QEMU_TIMEOUT_S)
     except subprocess.TimeoutExpired:
         raise RuntimeError(f"make {target} in {folder} took more than {QEMU_TIMEOUT_S} s") from None
-    if log:
-        log(proc.stdout + proc.stderr)
     if proc.returncode != 0 or "No such file" in proc.stderr:
         raise RuntimeError(f"make {target} in {folder} failed:\n{proc.stdout}{proc.stderr}")
     return proc.stdout
@@ -479,7 +475,7 @@ def bench_config(cfg: Config, n: int) -> Config:
     return scaled
 
 
-def measure_table(cfg: Config, log=None) -> dict:
+def measure_table(cfg: Config) -> dict:
     """Instructions per step (iterations 1-4) and per LED frame for each N of the table, each
     built from the source folder into a scratch folder and run under QEMU."""
     table = {}
@@ -492,7 +488,7 @@ def measure_table(cfg: Config, log=None) -> dict:
                 shutil.copy(source_dir() / name, folder / name)
             (folder / "fluid_config.h").write_text(config_header(bc, gentle_start(bc)))
             (folder / "golden.h").write_text("")
-            text = _make(folder, "bench", log) + _make(folder, "size", log)
+            text = _make(folder, "bench") + _make(folder, "size")
             sizes = re.search(r"solver \+ LED stage.*?flash (\d+) bytes, RAM (\d+) bytes", text)
             row = {"flash": int(sizes[1]), "ram": int(sizes[2])}
             for it, val in re.findall(r"^bench \d+ (\w+) (\d+)$", text, re.M):
@@ -501,13 +497,13 @@ def measure_table(cfg: Config, log=None) -> dict:
     return table
 
 
-def measure_folder(cfg: Config, out: Path, log=None) -> dict:
+def measure_folder(cfg: Config, out: Path) -> dict:
     missing = missing_tools()
     if missing:
         return {"missing": missing}
-    figures = parse_sizes(_make(out, "arm", log))
-    figures["emulate"] = parse_emulate(_make(out, "emulate", log))
-    figures["table"] = measure_table(cfg, log)
+    figures = parse_sizes(_make(out, "arm"))
+    figures["emulate"] = parse_emulate(_make(out, "emulate"))
+    figures["table"] = measure_table(cfg)
     return figures
 
 
@@ -525,8 +521,10 @@ def report_text(cfg: Config, figures: dict) -> str:
              f"{cfg.render.fps:g} fps ({spf:.4g} steps a frame), "
              f"{cfg.leds.width} x {cfg.leds.height} LEDs ({cfg.leds.mode}).", ""]
     if not figures:
-        lines += ["Not measured (generated without measuring). Run `make arm` and "
-                  "`make emulate` here for the figures.", ""]
+        lines += ["Not measured (written with `--no-measure`): `make arm` and `make emulate` "
+                  "here give flash, RAM and the instructions per step; `taichi-pbf firmware` "
+                  "without `--no-measure` writes them here with the table over N and "
+                  "iterations.", ""]
         return "\n".join(lines)
     if "missing" in figures:
         lines += ["Not measured: " + ", ".join(figures["missing"]) + " not found. On Debian: "
