@@ -2,7 +2,7 @@
  * and where it computes in float32 (the kernel-density stencil) so does this: a byte that
  * differs from leds.npz is a bug, not rounding. On a Cortex-M4F the float64 steps run in
  * software; they are a few per particle and per LED, not per pair. No libm: floor and
- * round-half-even are written out below for the non-negative, small values they see. */
+ * round-half-even are written out below for the small values they see. */
 #include "led.h"
 
 #include <stddef.h>
@@ -101,7 +101,7 @@ static void density_cells(const pbf_vec2 *p)
         cell_level[c] = 0.0;
     for (int i = 0; i < PBF_N; i++) {
         double x = (double)p[i].x, y = (double)p[i].y;
-        base_col[i] = -1000; /* marks a particle too far from the grid to matter */
+        base_col[i] = INT16_MIN; /* marks a particle too far from the grid to matter */
 #if !LED_KEEP_ALL /* else every position in the box reaches the grid */
         if (!(x > LED_KEEP_X0 && x < LED_KEEP_X1 && y < LED_KEEP_Y1 && y > LED_KEEP_Y0))
             continue;
@@ -118,7 +118,7 @@ static void density_cells(const pbf_vec2 *p)
     for (int a = -LED_KY; a <= LED_KY + 1; a++) {
         for (int b = -LED_KX; b <= LED_KX + 1; b++) {
             for (int i = 0; i < PBF_N; i++) {
-                if (base_col[i] == -1000)
+                if (base_col[i] == INT16_MIN)
                     continue;
                 int row, col;
                 float dy2 = stencil_d2(base_row[i], frac_row[i], a, LED_CH_F, LED_ROWS, &row);
