@@ -1,0 +1,337 @@
+"""The main job: `taichi-pbf run configs/patch.yaml` (420 frames, every output written).
+
+    python benchmarks/main_job.py                                  # this checkout
+    python benchmarks/main_job.py --baseline f0d3817 --markdown BENCHMARKS.md
+    python benchmarks/main_job.py --skip wall,sweep                # the stage table only
+
+Three measurements:
+
+- **wall**: the run as a subprocess, process start to exit, median of 3 with a warm Taichi
+  offline cache (one untimed run first), and once with a cold cache (TI_OFFLINE_CACHE_FILE_PATH
+  pointed at an empty temporary folder: Taichi 1.7.4 reads every ti.init option from a TI_<OPTION>
+  variable, and runtime.init passes no path of its own).
+- **stages**: the same frames driven in-process, every stage timed on its own with
+  perf_counter: steps, diagnostics, readback, LED stage, field view (density sampling
+  included), LED view, compositing (side by side with its caption) and encoding (the three GIF
+  frames, encoded synchronously here; a run encodes them on background threads). Milliseconds
+  per frame: summed over the run and divided by its 420 frames (the views are drawn every
+  render.stride-th frame), and per drawn frame.
+- **sweep**: benchmarks/sweep_throughput.py (64 default patch runs of 180 frames, batched),
+  previews on and off; runs/s of the execute phase.
+
+`--baseline REV` measures the same on another commit in the same invocation (its tree is
+exported with `git archive` into a temporary folder and imported from there), so before and
+after share the machine's mood. `--markdown FILE` replaces the "Main job" section of FILE (or
+appends one), leaving the rest of the file alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = "configs/patch.yaml"
+STAGES = ("steps", "diagnostics", "readback", "leds", "field_view", "led_view", "compose",
+          "encode")
+STAGE_NAMES = {"steps": "steps", "diagnostics": "diagnostics", "readback": "readback",
+               "leds": "LED stage", "field_view": "field view (with density sampling)",
+               "led_view": "LED view", "compose": "compositing (side by side, caption)",
+               "encode": "encoding (3 GIF frames)"}
+SECTION = "## Main job"
+
+
+# ------------------------------------------------------------------------- stages, in-process
+def stage_table(code: Path) -> dict:
+    """Drive the patch's frames with every stage timed; runs in a process importing `code`."""
+    sys.path.insert(0, str(code))
+    os.chdir(code)
+    import numpy as np
+
+    import render
+    from taichi_pbf import runtime, sampler
+    from taichi_pbf.config import load_config
+    from taichi_pbf.gravity import gravity_source
+    from taichi_pbf.solver import Simulation
+
+    try:  # the preview writers' module, where this checkout has one
+        from taichi_pbf import previews as views_mod
+    except ImportError:
+        from taichi_pbf import run as views_mod
+
+    from taichi_pbf.run import led_stage
+
+    runtime.init("cpu")
+    cfg = load_config(CONFIG)
+    box, r = tuple(cfg.sim.box), cfg.render
+    # One untimed frame first: kernels loaded, lookup tables and glyphs built.
+    warm_sim, warm_stage = Simulation(cfg), led_stage(cfg)
+    warm_sim.step(2)
+    warm_sim.diagnostics(0)
+    views = views_mod.Views(cfg, warm_stage, None)
+    p, v = warm_sim.positions(0), warm_sim.velocities(0)
+    _draw(views, render, sampler, cfg, warm_stage, p, v, 0, 0.0, warm_stage.frame(p, v),
+          (0.0, -100.0), box, r)
+    sim, stage = Simulation(cfg), led_stage(cfg)
+    views = views_mod.Views(cfg, stage, None)
+    source = gravity_source(cfg)
+    fps, dt, stride = cfg.render.fps, cfg.sim.dt, cfg.render.stride
+    clock = dict.fromkeys(STAGES, 0.0)
+    drawn = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        writers = [_gif_writer(render, views, Path(tmp) / n, fps / stride)
+                   for n in ("field.gif", "leds.gif", "side_by_side.gif")]
+        for f in range(cfg.output.frames):
+            t0 = time.perf_counter()
+            n = int(round(f / fps / dt)) - sim.steps
+            if n > 0:
+                sim.step(n, gravity=source.steps(sim.steps, n, dt))
+            t1 = time.perf_counter()
+            diag = sim.diagnostics(0)
+            t2 = time.perf_counter()
+            pos, vel = sim.positions(0), sim.velocities(0)
+            t3 = time.perf_counter()
+            led = stage.frame(pos, vel)
+            t4 = time.perf_counter()
+            clock["steps"] += t1 - t0
+            clock["diagnostics"] += t2 - t1
+            clock["readback"] += t3 - t2
+            clock["leds"] += t4 - t3
+            del diag
+            if f % stride:
+                continue
+            drawn += 1
+            g = source.at(np.array([sim.time]))[0]
+            times, pics = _draw(views, render, sampler, cfg, stage, pos, vel, f, sim.time, led,
+                                g, box, r)
+            for k in ("field_view", "led_view", "compose"):
+                clock[k] += times[k]
+            t5 = time.perf_counter()
+            for w, pic in zip(writers, pics, strict=True):
+                w.append(pic)
+            clock["encode"] += time.perf_counter() - t5
+        for w in writers:
+            w.close()
+    frames = cfg.output.frames
+    return {"frames": frames, "drawn": drawn,
+            "ms_per_frame": {k: 1e3 * v / frames for k, v in clock.items()},
+            "ms_per_drawn_frame": {k: 1e3 * v / drawn for k, v in clock.items()}}
+
+
+def _gif_writer(render, views, path: Path, fps: float):
+    """The GIF writer a run uses for this view (a fixed palette where the checkout has one)."""
+    make = getattr(views, "gif_writer", None)
+    return make(path.name, path, fps) if make else render.GifWriter(path, fps)
+
+
+def _draw(views, render, sampler, cfg, stage, pos, vel, index, t, led, gravity, box, r):
+    """One frame's three pictures, each step timed; through the checkout's own Views where it
+    splits them (`field`, `leds`, `compose`), else through the render calls Views.add made."""
+    times = {}
+    t0 = time.perf_counter()
+    if hasattr(views, "field"):
+        field_img = views.field(pos, vel, t, gravity)
+        t1 = time.perf_counter()
+        led_img = views.leds(led)
+        t2 = time.perf_counter()
+        both = views.compose(field_img, led_img, index, t, led)
+    else:
+        from taichi_pbf.run import obstacle_at
+
+        density = sampler.density_grid(pos, box, views.grid, h=cfg.sim.h, mass=cfg.sim.mass,
+                                       rest_density=cfg.sim.rest_density)
+        by_speed = r.color_by_speed
+        import numpy as np
+        field_img = render.field_view(
+            density, box=box, size_px=views.size_px, threshold=r.threshold,
+            positions=pos if by_speed or r.dots else None,
+            speeds=np.linalg.norm(vel, axis=1) if by_speed else None, dots=r.dots,
+            color_by_speed=by_speed, obstacles=[obstacle_at(o, t) for o in cfg.scene.obstacles],
+            gravity=tuple(gravity))
+        t1 = time.perf_counter()
+        led_img = render.led_view(
+            stage.unorient(led.rgb), mask=stage.unorient(stage.mask), pitch_px=views.pitch,
+            dot=r.led_dot, glow=r.led_glow, as_light=r.led_as_light,
+            wiring=stage.unorient(stage.index) if r.wiring else None)
+        t2 = time.perf_counter()
+        caption = (f"t={t:.2f} s  frame {index}  lit {led.lit}/{stage.count}  "
+                   f"{led.current_ma:.0f} mA")
+        both = render.side_by_side(field_img, led_img, caption=caption)
+    t3 = time.perf_counter()
+    times["field_view"], times["led_view"], times["compose"] = t1 - t0, t2 - t1, t3 - t2
+    return times, (field_img, led_img, both)
+
+
+# ---------------------------------------------------------------------------------- wall time
+def wall_times(code: Path, repeats: int = 3) -> dict:
+    """The default run as a subprocess: cold cache once, then warm (median of `repeats`)."""
+    def once(env, out):
+        t = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "taichi_pbf", "run", CONFIG, "--out", out,
+                        "--quiet"], cwd=code, env=env, check=True, stdout=subprocess.DEVNULL,
+                       stderr=subprocess.DEVNULL)
+        return time.perf_counter() - t
+
+    with tempfile.TemporaryDirectory() as tmp:
+        env = dict(os.environ, TI_OFFLINE_CACHE_FILE_PATH=str(Path(tmp) / "ticache"))
+        env["PYTHONPATH"] = str(code)
+        cold = once(env, str(Path(tmp) / "cold"))
+        warm = [once(env, str(Path(tmp) / f"warm{i}")) for i in range(repeats)]
+    return {"cold_s": cold, "warm_s": statistics.median(warm), "warm_all_s": warm}
+
+
+# ------------------------------------------------------------------------------------- sweep
+def sweep_throughput(code: Path) -> dict:
+    script = code / "benchmarks" / "sweep_throughput.py"
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "sweep.json"
+        env = dict(os.environ, PYTHONPATH=str(code))
+        subprocess.run([sys.executable, str(script), "--executors", "batched", "--json",
+                        str(out)], cwd=code, env=env, check=True, stdout=subprocess.DEVNULL)
+        rec = json.loads(out.read_text())
+    return {("on" if r["previews"] else "off"): r["runs_per_s"] for r in rec["results"]}
+
+
+# --------------------------------------------------------------------------------- reporting
+def measure(code: Path, skip: set[str]) -> dict:
+    rec: dict = {"code": str(code)}
+    if "stages" not in skip:
+        out = subprocess.run([sys.executable, __file__, "--stages-json", str(code)],
+                             check=True, capture_output=True, text=True).stdout
+        rec["stages"] = json.loads(out.strip().splitlines()[-1])
+    if "wall" not in skip:
+        rec["wall"] = wall_times(code)
+    if "sweep" not in skip:
+        rec["sweep"] = sweep_throughput(code)
+    return rec
+
+
+def export(rev: str, dest: Path) -> Path:
+    dest.mkdir(parents=True, exist_ok=True)
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev], check=True,
+                             capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
+    return dest
+
+
+def commit_of(rev: str) -> str:
+    return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", rev], check=True,
+                          capture_output=True, text=True).stdout.strip()
+
+
+def markdown(rec: dict) -> str:
+    after, before = rec["after"], rec.get("before")
+    lines = [SECTION, "",
+             f"Generated by `python benchmarks/main_job.py {rec['args']}` "
+             f"({rec['date']}; {rec['machine']}; load average before / after "
+             f"{rec['load'][0]} / {rec['load'][1]}). The default run, `taichi-pbf run "
+             f"{CONFIG}`: 420 frames, every output written. "
+             + (f"Before: commit {before['commit']}; after: commit {after['commit']}"
+                f"{' plus uncommitted changes' if rec.get('dirty') else ''}, measured in "
+                f"the same invocation." if before else f"Commit {after['commit']}."),
+             ""]
+    if "stages" in after:
+        cols = ["stage"] + (["before ms/frame"] if before else []) + ["ms/frame",
+                                                                       "ms/drawn frame"]
+        lines += ["**Stages** (in-process, ms per frame over the 420 frames; the views are "
+                  "drawn every 2nd frame, so *ms/drawn frame* is per picture):", "",
+                  "| " + " | ".join(cols) + " |", "|" + " --- |" * len(cols)]
+        a, b = after["stages"], before["stages"] if before else None
+
+        def row(name, key_set):
+            cells = [name]
+            if b:
+                cells.append(f"{sum(b['ms_per_frame'][k] for k in key_set):.3f}")
+            cells.append(f"{sum(a['ms_per_frame'][k] for k in key_set):.3f}")
+            cells.append(f"{sum(a['ms_per_drawn_frame'][k] for k in key_set):.3f}")
+            return "| " + " | ".join(cells) + " |"
+
+        for k in STAGES:
+            lines.append(row(STAGE_NAMES[k], [k]))
+        lines.append(row("**all but encoding** (target <= 2 ms)",
+                         [k for k in STAGES if k != "encode"]))
+        lines.append("")
+    if "wall" in after:
+        def w(r, key):
+            return f"{r['wall'][key]:.2f} s" if r and "wall" in r else "—"
+        lines += ["**Wall time** of the default run, process start to exit:", "",
+                  "| offline cache | " + ("before | " if before else "") + "after | target |",
+                  "| --- |" + (" --- |" if before else "") + " --- | --- |",
+                  "| warm (median of 3) | " + (w(before, "warm_s") + " | " if before else "")
+                  + w(after, "warm_s") + " | <= 2.0 s |",
+                  "| cold (empty TI_OFFLINE_CACHE_FILE_PATH) | "
+                  + (w(before, "cold_s") + " | " if before else "") + w(after, "cold_s")
+                  + " | <= 6 s |", ""]
+    if "sweep" in after:
+        def s(r, key):
+            return f"{r['sweep'][key]:.2f}" if r and "sweep" in r else "—"
+        lines += ["**Sweep throughput** (`benchmarks/sweep_throughput.py --executors batched`: "
+                  "64 default patch runs of 180 frames, runs/s of the execute phase):", "",
+                  "| previews | " + ("before | " if before else "") + "after | target |",
+                  "| --- |" + (" --- |" if before else "") + " --- | --- |",
+                  "| on | " + (s(before, "on") + " | " if before else "") + s(after, "on")
+                  + " | >= 5 |",
+                  "| off | " + (s(before, "off") + " | " if before else "") + s(after, "off")
+                  + " | >= 15 |", ""]
+    return "\n".join(lines)
+
+
+def write_section(path: Path, text: str) -> None:
+    old = path.read_text() if path.exists() else ""
+    start = old.find(SECTION)
+    if start < 0:
+        new = old.rstrip("\n") + "\n\n" + text
+    else:
+        end = old.find("\n## ", start + len(SECTION))
+        new = old[:start] + text + (old[end + 1:] if end >= 0 else "")
+    path.write_text(new.rstrip("\n") + "\n")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--baseline", help="also measure this commit (git rev), before this tree")
+    ap.add_argument("--skip", default="", help="comma list of stages, wall, sweep")
+    ap.add_argument("--json", help="write the record here")
+    ap.add_argument("--markdown", help="replace the main job section of this file")
+    ap.add_argument("--stages-json", help=argparse.SUPPRESS)  # internal: one stage table
+    args = ap.parse_args(argv)
+    if args.stages_json:
+        print(json.dumps(stage_table(Path(args.stages_json))))
+        return 0
+    skip = {s for s in args.skip.split(",") if s}
+    load0 = os.getloadavg()
+    rec = {"date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+           "machine": f"{os.cpu_count()} cores, Python {platform.python_version()}",
+           "args": " ".join(a for a in (argv if argv is not None else sys.argv[1:])
+                            if not a.startswith("--json"))}
+    dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--",
+                            "taichi_pbf", "render", "benchmarks"], capture_output=True,
+                           text=True).stdout.strip()
+    rec["dirty"] = bool(dirty)
+    with tempfile.TemporaryDirectory() as tmp:
+        if args.baseline:
+            base = export(args.baseline, Path(tmp) / "baseline")
+            rec["before"] = measure(base, skip) | {"commit": commit_of(args.baseline)}
+            print(json.dumps(rec["before"], indent=1), flush=True)
+        rec["after"] = measure(ROOT, skip) | {"commit": commit_of("HEAD")}
+    print(json.dumps(rec["after"], indent=1))
+    rec["load"] = [f"{load0[0]:.2f}", f"{os.getloadavg()[0]:.2f}"]
+    text = markdown(rec)
+    print(text)
+    if args.json:
+        Path(args.json).write_text(json.dumps(rec, indent=1) + "\n")
+    if args.markdown:
+        write_section(Path(args.markdown), text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
