@@ -36,6 +36,13 @@ _CHUNK_ELEMENTS = 1 << 17
 # Above this many particles, density_grid first orders them by coarse tile (cheap 16-bit
 # radix sort) so the scatter of each chunk stays within a small part of the grid.
 _SORT_ABOVE = 20000
+# Footprints of at least this many grid points, for at most _BLOCKS_UP_TO particles, are added
+# as whole blocks (one slice add per particle) instead of by np.bincount: a bincount pays for
+# an index per point, a slice add for the particle only (the image grid of the patch: 42 x 42
+# points per particle, 2.4x faster). Few particles keep the Python loop short.
+_BLOCK_POINTS = 1000
+_BLOCKS_UP_TO = 2000
+_BLOCK_CHUNK = 32  # particles whose blocks are computed at once (stays in the CPU cache)
 
 
 def box_bounds(box) -> tuple[float, float, float, float]:
@@ -174,7 +181,8 @@ def density_grid(
     Implementation: each particle's footprint is the (2k+2)^2 block of grid centres around
     it (k = ceil(h / cell size) per axis); squared distances are separable, so only
     ``(2k+2) x N`` distances are computed per axis and combined by broadcasting, then
-    scattered with one ``np.bincount`` per chunk of particles.
+    scattered with one ``np.bincount`` per chunk of particles; a few particles with large
+    footprints (an image grid) are instead added block by block (``_density_blocks``).
     """
     p = _positions(positions)
     gx0, gy1, cw, ch, rows, cols = grid_geometry(box, shape, margin)
@@ -208,6 +216,10 @@ def density_grid(
         if tcols * trows <= 1 << 16:
             key = key.astype(np.uint16)  # numpy radix-sorts 16-bit keys with kind="stable"
         p = p[np.argsort(key, kind="stable")]
+    if sx * sy >= _BLOCK_POINTS and n <= _BLOCKS_UP_TO:
+        out = _density_blocks(p, gx0, gy1, cw, ch, rows, cols, kx, ky, h2)
+        out *= np.float32(4.0 / (math.pi * h**8) * float(mass) / float(rest_density))
+        return out.astype(np.float64)
     chunk = max(1, _CHUNK_ELEMENTS // (sx * sy))
     for s in range(0, n, chunk):
         q = p[s : s + chunk]
@@ -220,6 +232,40 @@ def density_grid(
         out += np.bincount(flat.ravel(), weights=w.ravel(), minlength=rows * cols)
     out *= 4.0 / (math.pi * h**8) * float(mass) / float(rest_density)
     return out.reshape(rows, cols)
+
+
+def _density_blocks(p, gx0, gy1, cw, ch, rows, cols, kx, ky, h2) -> np.ndarray:
+    """Unscaled poly6 sums (h^2 - r^2)^3 on the grid, one (2ky+2, 2kx+2) block per particle,
+    float32 (rows, cols). Blocks land in a grid padded by a block size on every side, so no
+    block needs clipping; the padding is cut off at the end."""
+    sx, sy = 2 * kx + 2, 2 * ky + 2
+    u = (p[:, 0] - gx0) / cw - 0.5
+    v = (gy1 - p[:, 1]) / ch - 0.5
+    bu, bv = np.floor(u), np.floor(v)
+    dx = np.arange(-kx, kx + 2, dtype=np.float32) - (u - bu).astype(np.float32)[:, None]
+    dx *= np.float32(cw)
+    dx *= dx
+    dy = np.arange(-ky, ky + 2, dtype=np.float32) - (v - bv).astype(np.float32)[:, None]
+    dy *= np.float32(ch)
+    dy *= dy
+    rest = h2 - dy  # h^2 - dy^2 per block row
+    # Block (a, b) of a particle is cell (bv - ky + a, bu - kx + b): padded row bv - ky + sy.
+    # Particles beyond the padding are clamped into it (their footprints miss the grid anyway).
+    r0 = (np.clip(bv, ky - sy, rows + ky) - ky + sy).astype(np.intp)
+    c0 = (np.clip(bu, kx - sx, cols + kx) - kx + sx).astype(np.intp)
+    out = np.zeros((rows + 2 * sy, cols + 2 * sx), np.float32)
+    w = np.empty((_BLOCK_CHUNK, sy, sx), np.float32)
+    for a in range(0, p.shape[0], _BLOCK_CHUNK):
+        m = min(_BLOCK_CHUNK, p.shape[0] - a)
+        wm = w[:m]
+        np.subtract(rest[a:a + m, :, None], dx[a:a + m, None, :], out=wm)
+        np.maximum(wm, 0.0, out=wm)
+        w3 = wm * wm
+        w3 *= wm
+        for k in range(m):
+            r, c = r0[a + k], c0[a + k]
+            out[r:r + sy, c:c + sx] += w3[k]
+    return out[sy:sy + rows, sx:sx + cols]
 
 
 def bilinear_splat(

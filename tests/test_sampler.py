@@ -93,7 +93,9 @@ def test_cell_mean():
 
 # ------------------------------------------------------------------------------ density_grid
 @pytest.mark.parametrize("shape,margin,h", [((8, 8), 0.0, 1.0), ((16, 12), 0.3, 1.0),
-                                            ((5, 9), 0.0, 2.5), ((64, 64), 0.0, 0.7)])
+                                            ((5, 9), 0.0, 2.5), ((64, 64), 0.0, 0.7),
+                                            # footprints added as whole blocks per particle
+                                            ((160, 150), 0.0, 1.0), ((90, 120), 0.4, 1.3)])
 def test_density_grid_matches_brute_force(shape, margin, h):
     rng = np.random.default_rng(1)
     p = rng.uniform(-0.2, 8.2, size=(200, 2))  # some slightly outside the box
