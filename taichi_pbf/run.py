@@ -83,9 +83,8 @@ def default_out_dir(cfg: Config) -> Path:
 
 
 def led_stage(cfg: Config) -> LedStage:
-    return LedStage.from_section(cfg.leds, box=tuple(cfg.sim.box), h=cfg.sim.h,
-                                 mass=cfg.sim.mass, rest_density=cfg.sim.rest_density,
-                                 base_dir=cfg.base_dir)
+    return LedStage(cfg.leds, box=tuple(cfg.sim.box), h=cfg.sim.h, mass=cfg.sim.mass,
+                    rest_density=cfg.sim.rest_density, base_dir=cfg.base_dir)
 
 
 def batch_key(cfg: Config) -> tuple:

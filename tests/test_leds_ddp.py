@@ -107,7 +107,7 @@ def test_loopback_multi_packet_frames(receiver):
 def test_play_sends_ledframes_to_loopback(receiver):
     port = receiver.getsockname()[1]
     leds = Config({"leds": dict(width=30, height=20, mode="occupancy", color=[255, 10, 0])}).leds
-    stage = LedStage.from_section(leds, box=(30.0, 20.0), h=1.0, mass=0.25, rest_density=1.0)
+    stage = LedStage(leds, box=(30.0, 20.0), h=1.0, mass=0.25, rest_density=1.0)
     rng = np.random.default_rng(5)
     frames = [stage.frame(rng.uniform(0, [30, 20], size=(300, 2))) for _ in range(4)]
     with DdpSender("127.0.0.1", port) as sender:

@@ -18,7 +18,7 @@ def make_frames(n=5, shape="rect"):
     leds = Config({"leds": dict(width=6, height=4, mode="density", palette="level",
                                 colors=[[0, 0, 40], [30, 90, 255]], gamma=2.6,
                                 color_order="GRB", shape=shape, start="bottom-left")}).leds
-    stage = LedStage.from_section(leds, box=(6.0, 4.0), h=1.0, mass=0.25, rest_density=1.0)
+    stage = LedStage(leds, box=(6.0, 4.0), h=1.0, mass=0.25, rest_density=1.0)
     rng = np.random.default_rng(11)
     frames = [stage.frame(rng.uniform(0, [6, 4], size=(60, 2))) for _ in range(n)]
     return stage, frames

@@ -36,7 +36,7 @@ def section(**over):
 
 
 def stage(box=(4.0, 4.0), h=1.0, mass=0.25, rest_density=1.0, **over):
-    return LedStage.from_section(section(**over), box=box, h=h, mass=mass,
+    return LedStage(section(**over), box=box, h=h, mass=mass,
                                  rest_density=rest_density)
 
 
@@ -223,7 +223,7 @@ def test_palette_level_and_speed():
                                          ("bottom-left", "rows")])
 def test_wire_is_rgb_permuted_by_index(order, start, major):
     rng = np.random.default_rng(7)
-    st = LedStage.from_section(
+    st = LedStage(
         section(width=5, height=3, start=start, major=major, mode="count", count_full=3,
                 palette="level", colors=[[10, 200, 30], [250, 5, 120]], gamma=2.6,
                 color_order=order),
@@ -257,14 +257,14 @@ def test_ledmap_with_gaps_used_by_stage(tmp_path):
     with pytest.raises(ValueError, match="leds.ledmap"):
         stage(ledmap=str(path), width=5)
     # relative paths resolve against base_dir
-    st2 = LedStage.from_section(section(ledmap="ledmap.json"), box=(4, 4), h=1, mass=0.25,
+    st2 = LedStage(section(ledmap="ledmap.json"), box=(4, 4), h=1, mass=0.25,
                                 rest_density=1, base_dir=tmp_path)
     np.testing.assert_array_equal(st2.index, idx)
     json.loads(path.read_text())
 
 
 def test_round_shape_stage():
-    st = LedStage.from_section(section(width=8, height=8, shape="round", color=[255, 0, 0]),
+    st = LedStage(section(width=8, height=8, shape="round", color=[255, 0, 0]),
                                box=(8.0, 8.0), h=1.0, mass=0.25, rest_density=1.0)
     assert st.count == 52
     xs = np.arange(0.5, 8, 1.0)
@@ -278,25 +278,25 @@ def test_round_shape_stage():
 
 def test_rotation_in_stage():
     # 8x8 rotated 90: the sim's top-left cell shows on the matrix's top-right LED
-    st = LedStage.from_section(section(width=8, height=8, rotate=90), box=(8.0, 8.0), h=1.0,
+    st = LedStage(section(width=8, height=8, rotate=90), box=(8.0, 8.0), h=1.0,
                                mass=0.25, rest_density=1.0)
     f = st.frame(np.array([[0.5, 7.5]]))
     assert np.argwhere(blue(f) > 0).tolist() == [[0, 7]]
     # non-square 4 wide x 2 high matrix mounted at 90: the sim box is 2 wide x 4 tall
-    st = LedStage.from_section(section(width=4, height=2, rotate=90), box=(2.0, 4.0), h=1.0,
+    st = LedStage(section(width=4, height=2, rotate=90), box=(2.0, 4.0), h=1.0,
                                mass=0.25, rest_density=1.0)
     assert st.sample_shape == (4, 2)
     f = st.frame(np.array([[0.5, 0.5]]))  # sim bottom-left -> sampled (row 3, col 0)
     assert f.rgb.shape == (2, 4, 3)
     assert np.argwhere(blue(f) > 0).tolist() == [[0, 0]]
     np.testing.assert_array_equal(np.argwhere(st.unorient(blue(f)) > 0), [[3, 0]])
-    st = LedStage.from_section(section(width=4, height=4, flip_x=True), box=(4.0, 4.0),
+    st = LedStage(section(width=4, height=4, flip_x=True), box=(4.0, 4.0),
                                h=1.0, mass=0.25, rest_density=1.0)
     assert np.argwhere(blue(st.frame(np.array([[0.5, 3.5]]))) > 0).tolist() == [[0, 3]]
 
 
 def test_current_limit_in_stage():
-    st = LedStage.from_section(section(width=8, height=8, color=[255, 255, 255], max_ma=1000),
+    st = LedStage(section(width=8, height=8, color=[255, 255, 255], max_ma=1000),
                                box=(8.0, 8.0), h=1.0, mass=0.25, rest_density=1.0)
     xs = np.arange(0.5, 8, 1.0)
     X, Y = np.meshgrid(xs, xs)
@@ -332,7 +332,7 @@ def test_from_section_validation_names_keys():
 
 
 def test_default_frame_and_timing():
-    st = LedStage.from_section(section(width=8, height=8, mode="density", gamma=2.6,
+    st = LedStage(section(width=8, height=8, mode="density", gamma=2.6,
                                        color_order="GRB", max_ma=500),
                                box=(8.0, 8.0), h=1.0, mass=0.25, rest_density=1.0)
     rng = np.random.default_rng(0)

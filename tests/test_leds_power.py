@@ -98,7 +98,7 @@ def test_seed_power_figure_half_the_leds_on():
                                 color=[0, 0, 255], gamma=2.6, brightness=255,
                                 color_order="GRB", ma_per_channel=20.0, idle_ma=1.0,
                                 max_ma=0.0, voltage=5.0, battery_mah=1000.0)}).leds
-    stage = LedStage.from_section(leds, box=(8.0, 8.0), h=1.0, mass=0.25, rest_density=1.0)
+    stage = LedStage(leds, box=(8.0, 8.0), h=1.0, mass=0.25, rest_density=1.0)
     # 128 particles settled at rest density: a 16 x 8 lattice at spacing 0.5 filling y < 4
     xs = np.arange(0.25, 8.0, 0.5)
     ys = np.arange(0.25, 4.0, 0.5)

@@ -4,7 +4,7 @@ streaming.  Pure numpy; no Taichi.
 
 Typical use::
 
-    stage = LedStage.from_section(cfg.leds, box=(8, 8), h=1.0, mass=0.25, rest_density=1.0)
+    stage = LedStage(cfg.leds, box=(8, 8), h=1.0, mass=0.25, rest_density=1.0)
     frame = stage.frame(positions, velocities)   # LedFrame: rgb, wire, current_ma, lit, ...
 """
 

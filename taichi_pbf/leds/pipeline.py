@@ -207,36 +207,42 @@ class LedFrame:
 
 
 class LedStage:
-    """Stateful LED pipeline for one matrix.  Build with ``LedStage.from_section(cfg.leds, ...)``.
+    """Stateful LED pipeline for one matrix: ``LedStage(cfg.leds, box=..., h=..., mass=...,
+    rest_density=...)``.
 
-    Attributes: ``index`` (H, W) int32 wire index (-1 = no LED), ``mask`` (H, W) bool LEDs
-    present, ``count`` LEDs on the wire, ``sample_shape`` (rows, cols) of the grid sampled
-    from the simulation (the matrix shape before the mounting rotation).
+    Attributes: ``leds`` the validated `leds` section it was built from (taichi_pbf.config
+    declares, checks and documents every parameter; this class only reads them), ``index``
+    (H, W) int32 wire index (-1 = no LED), ``mask`` (H, W) bool LEDs present, ``count`` LEDs on
+    the wire, ``sample_shape`` (rows, cols) of the grid sampled from the simulation (the matrix
+    shape before the mounting rotation).
     """
 
     def __init__(self, leds: Any, *, box, h: float, mass: float, rest_density: float,
                  base_dir=None):
-        """`leds`: the validated `leds` section of a Config (taichi_pbf.config declares, checks
-        and documents every parameter; this class only uses them)."""
+        self.leds = leds
         self.width, self.height = int(leds.width), int(leds.height)
         self.box = sampler.box_bounds(box)
         self.h, self.mass, self.rest_density = float(h), float(mass), float(rest_density)
-        self.rotate, self.flip_x, self.flip_y = int(leds.rotate), leds.flip_x, leds.flip_y
-        self.margin, self.mode, self.splat = leds.margin, leds.mode, leds.splat
-        self.on_level, self.off_level = leds.on_level, leds.off_level
-        self.count_full, self.smoothing = leds.count_full, leds.smoothing
-        self.palette, self.color = leds.palette, list(leds.color)
-        self.colors = [list(c) for c in leds.colors]
-        self.speed_max, self.gamma, self.brightness = leds.speed_max, leds.gamma, leds.brightness
-        self.color_order = leds.color_order
-        self._perm = color_order_perm(self.color_order)
-        self.ma_per_channel, self.idle_ma, self.max_ma = (leds.ma_per_channel, leds.idle_ma,
-                                                          leds.max_ma)
-        self.voltage, self.battery_mah, self.shape = leds.voltage, leds.battery_mah, leds.shape
-        ledmap, start, major, serpentine = leds.ledmap, leds.start, leds.major, leds.serpentine
+        self.index = self._wire_index(leds, base_dir)
+        self.index.setflags(write=False)
+        self.mask = self.index >= 0
+        self.mask.setflags(write=False)
+        self.count = int(self.mask.sum())
+        self.sample_shape = layout.orient_shape(self.width, self.height, int(leds.rotate))
+        self._gamma_table = gamma_table(leds.gamma)
+        # Per frame, the wire bytes are one gather from the flat (H * W * 3) picture: byte k of
+        # LED i is channel perm[k] of the LED wired at position i.
+        present = np.flatnonzero(self.mask.reshape(-1))
+        by_wire = present[np.argsort(self.index.reshape(-1)[present], kind="stable")]
+        perm = np.asarray(color_order_perm(leds.color_order))
+        self._wire_bytes = (by_wire[:, None] * 3 + perm[None, :]).reshape(-1)
+        self._absent = ~self.mask
+        self._idle_total = float(leds.idle_ma) * self.count
+        self.reset()
 
-        if ledmap:
-            path = os.fspath(ledmap)
+    def _wire_index(self, leds, base_dir) -> np.ndarray:
+        if leds.ledmap:
+            path = os.fspath(leds.ledmap)
             if base_dir is not None and not os.path.isabs(path):
                 path = os.path.join(os.fspath(base_dir), path)
             try:
@@ -248,23 +254,11 @@ class LedStage:
                     f"leds.ledmap: {path} is {index.shape[1]} x {index.shape[0]} but "
                     f"leds.width x leds.height is {self.width} x {self.height}")
         else:
-            index = layout.wire_index(self.width, self.height, start=start, major=major,
-                                      serpentine=bool(serpentine))
-        if self.shape == "round":
+            index = layout.wire_index(self.width, self.height, start=leds.start,
+                                      major=leds.major, serpentine=bool(leds.serpentine))
+        if leds.shape == "round":
             index = layout.apply_mask(index, layout.round_mask(self.width, self.height))
-        self.index = index
-        self.index.setflags(write=False)
-        self.mask = index >= 0
-        self.mask.setflags(write=False)
-        self.count = int(self.mask.sum())
-        self.sample_shape = layout.orient_shape(self.width, self.height, self.rotate)
-        self._gamma_table = gamma_table(self.gamma)
-        self.reset()
-
-    @classmethod
-    def from_section(cls, leds: Any, *, box, h, mass, rest_density, base_dir=None):
-        """The stage for a config's `leds` section and the solver's kernel settings."""
-        return cls(leds, box=box, h=h, mass=mass, rest_density=rest_density, base_dir=base_dir)
+        return index
 
     def reset(self) -> None:
         """Forget hysteresis and smoothing state."""
@@ -274,52 +268,56 @@ class LedStage:
     # -- geometry helpers ----------------------------------------------------------------------
     def orient(self, picture):
         """Sampled picture (sample_shape) -> matrix picture (H, W)."""
-        return layout.orient(picture, self.rotate, self.flip_x, self.flip_y)
+        return layout.orient(picture, self.leds.rotate, self.leds.flip_x, self.leds.flip_y)
 
     def unorient(self, picture):
         """Matrix picture (H, W, ...) -> upright view as sampled (for previews)."""
-        return layout.unorient(picture, self.rotate, self.flip_x, self.flip_y)
+        return layout.unorient(picture, self.leds.rotate, self.leds.flip_x, self.leds.flip_y)
 
     # -- the pipeline --------------------------------------------------------------------------
     def levels(self, positions) -> np.ndarray:
         """Level (or raw rho/rho0 in hysteresis mode) on the matrix grid, before state."""
-        raw = sample_level(positions, self.box, self.sample_shape, mode=self.mode, h=self.h,
-                           mass=self.mass, rest_density=self.rest_density, margin=self.margin,
-                           count_full=self.count_full, splat=self.splat)
+        s = self.leds
+        raw = sample_level(positions, self.box, self.sample_shape, mode=s.mode, h=self.h,
+                           mass=self.mass, rest_density=self.rest_density, margin=s.margin,
+                           count_full=s.count_full, splat=s.splat)
         return self.orient(raw)
 
     def frame(self, positions, velocities=None) -> LedFrame:
         """Advance one frame: particle positions (N, 2) (and velocities for palette 'speed')."""
+        s = self.leds
         lv = self.levels(positions)
-        if self.mode == "hysteresis":
-            self._state = hysteresis_update(self._state, lv, self.on_level, self.off_level)
+        if s.mode == "hysteresis":
+            self._state = hysteresis_update(self._state, lv, s.on_level, s.off_level)
             self._state &= self.mask
             lv = self._state.astype(np.float64)
-        lv = np.where(self.mask, lv, 0.0)
-        lv = smooth(self._prev, lv, self.smoothing)
+        lv[self._absent] = 0.0
+        lv = smooth(self._prev, lv, s.smoothing)
         self._prev = lv
 
         speed = None
-        if self.palette == "speed":
+        if s.palette == "speed":
             if velocities is None:
                 raise ValueError("leds.palette 'speed' needs velocities: call "
                                  "frame(positions, velocities)")
             vel = np.asarray(velocities, dtype=np.float64).reshape(-1, 2)
             speed = self.orient(sampler.cell_mean(positions, np.hypot(vel[:, 0], vel[:, 1]),
                                                   self.box, self.sample_shape,
-                                                  margin=self.margin))
-        rgb = to_uint8(colorize(lv, self.palette, color=self.color, colors=self.colors,
-                                speed=speed, speed_max=self.speed_max))
+                                                  margin=s.margin))
+        rgb = to_uint8(colorize(lv, s.palette, color=s.color, colors=s.colors, speed=speed,
+                                speed_max=s.speed_max))
         rgb = self._gamma_table[rgb]
-        rgb = apply_brightness(rgb, self.brightness)
-        rgb[~self.mask] = 0
-        requested = power.current_ma(rgb, self.mask, ma_per_channel=self.ma_per_channel,
-                                     idle_ma=self.idle_ma)
-        rgb, current, scale = power.limit_current(rgb, self.max_ma, self.mask,
-                                                  ma_per_channel=self.ma_per_channel,
-                                                  idle_ma=self.idle_ma)
-        wire = apply_color_order(to_wire(rgb, self.index), self.color_order)
-        lit = int(np.count_nonzero(rgb.any(axis=-1) & self.mask))
+        rgb = apply_brightness(rgb, s.brightness)
+        rgb[self._absent] = 0
+        # Absent LEDs are 0 now, so the channel sum over the whole picture is the present LEDs'.
+        requested = self._idle_total + s.ma_per_channel * float(rgb.sum(dtype=np.float64)) / 255.0
+        current, scale = requested, 1.0
+        if s.max_ma > 0 and requested > s.max_ma:
+            rgb, current, scale = power.limit_current(rgb, s.max_ma, self.mask,
+                                                      ma_per_channel=s.ma_per_channel,
+                                                      idle_ma=s.idle_ma)
+        wire = rgb.reshape(-1)[self._wire_bytes]
+        lit = int(np.count_nonzero(rgb.any(axis=-1)))
         return LedFrame(rgb=rgb, wire=wire, current_ma=float(current), lit=lit, level=lv,
                         requested_ma=float(requested), scale=float(scale), index=self.index)
 
@@ -331,10 +329,10 @@ class LedStage:
         return {
             "mean_ma": mean,
             "peak_ma": float(c.max()) if c.size else 0.0,
-            "mean_mw": power.power_mw(mean, self.voltage),
-            "runtime_h": power.runtime_hours(mean, self.battery_mah),
-            "battery_mah": self.battery_mah,
-            "voltage": self.voltage,
-            "max_ma": self.max_ma,
+            "mean_mw": power.power_mw(mean, self.leds.voltage),
+            "runtime_h": power.runtime_hours(mean, self.leds.battery_mah),
+            "battery_mah": self.leds.battery_mah,
+            "voltage": self.leds.voltage,
+            "max_ma": self.leds.max_ma,
             "leds": self.count,
         }
