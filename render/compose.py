@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
-from PIL import Image, ImageDraw, ImageFont
+from PIL import Image
 
-__all__ = ["side_by_side", "contact_sheet"]
+from .text import CAPTION_COLOR, caption_strip
 
-CAPTION_COLOR = (200, 200, 206)
+__all__ = ["side_by_side", "contact_sheet", "CAPTION_COLOR"]
 
 
 def side_by_side(left, right, *, caption=None, height=None, gap=8, background=(0, 0, 0)):
@@ -18,15 +18,18 @@ def side_by_side(left, right, *, caption=None, height=None, gap=8, background=(0
     """
     images = [_as_rgb(left), _as_rgb(right)]
     hh = int(height) if height is not None else max(a.shape[0] for a in images)
-    scaled = [_scale_to_height(a, hh) for a in images]
-    width = scaled[0].width + int(gap) + scaled[1].width
-    strip, strip_h = _caption_strip(caption, width, hh, background)
-    canvas = Image.new("RGB", (width, hh + strip_h), tuple(background))
-    canvas.paste(scaled[0], (0, 0))
-    canvas.paste(scaled[1], (scaled[0].width + int(gap), 0))
+    a, b = (_scaled_array(x, hh) for x in images)
+    g = int(gap)
+    width = a.shape[1] + g + b.shape[1]
+    strip, strip_h = caption_strip(caption, width, hh, background)
+    # Put together in numpy: three block copies, no Pillow images in between.
+    canvas = np.empty((hh + strip_h, width, 3), np.uint8)
+    canvas[:hh, :a.shape[1]] = a
+    canvas[:hh, a.shape[1]:a.shape[1] + g] = background
+    canvas[:hh, a.shape[1] + g:] = b
     if strip is not None:
-        canvas.paste(strip, (0, hh))
-    return np.asarray(canvas, dtype=np.uint8).copy()
+        canvas[hh:] = strip
+    return canvas
 
 
 def contact_sheet(images, *, columns=None, labels=None, height=None, gap=8, background=(0, 0, 0)):
@@ -46,10 +49,8 @@ def contact_sheet(images, *, columns=None, labels=None, height=None, gap=8, back
     hh = int(height) if height is not None else max(a.shape[0] for a in images)
     scaled = [_scale_to_height(a, hh) for a in images]
     cw = max(s.width for s in scaled)
-    strips = [
-        _caption_strip(labels[i] if labels is not None else None, cw, hh, background)
-        for i in range(n)
-    ]
+    strips = [caption_strip(labels[i] if labels is not None else None, cw, hh, background)
+              for i in range(n)]
     sh = max(h for _, h in strips)
     cell_h = hh + sh
     g = int(gap)
@@ -62,7 +63,7 @@ def contact_sheet(images, *, columns=None, labels=None, height=None, gap=8, back
         x, y = c * (cw + g), r * (cell_h + g)
         canvas.paste(img, (x + (cw - img.width) // 2, y))
         if strip is not None:
-            canvas.paste(strip, (x, y + hh))
+            canvas.paste(Image.fromarray(strip), (x, y + hh))
     return np.asarray(canvas, dtype=np.uint8).copy()
 
 
@@ -75,6 +76,10 @@ def _as_rgb(a):
     return np.ascontiguousarray(a[..., :3].astype(np.uint8, copy=False))
 
 
+def _scaled_array(a, hh):
+    return a if a.shape[0] == hh else np.asarray(_scale_to_height(a, hh))
+
+
 def _scale_to_height(a, hh):
     h, w = a.shape[:2]
     img = Image.fromarray(a)
@@ -85,27 +90,3 @@ def _scale_to_height(a, hh):
     exact = hh % h == 0 and ww == w * (hh // h)
     method = Image.Resampling.NEAREST if exact else Image.Resampling.LANCZOS
     return img.resize((ww, hh), method)
-
-
-def _font(px):
-    try:
-        return ImageFont.load_default(size=px)
-    except TypeError:  # Pillow < 10.1: only the fixed bitmap font
-        return ImageFont.load_default()
-
-
-def _caption_strip(caption, width, picture_h, background):
-    """(strip image, its height) holding `caption`, or (None, 0) when there is none."""
-    if not caption:
-        return None, 0
-    size = int(np.clip(round(picture_h * 0.045), 12, 32))
-    font = _font(size)
-    pad = max(3, size // 3)
-    probe = ImageDraw.Draw(Image.new("RGB", (1, 1)))
-    box = probe.multiline_textbbox((0, 0), str(caption), font=font, spacing=size // 4)
-    strip_h = (box[3] - box[1]) + 2 * pad
-    strip = Image.new("RGB", (width, strip_h), tuple(background))
-    ImageDraw.Draw(strip).multiline_text(
-        (pad, pad - box[1]), str(caption), font=font, fill=CAPTION_COLOR, spacing=size // 4
-    )
-    return strip, strip_h

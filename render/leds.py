@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-from PIL import Image, ImageDraw, ImageFilter, ImageFont
+from PIL import Image, ImageDraw, ImageFilter
 
 from .palette import light_to_srgb8
+from .text import font
 
 __all__ = ["led_view", "layout_view"]
 
@@ -140,13 +141,6 @@ def _tile_colors(colors, tile):
     return img.reshape(h * p, w * p, c)
 
 
-def _font(px):
-    try:
-        return ImageFont.load_default(size=px)
-    except TypeError:  # Pillow < 10.1: only the fixed bitmap font
-        return ImageFont.load_default()
-
-
 def _overlay_wiring(base, index, p, *, on_leds):
     """Draw the data path and index numbers over `base`, supersampled then downsampled."""
     h, w = index.shape
@@ -205,14 +199,14 @@ def _overlay_wiring(base, index, p, *, on_leds):
     # Longer numbers get a smaller face so they stay inside the socket.
     digits = max((len(t) for t in labels), default=1)
     size = int(round(ps * {1: 0.30, 2: 0.30, 3: 0.26}.get(digits, 0.20)))
-    font = _font(max(8, size))
+    face = font(max(8, size))
     stroke = max(1, size // 7) if on_leds else 0
     for (x, y), label in zip(pts, labels):  # noqa: B905 - built together, equal lengths
-        box = d.textbbox((0, 0), label, font=font, stroke_width=stroke)
+        box = d.textbbox((0, 0), label, font=face, stroke_width=stroke)
         tx = x - (box[0] + box[2]) / 2.0
         ty = y - (box[1] + box[3]) / 2.0
         d.text(
-            (tx, ty), label, font=font, fill=TEXT_COLOR, stroke_width=stroke, stroke_fill="black"
+            (tx, ty), label, font=face, fill=TEXT_COLOR, stroke_width=stroke, stroke_fill="black"
         )
 
     big = Image.alpha_composite(big.convert("RGBA"), layer).convert("RGB")

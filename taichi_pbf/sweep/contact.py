@@ -11,9 +11,10 @@ import math
 from pathlib import Path
 
 import numpy as np
-from PIL import Image, ImageDraw, ImageFont
+from PIL import Image
 
 import render
+from render import text
 
 from ..run import led_stage
 from .spec import Sweep, format_value
@@ -100,24 +101,11 @@ def cell_label(row: dict, sweep: Sweep) -> str:
     return "\n".join(lines)
 
 
-def _font(px: int):
-    try:
-        return ImageFont.load_default(size=px)
-    except TypeError:  # Pillow < 10.1: the fixed bitmap font
-        return ImageFont.load_default()
-
-
-def _text_width(text: str, px: int) -> int:
-    box = ImageDraw.Draw(Image.new("RGB", (1, 1))).multiline_textbbox(
-        (0, 0), text, font=_font(px), spacing=px // 4)
-    return box[2] - box[0]
-
-
 def label_width(labels: list[str], size: int) -> int:
     """Width the widest label needs under a picture `size` px high (render.contact_sheet
-    writes labels at about 4.5% of the picture height, 12 px at least, with a margin)."""
-    px = int(np.clip(round(size * 0.045), 12, 32))
-    return max(_text_width(t, px) for t in labels) + 2 * max(3, px // 3) + 2
+    writes labels in render.text's caption size, with its margin)."""
+    px = text.caption_px(size)
+    return max(text.text_width(t, px) for t in labels) + 2 * text.caption_pad(px) + 2
 
 
 def _fit(picture: np.ndarray, size: int, width: int) -> np.ndarray:
@@ -137,20 +125,19 @@ def _fit(picture: np.ndarray, size: int, width: int) -> np.ndarray:
     return out
 
 
-def _header(text: str, width: int) -> np.ndarray:
+def _header(title: str, width: int) -> np.ndarray:
     """The title, wrapped to the sheet's width."""
     px, lines, line = 13, [], ""
-    for word in text.split(" "):
+    for word in title.split(" "):
         trial = f"{line} {word}".strip()
-        if line and _text_width(trial, px) > width - 12:
+        if line and text.text_width(trial, px) > width - 12:
             lines.append(line)
             line = word
         else:
             line = trial
     lines.append(line)
     img = Image.new("RGB", (width, 8 + 18 * len(lines)), (0, 0, 0))
-    ImageDraw.Draw(img).multiline_text((6, 5), "\n".join(lines), font=_font(px),
-                                       fill=(200, 200, 206), spacing=4)
+    text.draw_text(img, (6, 5), "\n".join(lines), px, text.CAPTION_COLOR, spacing=4)
     return np.asarray(img)
 
 
