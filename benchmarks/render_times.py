@@ -14,7 +14,8 @@ import numpy as np
 import render
 from taichi_pbf import sampler
 from taichi_pbf.config import load_config
-from taichi_pbf.run import Frame, Views, led_stage
+from taichi_pbf.previews import Views
+from taichi_pbf.run import Frame, led_stage
 from taichi_pbf.solver import Simulation
 
 

@@ -7,7 +7,7 @@ from PIL import Image, ImageDraw
 
 from .palette import SPEED, WATER
 
-__all__ = ["field_shape", "field_view"]
+__all__ = ["field_shape", "field_view", "field_colors"]
 
 WALL_COLOR = (150, 152, 162)
 OBSTACLE_COLOR = (96, 98, 108)
@@ -153,6 +153,28 @@ def field_view(
     return out
 
 
+def field_colors(*, color_by_speed=False, dots=False, background=(8, 10, 16)):
+    """A swatch of the colours field_view draws with these settings, (N, 3) uint8, the common
+    ones repeated (for fixed_palette): the water (or speed) ramp, its blends over the
+    background at the surface, the walls, obstacles and dots, and the gravity arrow over its
+    darkening disc."""
+    bg = np.asarray(background, dtype=np.float32).reshape(3)
+    tables = [SPEED, WATER] if color_by_speed or dots else [WATER]
+    parts = []
+    for table in tables:
+        blend = _blend_table(table, bg).reshape(256, 256, 3)
+        parts += [np.repeat(table, 24, axis=0), blend[:, ::8].reshape(-1, 3)]
+    fixed = np.array([WALL_COLOR, OBSTACLE_COLOR, DOT_COLOR, ARROW_COLOR], np.float32)
+    k = np.linspace(0.0, 1.0, 33, dtype=np.float32)[:, None, None]
+    water = np.concatenate([t.astype(np.float32) for t in tables] + [fixed, bg[None]])
+    dark = water[None] * (1.0 - 0.55 * k)  # under the arrow's disc
+    arrow = dark + k * (np.asarray(ARROW_COLOR, np.float32) - dark)
+    over_bg = bg + k * (fixed[None] - bg)  # anti-aliased walls, obstacles, dots
+    parts += [np.repeat(fixed, 256, axis=0), np.repeat(bg[None], 2048, axis=0),
+              dark.reshape(-1, 3), arrow.reshape(-1, 3), over_bg.reshape(-1, 3)]
+    return np.clip(np.concatenate(parts) + 0.5, 0, 255).astype(np.uint8)
+
+
 def _lookup(table, t):
     idx = np.clip(t * 255.0 + 0.5, 0.0, 255.0).astype(np.uint8)
     return table[idx]
@@ -162,20 +184,37 @@ def _blend_lookup(table, bg, t, alpha):
     """table colour at t blended over bg by alpha, as uint8 (H, W, 3).
 
     Both inputs are quantised to 8 bits and looked up in one 256x256 table of pre-blended
-    colours: one gather instead of several full-image float passes (about 5x faster).
+    colours (built once per colour table and background): one gather instead of several
+    full-image float passes.
     """
-    a = np.linspace(0.0, 1.0, 256, dtype=np.float32)[None, :, None]
-    lut = bg + a * (table.astype(np.float32)[:, None, :] - bg)
-    lut = (lut + 0.5).astype(np.uint8).reshape(-1, 3)
-    t = t * 255.0
-    t += 0.5
-    np.clip(t, 0.0, 255.0, out=t)
-    ti = t.astype(np.intp)
-    ti <<= 8
-    alpha = alpha * 255.0
-    alpha += 0.5
-    ti |= alpha.astype(np.intp)
-    return np.take(lut, ti, axis=0)
+    lut = _blend_table(table, bg)
+    x = t * np.float32(255.0)
+    x += np.float32(0.5)
+    np.clip(x, 0.0, 255.0, out=x)
+    index = x.astype(np.uint16)
+    index <<= 8
+    a = alpha * np.float32(255.0)
+    a += np.float32(0.5)
+    index |= a.astype(np.uint16)
+    return np.take(lut, index, axis=0)
+
+
+_BLEND_TABLES: dict = {}
+
+
+def _blend_table(table, bg):
+    """(65536, 3) uint8: entry t << 8 | a is table[t] blended over bg by a / 255."""
+    key = (table.tobytes(), np.asarray(bg, np.float32).tobytes())
+    lut = _BLEND_TABLES.get(key)
+    if lut is None:
+        a = np.linspace(0.0, 1.0, 256, dtype=np.float32)[None, :, None]
+        lut = bg + a * (table.astype(np.float32)[:, None, :] - bg)
+        lut = (lut + 0.5).astype(np.uint8).reshape(-1, 3)
+        lut.setflags(write=False)
+        if len(_BLEND_TABLES) > 16:
+            _BLEND_TABLES.clear()
+        _BLEND_TABLES[key] = lut
+    return lut
 
 
 def _resample_bilinear(grid, h, w):
@@ -188,10 +227,40 @@ def _resample_bilinear(grid, h, w):
     if (gh, gw) == (h, w):
         return grid
     # Rows first, then columns: two 1D passes cost far less than gathering 4 corners per pixel.
-    y0, y1, wy = _linear_taps(gh, h)
-    rows = grid[y0] * (1.0 - wy)[:, None] + grid[y1] * wy[:, None]
-    x0, x1, wx = _linear_taps(gw, w)
-    return rows[:, x0] * (1.0 - wx) + rows[:, x1] * wx
+    rows = _upsample_axis(grid, h, axis=0)
+    return _upsample_axis(rows, w, axis=1)
+
+
+def _upsample_axis(grid, n_out, axis):
+    """Linear resampling of cell-centred values along axis 0 or 1 to n_out cells."""
+    n_in = grid.shape[axis]
+    if n_out == n_in:
+        return grid
+
+    def cut(a, b, step=1):
+        return (slice(a, b, step), slice(None)) if axis == 0 else (slice(None), slice(a, b, step))
+
+    if n_out % n_in == 0 and n_in > 1:
+        # An integer factor f: output cell i * f + k sits at the same fraction between two
+        # input cells for every i, so each phase k is two whole-array slices (no gathers).
+        # The edge cells repeat (the same clamp as the gathers below).
+        f = n_out // n_in
+        padded = np.concatenate([grid[cut(0, 1)], grid, grid[cut(n_in - 1, n_in)]], axis=axis)
+        shape = list(grid.shape)
+        shape[axis] = n_out
+        out = np.empty(shape, np.float32)
+        for k in range(f):
+            c = np.float32((k + 0.5) / f - 0.5)
+            lo = int(np.floor(c))
+            wk = np.float32(c - lo)
+            dst = out[cut(k, None, f)]
+            np.multiply(padded[cut(lo + 1, lo + 1 + n_in)], np.float32(1.0) - wk, out=dst)
+            dst += padded[cut(lo + 2, lo + 2 + n_in)] * wk
+        return out
+    i0, i1, wt = _linear_taps(n_in, n_out)
+    if axis == 0:
+        return grid[i0] * (1.0 - wt)[:, None] + grid[i1] * wt[:, None]
+    return grid[:, i0] * (1.0 - wt) + grid[:, i1] * wt
 
 
 def _linear_taps(n_in, n_out):

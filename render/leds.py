@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from PIL import Image, ImageDraw, ImageFilter
 
 from .palette import light_to_srgb8
 from .text import font
 
-__all__ = ["led_view", "layout_view"]
+__all__ = ["led_view", "layout_view", "led_colors"]
 
 PATH_COLOR = (255, 170, 40)
 FIRST_LED_COLOR = (70, 210, 100)
@@ -74,27 +76,59 @@ def led_view(
         raise ValueError(f"mask shape {present.shape} does not match the LED grid {(h, w)}")
     colors = np.where(present[..., None], colors, 0).astype(np.float32)
 
-    tile = _disc_tile(p, 0.5 * float(dot) * p)
-    img = _tile_colors(colors, tile)
+    # Every pixel is its LED's colour times the dot's coverage there, and coverage takes only
+    # 17 values (4 x 4 supersampling): one gather from an (LED, coverage) table of this frame's
+    # colours, through a pixel -> entry map kept per matrix and pitch.
+    sprite = _dot_sprite(h, w, p, float(dot))
+    table = colors.reshape(-1, 1, 3) * _COVERAGE[None, :, None]
+    table += np.float32(0.5)
+    out = np.take(table.astype(np.uint8).reshape(-1, 3), sprite.entry, axis=0)
 
     if glow > 0:
         # The halo is smooth, so it is blurred at a quarter of the pitch and scaled up: the
         # full-size blur cost 4x more than the rest of the view.
         q = max(4, p // 4)
-        halo_src = np.where((lit & present)[..., None], colors, 0)
+        halo_src = np.where((lit & present)[..., None], colors, 0).astype(np.float32)
         halo_src = _tile_colors(halo_src, _disc_tile(q, 0.5 * float(dot) * q))
         small = Image.fromarray(np.clip(halo_src, 0, 255).astype(np.uint8))
         blurred = small.filter(ImageFilter.GaussianBlur(radius=0.45 * q)).resize(
             (w * p, h * p), Image.BILINEAR)
         # A blur spreads a dot's light over the whole pitch cell, so it needs gain to be seen;
         # the halo goes around the dots, not over them, so a lit LED keeps its exact colour.
-        outside = 1.0 - _tile_colors(present[..., None].astype(np.float32), tile)
-        img += (2.0 * float(glow)) * outside * np.asarray(blurred, dtype=np.float32)
-
-    out = np.clip(img + 0.5, 0, 255).astype(np.uint8)
+        # In 16-bit integers, the gain in 1/256: half the memory traffic of floats.
+        halo = np.asarray(blurred, dtype=np.uint16)
+        halo *= _halo_gain(present, sprite.tile, float(glow))
+        halo += 128
+        halo >>= 8
+        halo += out
+        np.minimum(halo, 255, out=halo)  # saturate at white
+        out = halo.astype(np.uint8)
     if wiring is not None:
         out = _overlay_wiring(out, _check_index(wiring, (h, w)), p, on_leds=True)
     return out
+
+
+def led_colors(values, *, unlit=(18, 18, 22), as_light=True, wiring=False):
+    """A swatch of the colours led_view draws for LEDs showing `values` ((K, 3) uint8: the
+    LED values a stage can output), for fixed_palette: each LED colour at every dot-edge
+    coverage (which is also how the glow fades), the unlit LED the same way, and black; with
+    `wiring`, the overlay's path, marker and number colours too."""
+    v = np.asarray(values, dtype=np.uint8).reshape(-1, 1, 3)
+    unlit_c = np.asarray(unlit, dtype=np.float32).reshape(3)
+    if as_light:
+        shown = light_to_srgb8(v).astype(np.float32)
+        shown += unlit_c * (1.0 - shown.max(axis=2, keepdims=True) / 255.0)
+    else:
+        shown = v.astype(np.float32)
+    shown = np.concatenate([shown.reshape(-1, 3), unlit_c[None]])
+    if wiring:
+        shown = np.concatenate([shown, np.array([PATH_COLOR, FIRST_LED_COLOR, TEXT_COLOR],
+                                                np.float32)])
+    k = np.linspace(0.0, 1.0, 33, dtype=np.float32)[:, None, None]
+    ramp = (shown[None] * k).reshape(-1, 3)
+    full = np.repeat(shown, 16, axis=0)  # the inside of a dot: the commonest colours
+    black = np.zeros((len(shown) * 16, 3), np.float32)
+    return np.clip(np.concatenate([ramp, full, black]) + 0.5, 0, 255).astype(np.uint8)
 
 
 def layout_view(index, *, pitch_px=48):
@@ -124,13 +158,56 @@ def _check_index(index, shape):
     return index
 
 
+# The coverages a 4 x 4 supersampled disc edge can have.
+_COVERAGE = np.arange(17, dtype=np.float32) / np.float32(16.0)
+
+
+class _Sprite:
+    """The dot drawn at one pitch over an (h, w) matrix: `entry` (h * p, w * p) indexes an
+    (LED, coverage) table, `tile` the (p, p) coverage of one dot."""
+
+    def __init__(self, h, w, p, dot):
+        self.tile = _disc_tile(p, 0.5 * dot * p)
+        level = np.rint(self.tile * 16).astype(np.intp)  # exact: sixteenths
+        led = np.arange(h * w, dtype=np.intp).reshape(h, 1, w, 1)
+        self.entry = (led * 17 + level[None, :, None, :]).reshape(h * p, w * p)
+        self.entry.setflags(write=False)
+
+
+@lru_cache(maxsize=16)
+def _dot_sprite(h, w, p, dot) -> _Sprite:
+    return _Sprite(h, w, p, dot)
+
+
+def _halo_gain(present, tile, glow):
+    """(H * p, W * p, 1) uint16: the glow's gain outside the LED dots, in 1/256 (kept per
+    layout)."""
+    key = (present.shape, present.tobytes(), tile.shape[0], tile.tobytes(), glow)
+    gain = _HALO_GAINS.get(key)
+    if gain is None:
+        gain = (2.0 * glow) * (1.0 - _tile_colors(present[..., None].astype(np.float32), tile))
+        gain = np.rint(gain * 256.0).astype(np.uint16)
+        gain.setflags(write=False)
+        if len(_HALO_GAINS) > 16:
+            _HALO_GAINS.clear()
+        _HALO_GAINS[key] = gain
+    return gain
+
+
+_HALO_GAINS: dict = {}
+
+
+@lru_cache(maxsize=64)
 def _disc_tile(p, radius):
-    """(p, p) coverage of a disc centred in a pitch cell, 4x4 supersampled for a smooth edge."""
+    """(p, p) coverage of a disc centred in a pitch cell, 4x4 supersampled for a smooth edge
+    (drawn once per pitch and size: it is the sprite every LED dot is stamped from)."""
     s = 4
     c = (np.arange(p * s, dtype=np.float32) + 0.5) / s - 0.5 * p
     r2 = c[:, None] ** 2 + c[None, :] ** 2
     inside = (r2 <= radius * radius).astype(np.float32)
-    return inside.reshape(p, s, p, s).mean(axis=(1, 3))
+    tile = inside.reshape(p, s, p, s).mean(axis=(1, 3))
+    tile.setflags(write=False)
+    return tile
 
 
 def _tile_colors(colors, tile):

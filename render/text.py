@@ -16,7 +16,7 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 __all__ = ["font", "caption_px", "caption_pad", "text_box", "text_width", "caption_strip",
-           "draw_text"]
+           "draw_text", "caption_colors"]
 
 CAPTION_COLOR = (200, 200, 206)
 
@@ -114,6 +114,14 @@ def _line_box(px: int) -> tuple[int, int]:
     frame to frame whatever the numbers are."""
     _, y0, _, y1 = text_box("t=0123456789. s frame lit/ mA", px)
     return y0, y1
+
+
+def caption_colors(background=(0, 0, 0), color=CAPTION_COLOR):
+    """A swatch of a caption's colours, (N, 3) uint8: the text colour blended over the
+    background at every coverage (for fixed_palette)."""
+    bg = np.asarray(background, dtype=np.float32)
+    k = np.linspace(0.0, 1.0, 33, dtype=np.float32)[:, None]
+    return np.clip(bg + k * (np.asarray(color, np.float32) - bg) + 0.5, 0, 255).astype(np.uint8)
 
 
 def caption_strip(caption, width: int, picture_h: int, background=(0, 0, 0),

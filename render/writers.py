@@ -28,6 +28,7 @@ __all__ = [
     "Mp4Writer",
     "AnimationWriter",
     "BackgroundWriter",
+    "fixed_palette",
 ]
 
 MP4_MISSING = "MP4 needs imageio-ffmpeg: pip install 'taichi-pbf[mp4]'"
@@ -132,11 +133,15 @@ class GifWriter(_Writer):
     octree palette, never dithered, so flat backgrounds stay flat) and only the rectangle that
     changed since the previous frame is stored. Memory use is one frame, however long the run.
 
+    With `palette` (up to 256 RGB colours, uint8 (n, 3)), every frame is instead mapped straight
+    to that one palette (nearest colour, no dither; see `fixed_palette`): no per-frame
+    quantisation, and only the pixels whose palette index changed are stored.
+
     Note for viewers: browsers show delays under 2 cs as 10 cs, so GIFs above 50 fps play slowly
     there (the file itself is correct; Pillow and most players honour it).
     """
 
-    def __init__(self, path, fps, *, loop=0):
+    def __init__(self, path, fps, *, loop=0, palette=None):
         self.fps = float(fps)
         if not self.fps > 0:
             raise ValueError(f"fps must be positive, got {fps}")
@@ -146,6 +151,7 @@ class GifWriter(_Writer):
         self._prev = None
         self._count = 0
         self._elapsed_cs = 0
+        self._palette = None if palette is None else _PaletteMap(palette)
 
     @property
     def frames_written(self):
@@ -160,6 +166,9 @@ class GifWriter(_Writer):
         if self._file is None:
             raise ValueError("GifWriter is closed")
         rgb = _as_rgb_frame(frame)
+        if self._palette is not None:
+            # The indices are the picture: compare, crop and encode those.
+            rgb = self._palette.indices(rgb)
         h, w = rgb.shape[:2]
         if w > 65535 or h > 65535:
             raise ValueError(f"GIF frames are at most 65535 px a side, got {w}x{h}")
@@ -189,7 +198,10 @@ class GifWriter(_Writer):
             left, top, fw, fh, transparent = 0, 0, 1, 1, True
         else:
             x0, y0, x1, y1 = box
-            idx, palette = _quantize(rgb[y0:y1, x0:x1])
+            if self._palette is not None:
+                idx, palette = rgb[y0:y1, x0:x1], self._palette.table
+            else:
+                idx, palette = _quantize(rgb[y0:y1, x0:x1])
             table, bits, interlace, lzw = _encode_indices(idx, palette)
             left, top, fw, fh, transparent = x0, y0, x1 - x0, y1 - y0, False
 
@@ -225,13 +237,55 @@ class GifWriter(_Writer):
 
 
 def _changed_box(prev, cur):
-    """(x0, y0, x1, y1) bounding the pixels that differ, or None when the frames are equal."""
-    diff = (prev != cur).any(axis=2)
+    """(x0, y0, x1, y1) bounding the pixels that differ, or None when the frames are equal.
+    Frames are (h, w) indices or (h, w, 3) colours."""
+    h, w = cur.shape[:2]
+    diff = (prev != cur).reshape(h, -1)  # rows of w * channels: reductions over long runs
     rows = np.flatnonzero(diff.any(axis=1))
     if rows.size == 0:
         return None
-    cols = np.flatnonzero(diff[rows[0] : rows[-1] + 1].any(axis=0))
+    cols = diff[rows[0] : rows[-1] + 1].any(axis=0)
+    if cur.ndim == 3:
+        cols = cols.reshape(w, -1).any(axis=1)
+    cols = np.flatnonzero(cols)
     return int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1
+
+
+class _PaletteMap:
+    """A fixed palette and the mapping of RGB frames onto it (Pillow's nearest-colour search,
+    no dither)."""
+
+    def __init__(self, palette):
+        pal = np.asarray(palette, dtype=np.uint8).reshape(-1, 3)
+        if not 1 <= len(pal) <= 256:
+            raise ValueError(f"a GIF palette has 1 to 256 colours, got {len(pal)}")
+        # 256 entries, so the nearest-colour search never lands on an entry beyond the table.
+        pal = np.concatenate([pal, np.repeat(pal[:1], 256 - len(pal), axis=0)])
+        self.table = pal.tobytes()
+        self._image = Image.new("P", (1, 1))
+        self._image.putpalette(self.table)
+
+    def indices(self, rgb):
+        q = Image.fromarray(rgb).quantize(palette=self._image, dither=Image.Dither.NONE)
+        return np.asarray(q, dtype=np.uint8)
+
+
+def fixed_palette(colors, *, keep=(), size=256):
+    """A palette for pictures made of `colors` ((N, 3) uint8 swatch, repeated colours weigh
+    more): the colours in `keep` exactly (backgrounds, black), the rest from Pillow's octree
+    of the swatch. Returns (size, 3) uint8."""
+    keep = np.asarray(keep, dtype=np.uint8).reshape(-1, 3)
+    keep = np.unique(keep, axis=0) if len(keep) else keep
+    swatch = np.asarray(colors, dtype=np.uint8).reshape(1, -1, 3)
+    n = max(1, size - len(keep))
+    q = Image.fromarray(swatch).quantize(n, method=Image.Quantize.FASTOCTREE,
+                                         dither=Image.Dither.NONE)
+    used = np.unique(np.asarray(q))
+    rest = np.asarray(q.getpalette()[: 3 * n], dtype=np.uint8).reshape(-1, 3)[used[used < n]]
+    pal = np.concatenate([keep, rest])[:size]
+    if len(pal) < size:  # unused entries: repeat the first colour
+        pal = np.concatenate([pal, np.repeat(pal[:1], size - len(pal), axis=0)])
+    return pal
 
 
 def _quantize(rgb):
@@ -409,12 +463,13 @@ class AnimationWriter(_Writer):
 
     _KINDS = {".gif": GifWriter, ".mp4": Mp4Writer}
 
-    def __init__(self, path, fps):
+    def __init__(self, path, fps, *, palette=None):
+        """`palette`: a fixed GIF palette (GifWriter); MP4 ignores it."""
         suffix = Path(path).suffix.lower()
         kind = self._KINDS.get(suffix)
         if kind is None:
             raise ValueError(f"animation format {suffix!r} is not one of .gif, .mp4")
-        self._w = kind(path, fps)
+        self._w = kind(path, fps, palette=palette) if kind is GifWriter else kind(path, fps)
         self.path = self._w.path
         self.fps = self._w.fps
 

@@ -135,7 +135,7 @@ def cmd_validate(args) -> int:
 
 def cmd_stream(args) -> int:
     cfg = _load(args, args.frames)
-    from .run import stream
+    from .leds.stream import stream
 
     stats = stream(cfg, args.ddp, order=args.order, loop=args.loop)
     print(f"sent {stats['frames']} frames to {args.ddp} ({stats['late']} late)")

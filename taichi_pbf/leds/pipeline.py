@@ -321,6 +321,19 @@ class LedStage:
         return LedFrame(rgb=rgb, wire=wire, current_ma=float(current), lit=lit, level=lv,
                         requested_ma=float(requested), scale=float(scale), index=self.index)
 
+    def output_colors(self) -> np.ndarray:
+        """The LED values this stage can show, (K, 3) uint8: every level (and for palette
+        'speed' every speed) through colour, gamma and brightness, before current limiting
+        (which only dims them). For a preview's fixed GIF palette."""
+        s = self.leds
+        level, speed = np.linspace(0.0, 1.0, 256), None
+        if s.palette == "speed":
+            lv, sp = np.meshgrid(np.linspace(0.0, 1.0, 16), np.linspace(0.0, s.speed_max, 16))
+            level, speed = lv.ravel(), sp.ravel()
+        rgb = to_uint8(colorize(level, s.palette, color=s.color, colors=s.colors, speed=speed,
+                                speed_max=s.speed_max))
+        return apply_brightness(self._gamma_table[rgb], s.brightness)
+
     # -- power summary -------------------------------------------------------------------------
     def power_summary(self, current_ma) -> dict:
         """Mean/peak current, mean power and battery runtime for a series of frame currents."""

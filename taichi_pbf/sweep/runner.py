@@ -8,6 +8,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..progress import Progress
 from .contact import write_contact
 from .execute import choose_executor, execute, finished
 from .report import counts, make_row, rank_rows, write_plots, write_ranking, write_summary
@@ -49,31 +50,6 @@ class SweepResult:
         return text
 
 
-class Progress:
-    """`sweep: 12/18 runs, 1 failed, ETA 8 s` on stderr, only when it is a terminal."""
-
-    def __init__(self, total: int, skipped: int, enabled: bool):
-        self.total, self.skipped = total, skipped
-        self.enabled = enabled and sys.stderr.isatty()
-        self.start = time.perf_counter()
-
-    def update(self, done: int, failed: int) -> None:
-        if not self.enabled:
-            return
-        ran = done + failed - self.skipped
-        elapsed = time.perf_counter() - self.start
-        left = self.total - done - failed
-        eta = f"{elapsed / ran * left:5.0f} s" if ran > 0 else "  ?"
-        sys.stderr.write(f"\rsweep: {done + failed}/{self.total} runs"
-                         + (f" ({self.skipped} skipped)" if self.skipped else "")
-                         + f", {failed} failed, ETA {eta}   ")
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
-
-
 def default_out(sweep: Sweep) -> Path:
     return Path("runs") / sweep.name
 
@@ -111,11 +87,11 @@ def run_sweep(spec: Sweep | str | Path, out: str | Path | None = None, *,
             log(f"note: {note}")
     write_summary(out, sweep, list(rows.values()), extra)
 
-    bar = Progress(len(sweep.runs), skipped, progress)
+    bar = Progress(len(sweep.runs), progress, "runs", skipped=skipped)
 
     def tally():
         c = counts(list(rows.values()))
-        bar.update(c["done"], c["failed"])
+        bar.update(c["done"] + c["failed"], f"{c['failed']} failed")
 
     try:
         for pairs in execute(sweep, todo, out, executor, workers, scheduler):

@@ -1,0 +1,145 @@
+"""A run's pictures: the field view, the LED view, both side by side (streamed into GIFs with
+one fixed palette each, an MP4 on request), the preview still, and the wiring diagram."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+import render
+
+from . import sampler
+from .config import Config
+from .leds import LedStage
+
+FIELD_GRID_PX = 2  # the field view samples density every 2 px and upsamples (smooth anyway)
+ANIMATIONS = ("field.gif", "leds.gif", "side_by_side.gif", "side_by_side.mp4")
+
+
+class Views:
+    """Field, LED and side-by-side pictures of the rendered frames, streamed into GIFs."""
+
+    def __init__(self, cfg: Config, stage: LedStage, out: Path | None):
+        """`out` None: pictures only (for measuring them), no animation files."""
+        self.cfg, self.stage, self.out = cfg, stage, out
+        r = cfg.render
+        self.pitch = max(8, int(round(r.width / cfg.leds.height)))
+        bw, bh = cfg.sim.box
+        self.size_px = (max(8, int(round(r.width * bw / bh))), r.width)  # (w, h): height fixed
+        self.grid = render.field_shape(tuple(cfg.sim.box),
+                                       (max(4, self.size_px[0] // FIELD_GRID_PX),
+                                        max(4, self.size_px[1] // FIELD_GRID_PX)))
+        # The preview still is taken 60% of the way in: the fluid is moving by then.
+        self.preview_frame = int(round(0.6 * (cfg.output.frames - 1)))
+        self.preview = None
+        # The LED stage works in the matrix's mounted layout; previews show it upright.
+        self._mask = stage.unorient(stage.mask)
+        self._wiring = stage.unorient(stage.index) if r.wiring else None
+        self._palettes: dict[str, np.ndarray] = {}
+        names = ["field.gif", "leds.gif", "side_by_side.gif"] if r.gif and out else []
+        if r.mp4 and out:
+            names.append("side_by_side.mp4")
+        fps = r.fps / r.stride
+        # Each animation encodes on a thread of its own while the solver runs the next frame.
+        self.writers = {n: render.BackgroundWriter(self.gif_writer(n, out / n, fps))
+                        for n in names}
+
+    # -- the pictures of one frame -------------------------------------------------------------
+    def field(self, positions, velocities, t: float, gravity) -> np.ndarray:
+        cfg = self.cfg
+        box, r = tuple(cfg.sim.box), cfg.render
+        density = sampler.density_grid(positions, box, self.grid, h=cfg.sim.h,
+                                       mass=cfg.sim.mass, rest_density=cfg.sim.rest_density)
+        by_speed = r.color_by_speed
+        return render.field_view(
+            density, box=box, size_px=self.size_px, threshold=r.threshold,
+            positions=positions if by_speed or r.dots else None,
+            speeds=np.linalg.norm(velocities, axis=1) if by_speed else None,
+            dots=r.dots, color_by_speed=by_speed,
+            obstacles=[obstacle_at(o, t) for o in cfg.scene.obstacles],
+            gravity=tuple(gravity))
+
+    def leds(self, led) -> np.ndarray:
+        r = self.cfg.render
+        return render.led_view(self.stage.unorient(led.rgb), mask=self._mask,
+                               pitch_px=self.pitch, dot=r.led_dot, glow=r.led_glow,
+                               as_light=r.led_as_light, wiring=self._wiring)
+
+    def compose(self, field_img, led_img, index: int, t: float, led) -> np.ndarray:
+        caption = (f"t={t:.2f} s  frame {index}  lit {led.lit}/{self.stage.count}  "
+                   f"{led.current_ma:.0f} mA")
+        return render.side_by_side(field_img, led_img, caption=caption)
+
+    def add(self, fr) -> None:
+        """Draw a frame (a run.Frame) and hand its pictures to the animation writers."""
+        field_img = self.field(fr.positions, fr.velocities, fr.t, fr.gravity)
+        led_img = self.leds(fr.led)
+        both = self.compose(field_img, led_img, fr.index, fr.t, fr.led)
+        if fr.index <= self.preview_frame:
+            self.preview = both
+        for name, img in zip(ANIMATIONS, (field_img, led_img, both, both), strict=True):
+            if name in self.writers:
+                self.writers[name].append(img)
+
+    # -- animations ----------------------------------------------------------------------------
+    def gif_writer(self, name: str, path: Path, fps: float):
+        """The animation writer of view `name` (a fixed palette for the GIFs)."""
+        palette = self.palette(name) if name.endswith(".gif") else None
+        return render.AnimationWriter(path, fps, palette=palette)
+
+    def palette(self, name: str) -> np.ndarray:
+        """The fixed GIF palette of view `name`, from the colours that view can draw: known
+        from the config before the first frame, so no frame is quantised on its own."""
+        if name not in self._palettes:
+            r = self.cfg.render
+            background = (8, 10, 16)
+            field = render.field_colors(color_by_speed=r.color_by_speed, dots=r.dots,
+                                        background=background)
+            leds = render.led_colors(self.stage.output_colors(), as_light=r.led_as_light,
+                                     wiring=r.wiring)
+            black, unlit = (0, 0, 0), (18, 18, 22)
+            if name == "field.gif":
+                swatch, keep = field, [background, render.field.WALL_COLOR]
+            elif name == "leds.gif":
+                swatch, keep = leds, [black, unlit]
+            else:
+                swatch = np.concatenate([field, leds, render.caption_colors()])
+                keep = [black, background, unlit, render.field.WALL_COLOR,
+                        render.compose.CAPTION_COLOR]
+            self._palettes[name] = render.fixed_palette(swatch, keep=keep)
+        return self._palettes[name]
+
+    def close(self, out: Path) -> list[str]:
+        files = []
+        for name, w in self.writers.items():
+            w.close()
+            files.append(name)
+        if self.preview is not None:
+            render.write_png(out / "preview.png", self.preview)
+            files.append("preview.png")
+        return files
+
+    def abort(self) -> None:
+        for w in self.writers.values():
+            w.abort()
+        self.writers = {}
+
+
+def layout_picture(index: np.ndarray) -> np.ndarray:
+    """The wiring diagram, drawn once per distinct layout (a sweep's runs mostly share one)."""
+    key = (index.shape, index.tobytes())
+    if key not in _LAYOUTS:
+        _LAYOUTS[key] = render.layout_view(index)
+    return _LAYOUTS[key]
+
+
+_LAYOUTS: dict = {}
+
+
+def obstacle_at(o, t: float) -> tuple[float, float, float, float]:
+    """(x0, y0, x1, y1) of an obstacle at time t (the solver moves it the same way)."""
+    s = math.sin(2 * math.pi * o.frequency * t)
+    dx, dy = o.amplitude[0] * s, o.amplitude[1] * s
+    return (o.lower[0] + dx, o.lower[1] + dy, o.upper[0] + dx, o.upper[1] + dy)
