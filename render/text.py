@@ -136,9 +136,12 @@ def caption_strip(caption, width: int, picture_h: int, background=(0, 0, 0),
     g = _glyphs(px)
     if "\n" in text or not g.layout_exact:
         return _pillow_strip(text, width, px, pad, background, color)
+    # The line's box is the union of its characters' boxes (cached per character).
     top, bottom = _line_box(px)
-    _, y0, _, y1 = text_box(text, px)
-    top, bottom = min(top, y0), max(bottom, y1)
+    for ch in set(text):
+        _, y0, _, y1 = text_box(ch, px)
+        if y1 > y0:
+            top, bottom = min(top, y0), max(bottom, y1)
     strip_h = (bottom - top) + 2 * pad
     alpha = np.zeros((strip_h, width), np.uint8)
     pen, prev = 0, None
@@ -165,7 +168,11 @@ def _stamp(alpha: np.ndarray, m: np.ndarray, x: int, y: int) -> None:
     x1, y1 = min(x + m.shape[1], w), min(y + m.shape[0], h)
     if x0 < x1 and y0 < y1:
         dst = alpha[y0:y1, x0:x1]
-        src = m[y0 - y:y1 - y, x0 - x:x1 - x].astype(np.uint16)
+        src = m[y0 - y:y1 - y, x0 - x:x1 - x]
+        if not dst.any():  # the usual case: no neighbour reaches this far
+            dst[...] = src
+            return
+        src = src.astype(np.uint16)
         old = dst.astype(np.uint16)
         dst[...] = old + src - (old * src + 127) // 255
 
