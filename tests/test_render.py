@@ -486,3 +486,51 @@ def test_background_writer_abort_leaves_nothing(tmp_path):
     w.append(np.zeros((8, 8, 3), np.uint8))
     w.abort()
     assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------- cached glyphs, fixed palette
+
+
+def test_caption_from_cached_glyphs_is_what_pillow_draws():
+    from PIL import ImageDraw
+
+    from render import text
+
+    for caption in ("t=1.23 s  frame 74  lit 31/64  412 mA", "t=10.07 s  frame 604  lit 0/64  "
+                    "7 mA", "AV Ty fi 3651/64"):
+        for picture_h in (96, 320, 700):
+            got, h = text.caption_strip(caption, 520, picture_h, (5, 6, 7))
+            px, pad = text.caption_px(picture_h), text.caption_pad(text.caption_px(picture_h))
+            box = ImageDraw.Draw(Image.new("RGB", (1, 1))).textbbox((0, 0), caption,
+                                                                    font=text.font(px))
+            want = Image.new("RGB", (520, h), (5, 6, 7))
+            ImageDraw.Draw(want).text((pad, pad - box[1]), caption, font=text.font(px),
+                                      fill=text.CAPTION_COLOR)
+            assert h == (box[3] - box[1]) + 2 * pad
+            assert (got == np.asarray(want)).all(), (caption, picture_h)
+
+
+def test_gif_with_a_fixed_palette_maps_every_frame_to_it(tmp_path):
+    from render import fixed_palette
+
+    rng = np.random.default_rng(4)
+    colors = rng.integers(0, 256, (40, 3), dtype=np.uint8)
+    frames = [colors[rng.integers(0, 40, (12, 20))] for _ in range(9)]
+    frames[5] = frames[4]  # unchanged: still a frame of its own
+    palette = fixed_palette(np.repeat(colors, 10, axis=0), keep=[(0, 0, 0), (8, 10, 16)])
+    assert palette.shape == (256, 3)
+    kept = {tuple(c) for c in palette}
+    assert (0, 0, 0) in kept and (8, 10, 16) in kept
+    path = tmp_path / "p.gif"
+    with GifWriter(path, 30, palette=palette) as w:
+        for f in frames:
+            w.append(f)
+    back, durations, _ = read_gif(path)
+    assert len(back) == 9 and durations == [d * 10 for d in gif_delays_cs(9, 30)]
+    for a, b in zip(frames, back, strict=True):
+        assert (a == b).all()  # every colour of the frames is in the palette: exact
+    # A colour that is not in the palette gets the nearest one that is.
+    with GifWriter(tmp_path / "q.gif", 10, palette=[(0, 0, 0), (250, 250, 250)]) as w:
+        w.append(np.full((4, 4, 3), 200, np.uint8))
+    (only,), _, _ = read_gif(tmp_path / "q.gif")
+    assert (only == 250).all()
