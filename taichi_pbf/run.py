@@ -70,14 +70,15 @@ def frames(cfgs: list[Config], sim: Simulation, stages: list[LedStage], clock: d
     """Simulate frame by frame; yield, per frame, one `Frame` per simulation (None once that
     simulation has failed: `sim.failure(b)` says why)."""
     cfg0 = cfgs[0]
-    sources = [gravity_source(c) for c in cfgs]
+    sources, source_of = shared_gravity(cfgs)
     fps, dt = cfg0.render.fps, cfg0.sim.dt
     dead = [False] * len(cfgs)
     for f in range(cfg0.output.frames):
         t = time.perf_counter()
         n_steps = max(0, int(round(f / fps / dt)) - sim.steps)
         # One more than the steps: the last entry is the gravity at the frame's own time.
-        g = np.stack([s.steps(sim.steps, n_steps + 1, dt) for s in sources], axis=1)
+        per_source = [s.steps(sim.steps, n_steps + 1, dt) for s in sources]
+        g = np.stack([per_source[k] for k in source_of], axis=1)
         if n_steps > 0:
             try:
                 sim.step(n_steps, gravity=g[:n_steps])
@@ -100,6 +101,19 @@ def frames(cfgs: list[Config], sim: Simulation, stages: list[LedStage], clock: d
             out.append(Frame(f, sim.time, pos, vel, g[-1, b], diag, led))
         clock["simulate"] += t1 - t
         yield out
+
+
+def shared_gravity(cfgs: list[Config]):
+    """(sources, source_of): one GravitySource per distinct gravity section of `cfgs`, and the
+    index of each config's source (a sweep's runs mostly share one: it is evaluated once)."""
+    sources, keys, source_of = [], {}, []
+    for c in cfgs:
+        key = (repr(c.to_dict()["gravity"]), str(c.base_dir))
+        if key not in keys:
+            keys[key] = len(sources)
+            sources.append(gravity_source(c))
+        source_of.append(keys[key])
+    return sources, source_of
 
 
 def run(cfg: Config, out_dir: Path | None = None, *, progress: bool = True) -> RunResult:

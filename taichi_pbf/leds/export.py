@@ -47,6 +47,9 @@ def write_leds_npz(path, frames) -> None:
     write_bytes(path, buf.getvalue())
 
 
+_HEX = [f"0x{b:02x}" for b in range(256)]  # a byte as C source, looked up, not formatted
+
+
 def _c_identifier(name: str) -> str:
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name):
         raise ValueError(f"{name!r} is not a C identifier")
@@ -96,10 +99,9 @@ def write_header(path, frames, *, fps: float, width: int | None = None,
         "",
         f"static const uint8_t {name}[LED_FRAMES][LED_COUNT*3] = {{",
     ]
-    for k, row in enumerate(wire):
-        body = []
-        for s in range(0, nbytes, 24):
-            body.append("    " + ", ".join(f"0x{b:02x}" for b in row[s:s + 24].tolist()))
+    for k, row in enumerate(wire.tolist()):
+        body = ["    " + ", ".join(map(_HEX.__getitem__, row[s:s + 24]))
+                for s in range(0, nbytes, 24)]
         sep = "," if k < n_frames - 1 else ""
         lines.append(f"  {{ /* frame {k} */")
         lines.append(",\n".join(body))
