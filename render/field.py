@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from PIL import Image, ImageDraw
 
@@ -409,6 +411,19 @@ def _draw_gravity_arrow(out, gravity):
     margin = max(2, s // 6)
     if s + 2 * margin > min(h, w):
         return
+    disc_a, arrow_a = _arrow_masks(s, float(gravity[0]), float(gravity[1]))
+    y0, x0 = margin, w - margin - s
+    patch = out[y0 : y0 + s, x0 : x0 + s].astype(np.float32)
+    # A half-dark disc behind the arrow keeps it readable over bright water.
+    patch *= 1.0 - 0.55 * disc_a[..., None]
+    patch += arrow_a[..., None] * (np.asarray(ARROW_COLOR, dtype=np.float32) - patch)
+    out[y0 : y0 + s, x0 : x0 + s] = np.clip(patch + 0.5, 0, 255).astype(np.uint8)
+
+
+@lru_cache(maxsize=256)
+def _arrow_masks(s, gx, gy):
+    """(disc, arrow) coverage masks (s, s) for gravity (gx, gy), y-up. Kept: the runs of a
+    batched sweep all show the same gravity in the same frame."""
     ss = 4
     n = s * ss
     disc = Image.new("L", (n, n), 0)
@@ -416,7 +431,7 @@ def _draw_gravity_arrow(out, gravity):
     arrow = Image.new("L", (n, n), 0)
     d = ImageDraw.Draw(arrow)
     c = n / 2.0
-    gx, gy = float(gravity[0]), -float(gravity[1])  # y-up sim -> y-down picture
+    gy = -gy  # y-up sim -> y-down picture
     norm = np.hypot(gx, gy)
     if norm < 1e-12:
         # Zero gravity: a ring, so "no arrow" is visibly deliberate.
@@ -441,9 +456,6 @@ def _draw_gravity_arrow(out, gravity):
         )
     disc_a = np.asarray(disc.resize((s, s), Image.Resampling.BOX), dtype=np.float32) / 255.0
     arrow_a = np.asarray(arrow.resize((s, s), Image.Resampling.BOX), dtype=np.float32) / 255.0
-    y0, x0 = margin, w - margin - s
-    patch = out[y0 : y0 + s, x0 : x0 + s].astype(np.float32)
-    # A half-dark disc behind the arrow keeps it readable over bright water.
-    patch *= 1.0 - 0.55 * disc_a[..., None]
-    patch += arrow_a[..., None] * (np.asarray(ARROW_COLOR, dtype=np.float32) - patch)
-    out[y0 : y0 + s, x0 : x0 + s] = np.clip(patch + 0.5, 0, 255).astype(np.uint8)
+    disc_a.setflags(write=False)
+    arrow_a.setflags(write=False)
+    return disc_a, arrow_a

@@ -491,38 +491,72 @@ class AnimationWriter(_Writer):
         self._w.abort()
 
 
-class BackgroundWriter(_Writer):
-    """Runs another writer's append/close on a thread of its own, so encoding overlaps the
-    caller's work (Pillow and numpy release the GIL while they encode). Frames keep their order;
-    at most `queue_size` wait, so a slow encoder holds the caller back rather than memory."""
+class _Encoder:
+    """The one encoding thread of a process, shared by every BackgroundWriter: items are done
+    in the order they arrive, so each writer's frames keep their order. One thread, not one per
+    writer: a batched sweep has three animations per run, and a thread each (192 for 64 runs)
+    spent more time passing the GIL around than encoding."""
 
-    _STOP = object()
-
-    def __init__(self, writer, queue_size=8):
+    def __init__(self, queue_size=24):
         import queue
+
+        self._queue_size = queue_size
+        self._q = queue.Queue(maxsize=queue_size)
+        self._thread = None
+        self._pid = None
+
+    def put(self, writer, item):
         import threading
 
-        self._w = writer
-        self.path = writer.path
-        self._q = queue.Queue(maxsize=queue_size)
-        self._error = None
-        self._thread = threading.Thread(target=self._work, daemon=True)
-        self._thread.start()
+        if self._thread is None or self._pid != os.getpid() or not self._thread.is_alive():
+            import queue
+
+            # A forked worker process inherits the queue but not the thread: start afresh.
+            self._q = queue.Queue(maxsize=self._queue_size)
+            self._thread = threading.Thread(target=self._work, daemon=True,
+                                            name="render-encoder")
+            self._pid = os.getpid()
+            self._thread.start()
+        self._q.put((writer, item))
 
     def _work(self):
+        import threading
+
         while True:
-            frame = self._q.get()
-            if frame is self._STOP:
-                return
-            if self._error is None:
+            writer, item = self._q.get()
+            if isinstance(item, threading.Event):
+                item.set()  # every earlier item of this writer is done
+            elif writer._error is None:
                 try:
-                    self._w.append(frame)
+                    writer._w.append(item)
                 except BaseException as err:  # re-raised in the caller's thread
-                    self._error = err
+                    writer._error = err
+
+
+_ENCODER = _Encoder()
+
+
+class BackgroundWriter(_Writer):
+    """Runs another writer's appends on the process's encoding thread, so encoding overlaps
+    the caller's work (Pillow and numpy release the GIL while they encode). Frames keep their
+    order; at most a few frames (of all writers) wait, so a slow encoder holds the caller back
+    rather than memory."""
+
+    def __init__(self, writer):
+        self._w = writer
+        self.path = writer.path
+        self._error = None
 
     def _raise(self):
         if self._error is not None:
             raise self._error
+
+    def _drain(self):
+        import threading
+
+        done = threading.Event()
+        _ENCODER.put(self, done)
+        done.wait()
 
     @property
     def frames_written(self):
@@ -530,11 +564,10 @@ class BackgroundWriter(_Writer):
 
     def append(self, frame):
         self._raise()
-        self._q.put(np.array(frame, copy=True))  # the caller may reuse its buffer
+        _ENCODER.put(self, np.array(frame, copy=True))  # the caller may reuse its buffer
 
     def close(self):
-        self._q.put(self._STOP)
-        self._thread.join()
+        self._drain()
         if self._error is not None:
             self._w.abort()
             self._raise()
@@ -542,7 +575,6 @@ class BackgroundWriter(_Writer):
 
     def abort(self):
         self._error = self._error or RuntimeError("aborted")
-        self._q.put(self._STOP)
-        self._thread.join()
+        self._drain()
         self._w.abort()
 
