@@ -4,6 +4,7 @@ one fixed palette each, an MP4 on request), the preview still, and the wiring di
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +38,6 @@ class Views:
         # The LED stage works in the matrix's mounted layout; previews show it upright.
         self._mask = stage.unorient(stage.mask)
         self._wiring = stage.unorient(stage.index) if r.wiring else None
-        self._palettes: dict[str, np.ndarray] = {}
         names = ["field.gif", "leds.gif", "side_by_side.gif"] if r.gif and out else []
         if r.mp4 and out:
             names.append("side_by_side.mp4")
@@ -92,24 +92,9 @@ class Views:
     def palette(self, name: str) -> np.ndarray:
         """The fixed GIF palette of view `name`, from the colours that view can draw: known
         from the config before the first frame, so no frame is quantised on its own."""
-        if name not in self._palettes:
-            r = self.cfg.render
-            background = (8, 10, 16)
-            field = render.field_colors(color_by_speed=r.color_by_speed, dots=r.dots,
-                                        background=background)
-            leds = render.led_colors(self.stage.output_colors(), as_light=r.led_as_light,
-                                     wiring=r.wiring)
-            black, unlit = (0, 0, 0), (18, 18, 22)
-            if name == "field.gif":
-                swatch, keep = field, [background, render.field.WALL_COLOR]
-            elif name == "leds.gif":
-                swatch, keep = leds, [black, unlit]
-            else:
-                swatch = np.concatenate([field, leds, render.caption_colors()])
-                keep = [black, background, unlit, render.field.WALL_COLOR,
-                        render.compose.CAPTION_COLOR]
-            self._palettes[name] = render.fixed_palette(swatch, keep=keep)
-        return self._palettes[name]
+        r = self.cfg.render
+        return _palette(name, r.color_by_speed, r.dots, r.led_as_light, r.wiring,
+                        self.stage.output_colors().tobytes())
 
     def close(self, out: Path) -> list[str]:
         files = []
@@ -125,6 +110,27 @@ class Views:
         for w in self.writers.values():
             w.abort()
         self.writers = {}
+
+
+@lru_cache(maxsize=64)
+def _palette(name: str, color_by_speed: bool, dots: bool, as_light: bool, wiring: bool,
+             led_values: bytes) -> np.ndarray:
+    """Kept per settings: the runs of a sweep mostly share their palettes."""
+    background, black, unlit = (8, 10, 16), (0, 0, 0), (18, 18, 22)
+    field = render.field_colors(color_by_speed=color_by_speed, dots=dots,
+                                background=background)
+    values = np.frombuffer(led_values, np.uint8).reshape(-1, 3)
+    leds = render.led_colors(values, as_light=as_light, wiring=wiring)
+    if name == "field.gif":
+        swatch, keep = field, [background, render.field.WALL_COLOR]
+    elif name == "leds.gif":
+        swatch, keep = leds, [black, unlit]
+    else:
+        swatch = np.concatenate([field, leds, render.caption_colors()])
+        keep = [black, background, unlit, render.field.WALL_COLOR, render.compose.CAPTION_COLOR]
+    pal = render.fixed_palette(swatch, keep=keep)
+    pal.setflags(write=False)
+    return pal
 
 
 def layout_picture(index: np.ndarray) -> np.ndarray:
