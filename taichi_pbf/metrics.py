@@ -1,6 +1,7 @@
 """A run's figures: per-frame metrics, the summary of metrics.json, versions, and the summary
 line the CLI prints. `SUMMARY_METRICS` names the summary's metrics; the sweep spec checks its
-`metrics:` and `objective:` against them."""
+`metrics:` and `objective:` against them, so this module imports neither the solver nor Taichi
+(a sweep spec is validated without them)."""
 
 from __future__ import annotations
 

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from taichi_pbf.leds import layout
+from taichi_pbf.leds import export, layout
 from taichi_pbf.leds.layout import (
     apply_mask,
     orient,
@@ -16,7 +16,7 @@ from taichi_pbf.leds.layout import (
     wire_index,
 )
 
-# DESIGN.md section 4, W = 4, H = 3, rows are y = 0..2, entries are wire positions.
+# docs/leds.md, W = 4, H = 3, rows are y = 0..2, entries are wire positions.
 GOLDEN = {
     ("rows", "top-left"): [[0, 1, 2, 3],
                            [7, 6, 5, 4],
@@ -191,7 +191,7 @@ def test_ledmap_round_trip_with_gaps(tmp_path):
                     [5, 4, 3, 2],
                     [-1, 6, 7, -1]], dtype=np.int32)
     path = tmp_path / "ledmap.json"
-    layout.write_ledmap(path, idx, name="patch")
+    export.write_ledmap(path, idx, name="patch")
     obj = json.loads(path.read_text())
     assert obj == {"n": "patch", "width": 4, "height": 3,
                    "map": [-1, 0, 1, -1, 5, 4, 3, 2, -1, 6, 7, -1]}
