@@ -295,9 +295,25 @@ def write_section(path: Path, text: str) -> None:
     path.write_text(new.rstrip("\n") + "\n")
 
 
+def _rerun_args(argv: list[str]) -> str:
+    out, skip_next = [], False
+    for a in argv:
+        if skip_next:
+            skip_next = False
+            continue
+        if a in ("--after", "--json"):
+            skip_next = True
+            continue
+        if a.startswith(("--after=", "--json=")):
+            continue
+        out.append(a)
+    return " ".join(out)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--baseline", help="also measure this commit (git rev), before this tree")
+    ap.add_argument("--after", help="measure this commit (git rev) instead of the working tree")
     ap.add_argument("--skip", default="", help="comma list of stages, wall, sweep")
     ap.add_argument("--json", help="write the record here")
     ap.add_argument("--markdown", help="replace the main job section of this file")
@@ -309,9 +325,9 @@ def main(argv=None) -> int:
     skip = {s for s in args.skip.split(",") if s}
     load0 = os.getloadavg()
     rec = {"date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-           "machine": f"{os.cpu_count()} cores, Python {platform.python_version()}",
-           "args": " ".join(a for a in (argv if argv is not None else sys.argv[1:])
-                            if not a.startswith("--json"))}
+           "machine": f"{os.cpu_count()} cores, Python {platform.python_version()}"}
+    # The command as a reader would rerun it on the committed tree (no --after, no --json).
+    rec["args"] = _rerun_args(argv if argv is not None else sys.argv[1:])
     dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--",
                             "taichi_pbf", "render", "benchmarks"], capture_output=True,
                            text=True).stdout.strip()
@@ -321,7 +337,12 @@ def main(argv=None) -> int:
             base = export(args.baseline, Path(tmp) / "baseline")
             rec["before"] = measure(base, skip) | {"commit": commit_of(args.baseline)}
             print(json.dumps(rec["before"], indent=1), flush=True)
-        rec["after"] = measure(ROOT, skip) | {"commit": commit_of("HEAD")}
+        if args.after:
+            tree = export(args.after, Path(tmp) / "after")
+            rec["after"] = measure(tree, skip) | {"commit": commit_of(args.after)}
+            rec["dirty"] = False
+        else:
+            rec["after"] = measure(ROOT, skip) | {"commit": commit_of("HEAD")}
     print(json.dumps(rec["after"], indent=1))
     rec["load"] = [f"{load0[0]:.2f}", f"{os.getloadavg()[0]:.2f}"]
     text = markdown(rec)
