@@ -71,6 +71,7 @@ class _Glyphs:
         self._masks: dict[str, tuple[np.ndarray, int, int]] = {}
         self._advance: dict[str, int] = {}
         self._kerning: dict[tuple[str, str], int] = {}
+        self._words: dict[str, tuple[np.ndarray, int, int, int]] = {}
         self.layout_exact = hasattr(self.font, "getlength")
 
     def advance(self, ch: str) -> int:
@@ -86,6 +87,35 @@ class _Glyphs:
             self._kerning[key] = pair - self.advance(a) - self.advance(b)
         return self._kerning[key]
 
+    def word(self, word: str) -> tuple[np.ndarray, int, int, int]:
+        """(mask, x offset, y offset, advance in 1/64 px) of `word` with its pen at (0, 0),
+        its glyphs placed and blended as in a caption."""
+        hit = self._words.get(word)
+        if hit is None:
+            pen, boxes = 0, []
+            for k, ch in enumerate(word):
+                if k:
+                    pen += self.kerning(word[k - 1], ch)
+                m, dx, dy = self.mask(ch)
+                if m.size:
+                    boxes.append((m, ((pen + 32) >> 6) + dx, dy))
+                pen += self.advance(ch)
+            if boxes:
+                x0 = min(x for _, x, _ in boxes)
+                y0 = min(y for _, _, y in boxes)
+                x1 = max(x + m.shape[1] for m, x, _ in boxes)
+                y1 = max(y + m.shape[0] for m, _, y in boxes)
+                mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+                for m, x, y in boxes:
+                    _stamp(mask, m, x - x0, y - y0)
+                hit = (mask, x0, y0, pen)
+            else:
+                hit = (np.zeros((0, 0), np.uint8), 0, 0, pen)
+            if len(self._words) > 4096:
+                self._words.clear()
+            self._words[word] = hit
+        return hit
+
     def mask(self, ch: str) -> tuple[np.ndarray, int, int]:
         """(alpha mask, x offset, y offset) of `ch` drawn with its pen at (0, 0), anchor 'la'."""
         if ch not in self._masks:
@@ -100,6 +130,20 @@ class _Glyphs:
                 y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
                 self._masks[ch] = (a[y0:y1, x0:x1].copy(), int(x0) - m, int(y0) - m)
         return self._masks[ch]
+
+
+def _words(text: str) -> list[str]:
+    """`text` cut into runs of non-spaces and single spaces, in order."""
+    out, start = [], 0
+    for i, ch in enumerate(text):
+        if ch == " ":
+            if i > start:
+                out.append(text[start:i])
+            out.append(" ")
+            start = i + 1
+    if start < len(text):
+        out.append(text[start:])
+    return out
 
 
 @lru_cache(maxsize=16)
@@ -145,16 +189,25 @@ def caption_strip(caption, width: int, picture_h: int, background=(0, 0, 0),
     strip_h = (bottom - top) + 2 * pad
     alpha = np.zeros((strip_h, width), np.uint8)
     pen, prev = 0, None
-    for ch in text:
+    for word in _words(text):
         if prev is not None:
-            pen += g.kerning(prev, ch)
-        m, dx, dy = g.mask(ch)
-        if m.size:
-            x = pad + ((pen + 32) >> 6) + dx
-            y = pad - top + dy
-            _stamp(alpha, m, x, y)
-        pen += g.advance(ch)
-        prev = ch
+            pen += g.kerning(prev, word[0])
+        if word != " " and pen % 64 == 0:
+            # A word starting on a whole pixel is one stamp of its cached mask (the words of a
+            # caption repeat: "frame", "mA", and in a sweep every run's time and frame number).
+            m, dx, dy, advance = g.word(word)
+            if m.size:
+                _stamp(alpha, m, pad + (pen >> 6) + dx, pad - top + dy)
+            pen += advance
+        else:
+            for k, ch in enumerate(word):
+                if k:
+                    pen += g.kerning(word[k - 1], ch)
+                m, dx, dy = g.mask(ch)
+                if m.size:
+                    _stamp(alpha, m, pad + ((pen + 32) >> 6) + dx, pad - top + dy)
+                pen += g.advance(ch)
+        prev = word[-1]
     strip = Image.new("RGB", (width, strip_h), tuple(background))
     ImageDraw.Draw(strip).bitmap((0, 0), Image.fromarray(alpha, "L"), fill=tuple(color))
     return np.asarray(strip), strip_h
