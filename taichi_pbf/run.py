@@ -86,19 +86,22 @@ def frames(cfgs: list[Config], sim: Simulation, stages: list[LedStage], clock: d
                 pass  # a batch of one raises; sim.failed() below tells every case alike
         t1 = time.perf_counter()
         failed = sim.failed()
-        out = []
+        alive = []
         for b in range(len(cfgs)):
-            if dead[b] or failed[b]:
-                dead[b] = True
-                out.append(None)
-                continue
-            t2 = time.perf_counter()
-            pos, vel, diag = sim.positions(b), sim.velocities(b), sim.diagnostics(b)
-            t3 = time.perf_counter()
-            led = stages[b].frame(pos, vel)
-            clock["readback"] += t3 - t2
-            clock["leds"] += time.perf_counter() - t3
-            out.append(Frame(f, sim.time, pos, vel, g[-1, b], diag, led))
+            dead[b] = dead[b] or bool(failed[b])
+            if not dead[b]:
+                alive.append(b)
+        t2 = time.perf_counter()
+        read = {b: (sim.positions(b), sim.velocities(b), sim.diagnostics(b)) for b in alive}
+        t3 = time.perf_counter()
+        # The batch's LED stages advance together where their settings allow (same frames).
+        leds = LedStage.frames([stages[b] for b in alive], [read[b][0] for b in alive],
+                               [read[b][1] for b in alive])
+        clock["readback"] += t3 - t2
+        clock["leds"] += time.perf_counter() - t3
+        led_of = dict(zip(alive, leds, strict=True))
+        out = [Frame(f, sim.time, read[b][0], read[b][1], g[-1, b], read[b][2], led_of[b])
+               if b in led_of else None for b in range(len(cfgs))]
         clock["simulate"] += t1 - t
         yield out
 

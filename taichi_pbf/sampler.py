@@ -27,6 +27,7 @@ __all__ = [
     "counts",
     "cell_mean",
     "density_grid",
+    "density_grids",
     "bilinear_splat",
     "poly6",
 ]
@@ -232,6 +233,58 @@ def density_grid(
         out += np.bincount(flat.ravel(), weights=w.ravel(), minlength=rows * cols)
     out *= 4.0 / (math.pi * h**8) * float(mass) / float(rest_density)
     return out.reshape(rows, cols)
+
+
+def density_grids(
+    positions,
+    box,
+    shape,
+    *,
+    h: float,
+    mass: float,
+    rest_density: float,
+    margin: float = 0.0,
+) -> np.ndarray:
+    """``density_grid`` of several particle sets on one grid, ``(K, rows, cols)`` float64.
+
+    Sets small enough for density_grid's one-chunk scatter share a single ``np.bincount``
+    (each set's points offset into a grid of its own): every grid then gets the same weights,
+    summed in the same order, as density_grid computes for that set alone, so the results are
+    bit for bit the same. Other sets go through density_grid one by one.
+    """
+    sets = [_positions(p) for p in positions]
+    gx0, gy1, cw, ch, rows, cols = grid_geometry(box, shape, margin)
+    h = float(h)
+    if h <= 0:
+        raise ValueError(f"h must be positive, got {h}")
+    kx, ky = int(math.ceil(h / cw)), int(math.ceil(h / ch))
+    sx, sy = 2 * kx + 2, 2 * ky + 2
+    one_chunk = min(_SORT_ABOVE, max(1, _CHUNK_ELEMENTS // (sx * sy)))
+    if sx * sy >= _BLOCK_POINTS or any(p.shape[0] > one_chunk for p in sets):
+        return np.stack([density_grid(p, box, shape, h=h, mass=mass, rest_density=rest_density,
+                                      margin=margin) for p in sets])
+    n_cells = rows * cols
+    out = np.zeros(len(sets) * n_cells, dtype=np.float64)
+    h2 = np.float32(h * h)
+    kept, owner = [], []
+    for k, p in enumerate(sets):
+        keep = ((p[:, 0] > gx0 - h) & (p[:, 0] < gx0 + cols * cw + h)
+                & (p[:, 1] < gy1 + h) & (p[:, 1] > gy1 - rows * ch - h))
+        q = p if keep.all() else p[keep]
+        kept.append(q)
+        owner.append(np.full(q.shape[0], k * n_cells, dtype=np.int64))
+    q = np.concatenate(kept) if kept else np.zeros((0, 2))
+    if q.shape[0]:
+        base = np.concatenate(owner)
+        dx2, ci = _stencil_axis(q[:, 0] - gx0, cw, cols, kx, h2)
+        dy2, ri = _stencil_axis(gy1 - q[:, 1], ch, rows, ky, h2)
+        w = h2 - (dy2[:, None, :] + dx2[None, :, :])
+        np.maximum(w, 0.0, out=w)
+        w *= w * w
+        flat = (ri * cols + base)[:, None, :] + ci[None, :, :]
+        out += np.bincount(flat.ravel(), weights=w.ravel(), minlength=out.size)
+    out *= 4.0 / (math.pi * h**8) * float(mass) / float(rest_density)
+    return out.reshape(len(sets), rows, cols)
 
 
 def _density_blocks(p, gx0, gy1, cw, ch, rows, cols, kx, ky, h2) -> np.ndarray:

@@ -36,8 +36,7 @@ def section(**over):
 
 
 def stage(box=(4.0, 4.0), h=1.0, mass=0.25, rest_density=1.0, **over):
-    return LedStage(section(**over), box=box, h=h, mass=mass,
-                                 rest_density=rest_density)
+    return LedStage(section(**over), box=box, h=h, mass=mass, rest_density=rest_density)
 
 
 def blue(frame):
@@ -348,3 +347,28 @@ def test_default_frame_and_timing():
         st.frame(p)
         best = min(best, time.perf_counter() - t)
     assert best < 1e-3
+
+
+@pytest.mark.parametrize("over", [
+    dict(mode="density", width=8, height=8, gamma=2.6, color=[0, 90, 255]),
+    dict(mode="density", width=8, height=6, palette="level", rotate=90, flip_x=True,
+         colors=[[0, 0, 40], [0, 120, 255], [200, 240, 255]]),
+    dict(mode="density", width=6, height=6, shape="round", flip_y=True, rotate=270,
+         max_ma=150.0, brightness=120, color_order="GRB", color=[255, 255, 255]),
+    dict(mode="hysteresis", width=8, height=8),  # stateful: one stage at a time
+])
+def test_stages_advanced_together_give_the_frames_of_one_at_a_time(over):
+    rng = np.random.default_rng(7)
+    alone = [stage(box=(8.0, 8.0), **over) for _ in range(4)]
+    together = [stage(box=(8.0, 8.0), **over) for _ in range(4)]
+    for _ in range(6):
+        pos = [rng.uniform(-0.2, 8.2, (90, 2)).astype(np.float32) for _ in range(4)]
+        vel = [np.zeros_like(p) for p in pos]
+        want = [st.frame(p, v) for st, p, v in zip(alone, pos, vel, strict=True)]
+        got = LedStage.frames(together, pos, vel)
+        for a, b in zip(want, got, strict=True):
+            for name in ("rgb", "wire", "level"):
+                x, y = getattr(a, name), getattr(b, name)
+                assert x.dtype == y.dtype and np.array_equal(x, y), name
+            assert (a.current_ma, a.lit, a.requested_ma, a.scale) == (
+                b.current_ma, b.lit, b.requested_ma, b.scale)

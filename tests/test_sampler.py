@@ -192,3 +192,15 @@ def test_image_density_1e5_particles_512_is_fast():
     best = _best(lambda: density_grid(p, (278, 278), (512, 512), h=1.1, mass=0.77,
                                       rest_density=1.0), 2)
     assert best < 0.3
+
+
+@pytest.mark.parametrize("shape,margin,h", [((8, 8), 0.0, 1.0), ((6, 10), 0.5, 1.0),
+                                            ((160, 160), 0.0, 1.0)])
+def test_density_grids_equal_density_grid_of_each_set_bit_for_bit(shape, margin, h):
+    rng = np.random.default_rng(5)
+    sets = [rng.uniform(-0.3, 8.3, (int(rng.integers(0, 300)), 2)) for _ in range(12)]
+    got = sampler.density_grids(sets, (8, 8), shape, h=h, mass=0.25, rest_density=1.1,
+                                margin=margin)
+    for g, p in zip(got, sets, strict=True):
+        want = density_grid(p, (8, 8), shape, h=h, mass=0.25, rest_density=1.1, margin=margin)
+        assert np.array_equal(g, want)

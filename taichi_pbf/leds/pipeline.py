@@ -238,6 +238,12 @@ class LedStage:
         self._wire_bytes = (by_wire[:, None] * 3 + perm[None, :]).reshape(-1)
         self._absent = ~self.mask
         self._idle_total = float(leds.idle_ma) * self.count
+        # Stages with equal keys can run their frames together (LedStage.frames): stateless
+        # kernel-density levels in a solid or level palette, the sweeps' usual case.
+        stateless = (leds.mode == "density" and leds.splat == "kernel" and leds.smoothing <= 0
+                     and leds.palette in ("solid", "level"))
+        self._batch_key = ((repr(leds.to_dict()), self.box, self.h, self.mass,
+                            self.rest_density, self.index.tobytes()) if stateless else None)
         self.reset()
 
     def _wire_index(self, leds, base_dir) -> np.ndarray:
@@ -333,6 +339,69 @@ class LedStage:
         rgb = to_uint8(colorize(level, s.palette, color=s.color, colors=s.colors, speed=speed,
                                 speed_max=s.speed_max))
         return apply_brightness(self._gamma_table[rgb], s.brightness)
+
+    @staticmethod
+    def frames(stages: list[LedStage], positions: list, velocities: list) -> list[LedFrame]:
+        """`stage.frame(positions[i], velocities[i])` for each stage, with stages of equal
+        settings advanced together (one density scatter and one pass of the pipeline for all
+        of them): the frames are the same, bit for bit, as one stage at a time gives."""
+        out: list[LedFrame | None] = [None] * len(stages)
+        groups: dict = {}
+        for i, st in enumerate(stages):
+            if st._batch_key is None:
+                out[i] = st.frame(positions[i], velocities[i])
+            else:
+                groups.setdefault(st._batch_key, []).append(i)
+        for members in groups.values():
+            if len(members) == 1:
+                i = members[0]
+                out[i] = stages[i].frame(positions[i], velocities[i])
+                continue
+            group = [stages[i] for i in members]
+            for i, fr in zip(members, group[0]._frames_together(group, [positions[i]
+                                                                       for i in members]),
+                             strict=True):
+                out[i] = fr
+        return out
+
+    def _frames_together(self, group: list[LedStage], positions: list) -> list[LedFrame]:
+        """The frames of stages that share this stage's settings (see _batch_key)."""
+        s = self.leds
+        rho = sampler.density_grids(positions, self.box, self.sample_shape, h=self.h,
+                                    mass=self.mass, rest_density=self.rest_density,
+                                    margin=s.margin)
+        lv = np.clip(rho, 0.0, 1.0)
+        # The mounting transform of every picture at once (layout.orient on axes 1, 2).
+        lv = np.rot90(lv, k=-(int(s.rotate) // 90), axes=(1, 2))
+        if s.flip_x:
+            lv = lv[:, :, ::-1]
+        if s.flip_y:
+            lv = lv[:, ::-1, :]
+        lv = np.ascontiguousarray(lv)
+        lv[:, self._absent] = 0.0
+        rgb = to_uint8(colorize(lv, s.palette, color=s.color, colors=s.colors,
+                                speed_max=s.speed_max))
+        rgb = self._gamma_table[rgb]
+        rgb = apply_brightness(rgb, s.brightness)
+        rgb[:, self._absent] = 0
+        k = len(group)
+        sums = rgb.reshape(k, -1).sum(axis=1, dtype=np.float64)
+        lit = np.count_nonzero(rgb.any(axis=-1).reshape(k, -1), axis=1)
+        frames = []
+        for j, st in enumerate(group):
+            st._prev = lv[j]
+            requested = self._idle_total + s.ma_per_channel * float(sums[j]) / 255.0
+            img, current, scale, n_lit = rgb[j], requested, 1.0, int(lit[j])
+            if s.max_ma > 0 and requested > s.max_ma:
+                img, current, scale = power.limit_current(img, s.max_ma, self.mask,
+                                                          ma_per_channel=s.ma_per_channel,
+                                                          idle_ma=s.idle_ma)
+                n_lit = int(np.count_nonzero(img.any(axis=-1)))
+            frames.append(LedFrame(rgb=img, wire=img.reshape(-1)[self._wire_bytes],
+                                   current_ma=float(current), lit=n_lit, level=lv[j],
+                                   requested_ma=float(requested), scale=float(scale),
+                                   index=self.index))
+        return frames
 
     # -- power summary -------------------------------------------------------------------------
     def power_summary(self, current_ma) -> dict:
