@@ -1,6 +1,7 @@
 """LED stage: particles -> levels -> colour -> gamma -> brightness -> current limit -> layout
 -> colour order -> wire bytes, plus exports (npz, C header, ledmap.json, power CSV) and DDP
-streaming.  Pure numpy; no Taichi.
+streaming.  Pure numpy; no Taichi (but `stream`, which drives a simulation: it imports the
+solver only when a stream starts).
 
 Typical use::
 
