@@ -281,7 +281,29 @@ def markdown(rec: dict) -> str:
                   + " | >= 5 |",
                   "| off | " + (s(before, "off") + " | " if before else "") + s(after, "off")
                   + " | >= 15 |", ""]
+    lines += _verdicts(after)
     return "\n".join(lines)
+
+
+def _verdicts(after: dict) -> list[str]:
+    """One line per target: met, or by how much it is missed."""
+    checks = []
+    if "stages" in after:
+        frame = sum(v for k, v in after["stages"]["ms_per_frame"].items() if k != "encode")
+        checks.append(("a frame, all but encoding", frame, 2.0, "ms", "<="))
+    if "wall" in after:
+        checks.append(("the default run, warm", after["wall"]["warm_s"], 2.0, "s", "<="))
+        checks.append(("the default run, cold", after["wall"]["cold_s"], 6.0, "s", "<="))
+    if "sweep" in after:
+        checks.append(("sweep with previews", after["sweep"]["on"], 5.0, "runs/s", ">="))
+        checks.append(("sweep without previews", after["sweep"]["off"], 15.0, "runs/s", ">="))
+    out = ["**Targets** (after):", ""]
+    for name, value, target, unit, sense in checks:
+        ok = value <= target if sense == "<=" else value >= target
+        factor = value / target if sense == "<=" else target / max(value, 1e-9)
+        out.append(f"- {name}: {value:.2f} {unit} against {sense} {target:g} {unit}: "
+                   + ("met" if ok else f"not met ({factor:.1f}x off)"))
+    return out + [""]
 
 
 def write_section(path: Path, text: str) -> None:
@@ -317,10 +339,18 @@ def main(argv=None) -> int:
     ap.add_argument("--skip", default="", help="comma list of stages, wall, sweep")
     ap.add_argument("--json", help="write the record here")
     ap.add_argument("--markdown", help="replace the main job section of this file")
+    ap.add_argument("--from-json", help="write the markdown from a record of an earlier run")
     ap.add_argument("--stages-json", help=argparse.SUPPRESS)  # internal: one stage table
     args = ap.parse_args(argv)
     if args.stages_json:
         print(json.dumps(stage_table(Path(args.stages_json))))
+        return 0
+    if args.from_json:
+        rec = json.loads(Path(args.from_json).read_text())
+        text = markdown(rec)
+        print(text)
+        if args.markdown:
+            write_section(Path(args.markdown), text)
         return 0
     skip = {s for s in args.skip.split(",") if s}
     load0 = os.getloadavg()
