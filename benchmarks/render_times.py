@@ -7,16 +7,20 @@ view with glow, composition), against the same patch's simulation time per frame
 
 from __future__ import annotations
 
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-import render
-from taichi_pbf import sampler
-from taichi_pbf.config import load_config
-from taichi_pbf.previews import Views
-from taichi_pbf.run import Frame, led_stage
-from taichi_pbf.solver import Simulation
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout, not an install
+
+import render  # noqa: E402
+from taichi_pbf import sampler  # noqa: E402
+from taichi_pbf.config import load_config  # noqa: E402
+from taichi_pbf.previews import Views  # noqa: E402
+from taichi_pbf.run import Frame, led_stage  # noqa: E402
+from taichi_pbf.solver import Simulation  # noqa: E402
 
 
 def best_ms(fn, repeats: int = 15) -> float:
