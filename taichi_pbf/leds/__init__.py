@@ -1,10 +1,11 @@
 """LED stage: particles -> levels -> colour -> gamma -> brightness -> current limit -> layout
 -> colour order -> wire bytes, plus exports (npz, C header, ledmap.json, power CSV) and DDP
-streaming.  Pure numpy; no Taichi.
+streaming.  Pure numpy; no Taichi (but `stream`, which drives a simulation: it imports the
+solver only when a stream starts).
 
 Typical use::
 
-    stage = LedStage.from_section(cfg.leds, box=(8, 8), h=1.0, mass=0.25, rest_density=1.0)
+    stage = LedStage(cfg.leds, box=(8, 8), h=1.0, mass=0.25, rest_density=1.0)
     frame = stage.frame(positions, velocities)   # LedFrame: rgb, wire, current_ma, lit, ...
 """
 
