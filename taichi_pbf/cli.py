@@ -14,6 +14,7 @@ EPILOG = """commands:
   sweep SPEC        many simulations (grid/zip/random) -> summary table, plots, contact sheet
   validate [CASE]   dam break against Martin & Moyce, hydrostatic tank -> report.md
   stream CONFIG     play a run's LED frames live to a WLED matrix over DDP
+  live CONFIG       the patch in real time in a browser: tilt, push, tune, record (docs/live.md)
   schema            JSON Schema of the config files (for editor completion)
   params            the parameter reference as Markdown
 
@@ -70,6 +71,22 @@ def parser() -> argparse.ArgumentParser:
                    help="RGB payload in wire order (WLED as a plain strip, default) or "
                         "row-major logical order (WLED set up as a 2D matrix)")
     p.add_argument("--loop", action="store_true", help="repeat until interrupted")
+    _common(p)
+
+    p = sub.add_parser("live", help="the patch in real time: a page to tilt, push, tune and "
+                       "record it; LED frames to WLED over DDP")
+    p.add_argument("config")
+    p.add_argument("--port", type=int, default=8000, help="page port (default 8000; 0: any)")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to serve on (default 127.0.0.1; 0.0.0.0 opens it to the LAN)")
+    p.add_argument("--ddp", metavar="HOST[:PORT]", help="also send the LED frames to WLED")
+    p.add_argument("--order", choices=("wire", "logical"), default="wire",
+                   help="DDP payload order, as for stream")
+    p.add_argument("--imu", metavar="SOURCE",
+                   help="accelerometer lines ax,ay,az: serial:PATH[@BAUD] or udp:[HOST:]PORT")
+    p.add_argument("--record", metavar="DIR", help="record from the start into this run folder")
+    p.add_argument("--cert", help="TLS certificate (PEM): serve HTTPS, for phone tilt")
+    p.add_argument("--key", help="the certificate's private key (PEM)")
     _common(p)
 
     sub.add_parser("schema", help="print the JSON Schema of config files")
@@ -142,6 +159,14 @@ def cmd_stream(args) -> int:
     return 0
 
 
+def cmd_live(args) -> int:
+    if not 0 <= args.port < 65536:
+        raise ConfigError(f"--port: {args.port} is not in 0..65535")
+    from .live.server import main as live_main
+
+    return live_main(args)
+
+
 def cmd_schema(args) -> int:
     from .config import json_schema
 
@@ -160,4 +185,4 @@ def cmd_params(args) -> int:
 
 
 COMMANDS = {"run": cmd_run, "sweep": cmd_sweep, "validate": cmd_validate, "stream": cmd_stream,
-            "schema": cmd_schema, "params": cmd_params}
+            "live": cmd_live, "schema": cmd_schema, "params": cmd_params}

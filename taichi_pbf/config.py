@@ -110,7 +110,7 @@ SCENE = Section("scene", "Initial particles and solid obstacles.", (
 GRAVITY = Section("gravity", "Where 'down' is, over time (the IMU drives it on the patch; "
                   "docs/gravity.md).", (
     Param("source", "choice", "constant", "How gravity is given",
-          choices=("constant", "keyframes", "rotate", "shake", "trace")),
+          choices=("constant", "keyframes", "rotate", "shake", "trace", "recorded")),
     Param("magnitude", "float", 100.0, "Gravity magnitude (also what 1 g of a trace maps to)",
           "units/s^2", lo=0.0),
     Param("angle", "float", -90.0, "Direction gravity points, counter-clockwise from +x "
@@ -140,6 +140,9 @@ GRAVITY = Section("gravity", "Where 'down' is, over time (the IMU drives it on t
           "the trace, -3 dB at this frequency (0 = off)", "Hz", lo=0.0),
     Param("trace_loop", "bool", True, "Repeat the trace when the run is longer than it (false: "
           "hold its last sample)"),
+    Param("recorded", "path", "", "source=recorded: CSV step,gx,gy of the exact gravity of every "
+          "step (sim units/s^2), as `taichi-pbf live --record` writes it; relative to the config "
+          "file; held after its last step"),
 ))
 
 INTERACTION = Section("interaction", "Scripted interaction during the run.", (
@@ -387,6 +390,8 @@ def _check_combinations(cfg: Config) -> None:
         raise ConfigError(f"gravity.keyframes: times {times} are not in increasing order")
     if g.source == "trace" and not g.trace:
         raise ConfigError("gravity.trace: source is trace but no trace file is given")
+    if g.source == "recorded" and not g.recorded:
+        raise ConfigError("gravity.recorded: source is recorded but no gravity file is given")
     if g.source == "rotate" and g.period == 0:
         raise ConfigError("gravity.period: 0 is not allowed for source rotate (seconds per turn)")
     if cfg.leds.off_level > cfg.leds.on_level:

@@ -18,6 +18,8 @@ Sources (`gravity.source`):
   trace      a CSV accelerometer recording (docs/gravity.md): gravity = -acceleration, 1 g ->
              `magnitude`, IMU axes mapped by `trace_x`/`trace_y`, resampled by linear
              interpolation, optionally low-passed (zero-phase) and looped
+  recorded   the exact gravity of every step, as a live session applied it (`step,gx,gy` in sim
+             units, float32 values written exactly): replays a recording bit for bit
 
 Angles are degrees counter-clockwise from +x, naming the direction gravity points (-90 = down).
 """
@@ -362,6 +364,86 @@ class TraceGravity(GravitySource):
                 f"loop={self.loop})")
 
 
+# --- recorded per-step gravity ------------------------------------------------------------------
+
+RECORDED_COLUMNS = ("step", "gx", "gy")
+
+
+def write_recorded(path: str | Path, gravity: np.ndarray) -> None:
+    """Write the (n, 2) gravity of steps 0 .. n-1 as `step,gx,gy` (atomically). Each value is
+    the float32 the solver used, written as the shortest decimal of its exact float64 widening,
+    so reading it back gives the same float32 bits (a trace in g would not: its conversion to
+    sim units rounds)."""
+    from .atomic import write_text
+
+    g = np.asarray(gravity, np.float32).reshape(-1, 2)
+    rows = [f"{k},{float(gx)!r},{float(gy)!r}" for k, (gx, gy) in enumerate(g.tolist())]
+    write_text(path, "# gravity of every step, sim units/s^2, y-up (taichi-pbf live)\n"
+               + ",".join(RECORDED_COLUMNS) + "\n" + "".join(r + "\n" for r in rows))
+
+
+def read_recorded(path: str | Path, shown: str | None = None) -> np.ndarray:
+    """(n, 2) float32 gravity of steps 0 .. n-1 from a `step,gx,gy` file. One-line
+    ConfigErrors `file:line: ...` for anything else."""
+    path = Path(path)
+    name = shown or str(path)
+    if not path.is_file():
+        raise ConfigError(f"{name}: no such recorded gravity file")
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except UnicodeDecodeError as err:
+        raise ConfigError(f"{name}: not a UTF-8 text file (byte {err.start})") from None
+    header_seen = False
+    values: list[tuple[float, float]] = []
+    for lineno, raw in enumerate(lines, start=1):
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        fields = [f.strip() for f in line.split(",")]
+        if not header_seen:
+            if [f.lower() for f in fields] != list(RECORDED_COLUMNS):
+                raise ConfigError(f"{name}:{lineno}: expected the header "
+                                  f"{','.join(RECORDED_COLUMNS)}, got {_clip(line)}")
+            header_seen = True
+            continue
+        if len(fields) != 3:
+            raise ConfigError(f"{name}:{lineno}: expected 3 columns (step,gx,gy), "
+                              f"got {len(fields)}")
+        if fields[0] != str(len(values)):
+            raise ConfigError(f"{name}:{lineno}: column 1 (step): {_clip(fields[0])} is not "
+                              f"{len(values)} (steps are numbered 0, 1, 2, ... without gaps)")
+        try:
+            gx, gy = float(fields[1]), float(fields[2])
+        except ValueError:
+            raise ConfigError(f"{name}:{lineno}: {_clip(line)}: gx and gy must be numbers") \
+                from None
+        if not (math.isfinite(gx) and math.isfinite(gy)):
+            raise ConfigError(f"{name}:{lineno}: {_clip(line)}: gx and gy must be finite")
+        values.append((gx, gy))
+    if not values:
+        raise ConfigError(f"{name}: no steps: expected a header {','.join(RECORDED_COLUMNS)} "
+                          "and one row per step")
+    return np.asarray(values, np.float64).astype(np.float32)
+
+
+class RecordedGravity(GravitySource):
+    """Step k's gravity is row k of the recording (its start time k dt picks the row); after the
+    last row the last value holds."""
+
+    kind = "recorded"
+
+    def __init__(self, gravity: np.ndarray, dt: float, path: str = ""):
+        self.gravity = np.asarray(gravity, np.float32).reshape(-1, 2)
+        self.dt, self.path = float(dt), path
+
+    def _at(self, t):
+        k = np.clip(np.rint(t / self.dt), 0, len(self.gravity) - 1).astype(np.int64)
+        return self.gravity[k]
+
+    def __repr__(self):
+        return f"RecordedGravity({self.path!r}, {len(self.gravity)} steps of {self.dt:g} s)"
+
+
 def gravity_source(cfg) -> GravitySource:
     """The GravitySource of a `taichi_pbf.config.Config` (its `gravity` section)."""
     g = cfg.gravity
@@ -384,8 +466,13 @@ def gravity_source(cfg) -> GravitySource:
         return TraceGravity(trace, magnitude=g.magnitude, units=g.trace_units,
                             lsb_per_g=g.trace_lsb_per_g, trace_x=g.trace_x, trace_y=g.trace_y,
                             cutoff=g.trace_lowpass, loop=g.trace_loop)
+    if g.source == "recorded":
+        if not g.recorded:
+            raise ConfigError("gravity.recorded: source is recorded but no gravity file is given")
+        return RecordedGravity(read_recorded(cfg.resolve_path(g.recorded)), cfg.sim.dt,
+                               g.recorded)
     raise ConfigError(f"gravity.source: {g.source!r} is not one of constant, keyframes, rotate, "
-                      "shake, trace")
+                      "shake, trace, recorded")
 
 
 def batch_at(sources, t) -> np.ndarray:

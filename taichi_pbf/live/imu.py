@@ -1,0 +1,254 @@
+"""Accelerometer input for live mode: a serial port (pyserial) or UDP packets.
+
+Both carry text lines `ax,ay,az` (or `t,ax,ay,az`, as the trace recorder prints them), in the
+units and IMU axes of the config's trace settings (`gravity.trace_units`, `trace_lsb_per_g`,
+`trace_x`, `trace_y`; docs/gravity.md), so the sketch that records a trace also drives the live
+patch. Header lines (`t,ax,ay,az`), `#` comments and blank lines are skipped. A UDP datagram
+holds one or more such lines.
+
+A bad line, a missing port or a port that vanishes gives one line on stderr (the same complaint
+at most once per `QUIET_S`) and the simulation runs on; a vanished serial port is reopened every
+`REOPEN_S` seconds.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import sys
+import threading
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..gravity import axis_matrix, units_per_g
+
+REOPEN_S = 1.0
+QUIET_S = 5.0
+HEADER_WORDS = {"t", "ax", "ay", "az", "gx", "gy", "gz"}
+
+
+class ImuUnavailable(Exception):
+    """The IMU source cannot be opened now (the live patch runs on without it)."""
+
+
+class ImuMapping:
+    """IMU reading (the config's trace units, IMU axes) -> tilt in g along sim x and y."""
+
+    def __init__(self, cfg):
+        g = cfg.gravity
+        self.matrix = axis_matrix(g.trace_x, g.trace_y)
+        self.per_g = units_per_g(g.trace_units, g.trace_lsb_per_g)
+        self.units = g.trace_units
+
+    def tilt(self, acc) -> tuple[float, float]:
+        # An accelerometer at rest reads +1 g pointing up; the fluid falls the other way.
+        v = -(self.matrix @ np.asarray(acc, np.float64)) / self.per_g
+        return float(v[0]), float(v[1])
+
+
+def parse_line(line: str) -> tuple[float, float, float] | None:
+    """(ax, ay, az) of one line; None for a header, comment or blank line; ValueError saying
+    what is wrong otherwise."""
+    text = line.strip()
+    if not text or text.startswith("#"):
+        return None
+    fields = [f.strip() for f in text.split(",")]
+    if all(f.lower() in HEADER_WORDS for f in fields):
+        return None
+    if len(fields) not in (3, 4):
+        raise ValueError(f"expected ax,ay,az or t,ax,ay,az, got {len(fields)} fields")
+    try:
+        values = [float(f) for f in fields]
+    except ValueError:
+        bad = next(f for f in fields if not _is_number(f))
+        raise ValueError(f"{bad[:20]!r} is not a number") from None
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError("values must be finite")
+    ax, ay, az = values[-3:]
+    return ax, ay, az
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+class Complainer:
+    """One line per distinct complaint, repeated at most every QUIET_S seconds."""
+
+    def __init__(self, label: str, out=None, notify: Callable[[str], None] | None = None):
+        self.label, self.out, self.notify = label, out, notify
+        self._last: dict[str, float] = {}
+
+    def __call__(self, message: str, key: str | None = None) -> None:
+        key = key or message
+        now = time.monotonic()
+        if now - self._last.get(key, -math.inf) < QUIET_S:
+            return
+        self._last[key] = now
+        line = f"taichi-pbf live: {self.label}: {message}"
+        print(line, file=self.out or sys.stderr, flush=True)
+        if self.notify:
+            self.notify(f"{self.label}: {message}")
+
+
+class LineFeed:
+    """Text lines in, tilts out; counts what it took and what it refused."""
+
+    def __init__(self, mapping: ImuMapping, on_tilt: Callable[[float, float], None],
+                 complain: Complainer):
+        self.mapping, self.on_tilt, self.complain = mapping, on_tilt, complain
+        self.good = self.bad = 0
+
+    def feed(self, line: str) -> None:
+        try:
+            acc = parse_line(line)
+        except ValueError as err:
+            self.bad += 1
+            self.complain(f"ignored line {line.strip()[:40]!r}: {err}", key="bad line")
+            return
+        if acc is not None:
+            self.good += 1
+            self.on_tilt(*self.mapping.tilt(acc))
+
+
+def parse_source(text: str) -> tuple[str, str, int]:
+    """`--imu` value -> (kind, address, number): ("serial", "/dev/ttyUSB0", baud) or
+    ("udp", host, port). Forms: serial:PATH[@BAUD], PATH[@BAUD] (a path), udp:PORT,
+    udp:HOST:PORT."""
+    if text.startswith("udp:"):
+        rest = text[4:]
+        host, _, port = rest.rpartition(":")
+        try:
+            number = int(port)
+        except ValueError:
+            raise ConfigError(f"--imu: {text!r}: expected udp:PORT or udp:HOST:PORT") from None
+        if not 0 <= number < 65536:  # 0: any free port (printed at start)
+            raise ConfigError(f"--imu: {text!r}: port {number} is not in 0..65535")
+        return "udp", host or "127.0.0.1", number
+    path = text[7:] if text.startswith("serial:") else text
+    path, _, baud = path.partition("@")
+    try:
+        rate = int(baud) if baud else 115200
+    except ValueError:
+        raise ConfigError(f"--imu: {text!r}: baud rate {baud!r} is not a number") from None
+    if not path:
+        raise ConfigError(f"--imu: {text!r}: expected serial:PATH[@BAUD] or udp:[HOST:]PORT")
+    return "serial", path, rate
+
+
+class SerialImu:
+    """Reads lines from a serial port on a thread of its own; reopens a port that vanished."""
+
+    def __init__(self, path: str, baud: int, feed: LineFeed, complain: Complainer):
+        self.path, self.baud, self.feed, self.complain = path, baud, feed, complain
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="imu-serial", daemon=True)
+        self.connected = threading.Event()
+
+    def start(self) -> SerialImu:
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2 * REOPEN_S)
+
+    def _run(self) -> None:
+        import serial
+
+        while not self._stop.is_set():
+            try:
+                port = serial.Serial(self.path, self.baud, timeout=0.2)
+            except (serial.SerialException, OSError, ValueError) as err:
+                self.complain(f"cannot open {self.path}: {_reason(err)}; retrying every "
+                              f"{REOPEN_S:g} s (tilt with the page meanwhile)", key="open")
+                self._stop.wait(REOPEN_S)
+                continue
+            self.connected.set()
+            print(f"taichi-pbf live: IMU on {self.path} at {self.baud} baud", file=sys.stderr,
+                  flush=True)
+            try:
+                self._read(port)
+            except (serial.SerialException, OSError) as err:
+                self.complain(f"{self.path} went away: {_reason(err)}; reopening", key="lost")
+            finally:
+                self.connected.clear()
+                port.close()
+
+    def _read(self, port) -> None:
+        pending = b""
+        while not self._stop.is_set():
+            chunk = port.read(port.in_waiting or 1)
+            if not chunk:
+                continue
+            pending += chunk
+            *lines, pending = pending.split(b"\n")
+            for raw in lines:
+                self.feed.feed(raw.decode("ascii", "replace"))
+            if len(pending) > 256:  # no line end in sight: not this protocol
+                self.feed.feed(pending.decode("ascii", "replace"))
+                pending = b""
+
+
+def _reason(err: Exception) -> str:
+    text = str(err).strip() or type(err).__name__
+    return text.splitlines()[0]
+
+
+class UdpImu:
+    """Reads datagrams of lines on a thread of its own."""
+
+    def __init__(self, host: str, port: int, feed: LineFeed, complain: Complainer):
+        self.feed, self.complain = feed, complain
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind((host, port))
+        except OSError as err:
+            self.sock.close()
+            raise ImuUnavailable(f"cannot listen on UDP {host}:{port}: "
+                                 f"{err.strerror or err}") from None
+        self.sock.settimeout(0.2)
+        self.address = self.sock.getsockname()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="imu-udp", daemon=True)
+
+    def start(self) -> UdpImu:
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=1.0)
+        self.sock.close()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data, _ = self.sock.recvfrom(4096)
+            except TimeoutError:
+                continue
+            except OSError as err:
+                if self._stop.is_set():
+                    return
+                self.complain(f"UDP receive failed: {_reason(err)}", key="recv")
+                continue
+            for line in data.decode("ascii", "replace").splitlines():
+                self.feed.feed(line)
+
+
+def open_imu(text: str, cfg, on_tilt: Callable[[float, float], None],
+             notify: Callable[[str], None] | None = None):
+    """Start the `--imu` source named by `text`; returns it (call .stop() at the end)."""
+    kind, address, number = parse_source(text)
+    complain = Complainer(f"IMU {text}", notify=notify)
+    feed = LineFeed(ImuMapping(cfg), on_tilt, complain)
+    if kind == "udp":
+        return UdpImu(address, number, feed, complain).start()
+    return SerialImu(address, number, feed, complain).start()

@@ -1,0 +1,561 @@
+"""`taichi-pbf live`: the wall-clock driver, the web server and the WebSocket.
+
+Threads: the driver steps the `LiveSession` against the wall clock and encodes each shown frame;
+aiohttp serves the page and the WebSocket on an asyncio loop; an IMU source, if any, reads on a
+thread of its own. The driver hands finished frames to the loop, and each page's sender keeps
+only the newest one, so a slow browser drops frames instead of slowing the simulation.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import math
+import os
+import signal
+import ssl
+import sys
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+
+from aiohttp import WSMsgType, web
+
+from ..config import SECTIONS, Config
+from ..errors import ConfigError
+from . import protocol
+from .session import LED_TUNABLES, PAGE_TUNABLES, SOLVER_TUNABLES, TUNABLES, LiveSession
+
+STATIC = Path(__file__).parent / "static"
+MAX_LAG_S = 0.25  # behind by more than this (a stall), the driver skips ahead instead
+RATE_WINDOW_S = 1.0
+STATUS_S = 1.0
+
+
+def log(message: str) -> None:
+    print(f"taichi-pbf live: {message}", file=sys.stderr, flush=True)
+
+
+# --- the wall-clock driver ---------------------------------------------------------------------
+
+
+class Driver:
+    """Runs the session at render.fps against a monotonic clock: frame k is due at t0 + k/fps,
+    and every due frame is simulated (whole steps, so the simulation never drifts from the
+    wall clock); only the newest is shown. After a stall longer than MAX_LAG_S it skips ahead."""
+
+    def __init__(self, session: LiveSession, publish, *, clock=time.perf_counter, wait=None):
+        """`clock` (seconds) and `wait(seconds)` are the real ones unless a test drives time."""
+        self.session, self.publish, self.clock = session, publish, clock
+        self._stop = threading.Event()
+        self.wait = wait or self._stop.wait
+        self._thread = threading.Thread(target=self._run, name="live-driver", daemon=True)
+        self.frames_done = 0
+        self.skipped = 0
+        self.sim_fps = 0.0
+        self.cpu = 0.0
+        self._stamps: deque[float] = deque()
+        self._cpu_mark = (time.perf_counter(), time.process_time())
+        self.error: BaseException | None = None
+
+    def start(self) -> Driver:
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if threading.current_thread() is not self._thread:
+            self._thread.join(timeout=5)
+
+    @property
+    def running(self) -> bool:
+        return self._thread.is_alive()
+
+    def _run(self) -> None:
+        s = self.session
+        fps = s.fps
+        max_lag = max(1, int(MAX_LAG_S * fps))
+        try:
+            self.publish(s.next_frame(), self)
+            t0 = self.clock() - (s.frame - 1) / fps  # that frame is shown now
+            while not self._stop.is_set():
+                # The epsilon: a wait that ends on a frame's due time makes it due, rounding
+                # or not (else the loop would spin on a wait of 0).
+                due = int(math.floor((self.clock() - t0) * fps + 1e-6))
+                if due - s.frame > max_lag:
+                    n = s.skip_to(due)
+                    self.skipped += n
+                    s.notice(f"the simulation fell {n / fps:.2f} s behind the clock (a stall); "
+                             "skipped ahead")
+                fr = None
+                while s.frame <= due and not self._stop.is_set():
+                    fr = s.next_frame()
+                    self._count()
+                if fr is not None:
+                    self.publish(fr, self)
+                wait = t0 + s.frame / fps - self.clock()
+                if wait > 0:
+                    self.wait(wait)
+        except BaseException as err:  # reported by the server; the page says so too
+            self.error = err
+            log(f"the driver stopped: {type(err).__name__}: {err}")
+
+    def _count(self) -> None:
+        now = time.perf_counter()
+        self.frames_done += 1
+        self._stamps.append(now)
+        while self._stamps and now - self._stamps[0] > RATE_WINDOW_S:
+            self._stamps.popleft()
+        if len(self._stamps) > 1:
+            self.sim_fps = (len(self._stamps) - 1) / max(self._stamps[-1] - self._stamps[0],
+                                                         1e-9)
+        t_mark, cpu_mark = self._cpu_mark
+        if now - t_mark >= RATE_WINDOW_S:
+            cpu = time.process_time()
+            self.cpu = (cpu - cpu_mark) / (now - t_mark)
+            self._cpu_mark = (now, cpu)
+
+
+# --- the server --------------------------------------------------------------------------------
+
+
+@dataclass(eq=False)  # one per open page, told apart by identity
+class Client:
+    ws: web.WebSocketResponse
+    wake: asyncio.Event = field(default_factory=asyncio.Event)
+    latest: bytes | None = None
+    texts: deque = field(default_factory=deque)
+    sent: int = 0
+
+
+def parse_ddp(address: str) -> tuple[str, int]:
+    from ..leds.ddp import DDP_PORT
+
+    host, sep, port = address.rpartition(":")
+    if not sep:
+        host, port = address, ""
+    try:
+        number = int(port) if port else DDP_PORT
+    except ValueError:
+        raise ConfigError(f"--ddp: {address!r} is not HOST[:PORT]") from None
+    if not host or not 0 < number < 65536:
+        raise ConfigError(f"--ddp: {address!r} is not HOST[:PORT] with a port in 1..65535")
+    return host, number
+
+
+class LiveServer:
+    """The page, the WebSocket, DDP output and the driver around one `LiveSession`."""
+
+    def __init__(self, session: LiveSession, *, host: str = "127.0.0.1", port: int = 8000,
+                 ddp: str | None = None, ddp_order: str = "wire", cert: str | None = None,
+                 key: str | None = None, record: str | None = None, imu: str | None = None,
+                 quiet: bool = False):
+        self.session, self.host, self.port = session, host, port
+        self.ddp_order, self.quiet = ddp_order, quiet
+        self.ssl = _ssl_context(cert, key)
+        self.scheme = "https" if self.ssl else "http"
+        self.record_dir = Path(record) if record else None
+        self.takes = 0
+        self.clients: set[Client] = set()
+        self.loop: asyncio.AbstractEventLoop | None = None
+        self.runner: web.AppRunner | None = None
+        self.driver: Driver | None = None
+        self._status_task: asyncio.Task | None = None
+        self.imu = None
+        self.imu_text = imu
+        self.ddp = None
+        self.ddp_errors = 0
+        self.grid = protocol.grid_shape(session.cfg.sim.box)
+        self.last_frame = None
+        self.url = ""
+        if ddp:
+            from ..leds.ddp import DdpSender
+
+            self.ddp_address = parse_ddp(ddp)
+            self.ddp = DdpSender(*self.ddp_address)
+        session.on_notice = self._notice
+
+    # --- lifecycle ---------------------------------------------------------------------------
+
+    async def start(self) -> str:
+        """Bind the page, start the driver (and IMU); returns the page's URL."""
+        self.loop = asyncio.get_running_loop()
+        app = web.Application()
+        app.router.add_get("/", self._index)
+        app.router.add_get("/ws", self._websocket)
+        app.router.add_get("/snapshot.png", self._snapshot)
+        app.router.add_static("/static/", STATIC)
+        self.runner = web.AppRunner(app, access_log=None, handle_signals=False)
+        await self.runner.setup()
+        site = web.TCPSite(self.runner, self.host, self.port, ssl_context=self.ssl)
+        try:
+            await site.start()
+        except OSError as err:
+            await self.runner.cleanup()
+            raise ConfigError(f"--port {self.port}: cannot listen on {self.host}:{self.port}: "
+                              f"{err.strerror or err} (another server there? pick another "
+                              "--port)") from None
+        port = site._server.sockets[0].getsockname()[1]  # the real one when --port 0
+        shown = "127.0.0.1" if self.host in ("", "0.0.0.0") else self.host
+        self.url = f"{self.scheme}://{shown}:{port}/"
+        if self.imu_text:
+            self._open_imu()
+        if self.record_dir is not None:
+            self.toggle_record()
+        self.driver = Driver(self.session, self._publish).start()
+        self._status_task = asyncio.create_task(self._status_loop())
+        return self.url
+
+    def _open_imu(self) -> None:
+        from .imu import ImuUnavailable, open_imu
+
+        try:
+            self.imu = open_imu(self.imu_text, self.session.cfg,
+                                lambda gx, gy: self.session.set_tilt(gx, gy, "imu"),
+                                notify=self.session.notice)
+        except ImuUnavailable as err:
+            log(f"IMU {self.imu_text}: {err}; running without it (tilt with the page)")
+
+    async def _status_loop(self) -> None:
+        """Tell the pages the status now and then (an IMU's tilt source, recording state)."""
+        while True:
+            await asyncio.sleep(STATUS_S)
+            self._broadcast_status()
+
+    async def stop(self) -> None:
+        if self._status_task:
+            self._status_task.cancel()
+        if self.driver:
+            await asyncio.get_running_loop().run_in_executor(None, self.driver.stop)
+        if self.imu:
+            self.imu.stop()
+        self.session.stop_recording()  # its notice names the replay command
+        for c in list(self.clients):
+            await c.ws.close()
+        if self.runner:
+            await self.runner.cleanup()
+        if self.ddp:
+            self.ddp.close()
+
+    # --- frames out --------------------------------------------------------------------------
+
+    def _publish(self, fr, driver: Driver) -> None:
+        """Driver thread: DDP out, encode once, hand the bytes to every page."""
+        self.last_frame = fr
+        if self.ddp:
+            self._send_ddp(fr)
+        if not self.clients or self.loop is None:
+            return
+        data = protocol.encode_frame(fr, self.session.stage, self.session.cfg, self.grid,
+                                     sim_fps=driver.sim_fps, cpu=driver.cpu)
+        with contextlib.suppress(RuntimeError):  # the loop closed under us: shutting down
+            self.loop.call_soon_threadsafe(self._fan_out, data)
+
+    def _send_ddp(self, fr) -> None:
+        from ..leds.ddp import ddp_payload
+
+        try:
+            self.ddp.send_frame(ddp_payload(fr.led, order=self.ddp_order))
+        except OSError as err:
+            self.ddp_errors += 1
+            if self.ddp_errors == 1 or self.ddp_errors % 600 == 0:
+                log(f"--ddp {self.ddp_address[0]}:{self.ddp_address[1]}: cannot send "
+                    f"({err.strerror or err}); still trying ({self.ddp_errors} frames lost)")
+
+    def _fan_out(self, data: bytes) -> None:
+        for c in self.clients:
+            c.latest = data
+            c.wake.set()
+
+    def _notice(self, text: str) -> None:
+        """Any thread: one line on stderr, and the pages hear of it."""
+        if not self.quiet:
+            log(text)
+        if self.loop is not None:
+            with contextlib.suppress(RuntimeError):
+                self.loop.call_soon_threadsafe(self._broadcast, {"type": "notice",
+                                                                 "text": text})
+                self.loop.call_soon_threadsafe(self._broadcast_status)
+
+    def _broadcast(self, message: dict) -> None:
+        text = json.dumps(message)
+        for c in self.clients:
+            c.texts.append(text)
+            c.wake.set()
+
+    def _broadcast_status(self) -> None:
+        self._broadcast(self.status())
+
+    # --- HTTP --------------------------------------------------------------------------------
+
+    async def _index(self, request):
+        return web.FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-cache"})
+
+    async def _snapshot(self, request):
+        """The current frame drawn by the renderer, as `taichi-pbf run`'s preview.png is."""
+        fr = self.last_frame
+        if fr is None:
+            raise web.HTTPServiceUnavailable(text="no frame yet")
+        png = await asyncio.get_running_loop().run_in_executor(None, self._render, fr)
+        return web.Response(body=png, content_type="image/png")
+
+    def _render(self, fr) -> bytes:
+        import io
+
+        from PIL import Image
+
+        import render
+
+        from ..run import obstacle_at
+        from ..sampler import density_grid
+
+        cfg, stage = self.session.cfg, self.session.stage
+        box = tuple(cfg.sim.box)
+        size = render.field_shape(box, cfg.render.width)[::-1]
+        rho = density_grid(fr.positions, box, self.grid, h=cfg.sim.h, mass=cfg.sim.mass,
+                           rest_density=cfg.sim.rest_density)
+        field_img = render.field_view(rho, box=box, size_px=size, threshold=cfg.render.threshold,
+                                      obstacles=[obstacle_at(o, fr.t)
+                                                 for o in cfg.scene.obstacles],
+                                      gravity=tuple(fr.gravity))
+        led_img = render.led_view(stage.unorient(fr.led.rgb), mask=stage.unorient(stage.mask),
+                                  pitch_px=max(8, round(size[1] / cfg.leds.height)),
+                                  dot=cfg.render.led_dot, glow=cfg.render.led_glow,
+                                  as_light=cfg.render.led_as_light)
+        caption = (f"t={fr.t:.2f} s  frame {fr.sim_frame}  lit {fr.led.lit}/{stage.count}  "
+                   f"{fr.led.current_ma:.0f} mA")
+        buf = io.BytesIO()
+        Image.fromarray(render.side_by_side(field_img, led_img, caption=caption)).save(
+            buf, format="PNG")
+        return buf.getvalue()
+
+    async def _websocket(self, request):
+        ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=1 << 16)
+        await ws.prepare(request)
+        client = Client(ws)
+        self.clients.add(client)
+        if not self.quiet:
+            log(f"page connected from {request.remote} ({len(self.clients)} open)")
+        sender = asyncio.create_task(self._sender(client))
+        try:
+            await ws.send_str(json.dumps(self.hello()))
+            await ws.send_str(json.dumps(self.status()))
+            async for msg in ws:
+                if msg.type == WSMsgType.TEXT:
+                    reply = self.handle(msg.data)
+                    if reply:
+                        await ws.send_str(json.dumps({"type": "error", "text": reply}))
+                elif msg.type == WSMsgType.ERROR:
+                    break
+        except (ConnectionError, asyncio.CancelledError):
+            pass
+        finally:
+            self.clients.discard(client)
+            sender.cancel()
+            with contextlib.suppress(asyncio.CancelledError, ConnectionError):
+                await sender
+            if not self.quiet:
+                log(f"page closed ({len(self.clients)} open); the simulation runs on")
+        return ws
+
+    async def _sender(self, client: Client) -> None:
+        while not client.ws.closed:
+            await client.wake.wait()
+            client.wake.clear()
+            try:
+                while client.texts:
+                    await client.ws.send_str(client.texts.popleft())
+                data, client.latest = client.latest, None
+                if data is not None:
+                    await client.ws.send_bytes(data)
+                    client.sent += 1
+            except ConnectionError:
+                return
+
+    # --- commands from the page --------------------------------------------------------------
+
+    def handle(self, text: str) -> str | None:
+        """One JSON command from the page; returns a one-line error, or None."""
+        try:
+            msg = json.loads(text)
+            cmd = msg["cmd"]
+        except (ValueError, KeyError, TypeError):
+            return f"not a command: {text[:60]!r}"
+        s = self.session
+        try:
+            if cmd == "tilt":
+                s.set_tilt(float(msg["gx"]), float(msg["gy"]), str(msg.get("source", "page")))
+                return None
+            if cmd == "push":
+                return s.push(float(msg["x"]), float(msg["y"]), pull=bool(msg.get("pull")))
+            if cmd == "set":
+                err = s.tune(str(msg["key"]), msg["value"])
+                if err is None:
+                    self._broadcast_status()
+                return err
+            if cmd == "record":
+                self.toggle_record()
+                return None
+            if cmd == "reset":
+                s.reset()
+                self._broadcast_status()
+                return None
+        except (KeyError, TypeError, ValueError) as err:
+            return f"{cmd}: bad arguments ({err})"
+        return f"unknown command {cmd!r}"
+
+    def toggle_record(self) -> None:
+        s = self.session
+        if s.recording is not None:
+            s.stop_recording()
+        else:
+            s.start_recording(self._next_take_dir())
+            s.notice(f"recording to {s.recording} (a parameter change or reset ends the take)")
+        if self.loop is not None:
+            self._broadcast_status()
+
+    def _next_take_dir(self) -> Path:
+        self.takes += 1
+        if self.record_dir is not None:
+            base = self.record_dir
+            out = base if self.takes == 1 else base.with_name(f"{base.name}-{self.takes}")
+        else:
+            stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+            out = Path("runs") / "live" / f"{self.session.cfg.name}-{stamp}"
+        n = 1
+        while out.exists() and any(out.iterdir()):  # never overwrite an earlier take
+            n += 1
+            out = out.with_name(f"{out.name.rsplit('~', 1)[0]}~{n}")
+        return out
+
+    # --- what the page is told ---------------------------------------------------------------
+
+    def hello(self) -> dict:
+        s = self.session
+        cfg = s.cfg
+        return {"type": "hello", "config": cfg.name, "box": list(cfg.sim.box),
+                "fps": s.fps, "dt": s.dt,
+                "leds": {"width": cfg.leds.width, "height": cfg.leds.height,
+                         "mask": s.stage.unorient(s.stage.mask).astype(int).tolist(),
+                         "count": s.stage.count},
+                "render": {"led_dot": cfg.render.led_dot, "led_glow": cfg.render.led_glow,
+                           "led_as_light": cfg.render.led_as_light, "deep_density": 1.3},
+                "grid": list(self.grid), "density_scale": protocol.DENSITY_SCALE,
+                "colors": protocol.color_tables(), "tunables": tunable_specs(cfg),
+                "imu": self.imu_text, "ddp": ":".join(map(str, self.ddp_address))
+                if self.ddp else None}
+
+    def status(self) -> dict:
+        s = self.session
+        values = {k: _value(s.cfg, k) for k in TUNABLES}
+        return {"type": "status", "values": values,
+                "recording": str(s.recording) if s.recording else None,
+                "recordings": [str(p) for p in s.recordings[-5:]],
+                "battery_mah": s.cfg.leds.battery_mah, "voltage": s.cfg.leds.voltage,
+                "tilt_source": s.tilt_source, "pushes": hasattr(s.sim, "set_pushes")}
+
+
+def _value(cfg: Config, key: str):
+    section, name = key.split(".")
+    return getattr(getattr(cfg, section), name)
+
+
+def tunable_specs(cfg: Config) -> list[dict]:
+    """The page's controls, from the parameter declarations (description, choices, bounds)."""
+    params = {f"{s.name}.{p.name}": p for s in SECTIONS for p in s.params}
+    group = {**{k: "solver" for k in SOLVER_TUNABLES}, **{k: "leds" for k in LED_TUNABLES},
+             **{k: "view" for k in PAGE_TUNABLES}}
+    out = []
+    for key, rng in TUNABLES.items():
+        p = params[key]
+        spec = {"key": key, "kind": p.kind, "help": p.doc, "unit": p.unit, "group": group[key],
+                "value": _value(cfg, key)}
+        if p.kind == "choice":
+            spec["choices"] = list(p.choices)
+        if rng is not None:
+            spec["lo"], spec["hi"], spec["step"] = rng
+        out.append(spec)
+    return out
+
+
+def _ssl_context(cert: str | None, key: str | None):
+    if not cert and not key:
+        return None
+    if not (cert and key):
+        raise ConfigError("--cert and --key go together: a certificate (PEM) and its key")
+    for flag, path in (("--cert", cert), ("--key", key)):
+        if not os.path.isfile(path):
+            raise ConfigError(f"{flag}: {path}: no such file")
+    ctx = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
+    try:
+        ctx.load_cert_chain(cert, key)
+    except (ssl.SSLError, OSError) as err:
+        raise ConfigError(f"--cert {cert} / --key {key}: not a usable PEM certificate and key "
+                          f"({err.reason if hasattr(err, 'reason') else err})") from None
+    return ctx
+
+
+# --- running it --------------------------------------------------------------------------------
+
+
+class Background:
+    """A LiveServer on an event loop in a thread of its own (tests, benchmarks)."""
+
+    def __init__(self, server: LiveServer):
+        self.server = server
+        self.loop = asyncio.new_event_loop()
+        self._thread = threading.Thread(target=self.loop.run_forever, name="live-server",
+                                        daemon=True)
+
+    def __enter__(self) -> Background:
+        self._thread.start()
+        self.url = asyncio.run_coroutine_threadsafe(self.server.start(), self.loop).result(30)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        asyncio.run_coroutine_threadsafe(self.server.stop(), self.loop).result(30)
+        self.loop.call_soon_threadsafe(self.loop.stop)
+        self._thread.join(timeout=5)
+        self.loop.close()
+
+
+def main(args) -> int:
+    """The `taichi-pbf live` command (argparse namespace from cli.py)."""
+    from ..cli import _load
+
+    cfg = _load(args)
+    server = LiveServer(LiveSession(cfg), host=args.host, port=args.port, ddp=args.ddp,
+                        ddp_order=args.order, cert=args.cert, key=args.key, record=args.record,
+                        imu=args.imu)
+    if args.imu:
+        from .imu import parse_source
+
+        parse_source(args.imu)  # a malformed --imu is bad input: exit 2 before serving
+
+    async def serve():
+        url = await server.start()
+        log(f"{url} ({cfg.name}: {cfg.render.fps:g} fps; Ctrl-C to stop)")
+        if server.ddp:
+            log(f"LED frames to {server.ddp_address[0]}:{server.ddp_address[1]} over DDP")
+        done = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):  # either ends a take cleanly, written
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.add_signal_handler(sig, done.set)
+        try:
+            await done.wait()
+        finally:
+            await server.stop()
+
+    try:
+        asyncio.run(serve())
+    except KeyboardInterrupt:
+        pass
+    return 0
+
+
+__all__ = ["Background", "Driver", "LiveServer", "main", "parse_ddp", "tunable_specs"]

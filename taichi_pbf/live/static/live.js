@@ -1,0 +1,425 @@
+// taichi-pbf live page: draws the frames the server sends (taichi_pbf/live/protocol.py) and
+// sends back tilts, pushes and parameter changes. No build step, no libraries.
+"use strict";
+
+const HEADER_BYTES = 40;
+const BACKGROUND = [8, 10, 16];      // the renderer's field background and wall colours
+const WALL = [150, 152, 162];
+const UNLIT = [18, 18, 22];
+const FIELD_PX = 256;                // field canvas pixels along the longer side
+const LED_PITCH = 40;
+
+const live = {                       // state, also read by the browser tests
+  hello: null, status: null, frame: null, fresh: false,
+  received: 0, drawn: 0, fps: 0, stamps: [], ledChanges: 0, lastLed: null,
+  currents: [], tilt: [0, -1], magnitude: 1, errors: [],
+};
+window.live = live;
+
+const $ = (id) => document.getElementById(id);
+const fieldCanvas = $("field"), ledCanvas = $("leds"), dial = $("dial");
+let ws = null;
+
+function send(obj) {
+  if (ws && ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify(obj));
+}
+
+function connect() {
+  const scheme = location.protocol === "https:" ? "wss:" : "ws:";
+  ws = new WebSocket(`${scheme}//${location.host}/ws`);
+  ws.binaryType = "arraybuffer";
+  ws.onmessage = (ev) => {
+    if (typeof ev.data === "string") onText(JSON.parse(ev.data));
+    else onFrame(ev.data);
+  };
+  ws.onclose = () => {
+    $("stats").textContent = "disconnected: is taichi-pbf live still running? retrying…";
+    setTimeout(connect, 1000);
+  };
+}
+
+// --- messages -----------------------------------------------------------------------------
+
+function onText(msg) {
+  if (msg.type === "hello") setup(msg);
+  else if (msg.type === "status") onStatus(msg);
+  else if (msg.type === "notice") addNotice(msg.text, false);
+  else if (msg.type === "error") { live.errors.push(msg.text); addNotice(msg.text, true); }
+}
+
+function onFrame(buf) {
+  const dv = new DataView(buf);
+  if (dv.getUint8(0) !== 1) return;
+  const w = dv.getUint16(2, true), h = dv.getUint16(4, true);
+  const gw = dv.getUint16(6, true), gh = dv.getUint16(8, true);
+  const f = {
+    flags: dv.getUint8(1), w, h, gw, gh, lit: dv.getUint16(10, true),
+    index: dv.getUint32(12, true), t: dv.getFloat32(16, true),
+    gx: dv.getFloat32(20, true), gy: dv.getFloat32(24, true),
+    ma: dv.getFloat32(28, true), simFps: dv.getFloat32(32, true), cpu: dv.getFloat32(36, true),
+  };
+  f.rgb = new Uint8Array(buf, HEADER_BYTES, w * h * 3);
+  f.density = new Uint8Array(buf, HEADER_BYTES + w * h * 3, gw * gh);
+  const key = f.rgb.join(",");
+  if (live.lastLed !== null && key !== live.lastLed) live.ledChanges++;
+  live.lastLed = key;
+  live.frame = f;
+  live.fresh = true;
+  live.received++;
+  const now = performance.now();
+  live.stamps.push(now);
+  while (live.stamps.length && now - live.stamps[0] > 1000) live.stamps.shift();
+  live.fps = live.stamps.length;
+  live.currents.push([now, f.ma]);
+  while (live.currents.length && now - live.currents[0][0] > 10000) live.currents.shift();
+}
+
+function onStatus(msg) {
+  live.status = msg;
+  for (const [key, value] of Object.entries(msg.values)) {
+    const el = document.querySelector(`[data-key="${key}"]`);
+    if (el && document.activeElement !== el) setControl(el, value);
+  }
+  const rec = $("record");
+  rec.textContent = msg.recording ? "Stop recording" : "Record";
+  rec.classList.toggle("on", !!msg.recording);
+  $("recording").textContent = msg.recording
+    ? `recording to ${msg.recording}: a parameter change or reset ends the take` : "";
+}
+
+function addNotice(text, isError) {
+  const div = document.createElement("div");
+  div.textContent = text;
+  if (isError) div.className = "error";
+  const box = $("notices");
+  box.prepend(div);
+  while (box.childNodes.length > 30) box.removeChild(box.lastChild);
+}
+
+// --- set-up from the hello message --------------------------------------------------------
+
+function setup(hello) {
+  live.hello = hello;
+  $("config").textContent = hello.config;
+  const [bw, bh] = hello.box;
+  const fw = bw >= bh ? FIELD_PX : Math.round(FIELD_PX * bw / bh);
+  const fh = bw >= bh ? Math.round(FIELD_PX * bh / bw) : FIELD_PX;
+  fieldCanvas.width = fw; fieldCanvas.height = fh;
+  fieldCanvas.style.width = `${Math.round(320 * fw / fh)}px`;
+  const L = hello.leds;
+  ledCanvas.width = L.width * LED_PITCH; ledCanvas.height = L.height * LED_PITCH;
+  ledCanvas.style.width = `${Math.round(320 * L.width / L.height)}px`;
+  live.water = hello.colors.water;
+  live.light = hello.colors.light;
+  live.image = fieldCanvas.getContext("2d").createImageData(fw, fh);
+  live.rho = new Float32Array(fw * fh);
+  buildControls(hello.tunables);
+}
+
+function buildControls(specs) {
+  const box = $("tunables");
+  box.textContent = "";
+  const groups = {};
+  const titles = { solver: "Solver", leds: "LED pipeline", view: "View" };
+  for (const spec of specs) {
+    if (!groups[spec.group]) {
+      const fs = document.createElement("fieldset");
+      const lg = document.createElement("legend");
+      lg.textContent = titles[spec.group] || spec.group;
+      fs.appendChild(lg);
+      const grid = document.createElement("div");
+      grid.className = "tun";
+      fs.appendChild(grid);
+      box.appendChild(fs);
+      groups[spec.group] = grid;
+    }
+    const grid = groups[spec.group];
+    const label = document.createElement("label");
+    label.textContent = spec.key.split(".")[1];
+    label.title = `${spec.key}: ${spec.help}${spec.unit ? ` (${spec.unit})` : ""}`;
+    const out = document.createElement("output");
+    let el;
+    if (spec.kind === "choice") {
+      el = document.createElement("select");
+      for (const c of spec.choices) {
+        const o = document.createElement("option");
+        o.value = c; o.textContent = c; el.appendChild(o);
+      }
+    } else if (spec.kind === "bool") {
+      el = document.createElement("input"); el.type = "checkbox";
+    } else if (spec.kind === "rgb") {
+      el = document.createElement("input"); el.type = "color";
+    } else {
+      el = document.createElement("input"); el.type = "range";
+      el.min = spec.lo; el.max = spec.hi; el.step = spec.step;
+    }
+    el.dataset.key = spec.key;
+    el.dataset.kind = spec.kind;
+    el.id = `tune-${spec.key.replace(".", "-")}`;
+    el.title = label.title;
+    el._out = out;
+    setControl(el, spec.value);
+    el.addEventListener(el.type === "range" ? "input" : "change", () => {
+      const value = readControl(el);
+      out.textContent = show(value);
+      send({ cmd: "set", key: spec.key, value });
+    });
+    grid.appendChild(label); grid.appendChild(el); grid.appendChild(out);
+  }
+}
+
+function setControl(el, value) {
+  if (el.type === "checkbox") el.checked = !!value;
+  else if (el.type === "color") el.value = "#" + value.map((v) => v.toString(16).padStart(2, "0")).join("");
+  else el.value = value;
+  if (el._out) el._out.textContent = show(value);
+}
+
+function readControl(el) {
+  if (el.type === "checkbox") return el.checked;
+  if (el.type === "color") return [1, 3, 5].map((i) => parseInt(el.value.substr(i, 2), 16));
+  if (el.dataset.kind === "int") return parseInt(el.value, 10);
+  if (el.dataset.kind === "float") return parseFloat(el.value);
+  return el.value;
+}
+
+function show(v) {
+  if (typeof v === "number") return Number.isInteger(v) ? String(v) : v.toPrecision(3);
+  if (Array.isArray(v)) return v.join(",");
+  return String(v);
+}
+
+// --- drawing ------------------------------------------------------------------------------
+
+function drawField(f) {
+  const W = fieldCanvas.width, H = fieldCanvas.height, gw = f.gw, gh = f.gh;
+  const scale = 1 / live.hello.density_scale;
+  const thr = live.status ? live.status.values["render.threshold"] : 0.5;
+  const deep = live.hello.render.deep_density;
+  const rho = live.rho, d = f.density;
+  // Bilinear resampling of the cell-centred grid, as the renderer's field view does.
+  for (let y = 0; y < H; y++) {
+    let cy = (y + 0.5) * gh / H - 0.5; cy = Math.min(Math.max(cy, 0), gh - 1);
+    const y0 = Math.floor(cy), y1 = Math.min(y0 + 1, gh - 1), wy = cy - y0;
+    for (let x = 0; x < W; x++) {
+      let cx = (x + 0.5) * gw / W - 0.5; cx = Math.min(Math.max(cx, 0), gw - 1);
+      const x0 = Math.floor(cx), x1 = Math.min(x0 + 1, gw - 1), wx = cx - x0;
+      const top = d[y0 * gw + x0] * (1 - wx) + d[y0 * gw + x1] * wx;
+      const bot = d[y1 * gw + x0] * (1 - wx) + d[y1 * gw + x1] * wx;
+      rho[y * W + x] = (top * (1 - wy) + bot * wy) * scale;
+    }
+  }
+  const px = live.image.data, water = live.water;
+  for (let y = 0; y < H; y++) {
+    for (let x = 0; x < W; x++) {
+      const i = y * W + x, r = rho[i];
+      // Coverage of the free surface over one pixel: distance to the iso-line / gradient.
+      const gx = (rho[y * W + Math.min(x + 1, W - 1)] - rho[y * W + Math.max(x - 1, 0)]) * 0.5;
+      const gy = (rho[Math.min(y + 1, H - 1) * W + x] - rho[Math.max(y - 1, 0) * W + x]) * 0.5;
+      const grad = Math.max(Math.hypot(gx, gy), 1e-4);
+      const a = Math.min(Math.max((r - thr) / grad + 0.5, 0), 1);
+      const t = Math.min(Math.max((r - thr) / (deep - thr), 0), 1);
+      const k = Math.round(t * 255) * 3;
+      const o = i * 4;
+      px[o] = BACKGROUND[0] + a * (water[k] - BACKGROUND[0]);
+      px[o + 1] = BACKGROUND[1] + a * (water[k + 1] - BACKGROUND[1]);
+      px[o + 2] = BACKGROUND[2] + a * (water[k + 2] - BACKGROUND[2]);
+      px[o + 3] = 255;
+    }
+  }
+  const ctx = fieldCanvas.getContext("2d");
+  ctx.putImageData(live.image, 0, 0);
+  ctx.strokeStyle = `rgb(${WALL})`;
+  ctx.lineWidth = 2;
+  ctx.strokeRect(1, 1, W - 2, H - 2);
+  drawArrow(ctx, W - 26, 26, 18, f.gx, f.gy);
+}
+
+function drawArrow(ctx, cx, cy, r, gx, gy) {
+  ctx.save();
+  ctx.fillStyle = "rgba(0,0,0,0.55)";
+  ctx.beginPath(); ctx.arc(cx, cy, r, 0, 2 * Math.PI); ctx.fill();
+  ctx.strokeStyle = ctx.fillStyle = "rgb(235,235,240)";
+  const n = Math.hypot(gx, gy);
+  if (n < 1e-9) {
+    ctx.lineWidth = 2;
+    ctx.beginPath(); ctx.arc(cx, cy, r * 0.36, 0, 2 * Math.PI); ctx.stroke();
+  } else {
+    const ux = gx / n, uy = -gy / n;             // sim y-up -> canvas y-down
+    const tip = [cx + ux * r * 0.68, cy + uy * r * 0.68];
+    const base = [cx - ux * r * 0.68, cy - uy * r * 0.68];
+    const neck = [tip[0] - ux * r * 0.44, tip[1] - uy * r * 0.44];
+    ctx.lineWidth = Math.max(2, r / 5);
+    ctx.beginPath(); ctx.moveTo(...base); ctx.lineTo(...neck); ctx.stroke();
+    ctx.beginPath(); ctx.moveTo(...tip);
+    ctx.lineTo(neck[0] - uy * r * 0.27, neck[1] + ux * r * 0.27);
+    ctx.lineTo(neck[0] + uy * r * 0.27, neck[1] - ux * r * 0.27);
+    ctx.closePath(); ctx.fill();
+  }
+  ctx.restore();
+}
+
+function drawLeds(f) {
+  const ctx = ledCanvas.getContext("2d");
+  const hello = live.hello, mask = hello.leds.mask, light = live.light;
+  const p = LED_PITCH, radius = 0.5 * hello.render.led_dot * p, glow = hello.render.led_glow;
+  ctx.fillStyle = "#000";
+  ctx.fillRect(0, 0, ledCanvas.width, ledCanvas.height);
+  for (let y = 0; y < f.h; y++) {
+    for (let x = 0; x < f.w; x++) {
+      if (!mask[y][x]) continue;
+      const o = (y * f.w + x) * 3;
+      const v = [f.rgb[o], f.rgb[o + 1], f.rgb[o + 2]];
+      const lit = v[0] || v[1] || v[2];
+      let c = UNLIT;
+      if (lit) {
+        if (hello.render.led_as_light) {
+          // PWM duty is linear light: sRGB-encode it, with the dark package behind a dim LED.
+          const s = v.map((u) => light[u]);
+          const m = Math.max(...s) / 255;
+          c = s.map((u, k) => Math.min(255, Math.round(u + UNLIT[k] * (1 - m))));
+        } else c = v;
+      }
+      ctx.save();
+      if (lit && glow > 0) {
+        ctx.shadowColor = `rgb(${c})`;
+        ctx.shadowBlur = p * 0.9 * glow;
+      }
+      ctx.fillStyle = `rgb(${c})`;
+      ctx.beginPath();
+      ctx.arc(x * p + p / 2, y * p + p / 2, radius, 0, 2 * Math.PI);
+      ctx.fill();
+      ctx.restore();
+    }
+  }
+}
+
+function drawDial() {
+  const ctx = dial.getContext("2d"), c = dial.width / 2, R = c - 6;
+  ctx.clearRect(0, 0, dial.width, dial.height);
+  ctx.strokeStyle = "#343a4a"; ctx.lineWidth = 1;
+  for (const k of [0.5, 1]) { ctx.beginPath(); ctx.arc(c, c, R * k, 0, 2 * Math.PI); ctx.stroke(); }
+  ctx.fillStyle = "#7f8596"; ctx.font = "10px sans-serif"; ctx.textAlign = "center";
+  ctx.fillText("1 g", c, c - R * 0.5 - 3); ctx.fillText("2 g", c, c - R + 11);
+  // The gravity the simulation got (any input), in g; before the first frame, the page's own.
+  let [gx, gy] = live.tilt;
+  const mag = live.status ? live.status.values["gravity.magnitude"] : 0;
+  if (live.frame && mag > 0) [gx, gy] = [live.frame.gx / mag, live.frame.gy / mag];
+  const m = Math.min(Math.hypot(gx, gy), 2);
+  const a = Math.atan2(gy, gx);
+  const ex = c + Math.cos(a) * R * m / 2, ey = c - Math.sin(a) * R * m / 2;
+  ctx.strokeStyle = "#5fb4ff"; ctx.lineWidth = 3;
+  ctx.beginPath(); ctx.moveTo(c, c); ctx.lineTo(ex, ey); ctx.stroke();
+  ctx.fillStyle = "#5fb4ff"; ctx.beginPath(); ctx.arc(ex, ey, 5, 0, 2 * Math.PI); ctx.fill();
+  const deg = Math.round(a * 180 / Math.PI);
+  const from = live.status ? live.status.tilt_source : "";
+  $("dialtext").innerHTML = `gravity ${deg}°<br>${m.toFixed(2)} g` +
+    (from ? `<br><small>from ${from}</small>` : "");
+}
+
+function drawStats() {
+  const f = live.frame, hello = live.hello, st = live.status;
+  if (!f || !hello) return;
+  $("caption").textContent =
+    `t=${f.t.toFixed(2)} s  frame ${f.index}  lit ${f.lit}/${hello.leds.count}  ${Math.round(f.ma)} mA`;
+  const mean = live.currents.reduce((s, c) => s + c[1], 0) / Math.max(1, live.currents.length);
+  const battery = st ? st.battery_mah : 0;
+  const hours = mean > 0 && battery > 0 ? `${(battery / mean).toFixed(1)} h on ${battery} mAh` : "";
+  $("stats").textContent =
+    `page ${live.fps} fps · simulation ${f.simFps.toFixed(1)} fps (target ${hello.fps}) · ` +
+    `CPU ${f.cpu.toFixed(2)} cores · LEDs ${Math.round(f.ma)} mA now, ${Math.round(mean)} mA ` +
+    `mean over 10 s${hours ? " · " + hours : ""}${f.flags & 2 ? " · current limited" : ""}`;
+}
+
+function animate() {
+  if (live.fresh && live.hello) {
+    live.fresh = false;
+    drawField(live.frame);
+    drawLeds(live.frame);
+    drawStats();
+    drawDial();
+    live.drawn++;
+  }
+  requestAnimationFrame(animate);
+}
+
+// --- input --------------------------------------------------------------------------------
+
+function setTilt(gx, gy, source) {
+  live.tilt = [gx, gy];
+  send({ cmd: "tilt", gx, gy, source });
+  drawDial();
+}
+
+const ARROWS = { ArrowLeft: [-1, 0], ArrowRight: [1, 0], ArrowUp: [0, 1], ArrowDown: [0, -1] };
+const held = new Set();
+window.addEventListener("keydown", (ev) => {
+  if (!(ev.key in ARROWS) || ev.target.tagName === "INPUT" || ev.target.tagName === "SELECT") return;
+  ev.preventDefault();
+  held.add(ev.key);
+  let x = 0, y = 0;
+  for (const k of held) { x += ARROWS[k][0]; y += ARROWS[k][1]; }
+  const n = Math.hypot(x, y);
+  if (n > 0) setTilt(live.magnitude * x / n, live.magnitude * y / n, "keys");
+});
+window.addEventListener("keyup", (ev) => held.delete(ev.key));
+window.addEventListener("blur", () => held.clear());
+
+function dialDrag(ev) {
+  const r = dial.getBoundingClientRect(), c = r.width / 2, R = c - 6 * r.width / dial.width;
+  const dx = (ev.clientX - r.left - c) / R, dy = -(ev.clientY - r.top - c) / R;
+  const m = Math.min(Math.hypot(dx, dy), 1) * 2;
+  const a = Math.atan2(dy, dx);
+  live.magnitude = m;
+  setTilt(m * Math.cos(a), m * Math.sin(a), "dial");
+}
+dial.addEventListener("pointerdown", (ev) => { dial.setPointerCapture(ev.pointerId); dialDrag(ev); });
+dial.addEventListener("pointermove", (ev) => { if (dial.hasPointerCapture(ev.pointerId)) dialDrag(ev); });
+
+fieldCanvas.addEventListener("pointerdown", (ev) => {
+  if (!live.hello) return;
+  const r = fieldCanvas.getBoundingClientRect(), [bw, bh] = live.hello.box;
+  send({ cmd: "push", x: (ev.clientX - r.left) / r.width * bw,
+         y: (1 - (ev.clientY - r.top) / r.height) * bh, pull: ev.shiftKey });
+});
+
+// A phone: DeviceOrientation gives the Euler angles of the screen; gravity in the screen's
+// plane is (cos(beta) sin(gamma), -sin(beta)) in g (x right, y up the screen), turned by the
+// screen's own rotation. Browsers deliver it only in a secure context (HTTPS or localhost).
+let lastPhone = 0;
+function onOrientation(ev) {
+  if (ev.beta === null || ev.gamma === null) return;   // desktops send one empty event
+  const now = performance.now();
+  if (now - lastPhone < 30) return;
+  lastPhone = now;
+  const b = ev.beta * Math.PI / 180, g = ev.gamma * Math.PI / 180;
+  let x = Math.cos(b) * Math.sin(g), y = -Math.sin(b);
+  const turn = ((screen.orientation && screen.orientation.angle) || 0) * Math.PI / 180;
+  // Turned by angle counter-clockwise, the device's axes turn with it: its +x is the screen's
+  // up at 90 degrees, so a vector's screen components are its device components rotated.
+  [x, y] = [x * Math.cos(turn) - y * Math.sin(turn), x * Math.sin(turn) + y * Math.cos(turn)];
+  setTilt(x, y, "phone");
+}
+function enablePhone() {
+  if (!window.isSecureContext) {
+    addNotice("phone tilt needs HTTPS: start taichi-pbf live with --cert and --key (docs/live.md)", true);
+    return;
+  }
+  if (typeof DeviceOrientationEvent === "undefined") {
+    addNotice("this browser has no DeviceOrientation", true);
+    return;
+  }
+  const go = () => { window.addEventListener("deviceorientation", onOrientation); addNotice("phone tilt on", false); };
+  if (typeof DeviceOrientationEvent.requestPermission === "function") {
+    DeviceOrientationEvent.requestPermission().then((s) => s === "granted" ? go()
+      : addNotice("phone tilt: permission refused", true));
+  } else go();
+}
+$("phone").addEventListener("click", enablePhone);
+$("record").addEventListener("click", () => send({ cmd: "record" }));
+$("reset").addEventListener("click", () => send({ cmd: "reset" }));
+
+drawDial();
+connect();
+requestAnimationFrame(animate);
+setInterval(() => { if (live.frame) drawStats(); }, 500);

@@ -1,0 +1,126 @@
+"""Live mode in a real browser: headless Chromium (Debian's `chromium`, driven by Playwright
+through `executable_path`; .ci/run installs it) loads the page from a server on 127.0.0.1."""
+
+import os
+import shutil
+import subprocess
+import time
+
+import numpy as np
+import pytest
+from playwright import sync_api
+
+from taichi_pbf.config import Config
+from taichi_pbf.live.server import Background, LiveServer
+from taichi_pbf.live.session import LiveSession
+
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu"]
+
+
+def chromium_path() -> str:
+    path = os.environ.get("CHROMIUM") or shutil.which("chromium") or shutil.which(
+        "chromium-browser")
+    if not path:
+        pytest.fail("no chromium on PATH: apt-get install -y chromium (or set CHROMIUM)")
+    return path
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with sync_api.sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=chromium_path(), args=CHROMIUM_ARGS,
+                               headless=True)
+        yield b
+        b.close()
+
+
+def wait_until(cond, timeout=5.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.02)
+    return cond()
+
+
+LED_HALVES = """() => {
+  const c = document.getElementById('leds');
+  const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+  let left = 0, right = 0;
+  for (let y = 0; y < c.height; y++) for (let x = 0; x < c.width; x++) {
+    const i = (y * c.width + x) * 4, v = d[i] + d[i + 1] + d[i + 2];
+    if (x < c.width / 2) left += v; else right += v;
+  }
+  return [left, right];
+}"""
+
+
+def test_keys_tilt_both_views_a_slider_reaches_the_solver_and_frames_keep_up(browser, capsys):
+    session = LiveSession(Config())
+    server = LiveServer(session, port=0)
+    with Background(server) as bg:
+        page = browser.new_page()
+        errors = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(bg.url)
+        page.wait_for_function("window.live && live.drawn > 5", timeout=10000)
+        page.wait_for_timeout(800)  # the start block settles on the floor, spread evenly
+        left, right = page.evaluate(LED_HALVES)
+        assert left > 0 and right > 0
+
+        page.keyboard.press("ArrowRight")
+        assert wait_until(lambda: session.tilt_source == "keys", 2)
+        assert session.tilt.tolist() == [1.0, 0.0]
+        # The fluid runs to the right wall: the LED canvas goes dark on the left.
+        assert wait_until(lambda: (lambda lr: lr[1] > 4 * lr[0])(page.evaluate(LED_HALVES)), 3)
+        gx = page.evaluate("live.frame.gx")
+        assert gx == 100.0  # the field view's arrow and the caption come from this frame
+
+        slider = page.locator("#tune-sim-restitution")
+        slider.fill("0.75")
+        assert wait_until(lambda: session.sim.configs[0].sim.restitution == 0.75, 2)
+        assert session.cfg.sim.restitution == 0.75
+        page.wait_for_function(
+            "live.status && live.status.values['sim.restitution'] === 0.75", timeout=2000)
+
+        # Frame rate: the frames the page received and drew over 2 s.
+        r0, d0 = page.evaluate("[live.received, live.drawn]")
+        page.wait_for_timeout(2000)
+        r1, d1 = page.evaluate("[live.received, live.drawn]")
+        assert (r1 - r0) / 2 >= 30 and (d1 - d0) / 2 >= 30, (r1 - r0, d1 - d0)
+        assert not errors
+
+        # A closed browser: one line, and the simulation runs on.
+        page.close()
+        done = server.driver.frames_done
+        assert wait_until(lambda: server.driver.frames_done > done + 30, 3)
+        assert wait_until(lambda: "page closed (0 open); the simulation runs on"
+                          in capsys.readouterr().err, 2)
+
+
+def test_https_page_reads_device_orientation(browser, tmp_path):
+    cert, key = tmp_path / "cert.pem", tmp_path / "key.pem"
+    subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "1",
+                    "-subj", "/CN=localhost", "-keyout", str(key), "-out", str(cert)],
+                   check=True, capture_output=True)
+    session = LiveSession(Config())
+    server = LiveServer(session, port=0, cert=str(cert), key=str(key), quiet=True)
+    with Background(server) as bg:
+        assert bg.url.startswith("https://127.0.0.1:")
+        context = browser.new_context(ignore_https_errors=True)
+        page = context.new_page()
+        page.goto(bg.url)
+        page.wait_for_function("window.live && live.received > 3", timeout=10000)
+        assert page.evaluate("window.isSecureContext")
+        page.click("#phone")
+        # A phone held upright: gravity straight down the screen.
+        page.evaluate("window.dispatchEvent(new DeviceOrientationEvent('deviceorientation', "
+                      "{alpha: 0, beta: 90, gamma: 0}))")
+        assert wait_until(lambda: session.tilt_source == "phone", 2)
+        assert np.allclose(session.tilt, [0.0, -1.0], atol=1e-9)
+        page.wait_for_timeout(50)  # the page sends at most one orientation per 30 ms
+        # Lying flat with its right edge tipped 30 degrees down: sin 30 = 0.5 g to the right.
+        page.evaluate("window.dispatchEvent(new DeviceOrientationEvent('deviceorientation', "
+                      "{alpha: 0, beta: 0, gamma: 30}))")
+        assert wait_until(lambda: np.allclose(session.tilt, [0.5, 0.0], atol=1e-9), 2)
+        context.close()
