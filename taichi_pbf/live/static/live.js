@@ -8,11 +8,13 @@ const WALL = [150, 152, 162];
 const UNLIT = [18, 18, 22];
 const FIELD_PX = 256;                // field canvas pixels along the longer side
 const LED_PITCH = 40;
+const LED_CHANGE = 8;                // LED byte change that counts as a changed frame
 
 const live = {                       // state, also read by the browser tests
   hello: null, status: null, frame: null, fresh: false,
   received: 0, drawn: 0, fps: 0, stamps: [], ledChanges: 0, lastLed: null,
   currents: [], tilt: [0, -1], magnitude: 1, errors: [],
+  pendingKey: null, latencies: [], inputLatencies: [], lastLedChange: 0,
 };
 window.live = live;
 
@@ -61,12 +63,31 @@ function onFrame(buf) {
   f.rgb = new Uint8Array(buf, HEADER_BYTES, w * h * 3);
   f.density = new Uint8Array(buf, HEADER_BYTES + w * h * 3, gw * gh);
   const key = f.rgb.join(",");
-  if (live.lastLed !== null && key !== live.lastLed) live.ledChanges++;
+  const now = performance.now();
+  if (live.lastLed !== null && key !== live.lastLed) {
+    live.ledChanges++;
+    live.lastLedChange = now;
+  }
   live.lastLed = key;
+  // Key press -> the first frame simulated with the new gravity, and the first LED frame that
+  // differs from the one shown when the key went down by more than a settled patch flickers
+  // (density sampling moves a byte or a few from frame to frame).
+  const pk = live.pendingKey;
+  if (pk) {
+    if (pk.input === null && Math.abs(Math.atan2(f.gy, f.gx) - pk.angle) < 1e-3) {
+      pk.input = now - pk.t;
+    }
+    let diff = 0;
+    for (let i = 0; i < f.rgb.length; i++) diff = Math.max(diff, Math.abs(f.rgb[i] - pk.led[i]));
+    if (pk.input !== null && diff > LED_CHANGE) {
+      live.latencies.push(now - pk.t);
+      live.inputLatencies.push(pk.input);
+      live.pendingKey = null;
+    }
+  }
   live.frame = f;
   live.fresh = true;
   live.received++;
-  const now = performance.now();
   live.stamps.push(now);
   while (live.stamps.length && now - live.stamps[0] > 1000) live.stamps.shift();
   live.fps = live.stamps.length;
@@ -328,7 +349,8 @@ function drawStats() {
   $("stats").textContent =
     `page ${live.fps} fps · simulation ${f.simFps.toFixed(1)} fps (target ${hello.fps}) · ` +
     `CPU ${f.cpu.toFixed(2)} cores · LEDs ${Math.round(f.ma)} mA now, ${Math.round(mean)} mA ` +
-    `mean over 10 s${hours ? " · " + hours : ""}${f.flags & 2 ? " · current limited" : ""}`;
+    `mean over 10 s${hours ? " · " + hours : ""}${f.flags & 2 ? " · current limited" : ""}` +
+    (live.latencies.length ? ` · key → LEDs ${Math.round(live.latencies[live.latencies.length - 1])} ms` : "");
 }
 
 function animate() {
@@ -360,7 +382,12 @@ window.addEventListener("keydown", (ev) => {
   let x = 0, y = 0;
   for (const k of held) { x += ARROWS[k][0]; y += ARROWS[k][1]; }
   const n = Math.hypot(x, y);
-  if (n > 0) setTilt(live.magnitude * x / n, live.magnitude * y / n, "keys");
+  if (n === 0) return;
+  if (!ev.repeat && live.frame) {
+    live.pendingKey = { t: ev.timeStamp, led: Uint8Array.from(live.frame.rgb),
+                        angle: Math.atan2(y, x), input: null };
+  }
+  setTilt(live.magnitude * x / n, live.magnitude * y / n, "keys");
 });
 window.addEventListener("keyup", (ev) => held.delete(ev.key));
 window.addEventListener("blur", () => held.clear());
