@@ -1,6 +1,6 @@
 """Every parameter of a run, declared once, and the `Config` built from YAML + `--set` overrides.
 
-The defaults are the reference firmware's (macmv/fluid-sim, DESIGN.md §3) on an 8 x 8 serpentine
+The defaults are the reference firmware's (macmv/fluid-sim, docs/physics.md) on an 8 x 8 serpentine
 matrix, so `Config()` is the wearable patch.
 """
 
@@ -18,19 +18,23 @@ from .params import (
     Node,
     Param,
     Section,
-    _copy,
-    _did_you_mean,
+    check_keys,
     json_schema_of,
     markdown_rows,
+    resolve,
     validate_section,
 )
+from .runtime import ARCHS
+
+# Blocks and fills place particles on a lattice; both may jitter them the same way.
+JITTER = Param("jitter", "float", 0.0, "Uniform random offset, as a fraction of the spacing "
+               "(seeded)", "", lo=0.0, hi=0.49)
 
 BLOCK = Section("block", "A rectangular block of particles on a square lattice.", (
     Param("origin", "vec2", [1.0, 1.0], "Lower-left particle position", "units"),
     Param("count", "ivec2", [16, 8], "Particles along x and y", "", lo=1),
     Param("spacing", "float", 0.25, "Lattice spacing", "units", lo=1e-6),
-    Param("jitter", "float", 0.0, "Uniform random offset, as a fraction of the spacing (seeded)",
-          "", lo=0.0, hi=0.49),
+    JITTER,
 ))
 
 FILL = Section("fill", "N particles placed row by row from the region's lower-left corner at the "
@@ -38,8 +42,7 @@ FILL = Section("fill", "N particles placed row by row from the region's lower-le
     Param("lower", "vec2", [0.0, 0.0], "Lower-left corner of the region", "units"),
     Param("upper", "vec2", [8.0, 8.0], "Upper-right corner of the region", "units"),
     Param("n", "int", 128, "Number of particles", "", lo=1),
-    Param("jitter", "float", 0.0, "Uniform random offset, as a fraction of the spacing (seeded)",
-          "", lo=0.0, hi=0.49),
+    JITTER,
 ))
 
 OBSTACLE = Section("obstacle", "An axis-aligned solid box inside the tank, optionally oscillating "
@@ -68,8 +71,7 @@ PUSH = Section("push", "A radial push like the post's mouse: particles within ra
 ))
 
 SIM = Section("sim", "Solver: Position Based Fluids (Macklin & Mueller 2013) in a box.", (
-    Param("arch", "choice", "cpu", "Taichi backend; never auto-detected",
-          choices=("cpu", "cuda", "vulkan")),
+    Param("arch", "choice", "cpu", "Taichi backend; never auto-detected", choices=ARCHS),
     Param("box", "vec2", [8.0, 8.0], "Tank width and height; the tank spans [0, w] x [0, h]",
           "units", lo=1e-3),
     Param("h", "float", 1.0, "Kernel radius (also the binning cell size)", "units", lo=1e-4),
@@ -90,14 +92,18 @@ SIM = Section("sim", "Solver: Position Based Fluids (Macklin & Mueller 2013) in 
     Param("xsph", "float", 0.0, "XSPH viscosity c (about 0.01); 0 = off", "", lo=0.0, hi=1.0),
     Param("vorticity", "float", 0.0, "Vorticity confinement strength epsilon; 0 = off",
           "units^2/s^2", lo=0.0),
-    Param("relaxation", "float", 1.0, "Scale of each Jacobi position correction (below 1 damps "
-          "the overshoot of simultaneous corrections: 'boiling' fluids, large dt)", "",
-          lo=0.05, hi=2.0),
     Param("wall_density", "bool", False, "Walls lend density, as fluid at rest density beyond "
           "them (false: the reference firmware's plain clamp, where particles pile onto the "
           "wall line)"),
     Param("max_speed", "float", 0.0, "Velocity clamp (0 = none); a stability guard for "
           "aggressive motion", "units/s", lo=0.0),
+    Param("reynolds", "float", 200.0, "Reynolds number of the viscous decay: velocities are "
+          "scaled by clamp(1 - dt / reynolds, 0, 1) each step (the reference: 200; 0 = off)",
+          "", lo=0.0),
+    Param("skin", "float", 0.2, "Neighbour-list skin, as a fraction of h: the list holds "
+          "pairs within h (1 + skin) and is rebuilt once a particle has moved skin h / 2, so "
+          "every pass sees exactly the pairs within h (0 = rebuild before every pass). Speed "
+          "only, not physics", "", lo=0.0, hi=2.0),
 ))
 
 SCENE = Section("scene", "Initial particles and solid obstacles.", (
@@ -149,7 +155,7 @@ INTERACTION = Section("interaction", "Scripted interaction during the run.", (
     Param("pushes", "records", [], "Radial pushes", item=PUSH),
 ))
 
-LEDS = Section("leds", "The LED matrix: sampling, colour, power and wiring (DESIGN.md §4).", (
+LEDS = Section("leds", "The LED matrix: sampling, colour, power and wiring (docs/leds.md).", (
     Param("width", "int", 8, "LEDs per row", "", lo=1, hi=1024),
     Param("height", "int", 8, "LEDs per column", "", lo=1, hi=1024),
     Param("start", "choice", "top-left", "Corner of LED 0 (the data input)",
@@ -232,11 +238,7 @@ class Config:
         raw = {} if raw is None else raw
         if not isinstance(raw, dict):
             raise ConfigError(f"config: expected a mapping of sections, got {type(raw).__name__}")
-        names = [s.name for s in SECTIONS]
-        for key in raw:
-            if key not in names:
-                hint = _did_you_mean(str(key), names)
-                raise ConfigError(f"{key}: unknown section{hint}; allowed: {', '.join(names)}")
+        check_keys(raw, [s.name for s in SECTIONS], "", what="section")
         self.name = name
         self.base_dir = Path(base_dir) if base_dir is not None else Path.cwd()
         for s in SECTIONS:
@@ -258,7 +260,7 @@ class Config:
         """A new config with `{"sim.h": 1.1, ...}` applied (the same rules as `--set`)."""
         raw = self.to_dict()
         for key, value in overrides.items():
-            set_path(raw, key, value)
+            resolve(SECTIONS, key, raw).set(value)
         return Config(raw, name=self.name, base_dir=self.base_dir)
 
     def resolve_path(self, value: str) -> Path:
@@ -267,41 +269,6 @@ class Config:
 
     def __eq__(self, other):
         return isinstance(other, Config) and self.to_dict() == other.to_dict()
-
-
-def set_path(raw: dict, key: str, value) -> None:
-    """Set `section.key` (or `section.list.0.key`) in a raw mapping, checking the path exists."""
-    parts = key.split(".")
-    if len(parts) < 2:
-        raise ConfigError(f"{key}: an override needs section.key (e.g. sim.h=1.1)")
-    sections = {s.name: s for s in SECTIONS}
-    if parts[0] not in sections:
-        hint = _did_you_mean(parts[0], list(sections))
-        raise ConfigError(f"{key}: unknown section {parts[0]!r}{hint}; allowed: "
-                          + ", ".join(sections))
-    node, section = raw.setdefault(parts[0], {}), sections[parts[0]]
-    for depth, part in enumerate(parts[1:], start=1):
-        last = depth == len(parts) - 1
-        if isinstance(node, list):
-            if not part.isdigit() or int(part) >= len(node):
-                raise ConfigError(f"{key}: {part!r} is not an index of the {len(node)}-entry list")
-            if last:
-                node[int(part)] = value
-            else:
-                node = node[int(part)]
-            continue
-        names = [p.name for p in section.params]
-        if part not in names:
-            raise ConfigError(f"{key}: unknown key{_did_you_mean(part, names)}; allowed: "
-                              + ", ".join(names))
-        param = section.param(part)
-        if last:
-            node[part] = value
-        else:
-            if param.kind != "records":
-                raise ConfigError(f"{key}: {'.'.join(parts[:depth + 1])} is not a list of records")
-            node = node.setdefault(part, _copy(param.default or []))
-            section = param.item
 
 
 def parse_override(text: str) -> tuple[str, object]:
@@ -322,7 +289,7 @@ def load_config(path: str | Path, overrides: list[str] | tuple = ()) -> Config:
     raw = read_yaml(path)
     for text in overrides:
         key, value = parse_override(text)
-        set_path(raw, key, value)
+        resolve(SECTIONS, key, raw).set(value)
     return Config(raw, name=path.stem, base_dir=path.parent)
 
 
@@ -354,51 +321,52 @@ def _check_combinations(cfg: Config) -> None:
         x1 = b.origin[0] + (nx - 1) * b.spacing
         y1 = b.origin[1] + (ny - 1) * b.spacing
         if b.origin[0] < 0 or b.origin[1] < 0 or x1 > w or y1 > h:
-            raise ConfigError(f"{path}: block spans ({b.origin[0]:g}, {b.origin[1]:g})-"
-                              f"({x1:g}, {y1:g}), outside the {w:g} x {h:g} box")
+            raise ConfigError(f"block spans ({b.origin[0]:g}, {b.origin[1]:g})-({x1:g}, {y1:g}), "
+                              f"outside the {w:g} x {h:g} box", path)
         n += nx * ny
     for i, f in enumerate(cfg.scene.fills):
         path = f"scene.fills[{i}]"
         (x0, y0), (x1, y1) = f.lower, f.upper
         if not (0 <= x0 < x1 <= w and 0 <= y0 < y1 <= h):
-            raise ConfigError(f"{path}: region ({x0:g}, {y0:g})-({x1:g}, {y1:g}) is not a "
-                              f"non-empty part of the {w:g} x {h:g} box")
+            raise ConfigError(f"region ({x0:g}, {y0:g})-({x1:g}, {y1:g}) is not a non-empty "
+                              f"part of the {w:g} x {h:g} box", path)
         cols = int((x1 - x0) / spacing + 1e-6)
         rows = int((y1 - y0) / spacing + 1e-6)
         if cols * rows < f.n:
-            raise ConfigError(f"{path}.n: {f.n} particles do not fit the region at rest density "
-                              f"(spacing {spacing:.4g}: at most {cols * rows})")
+            raise ConfigError(f"{f.n} particles do not fit the region at rest density "
+                              f"(spacing {spacing:.4g}: at most {cols * rows})", f"{path}.n")
         n += f.n
     if n == 0:
-        raise ConfigError("scene: no particles: give at least one of scene.blocks, scene.fills")
+        raise ConfigError("no particles: give at least one of scene.blocks, scene.fills", "scene")
     capacity = w * h / spacing**2
     if n > capacity * 1.0001:
-        raise ConfigError(f"scene: {n} particles do not fit the {w:g} x {h:g} box at rest density "
-                          f"(at most {int(capacity)})")
+        raise ConfigError(f"{n} particles do not fit the {w:g} x {h:g} box at rest density "
+                          f"(at most {int(capacity)})", "scene")
     for i, o in enumerate(cfg.scene.obstacles):
         if not (o.lower[0] < o.upper[0] and o.lower[1] < o.upper[1]):
-            raise ConfigError(f"scene.obstacles[{i}]: lower {o.lower} must be below-left of "
-                              f"upper {o.upper}")
+            raise ConfigError(f"lower {o.lower} must be below-left of upper {o.upper}",
+                              f"scene.obstacles[{i}]")
     for i, p in enumerate(cfg.interaction.pushes):
         if p.t1 < p.t0:
-            raise ConfigError(f"interaction.pushes[{i}].t1: {p.t1:g} is before t0 = {p.t0:g}")
+            raise ConfigError(f"{p.t1:g} is before t0 = {p.t0:g}", f"interaction.pushes[{i}].t1")
     g = cfg.gravity
     if g.source == "keyframes" and not g.keyframes:
-        raise ConfigError("gravity.keyframes: source is keyframes but no keyframes are given")
+        raise ConfigError("source is keyframes but no keyframes are given", "gravity.keyframes")
     times = [k.t for k in g.keyframes]
     if times != sorted(times):
-        raise ConfigError(f"gravity.keyframes: times {times} are not in increasing order")
+        raise ConfigError(f"times {times} are not in increasing order", "gravity.keyframes")
     if g.source == "trace" and not g.trace:
-        raise ConfigError("gravity.trace: source is trace but no trace file is given")
+        raise ConfigError("source is trace but no trace file is given", "gravity.trace")
     if g.source == "recorded" and not g.recorded:
-        raise ConfigError("gravity.recorded: source is recorded but no gravity file is given")
+        raise ConfigError("source is recorded but no gravity file is given", "gravity.recorded")
     if g.source == "rotate" and g.period == 0:
-        raise ConfigError("gravity.period: 0 is not allowed for source rotate (seconds per turn)")
+        raise ConfigError("0 is not allowed for source rotate (seconds per turn)",
+                          "gravity.period")
     if cfg.leds.off_level > cfg.leds.on_level:
-        raise ConfigError(f"leds.off_level: {cfg.leds.off_level:g} is above leds.on_level = "
-                          f"{cfg.leds.on_level:g}")
+        raise ConfigError(f"{cfg.leds.off_level:g} is above leds.on_level = "
+                          f"{cfg.leds.on_level:g}", "leds.off_level")
     if 2 * cfg.leds.margin >= min(w, h):
-        raise ConfigError(f"leds.margin: {cfg.leds.margin:g} leaves no box for the LED grid")
+        raise ConfigError(f"{cfg.leds.margin:g} leaves no box for the LED grid", "leds.margin")
 
 
 def particle_count(cfg: Config) -> int:

@@ -456,7 +456,7 @@ class LiveServer:
                 "recording": str(s.recording) if s.recording else None,
                 "recordings": [str(p) for p in s.recordings[-5:]],
                 "battery_mah": s.cfg.leds.battery_mah, "voltage": s.cfg.leds.voltage,
-                "tilt_source": s.tilt_source, "pushes": hasattr(s.sim, "set_pushes")}
+                "tilt_source": s.tilt_source}
 
 
 def _value(cfg: Config, key: str):

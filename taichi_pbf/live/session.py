@@ -38,7 +38,7 @@ SOLVER_TUNABLES = {
     "sim.restitution": (0.0, 1.0, 0.01),
     "sim.xsph": (0.0, 0.2, 0.002),
     "sim.vorticity": (0.0, 20.0, 0.1),
-    "sim.relaxation": (0.05, 2.0, 0.01),
+    "sim.reynolds": (0.0, 1000.0, 5.0),
     "sim.clamp": (-0.1, 0.0, 0.001),
     "sim.max_speed": (0.0, 100.0, 1.0),
     "sim.wall_density": None,
@@ -171,8 +171,6 @@ class LiveSession:
             w, h = self.cfg.sim.box
             if not (math.isfinite(x) and math.isfinite(y) and 0 <= x <= w and 0 <= y <= h):
                 return f"push at ({x:g}, {y:g}) is outside the {w:g} x {h:g} box"
-            if not hasattr(self.sim, "set_pushes"):
-                return "pushes need Simulation.set_pushes (a newer solver)"
             # Half a step before the next step's time: the solver's float32 comparison then
             # starts it at that step, and no earlier step (which has already run) would see it.
             t0 = max(0.0, (self.sim.steps - 0.5) * self.dt)
@@ -216,15 +214,9 @@ class LiveSession:
             return None
 
     def _retune_solver(self, new: Config) -> None:
-        if hasattr(self.sim, "set_config"):
-            self.sim.set_config(new, sim=0)
-            return
-        # An older solver without set_config: a new simulation with the same particles.
-        pos, vel = self.sim.positions(), self.sim.velocities()
-        self.sim = Simulation(new)
-        self.sim.set_state(pos, vel)
-        self.sim_frame0 = self.frame
-        self.live_pushes = []
+        self.sim.set_config(new, sim=0)
+        if self.live_pushes:  # set_config put back the config's pushes alone
+            self.sim.set_pushes(self._config_pushes(new) + self.live_pushes, sim=0)
 
     def reset(self) -> None:
         """Back to the config's initial scene, keeping the tuned values."""
