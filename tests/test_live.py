@@ -54,8 +54,12 @@ def test_recording_replays_bit_for_bit(tmp_path):
     for f in range(75):
         if f == 10:
             s.set_tilt(1.0, 0.0, "keys")
+        if f == 25:
+            assert s.push(3.0, 1.2) is None  # a click, recorded as a push in simulation time
         if f == 40:
             s.set_tilt(-0.61, 1.23, "dial")  # not a round number in float32
+        if f == 60:
+            assert s.push(2.5, 6.1, pull=True) is None
         fr = s.next_frame()
         shown.append(fr.led.rgb.copy())
         steps.append(fr.steps)
@@ -66,6 +70,8 @@ def test_recording_replays_bit_for_bit(tmp_path):
 
     cfg = load_config(out / "config.yaml")
     assert cfg.sim.tensile_k == 0.02 and cfg.gravity.source == "recorded"
+    assert [(p.center, p.strength > 0) for p in cfg.interaction.pushes] == [
+        ([3.0, 1.2], True), ([2.5, 6.1], False)]
     assert cfg.output.frames == 75
     # The gravity of every step comes back exactly.
     g = gravity_source(cfg).at(step_times(0, s.sim.steps, cfg.sim.dt))
@@ -124,6 +130,27 @@ def test_tuning_keeps_the_state_and_reaches_the_solver():
     assert s.next_frame().led.rgb.max() <= 40
     assert "sim.restitution" in s.tune("sim.restitution", 7)  # declaration: [0, 1]
     assert "not tunable live" in s.tune("sim.box", [4, 4])
+
+
+def test_a_click_pushes_the_fluid_away_from_that_point():
+    pushed, calm = LiveSession(patch()), LiveSession(patch())
+    for s in (pushed, calm):
+        for _ in range(90):  # settled on the floor
+            s.next_frame()
+    assert pushed.push(4.0, 2.0) is None  # the middle of the pool
+    assert "outside the 8 x 8 box" in pushed.push(9.0, 1.0)
+
+    def near(s):
+        xy = s.sim.positions()
+        return int((np.hypot(xy[:, 0] - 4.0, xy[:, 1] - 2.0) < 0.8).sum())
+
+    for _ in range(6):
+        pushed.next_frame(), calm.next_frame()
+    assert near(pushed) == 0 < near(calm)  # a hole opened at the click
+    # The push is over after 0.3 s and leaves the solver's table once it can no longer act.
+    for _ in range(20):
+        pushed.next_frame()
+    assert pushed.live_pushes == []
 
 
 def test_tilt_input_is_clipped_and_finite():

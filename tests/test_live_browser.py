@@ -83,6 +83,13 @@ def test_keys_tilt_both_views_a_slider_reaches_the_solver_and_frames_keep_up(bro
         page.wait_for_function(
             "live.status && live.status.values['sim.restitution'] === 0.75", timeout=2000)
 
+        # A click on the field view pushes at that point of the tank (x right, y up).
+        box = page.locator("#field").bounding_box()
+        page.mouse.click(box["x"] + 0.75 * box["width"], box["y"] + 0.75 * box["height"])
+        assert wait_until(lambda: len(session.live_pushes) == 1, 2)
+        push = session.live_pushes[0]
+        assert push[2] == pytest.approx(6.0, abs=0.05) and push[3] == pytest.approx(2.0, abs=0.05)
+
         # Frame rate: the frames the page received and drew over 2 s.
         r0, d0 = page.evaluate("[live.received, live.drawn]")
         page.wait_for_timeout(2000)

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import PUSH, Config
+from ..config import Config
 from ..errors import ConfigError, SimulationError
 from ..gravity import direction
 from ..run import Frame, Record, led_stage
@@ -58,7 +58,11 @@ PAGE_TUNABLES = {"render.threshold": (0.1, 1.5, 0.01)}  # the page draws the fie
 TUNABLES = SOLVER_TUNABLES | LED_TUNABLES | PAGE_TUNABLES
 
 MAX_TILT_G = 4.0  # an input beyond 4 g is a glitch (MPU-6050 spans +-2 g at power-on)
-PUSH_DURATION = 0.3  # s of a click's push
+# A click's push: 15 times the patch's gravity for 0.3 s within 1.5 units opens a hole in the
+# settled pool at once (the config default, 400, only dents it against incompressibility).
+PUSH_STRENGTH = 1500.0  # units/s^2 at the centre, falling linearly to 0 at the radius
+PUSH_RADIUS = 1.5
+PUSH_DURATION = 0.3
 NOTICES_KEPT = 50
 
 
@@ -174,9 +178,8 @@ class LiveSession:
             # Half a step before the next step's time: the solver's float32 comparison then
             # starts it at that step, and no earlier step (which has already run) would see it.
             t0 = max(0.0, (self.sim.steps - 0.5) * self.dt)
-            strength = PUSH.param("strength").default * (-1.0 if pull else 1.0)
-            push = (t0, t0 + PUSH_DURATION, float(x), float(y), PUSH.param("radius").default,
-                    strength)
+            push = (t0, t0 + PUSH_DURATION, float(x), float(y), PUSH_RADIUS,
+                    -PUSH_STRENGTH if pull else PUSH_STRENGTH)
             self.live_pushes.append(push)
             if self.recorder is not None:
                 self.recorder.pushes.append(push)
