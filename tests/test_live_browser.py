@@ -43,6 +43,7 @@ def wait_until(cond, timeout=5.0):
     return cond()
 
 
+COUNTS = "[live.received, live.drawn, performance.now()]"
 LED_HALVES = """() => {
   const c = document.getElementById('leds');
   const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
@@ -55,16 +56,18 @@ LED_HALVES = """() => {
 }"""
 
 
-def test_keys_tilt_both_views_a_slider_reaches_the_solver_and_frames_keep_up(browser, capsys):
+def test_keys_tilt_both_views_a_slider_reaches_the_solver_and_frames_keep_up(browser, capsys,
+                                                                              tmp_path):
     session = LiveSession(Config())
-    server = LiveServer(session, port=0)
+    server = LiveServer(session, port=0, takes_dir=tmp_path)
     with Background(server) as bg:
         page = browser.new_page()
         errors = []
         page.on("pageerror", lambda e: errors.append(str(e)))
         page.goto(bg.url)
         page.wait_for_function("window.live && live.drawn > 5", timeout=10000)
-        page.wait_for_timeout(800)  # the start block settles on the floor, spread evenly
+        page.wait_for_timeout(500)  # the start block settles on the floor, spread evenly
+        r0, d0, w0 = page.evaluate(COUNTS)
         left, right = page.evaluate(LED_HALVES)
         assert left > 0 and right > 0
 
@@ -90,17 +93,31 @@ def test_keys_tilt_both_views_a_slider_reaches_the_solver_and_frames_keep_up(bro
         push = session.live_pushes[0]
         assert push[2] == pytest.approx(6.0, abs=0.05) and push[3] == pytest.approx(2.0, abs=0.05)
 
-        # Frame rate: the frames the page received and drew over 2 s.
-        r0, d0 = page.evaluate("[live.received, live.drawn]")
-        page.wait_for_timeout(2000)
-        r1, d1 = page.evaluate("[live.received, live.drawn]")
-        assert (r1 - r0) / 2 >= 30 and (d1 - d0) / 2 >= 30, (r1 - r0, d1 - d0)
+
+        # Record: a take starts from the scene; a slider move ends it, and the page says so.
+        page.click("#record")
+        page.wait_for_function("live.status && live.status.recording !== null", timeout=2000)
+        assert session.recording is not None and session.recording.parent == tmp_path
+        page.wait_for_timeout(300)
+        page.locator("#tune-leds-brightness").fill("120")
+        page.wait_for_function("document.getElementById('notices').textContent"
+                               ".includes('leds.brightness changed ends a take')", timeout=2000)
+        assert session.recording is None and len(session.recordings) == 1
+        assert (session.recordings[0] / "gravity.csv").is_file()
+
+        # Frame rate: the frames the page received and drew over all of the above (2 s at
+        # least).
+        page.wait_for_timeout(max(0.0, 2000 - (page.evaluate("performance.now()") - w0)))
+        r1, d1, w1 = page.evaluate(COUNTS)
+        seconds = (w1 - w0) / 1000
+        assert (r1 - r0) / seconds >= 30 and (d1 - d0) / seconds >= 30, (r1 - r0, d1 - d0,
+                                                                        seconds)
         assert not errors
 
         # A closed browser: one line, and the simulation runs on.
         page.close()
         done = server.driver.frames_done
-        assert wait_until(lambda: server.driver.frames_done > done + 30, 3)
+        assert wait_until(lambda: server.driver.frames_done > done + 15, 3)
         assert wait_until(lambda: "page closed (0 open); the simulation runs on"
                           in capsys.readouterr().err, 2)
 

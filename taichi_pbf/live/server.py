@@ -153,12 +153,15 @@ class LiveServer:
     def __init__(self, session: LiveSession, *, host: str = "127.0.0.1", port: int = 8000,
                  ddp: str | None = None, ddp_order: str = "wire", cert: str | None = None,
                  key: str | None = None, record: str | None = None, imu: str | None = None,
-                 quiet: bool = False):
+                 takes_dir: str | Path = Path("runs") / "live", quiet: bool = False):
+        """`record`: a take starts at once into this folder (later takes: DIR-2, DIR-3, ...);
+        `takes_dir`: where the page's Record button puts takes otherwise."""
         self.session, self.host, self.port = session, host, port
         self.ddp_order, self.quiet = ddp_order, quiet
         self.ssl = _ssl_context(cert, key)
         self.scheme = "https" if self.ssl else "http"
         self.record_dir = Path(record) if record else None
+        self.takes_dir = Path(takes_dir)
         self.takes = 0
         self.clients: set[Client] = set()
         self.loop: asyncio.AbstractEventLoop | None = None
@@ -425,7 +428,7 @@ class LiveServer:
             out = base if self.takes == 1 else base.with_name(f"{base.name}-{self.takes}")
         else:
             stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-            out = Path("runs") / "live" / f"{self.session.cfg.name}-{stamp}"
+            out = self.takes_dir / f"{self.session.cfg.name}-{stamp}"
         n = 1
         while out.exists() and any(out.iterdir()):  # never overwrite an earlier take
             n += 1

@@ -130,7 +130,7 @@ function setup(hello) {
   const L = hello.leds;
   ledCanvas.width = L.width * LED_PITCH; ledCanvas.height = L.height * LED_PITCH;
   ledCanvas.style.width = `${Math.round(320 * L.width / L.height)}px`;
-  live.water = hello.colors.water;
+  live.water = Uint8Array.from(hello.colors.water);
   live.light = hello.colors.light;
   live.image = fieldCanvas.getContext("2d").createImageData(fw, fh);
   live.rho = new Float32Array(fw * fh);
@@ -212,39 +212,57 @@ function show(v) {
 
 // --- drawing ------------------------------------------------------------------------------
 
+function linearTaps(nIn, nOut) {
+  // Cell-centred bilinear taps, as the renderer's resampling uses.
+  const i0 = new Int32Array(nOut), i1 = new Int32Array(nOut), w = new Float32Array(nOut);
+  for (let o = 0; o < nOut; o++) {
+    const c = Math.min(Math.max((o + 0.5) * nIn / nOut - 0.5, 0), nIn - 1);
+    i0[o] = Math.floor(c); i1[o] = Math.min(i0[o] + 1, nIn - 1); w[o] = c - i0[o];
+  }
+  return { i0, i1, w };
+}
+
 function drawField(f) {
   const W = fieldCanvas.width, H = fieldCanvas.height, gw = f.gw, gh = f.gh;
+  if (!live.taps || live.taps.key !== `${gw}x${gh}`) {
+    live.taps = { key: `${gw}x${gh}`, x: linearTaps(gw, W), y: linearTaps(gh, H),
+                  rows: new Float32Array(gh * W) };
+  }
+  const { x: tx, y: ty, rows } = live.taps;
   const scale = 1 / live.hello.density_scale;
   const thr = live.status ? live.status.values["render.threshold"] : 0.5;
   const deep = live.hello.render.deep_density;
   const rho = live.rho, d = f.density;
-  // Bilinear resampling of the cell-centred grid, as the renderer's field view does.
-  for (let y = 0; y < H; y++) {
-    let cy = (y + 0.5) * gh / H - 0.5; cy = Math.min(Math.max(cy, 0), gh - 1);
-    const y0 = Math.floor(cy), y1 = Math.min(y0 + 1, gh - 1), wy = cy - y0;
+  // Rows first, then columns: two taps a pixel instead of four.
+  for (let gy = 0; gy < gh; gy++) {
+    const base = gy * gw, out = gy * W;
     for (let x = 0; x < W; x++) {
-      let cx = (x + 0.5) * gw / W - 0.5; cx = Math.min(Math.max(cx, 0), gw - 1);
-      const x0 = Math.floor(cx), x1 = Math.min(x0 + 1, gw - 1), wx = cx - x0;
-      const top = d[y0 * gw + x0] * (1 - wx) + d[y0 * gw + x1] * wx;
-      const bot = d[y1 * gw + x0] * (1 - wx) + d[y1 * gw + x1] * wx;
-      rho[y * W + x] = (top * (1 - wy) + bot * wy) * scale;
+      const wx = tx.w[x];
+      rows[out + x] = (d[base + tx.i0[x]] * (1 - wx) + d[base + tx.i1[x]] * wx) * scale;
     }
   }
-  const px = live.image.data, water = live.water;
   for (let y = 0; y < H; y++) {
+    const a = ty.i0[y] * W, b = ty.i1[y] * W, wy = ty.w[y], out = y * W;
+    for (let x = 0; x < W; x++) rho[out + x] = rows[a + x] * (1 - wy) + rows[b + x] * wy;
+  }
+  const px = live.image.data, water = live.water, span = 1 / (deep - thr);
+  const [br, bg, bb] = BACKGROUND;
+  for (let y = 0; y < H; y++) {
+    const up = (y > 0 ? y - 1 : 0) * W, down = (y < H - 1 ? y + 1 : H - 1) * W, row = y * W;
     for (let x = 0; x < W; x++) {
-      const i = y * W + x, r = rho[i];
+      const i = row + x, r = rho[i];
       // Coverage of the free surface over one pixel: distance to the iso-line / gradient.
-      const gx = (rho[y * W + Math.min(x + 1, W - 1)] - rho[y * W + Math.max(x - 1, 0)]) * 0.5;
-      const gy = (rho[Math.min(y + 1, H - 1) * W + x] - rho[Math.max(y - 1, 0) * W + x]) * 0.5;
-      const grad = Math.max(Math.hypot(gx, gy), 1e-4);
-      const a = Math.min(Math.max((r - thr) / grad + 0.5, 0), 1);
-      const t = Math.min(Math.max((r - thr) / (deep - thr), 0), 1);
-      const k = Math.round(t * 255) * 3;
-      const o = i * 4;
-      px[o] = BACKGROUND[0] + a * (water[k] - BACKGROUND[0]);
-      px[o + 1] = BACKGROUND[1] + a * (water[k + 1] - BACKGROUND[1]);
-      px[o + 2] = BACKGROUND[2] + a * (water[k + 2] - BACKGROUND[2]);
+      const gx = (rho[row + (x < W - 1 ? x + 1 : x)] - rho[row + (x > 0 ? x - 1 : x)]) * 0.5;
+      const gy = (rho[down + x] - rho[up + x]) * 0.5;
+      const grad = Math.max(Math.sqrt(gx * gx + gy * gy), 1e-4);
+      let a = (r - thr) / grad + 0.5;
+      a = a < 0 ? 0 : a > 1 ? 1 : a;
+      let t = (r - thr) * span;
+      t = t < 0 ? 0 : t > 1 ? 1 : t;
+      const k = ((t * 255 + 0.5) | 0) * 3, o = i * 4;
+      px[o] = br + a * (water[k] - br);
+      px[o + 1] = bg + a * (water[k + 1] - bg);
+      px[o + 2] = bb + a * (water[k + 2] - bb);
       px[o + 3] = 255;
     }
   }
@@ -286,6 +304,7 @@ function drawLeds(f) {
   const p = LED_PITCH, radius = 0.5 * hello.render.led_dot * p, glow = hello.render.led_glow;
   ctx.fillStyle = "#000";
   ctx.fillRect(0, 0, ledCanvas.width, ledCanvas.height);
+  const dots = [];
   for (let y = 0; y < f.h; y++) {
     for (let x = 0; x < f.w; x++) {
       if (!mask[y][x]) continue;
@@ -301,17 +320,26 @@ function drawLeds(f) {
           c = s.map((u, k) => Math.min(255, Math.round(u + UNLIT[k] * (1 - m))));
         } else c = v;
       }
-      ctx.save();
-      if (lit && glow > 0) {
-        ctx.shadowColor = `rgb(${c})`;
-        ctx.shadowBlur = p * 0.9 * glow;
-      }
-      ctx.fillStyle = `rgb(${c})`;
-      ctx.beginPath();
-      ctx.arc(x * p + p / 2, y * p + p / 2, radius, 0, 2 * Math.PI);
-      ctx.fill();
-      ctx.restore();
+      dots.push([x * p + p / 2, y * p + p / 2, c, lit]);
     }
+  }
+  if (glow > 0) {
+    // Halos first, dots over them: the glow goes around a lit LED, never over its neighbour.
+    // A radial gradient is far cheaper to draw than a shadow blur.
+    for (const [cx, cy, c, lit] of dots) {
+      if (!lit) continue;
+      const g = ctx.createRadialGradient(cx, cy, radius * 0.8, cx, cy, p * 0.75);
+      g.addColorStop(0, `rgba(${c},${0.55 * glow})`);
+      g.addColorStop(1, `rgba(${c},0)`);
+      ctx.fillStyle = g;
+      ctx.fillRect(cx - p, cy - p, 2 * p, 2 * p);
+    }
+  }
+  for (const [cx, cy, c] of dots) {
+    ctx.fillStyle = `rgb(${c})`;
+    ctx.beginPath();
+    ctx.arc(cx, cy, radius, 0, 2 * Math.PI);
+    ctx.fill();
   }
 }
 
@@ -356,8 +384,12 @@ function drawStats() {
 function animate() {
   if (live.fresh && live.hello) {
     live.fresh = false;
+    const t0 = performance.now();
     drawField(live.frame);
+    const t1 = performance.now();
     drawLeds(live.frame);
+    const t2 = performance.now();
+    live.drawMs = [t1 - t0, t2 - t1];
     drawStats();
     drawDial();
     live.drawn++;
