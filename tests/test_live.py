@@ -5,8 +5,12 @@ loopback), DDP on loopback, and bad input. Every socket is on 127.0.0.1."""
 import json
 import os
 import re
+import signal
 import socket
+import subprocess
+import sys
 import time
+import urllib.request
 
 import numpy as np
 import pytest
@@ -368,3 +372,39 @@ def test_bad_command_line_input_is_one_line_exit_2(tmp_path, capsys):
             assert "Traceback" not in "\n".join(err)
     finally:
         busy.close()
+
+
+def test_page_and_renderer_picture_are_served():
+    server = LiveServer(LiveSession(patch()), port=0, quiet=True)
+    with Background(server) as bg:
+        assert wait_until(lambda: server.last_frame is not None)
+        with urllib.request.urlopen(bg.url, timeout=5) as r:
+            assert b'<canvas id="leds">' in r.read()
+        with urllib.request.urlopen(bg.url + "static/live.js", timeout=5) as r:
+            assert b"DeviceOrientationEvent" in r.read()
+        with urllib.request.urlopen(bg.url + "snapshot.png", timeout=10) as r:
+            png = r.read()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_command_records_until_sigterm_and_run_replays_it(tmp_path):
+    out = tmp_path / "take"
+    proc = subprocess.Popen([sys.executable, "-m", "taichi_pbf", "live", "configs/patch.yaml",
+                             "--port", "0", "--record", str(out), "--set", "leds.gamma=2.2"],
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        for line in proc.stderr:
+            if "taichi-pbf live: http://127.0.0.1:" in line:
+                break
+        time.sleep(0.6)
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        rest = proc.communicate(timeout=30)[1]
+    assert proc.returncode == 0
+    assert f"replay: taichi-pbf run {out / 'config.yaml'}" in rest
+    assert load_config(out / "config.yaml").leds.gamma == 2.2
+    assert cli.main(["run", str(out / "config.yaml"), "--out", str(tmp_path / "replay"),
+                     "--quiet"]) == 0
+    live_npz, replay_npz = np.load(out / "leds.npz"), np.load(tmp_path / "replay" / "leds.npz")
+    assert len(live_npz["rgb"]) > 10
+    assert np.array_equal(replay_npz["wire"], live_npz["wire"])
