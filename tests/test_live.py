@@ -294,7 +294,7 @@ def test_a_missing_serial_device_is_one_line_and_the_patch_runs_on(capsys):
     assert "retrying" in lines[0]
 
 
-def test_udp_imu_and_a_port_in_use():
+def test_udp_imu_and_a_port_in_use(capsys):
     s = LiveSession(patch())
     src = imu.open_imu("udp:127.0.0.1:0", s.cfg, lambda gx, gy: s.set_tilt(gx, gy, "udp"))
     try:
@@ -304,8 +304,17 @@ def test_udp_imu_and_a_port_in_use():
         assert s.tilt.tolist() == [0.0, 1.0]
         with pytest.raises(imu.ImuUnavailable, match="cannot listen on UDP"):
             imu.open_imu(f"udp:127.0.0.1:{src.address[1]}", s.cfg, lambda gx, gy: None)
+        # The server says so in one line and serves the page without the IMU.
+        server = LiveServer(LiveSession(patch()), port=0, imu=f"udp:127.0.0.1:{src.address[1]}",
+                            quiet=True)
+        with Background(server):
+            assert server.imu is None
+            assert wait_until(lambda: server.driver.frames_done > 5)
     finally:
         src.stop()
+    err = capsys.readouterr().err
+    assert f"IMU udp:127.0.0.1:{src.address[1]}: cannot listen on UDP" in err
+    assert "running without it" in err
 
 
 # --- server pieces -----------------------------------------------------------------------------

@@ -354,7 +354,7 @@ class LiveServer:
                         await ws.send_str(json.dumps({"type": "error", "text": reply}))
                 elif msg.type == WSMsgType.ERROR:
                     break
-        except (ConnectionError, asyncio.CancelledError):
+        except ConnectionError:
             pass
         finally:
             self.clients.discard(client)
@@ -542,6 +542,9 @@ def main(args) -> int:
     async def serve():
         url = await server.start()
         log(f"{url} ({cfg.name}: {cfg.render.fps:g} fps; Ctrl-C to stop)")
+        if args.host not in ("127.0.0.1", "localhost", "::1"):
+            log(f"open to the network on {args.host}: other devices use this computer's "
+                "address instead of 127.0.0.1")
         if server.ddp:
             log(f"LED frames to {server.ddp_address[0]}:{server.ddp_address[1]} over DDP")
         done = asyncio.Event()
