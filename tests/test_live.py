@@ -132,6 +132,10 @@ def test_tuning_keeps_the_state_and_reaches_the_solver():
     assert np.array_equal(s.sim.positions(), before)  # no reset, no lost state
     assert s.tune("leds.brightness", 40) is None
     assert s.next_frame().led.rgb.max() <= 40
+    assert s.tune("leds.color", [255, 0, 0]) is None and s.tune("leds.mode", "occupancy") is None
+    rgb = s.next_frame().led.rgb
+    assert rgb[..., 0].max() > 0 and rgb[..., 1:].max() == 0  # red only, on/off levels
+    assert set(np.unique(rgb[..., 0])) <= {0, int(rgb[..., 0].max())}
     assert "sim.restitution" in s.tune("sim.restitution", 7)  # declaration: [0, 1]
     assert "not tunable live" in s.tune("sim.box", [4, 4])
 
@@ -388,7 +392,7 @@ def test_page_and_renderer_picture_are_served():
     with Background(server) as bg:
         assert wait_until(lambda: server.last_frame is not None)
         with urllib.request.urlopen(bg.url, timeout=5) as r:
-            assert b'<canvas id="leds">' in r.read()
+            assert b'<canvas id="leds"' in r.read()
         with urllib.request.urlopen(bg.url + "static/live.js", timeout=5) as r:
             assert b"DeviceOrientationEvent" in r.read()
         with urllib.request.urlopen(bg.url + "snapshot.png", timeout=10) as r:

@@ -86,6 +86,17 @@ def test_keys_tilt_both_views_a_slider_reaches_the_solver_and_frames_keep_up(bro
         page.wait_for_function(
             "live.status && live.status.values['sim.restitution'] === 0.75", timeout=2000)
 
+        # A drag on the LED view tilts towards the pointer: up and to the left here.
+        leds = page.locator("#leds").bounding_box()
+        cx, cy = leds["x"] + leds["width"] / 2, leds["y"] + leds["height"] / 2
+        page.mouse.move(cx + 10, cy)
+        page.mouse.down()
+        page.mouse.move(cx - 60, cy - 60, steps=3)
+        page.mouse.up()
+        assert wait_until(lambda: session.tilt_source == "drag"
+                          and np.allclose(session.tilt, [-0.7071, 0.7071], atol=1e-3), 2)
+        page.keyboard.press("ArrowRight")
+
         # A click on the field view pushes at that point of the tank (x right, y up).
         box = page.locator("#field").bounding_box()
         page.mouse.click(box["x"] + 0.75 * box["width"], box["y"] + 0.75 * box["height"])

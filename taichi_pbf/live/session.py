@@ -110,7 +110,6 @@ class LiveSession:
         self.stage = led_stage(cfg)
         self.sim_frame0 = self.frame
         self.live_pushes: list[tuple] = []
-        self.last_gravity = self._gravity_vector()
 
     def _config_pushes(self, cfg: Config) -> list[tuple]:
         return [(p.t0, p.t1, *p.center, p.radius, p.strength) for p in cfg.interaction.pushes]
@@ -134,7 +133,6 @@ class LiveSession:
                     self._end_take("the simulation diverged")
                     self._start(self.cfg)
                     return self.next_frame()
-            self.last_gravity = g
             pos, vel, diag = self.sim.positions(), self.sim.velocities(), self.sim.diagnostics()
             led = self.stage.frame(pos, vel)
             fr = LiveFrame(self.frame, f, self.sim.time, pos, vel, g, diag, led, max(n, 0),

@@ -435,6 +435,18 @@ function dialDrag(ev) {
 dial.addEventListener("pointerdown", (ev) => { dial.setPointerCapture(ev.pointerId); dialDrag(ev); });
 dial.addEventListener("pointermove", (ev) => { if (dial.hasPointerCapture(ev.pointerId)) dialDrag(ev); });
 
+// Dragging on the LED view tilts the patch towards the pointer (seen from the view's centre),
+// keeping the magnitude the dial set.
+function ledDrag(ev) {
+  const r = ledCanvas.getBoundingClientRect();
+  const dx = ev.clientX - r.left - r.width / 2, dy = -(ev.clientY - r.top - r.height / 2);
+  const n = Math.hypot(dx, dy);
+  if (n < 4) return;
+  setTilt(live.magnitude * dx / n, live.magnitude * dy / n, "drag");
+}
+ledCanvas.addEventListener("pointerdown", (ev) => { ledCanvas.setPointerCapture(ev.pointerId); ledDrag(ev); });
+ledCanvas.addEventListener("pointermove", (ev) => { if (ledCanvas.hasPointerCapture(ev.pointerId)) ledDrag(ev); });
+
 fieldCanvas.addEventListener("pointerdown", (ev) => {
   if (!live.hello) return;
   const r = fieldCanvas.getBoundingClientRect(), [bw, bh] = live.hello.box;
