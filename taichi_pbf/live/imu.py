@@ -6,9 +6,9 @@ units and IMU axes of the config's trace settings (`gravity.trace_units`, `trace
 patch. Header lines (`t,ax,ay,az`), `#` comments and blank lines are skipped. A UDP datagram
 holds one or more such lines.
 
-A bad line, a missing port or a port that vanishes gives one line on stderr (the same complaint
-at most once per `QUIET_S`) and the simulation runs on; a vanished serial port is reopened every
-`REOPEN_S` seconds.
+A bad line gives one line on stderr (the same complaint at most once per `QUIET_S`); a missing
+port, or one that vanishes, one line until it opens again (it is retried every `REOPEN_S`
+seconds). The simulation runs on through all of them.
 """
 
 from __future__ import annotations
@@ -163,14 +163,18 @@ class SerialImu:
     def _run(self) -> None:
         import serial
 
+        told = False  # said once until the port opens: a retry every second is no news
         while not self._stop.is_set():
             try:
                 port = serial.Serial(self.path, self.baud, timeout=0.2)
             except (serial.SerialException, OSError, ValueError) as err:
-                self.complain(f"cannot open {self.path}: {_reason(err)}; retrying every "
-                              f"{REOPEN_S:g} s (tilt with the page meanwhile)", key="open")
+                if not told:
+                    self.complain(f"cannot open {self.path}: {_reason(err)}; retrying every "
+                                  f"{REOPEN_S:g} s (tilt with the page meanwhile)", key="open")
+                    told = True
                 self._stop.wait(REOPEN_S)
                 continue
+            told = False
             self.connected.set()
             print(f"taichi-pbf live: IMU on {self.path} at {self.baud} baud", file=sys.stderr,
                   flush=True)
