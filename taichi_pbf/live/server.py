@@ -202,7 +202,7 @@ class LiveServer:
             raise ConfigError(f"--port {self.port}: cannot listen on {self.host}:{self.port}: "
                               f"{err.strerror or err} (another server there? pick another "
                               "--port)") from None
-        port = site._server.sockets[0].getsockname()[1]  # the real one when --port 0
+        port = self.runner.addresses[0][1]  # the real one when --port 0
         shown = "127.0.0.1" if self.host in ("", "0.0.0.0") else self.host
         self.url = f"{self.scheme}://{shown}:{port}/"
         if self.imu_text:
@@ -531,13 +531,17 @@ def main(args) -> int:
     from ..cli import _load
 
     cfg = _load(args)
-    server = LiveServer(LiveSession(cfg), host=args.host, port=args.port, ddp=args.ddp,
-                        ddp_order=args.order, cert=args.cert, key=args.key, record=args.record,
-                        imu=args.imu)
+    # Bad input is exit 2 before the simulation starts.
     if args.imu:
         from .imu import parse_source
 
-        parse_source(args.imu)  # a malformed --imu is bad input: exit 2 before serving
+        parse_source(args.imu)
+    if args.ddp:
+        parse_ddp(args.ddp)
+    _ssl_context(args.cert, args.key)
+    server = LiveServer(LiveSession(cfg), host=args.host, port=args.port, ddp=args.ddp,
+                        ddp_order=args.order, cert=args.cert, key=args.key, record=args.record,
+                        imu=args.imu)
 
     async def serve():
         url = await server.start()
