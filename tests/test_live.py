@@ -254,6 +254,22 @@ def test_imu_lines_map_like_a_trace():
             imu.parse_source(bad)
 
 
+def test_imu_low_pass_follows_the_trace_setting():
+    clock = ScriptedClock()
+    got = []
+    feed = imu.LineFeed(imu.ImuMapping(patch()), lambda gx, gy: got.append((gx, gy)),
+                        imu.Complainer("test"), cutoff=2.0, clock=clock.now)
+    feed.feed("0,0,1")  # upright: the first reading is taken as it is
+    for _ in range(3):
+        clock.wait(0.01)
+        feed.feed("1,0,0")  # then the top leans left, a step in the reading
+    # Each 10 ms sample moves the filter by 1 - exp(-2 pi 2 Hz 0.01 s) = 11.8% of the gap.
+    alpha = 1 - np.exp(-2 * np.pi * 2.0 * 0.01)
+    expected_x = [-(1 - (1 - alpha) ** k) for k in (1, 2, 3)]
+    assert np.allclose([g[0] for g in got[1:]], expected_x)
+    assert got[0] == (0.0, -1.0)
+
+
 def test_serial_imu_through_a_pty_and_bad_lines(capsys):
     s = LiveSession(patch(**{"gravity.trace_units": "raw"}))
     master, slave = os.openpty()

@@ -99,12 +99,18 @@ class Complainer:
 
 
 class LineFeed:
-    """Text lines in, tilts out; counts what it took and what it refused."""
+    """Text lines in, tilts out; counts what it took and what it refused. With
+    `gravity.trace_lowpass` > 0 the tilt is low-passed as it arrives: a first-order filter with
+    that -3 dB frequency, on the readings' arrival times (live, it cannot look ahead as the
+    trace's zero-phase filter does, so it lags by about 1 / (2 pi f))."""
 
     def __init__(self, mapping: ImuMapping, on_tilt: Callable[[float, float], None],
-                 complain: Complainer):
+                 complain: Complainer, *, cutoff: float = 0.0, clock=time.monotonic):
         self.mapping, self.on_tilt, self.complain = mapping, on_tilt, complain
+        self.cutoff, self.clock = float(cutoff), clock
         self.good = self.bad = 0
+        self._state: np.ndarray | None = None
+        self._last = 0.0
 
     def feed(self, line: str) -> None:
         try:
@@ -113,9 +119,20 @@ class LineFeed:
             self.bad += 1
             self.complain(f"ignored line {line.strip()[:40]!r}: {err}", key="bad line")
             return
-        if acc is not None:
-            self.good += 1
-            self.on_tilt(*self.mapping.tilt(acc))
+        if acc is None:
+            return
+        self.good += 1
+        tilt = np.array(self.mapping.tilt(acc))
+        if self.cutoff > 0:
+            now = self.clock()
+            if self._state is None:
+                self._state = tilt
+            else:
+                alpha = 1.0 - math.exp(-2.0 * math.pi * self.cutoff * max(now - self._last, 0.0))
+                self._state = self._state + alpha * (tilt - self._state)
+            self._last = now
+            tilt = self._state
+        self.on_tilt(float(tilt[0]), float(tilt[1]))
 
 
 def parse_source(text: str) -> tuple[str, str, int]:
@@ -252,7 +269,7 @@ def open_imu(text: str, cfg, on_tilt: Callable[[float, float], None],
     """Start the `--imu` source named by `text`; returns it (call .stop() at the end)."""
     kind, address, number = parse_source(text)
     complain = Complainer(f"IMU {text}", notify=notify)
-    feed = LineFeed(ImuMapping(cfg), on_tilt, complain)
+    feed = LineFeed(ImuMapping(cfg), on_tilt, complain, cutoff=cfg.gravity.trace_lowpass)
     if kind == "udp":
         return UdpImu(address, number, feed, complain).start()
     return SerialImu(address, number, feed, complain).start()
