@@ -85,6 +85,22 @@ def test_keys_tilt_both_views_a_slider_reaches_the_solver_and_frames_keep_up(bro
         assert session.cfg.sim.restitution == 0.75
         page.wait_for_function(
             "live.status && live.status.values['sim.restitution'] === 0.75", timeout=2000)
+        # A slider the solver visibly obeys: the speed clamp, while the fluid still sloshes.
+        speeds = []
+
+        def fastest():
+            fr = server.last_frame
+            speeds.append(float(np.hypot(*fr.velocities.T).max()))
+            return fr
+        assert wait_until(lambda: fastest() and max(speeds) > 2.5, 2)
+        page.locator("#tune-sim-max_speed").fill("2")
+        assert wait_until(lambda: session.sim.configs[0].sim.max_speed == 2.0, 2)
+        page.wait_for_timeout(100)
+        speeds.clear()
+        for _ in range(10):
+            fastest()
+            page.wait_for_timeout(20)
+        assert max(speeds) <= 2.0 * (1 + 1e-4)  # (x - x_prev) / dt in float32 rounds
 
         # A drag on the LED view tilts towards the pointer: up and to the left here.
         leds = page.locator("#leds").bounding_box()
