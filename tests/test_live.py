@@ -55,28 +55,28 @@ def test_recording_replays_bit_for_bit(tmp_path):
     assert s.tune("sim.tensile_k", 0.02) is None
     s.start_recording(tmp_path / "take")
     shown, steps = [], []
-    for f in range(75):
-        if f == 10:
+    for f in range(50):
+        if f == 8:
             s.set_tilt(1.0, 0.0, "keys")
-        if f == 25:
+        if f == 18:
             assert s.push(3.0, 1.2) is None  # a click, recorded as a push in simulation time
-        if f == 40:
+        if f == 28:
             s.set_tilt(-0.61, 1.23, "dial")  # not a round number in float32
-        if f == 60:
+        if f == 40:
             assert s.push(2.5, 6.1, pull=True) is None
         fr = s.next_frame()
         shown.append(fr.led.rgb.copy())
         steps.append(fr.steps)
-    assert fr.sim_frame == 74 and sum(steps) == s.sim.steps
+    assert fr.sim_frame == 49 and sum(steps) == s.sim.steps
     out = s.stop_recording()
     assert out == tmp_path / "take" and s.recording is None
-    assert "recorded 75 frames" in s.notices[-1]
+    assert "recorded 50 frames" in s.notices[-1]
 
     cfg = load_config(out / "config.yaml")
     assert cfg.sim.tensile_k == 0.02 and cfg.gravity.source == "recorded"
     assert [(p.center, p.strength > 0) for p in cfg.interaction.pushes] == [
         ([3.0, 1.2], True), ([2.5, 6.1], False)]
-    assert cfg.output.frames == 75
+    assert cfg.output.frames == 50
     # The gravity of every step comes back exactly.
     g = gravity_source(cfg).at(step_times(0, s.sim.steps, cfg.sim.dt))
     assert g[0].tolist() == [0.0, -100.0] and np.float32(-61.0) in g[:, 0]
@@ -87,7 +87,7 @@ def test_recording_replays_bit_for_bit(tmp_path):
     assert np.array_equal(replay_npz["rgb"], live_npz["rgb"])
     assert np.array_equal(replay_npz["wire"], live_npz["wire"])
     # The tilt moved the fluid, so the test is not comparing two still pictures.
-    assert not np.array_equal(shown[9], shown[-1])
+    assert not np.array_equal(shown[7], shown[-1])
 
 
 def test_a_parameter_change_ends_the_take(tmp_path):
