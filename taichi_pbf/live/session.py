@@ -304,6 +304,7 @@ class _Take:
             for p in self.pushes]
         raw["output"]["frames"] = max(1, self.frames)
         raw["output"]["dir"] = ""
+        raw["output"]["leds"] = True  # the LED frames are what a take is for
         if raw["leds"]["ledmap"]:  # the replay reads it from the run folder's config
             raw["leds"]["ledmap"] = str(self.cfg.resolve_path(raw["leds"]["ledmap"]).resolve())
         return Config(raw, name=self.cfg.name, base_dir=self.out)
