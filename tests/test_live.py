@@ -416,6 +416,14 @@ def test_page_and_renderer_picture_are_served():
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_the_page_is_told_the_obstacles_to_draw():
+    cfg = load_config("configs/paddle.yaml")
+    hello = LiveServer(LiveSession(cfg), port=0, quiet=True).hello()
+    assert hello["obstacles"][0] == {"lower": [3.7, 2.0], "upper": [4.3, 4.5],
+                                     "amplitude": [1.5, 0.0], "frequency": 0.5}
+    assert len(hello["obstacles"]) == 2 and hello["box"] == [8.0, 8.0]
+
+
 def test_the_command_records_until_sigterm_and_run_replays_it(tmp_path):
     out = tmp_path / "take"
     proc = subprocess.Popen([sys.executable, "-m", "taichi_pbf", "live", "configs/patch.yaml",

@@ -447,6 +447,7 @@ class LiveServer:
                          "count": s.stage.count},
                 "render": {"led_dot": cfg.render.led_dot, "led_glow": cfg.render.led_glow,
                            "led_as_light": cfg.render.led_as_light, "deep_density": 1.3},
+                "obstacles": [o.to_dict() for o in cfg.scene.obstacles],
                 "grid": list(self.grid), "density_scale": protocol.DENSITY_SCALE,
                 "colors": protocol.color_tables(), "tunables": tunable_specs(cfg),
                 "imu": self.imu_text, "ddp": ":".join(map(str, self.ddp_address))

@@ -5,6 +5,7 @@
 const HEADER_BYTES = 40;
 const BACKGROUND = [8, 10, 16];      // the renderer's field background and wall colours
 const WALL = [150, 152, 162];
+const OBSTACLE = [96, 98, 108];
 const UNLIT = [18, 18, 22];
 const FIELD_PX = 256;                // field canvas pixels along the longer side
 const LED_PITCH = 40;
@@ -268,6 +269,16 @@ function drawField(f) {
   }
   const ctx = fieldCanvas.getContext("2d");
   ctx.putImageData(live.image, 0, 0);
+  // Solid boxes where the solver has them at this frame's time (lower/upper + amplitude *
+  // sin(2 pi frequency t)), in the renderer's obstacle colour.
+  const [bw, bh] = live.hello.box;
+  ctx.fillStyle = `rgb(${OBSTACLE})`;
+  for (const o of live.hello.obstacles) {
+    const s = Math.sin(2 * Math.PI * o.frequency * f.t);
+    const x0 = o.lower[0] + o.amplitude[0] * s, y0 = o.lower[1] + o.amplitude[1] * s;
+    const x1 = o.upper[0] + o.amplitude[0] * s, y1 = o.upper[1] + o.amplitude[1] * s;
+    ctx.fillRect(x0 / bw * W, (1 - y1 / bh) * H, (x1 - x0) / bw * W, (y1 - y0) / bh * H);
+  }
   ctx.strokeStyle = `rgb(${WALL})`;
   ctx.lineWidth = 2;
   ctx.strokeRect(1, 1, W - 2, H - 2);
