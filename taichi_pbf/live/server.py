@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 
+import numpy as np
 from aiohttp import WSMsgType, web
 
 from ..config import SECTIONS, Config
@@ -321,10 +322,14 @@ class LiveServer:
         size = render.field_shape(box, cfg.render.width)[::-1]
         rho = density_grid(fr.positions, box, self.grid, h=cfg.sim.h, mass=cfg.sim.mass,
                            rest_density=cfg.sim.rest_density)
-        field_img = render.field_view(rho, box=box, size_px=size, threshold=cfg.render.threshold,
-                                      obstacles=[obstacle_at(o, fr.t)
-                                                 for o in cfg.scene.obstacles],
-                                      gravity=tuple(fr.gravity))
+        r = cfg.render
+        field_img = render.field_view(
+            rho, box=box, size_px=size, threshold=r.threshold,
+            positions=fr.positions if r.dots or r.color_by_speed else None,
+            speeds=np.hypot(*fr.velocities.T) if r.color_by_speed else None,
+            dots=r.dots, color_by_speed=r.color_by_speed,
+            obstacles=[obstacle_at(o, fr.t) for o in cfg.scene.obstacles],
+            gravity=tuple(fr.gravity))
         led_img = render.led_view(stage.unorient(fr.led.rgb), mask=stage.unorient(stage.mask),
                                   pitch_px=max(8, round(size[1] / cfg.leds.height)),
                                   dot=cfg.render.led_dot, glow=cfg.render.led_glow,
