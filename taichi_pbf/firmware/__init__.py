@@ -35,6 +35,7 @@ from ..config import Config
 from ..errors import ConfigError
 from ..leds import LedStage
 from ..leds.pipeline import color_order_perm, gamma_table
+from ..run import led_stage
 from ..sampler import _CHUNK_ELEMENTS, grid_geometry  # the chunk the C must not exceed
 from ..scene import initial_positions
 from ..solver.tables import PARAM, param_row
@@ -120,12 +121,6 @@ def _define(name: str, value) -> str:
 
 
 # --- fluid_config.h ------------------------------------------------------------------------
-
-def led_stage(cfg: Config) -> LedStage:
-    return LedStage.from_section(cfg.leds, box=tuple(cfg.sim.box), h=cfg.sim.h,
-                                 mass=cfg.sim.mass, rest_density=cfg.sim.rest_density,
-                                 base_dir=cfg.base_dir)
-
 
 def _stencil(cfg: Config) -> tuple[int, int]:
     rows, cols = led_stage(cfg).sample_shape
@@ -222,7 +217,7 @@ def _led_lines(cfg: Config, n: int) -> list[str]:
     led = cfg.leds
     stage = led_stage(cfg)
     rows, cols = stage.sample_shape
-    gx0, gy1, cw, ch, _r, _c = grid_geometry(stage.box, (rows, cols), stage.margin)
+    gx0, gy1, cw, ch, _r, _c = grid_geometry(stage.box, (rows, cols), stage.leds.margin)
     h = stage.h
     kx, ky = int(math.ceil(h / cw)), int(math.ceil(h / ch))
     colors = np.asarray(led.colors, np.float64).reshape(-1, 3)
