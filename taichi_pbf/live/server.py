@@ -314,7 +314,7 @@ class LiveServer:
 
         import render
 
-        from ..run import obstacle_at
+        from ..previews import obstacle_at
         from ..sampler import density_grid
 
         cfg, stage = self.session.cfg, self.session.stage
