@@ -12,6 +12,7 @@ from pathlib import Path
 import yaml
 
 from .errors import ConfigError
+from .inputs import yaml_loader
 from .leds.layout import MAJORS, ROTATIONS, STARTS
 from .leds.pipeline import MODES, PALETTES, SHAPES, SPLATS
 from .params import (
@@ -307,7 +308,7 @@ def parse_override(text: str) -> tuple[str, object]:
         raise ConfigError(f"--set {text}: expected key=value (e.g. sim.h=1.1)")
     key, _, value = text.partition("=")
     try:
-        parsed = yaml.safe_load(value) if value.strip() else ""
+        parsed = yaml_loader(value).get_single_data() if value.strip() else ""
     except yaml.YAMLError:
         parsed = value
     return key.strip(), parsed
@@ -324,17 +325,9 @@ def load_config(path: str | Path, overrides: list[str] | tuple = ()) -> Config:
 
 
 def read_yaml(path: Path) -> dict:
-    if not path.is_file():
-        raise ConfigError(f"{path}: no such config file")
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        where = f" line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
-        raise ConfigError(f"{path}:{where}: malformed YAML: {problem}") from None
-    if raw is None:
-        return {}
+    from .inputs import read_yaml_file
+
+    raw = read_yaml_file(path, "config file")
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: expected a mapping of sections at the top level")
     return raw

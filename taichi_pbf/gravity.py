@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ConfigError
+from .inputs import MAX_TRACE_BYTES, read_text
 
 STANDARD_G = 9.80665  # m/s^2 per g
 TRACE_COLUMNS = ("t", "ax", "ay", "az")
@@ -197,12 +198,8 @@ def read_trace(path: str | Path, shown: str | None = None) -> Trace:
     such as gyro readings are ignored). Errors are one-line ConfigErrors `file:line: ...`."""
     path = Path(path)
     name = shown or str(path)
-    if not path.is_file():
-        raise ConfigError(f"{name}: no such trace file")
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError as err:
-        raise ConfigError(f"{name}: not a UTF-8 text file (byte {err.start})") from None
+    text = read_text(path, "trace file", max_bytes=MAX_TRACE_BYTES, allow_empty=True,
+                     shown=name)
     header: list[str] | None = None
     header_line = 0
     cols: list[int] = []

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import difflib
 import math
+import numbers
+import reprlib
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -129,31 +131,46 @@ def _plain(value):
 
 
 def _fmt(value) -> str:
-    return repr(value) if isinstance(value, str) else _short(value)
+    return _REPR.repr(value) if isinstance(value, str) else _short(value)
+
+
+# Error messages show at most this much of a value, however long or deep it is.
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxstring, _REPR.maxlong, _REPR.maxother = 3, 60, 40, 60
+_REPR.maxlist = _REPR.maxtuple = _REPR.maxdict = 8
+INT_LIMIT = 2**63 - 1  # beyond int64 no array, seed or counter downstream can hold it
 
 
 def _short(value) -> str:
-    text = str(value).replace("True", "true").replace("False", "false").replace("None", "null")
+    if isinstance(value, int) and value.bit_length() > 128:  # str() refuses 4300+ digits
+        return f"an integer of about {int(value.bit_length() * math.log10(2))} digits"
+    text = str(value) if isinstance(value, (int, float, str)) else _REPR.repr(value)
+    text = text.replace("True", "true").replace("False", "false").replace("None", "null")
     return text if len(text) <= 60 else text[:57] + "..."
 
 
 def _number(value, path: str, p: Param, integer: bool):
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        if isinstance(value, str):
-            try:  # YAML reads 1e-6 (no dot) as a string; accept what is clearly a number
-                value = float(value)
-            except ValueError:
-                raise ConfigError(f"{path}: {_fmt(value)} is not {p.allowed()}") from None
-        else:
-            raise ConfigError(f"{path}: {_fmt(value)} is not {p.allowed()}")
+    if isinstance(value, str):
+        try:  # YAML reads 1e-6 (no dot) as a string; accept what is clearly a number
+            value = float(value)
+        except ValueError:
+            raise ConfigError(f"{path}: {_fmt(value)} is not {p.allowed()}") from None
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ConfigError(f"{path}: {_fmt(value)} is not {p.allowed()}")
+    if not isinstance(value, numbers.Integral) and not math.isfinite(value):
+        raise ConfigError(f"{path}: {_fmt(value)} is not {p.allowed()}")
     if integer:
-        if float(value) != int(value):
+        if value != int(value):
             raise ConfigError(f"{path}: {_fmt(value)} is not {p.allowed()}")
         value = int(value)
+        if abs(value) > INT_LIMIT:
+            raise ConfigError(f"{path}: {_fmt(value)} is out of range: allowed is {p.allowed()}")
     else:
-        value = float(value)
-        if not math.isfinite(value):
-            raise ConfigError(f"{path}: {_fmt(value)} is not {p.allowed()}")
+        try:
+            value = float(value)
+        except OverflowError:  # an integer beyond the largest float
+            raise ConfigError(f"{path}: {_fmt(value)} is out of range: allowed is "
+                              f"{p.allowed()}") from None
     if (p.lo is not None and value < p.lo) or (p.hi is not None and value > p.hi):
         raise ConfigError(f"{path}: {_fmt(value)} is out of range: allowed is {p.allowed()}")
     return value

@@ -201,12 +201,16 @@ def parse_ledmap(obj, where: str = "ledmap") -> tuple[np.ndarray, str]:
 
 def read_ledmap(path) -> np.ndarray:
     """Read and validate a WLED ``ledmap.json``; return the ``(H, W)`` int32 index."""
+    from ..inputs import MAX_LEDMAP_BYTES, read_text
+
     path = os.fspath(path)
+    text = read_text(path, "ledmap file", max_bytes=MAX_LEDMAP_BYTES)
     try:
-        with open(path, encoding="utf-8") as f:
-            obj = json.load(f)
-    except json.JSONDecodeError as exc:
+        obj = json.loads(text)
+    except ValueError as exc:  # JSONDecodeError, or an integer of more than 4300 digits
         raise ValueError(f"{path}: not valid JSON ({exc})") from exc
+    except RecursionError:
+        raise ValueError(f"{path}: not valid JSON (nested too deeply)") from None
     return parse_ledmap(obj, where=path)[0]
 
 

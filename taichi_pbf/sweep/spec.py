@@ -23,6 +23,7 @@ import yaml
 
 from ..config import SECTIONS, Config, read_yaml, set_path
 from ..errors import ConfigError
+from ..inputs import read_text, yaml_loader
 from ..params import Param, _did_you_mean, check_value
 from ..run import SUMMARY_METRICS
 
@@ -107,9 +108,7 @@ class _Lines:
 
 
 def _read_spec(path: Path) -> tuple[object, _Lines]:
-    if not path.is_file():
-        raise ConfigError(f"{path}: no such sweep spec")
-    loader = yaml.SafeLoader(path.read_text())
+    loader = yaml_loader(read_text(path, "sweep spec", shown=str(path)))
     try:
         node = loader.get_single_node()
         data = loader.construct_document(node) if node is not None else None
@@ -120,6 +119,8 @@ def _read_spec(path: Path) -> tuple[object, _Lines]:
         raise ConfigError(f"{where}: malformed YAML: {problem}") from None
     finally:
         loader.dispose()
+    if node is None:
+        raise ConfigError(f"{path}: the sweep spec holds only comments")
     table: dict = {}
 
     def walk(n, prefix):

@@ -14,9 +14,9 @@ import os
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from ..errors import ConfigError
+from ..inputs import read_text, read_yaml_file
 from ..params import Node, Param, Section, _did_you_mean, validate_section
 
 SOLVER = Section("solver", "PBF settings shared by the cases, relative to the spacing dx.", (
@@ -154,11 +154,8 @@ def load_case(name: str, root: Path | None = None) -> tuple[Node, Node]:
     section = CASE_SECTIONS[name]
     path = root / name / "case.yaml"
     raw = {}
-    if path.is_file():
-        try:
-            raw = yaml.safe_load(path.read_text()) or {}
-        except yaml.YAMLError as err:
-            raise ConfigError(f"{path}: malformed YAML: {err}") from None
+    if os.path.lexists(path):  # no case.yaml: the declared defaults; a broken one is an error
+        raw = read_yaml_file(path, "validation case")
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: expected a mapping with keys {name}, solver")
     for key in raw:
@@ -173,10 +170,16 @@ def load_reference(root: Path | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(T, Z) of Martin & Moyce's table, from validation/dam_break/reference.csv."""
     root = validation_dir() if root is None else root
     path = root / "dam_break" / "reference.csv"
-    lines = [ln for ln in path.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
+    text = read_text(path, "reference table")
+    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.startswith("#")]
     if not lines or [c.strip() for c in lines[0].split(",")] != ["T", "Z"]:
         raise ConfigError(f"{path}: expected a header line 'T,Z' after the comment lines")
-    data = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]], np.float64)
+    try:
+        data = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]], np.float64)
+    except ValueError:
+        data = np.zeros((0, 0))
+    if data.ndim != 2 or data.shape[1:] != (2,) or not np.isfinite(data).all():
+        raise ConfigError(f"{path}: expected rows of two finite numbers T,Z after the header")
     return data[:, 0], data[:, 1]
 
 
