@@ -57,7 +57,10 @@ class _AtomicFile:
 
     def abort(self):
         if not self.file.closed:
-            self.file.close()
+            try:
+                self.file.close()
+            except OSError:  # flushing the last buffer on a full disk: the file goes anyway
+                pass
         try:
             os.unlink(self.tmp)
         except FileNotFoundError:

@@ -25,6 +25,13 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="override a parameter, e.g. --set sim.iterations=4 (repeatable)")
     p.add_argument("--arch", choices=("cpu", "cuda", "vulkan"),
                    help="Taichi backend (default: sim.arch of the config, cpu)")
+    _max_memory(p)
+
+
+def _max_memory(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--max-memory", metavar="SIZE",
+                   help="refuse to start when the estimated memory exceeds SIZE (e.g. 4G, "
+                        "512M; default: what the machine has free)")
 
 
 def parser() -> argparse.ArgumentParser:
@@ -55,6 +62,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="worker processes")
     p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786")
     p.add_argument("--quiet", action="store_true")
+    _max_memory(p)
 
     p = sub.add_parser("validate", help="run validation cases and write report.md")
     p.add_argument("cases", nargs="*", help="cases to run (default: all)")
@@ -84,17 +92,27 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser().print_help()
         return 2
+    from .outputs import Terminated, describe_os_error, terminate_as_interrupt
+    from .resources import memory_limit
+
     try:
-        return COMMANDS[args.command](args)
+        with terminate_as_interrupt(), memory_limit(getattr(args, "max_memory", None)):
+            return COMMANDS[args.command](args)
     except ConfigError as err:
         print(f"taichi-pbf: error: {err}", file=sys.stderr)
         return 2
     except SimulationError as err:
         print(f"taichi-pbf: simulation failed: {err}", file=sys.stderr)
         return 1
+    except Terminated:
+        print("taichi-pbf: terminated (SIGTERM); finished files are complete", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("taichi-pbf: interrupted", file=sys.stderr)
         return 130
+    except OSError as err:  # a write failing partway: the disk full, a file size limit
+        print(f"taichi-pbf: error: {describe_os_error(err)}", file=sys.stderr)
+        return 1
 
 
 def _load(args, frames: int | None = None):

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import yaml
 
+from . import resources
 from .errors import ConfigError
 from .inputs import yaml_loader
 from .leds.layout import MAJORS, ROTATIONS, STARTS
@@ -240,6 +241,7 @@ class Config:
         for s in SECTIONS:
             setattr(self, s.name, validate_section(s, raw.get(s.name), s.name))
         _check_combinations(self)
+        resources.check_config(self)  # what Taichi or this machine could never hold
 
     sim: Node
     scene: Node

@@ -20,7 +20,7 @@ import yaml
 
 import render
 
-from . import __version__, sampler
+from . import __version__, outputs, resources, sampler
 from .atomic import atomic_open, write_json, write_text
 from .config import Config
 from .errors import ConfigError, SimulationError
@@ -55,8 +55,8 @@ class Frame:
 class Progress:
     """A one-line progress bar on stderr, only when it is a terminal."""
 
-    def __init__(self, total: int, enabled: bool, label: str = "frame"):
-        self.total, self.label = total, label
+    def __init__(self, total: int, enabled: bool, label: str = "frame", note: str = ""):
+        self.total, self.label, self.note = total, label, note
         self.enabled = enabled and sys.stderr.isatty()
         self.start = time.perf_counter()
         self._last = 0.0
@@ -70,7 +70,8 @@ class Progress:
         eta = elapsed / max(done, 1) * (self.total - done)
         bar = "#" * int(30 * done / self.total)
         sys.stderr.write(f"\r[{bar:<30}] {self.label} {done}/{self.total}  "
-                         f"{steps / max(elapsed, 1e-9):8.0f} steps/s  ETA {eta:5.1f} s")
+                         f"{steps / max(elapsed, 1e-9):8.0f} steps/s  ETA {eta:5.1f} s"
+                         + (f"  ({self.note})" if self.note else ""))
         sys.stderr.flush()
 
     def close(self) -> None:
@@ -142,7 +143,15 @@ def run(cfg: Config, out_dir: Path | None = None, *, progress: bool = True) -> R
 def run_batch(cfgs: list[Config], out_dirs: list[Path], *, progress: bool = True,
               previews: bool = True) -> list[RunResult]:
     """Run compatible configs together, one run folder each. A simulation that fails is
-    recorded (error.txt, RunResult.error naming the frame) and does not stop the others."""
+    recorded (error.txt, RunResult.error naming the frame) and does not stop the others.
+    Memory, disk and the folders are checked first, and the folders held while it runs."""
+    with outputs.claim(out_dirs):
+        resources.check_run(cfgs, out_dirs, previews=previews)
+        return _run_batch(cfgs, out_dirs, progress=progress, previews=previews)
+
+
+def _run_batch(cfgs: list[Config], out_dirs: list[Path], *, progress: bool,
+               previews: bool) -> list[RunResult]:
     if len({batch_key(c) for c in cfgs}) != 1:
         raise ConfigError("run_batch: configs differ in sim.arch, sim.dt, render.fps or "
                           "output.frames and cannot share one batched simulation")
@@ -150,14 +159,12 @@ def run_batch(cfgs: list[Config], out_dirs: list[Path], *, progress: bool = True
     clock = {"setup": 0.0, "simulate": 0.0, "readback": 0.0, "leds": 0.0, "render": 0.0,
              "write": 0.0}
     outs = [Path(o) for o in out_dirs]
-    for o in outs:
-        o.mkdir(parents=True, exist_ok=True)
     sim = Simulation(cfgs)
     stages = [led_stage(c) for c in cfgs]
     records = [Record(c, s, o, previews) for c, s, o in zip(cfgs, stages, outs, strict=True)]
     clock["setup"] = time.perf_counter() - t0
     n_frames = cfgs[0].output.frames
-    bar = Progress(n_frames, progress)
+    bar = Progress(n_frames, progress, note=resources.estimate(cfgs, previews=previews).note())
     try:
         for f, per_sim in enumerate(frames(cfgs, sim, stages, clock)):
             t = time.perf_counter()

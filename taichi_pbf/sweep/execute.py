@@ -20,10 +20,11 @@ from pathlib import Path
 
 import yaml
 
-from .. import runtime
+from .. import resources, runtime
 from ..atomic import write_json, write_text
 from ..config import Config, particle_count
 from ..errors import ConfigError
+from ..outputs import disk_full
 from ..run import batch_key, run_batch
 from .spec import PlannedRun, Sweep
 
@@ -70,6 +71,8 @@ def execute_runs(cfgs: list[Config], outs: list[Path], previews: bool) -> list[d
         results = run_batch(cfgs, outs, progress=False, previews=previews)
         return [outcome_of(r.metrics) for r in results]
     except Exception as err:  # noqa: BLE001 - recorded, not swallowed
+        if disk_full(err):  # every later run would fail alike: stop the sweep, in one line
+            raise
         if len(cfgs) > 1:
             return [o for c, d in zip(cfgs, outs, strict=True)
                     for o in execute_runs([c], [d], previews)]
@@ -140,6 +143,22 @@ def choose_executor(sweep: Sweep, executor: str | None, workers: int | None,
     return executor
 
 
+def check_sweep_resources(sweep: Sweep, runs: list[PlannedRun], out: Path, executor: str,
+                          workers: int | None, scheduler: str | None) -> resources.Estimate:
+    """Refuse (ConfigError) a sweep whose batches, as this executor runs them, would not fit
+    the memory free now, or whose runs would not fit the disk under `out`."""
+    if executor in ("batched", "sequential"):
+        chunks = groups(runs, sweep.batch_size if executor == "batched" else 1)
+        parallel = 1
+    else:
+        parallel = workers or (os.cpu_count() or 1 if executor == "processes" else 2)
+        chunks = _worker_chunks(runs, sweep.batch_size, parallel)
+    configs = [[r.config for r in c] for c in chunks]
+    # A remote Dask cluster's memory is not this machine's: only the disk is checked here.
+    return resources.check_sweep(configs, out, previews=sweep.previews,
+                                 parallel=parallel, memory=not scheduler)
+
+
 def groups(runs: list[PlannedRun], size: int) -> list[list[PlannedRun]]:
     """Runs with equal batch keys, in sweep order, in chunks of at most `size`."""
     by_key: dict = {}
@@ -205,6 +224,8 @@ def _result_or_failure(get, chunk, out):
     try:
         return get()
     except Exception as err:  # noqa: BLE001 - recorded in each run's folder
+        if disk_full(err):
+            raise
         return [record_exception(r.config, out / r.run_id, err, 0.0) for r in chunk]
 
 

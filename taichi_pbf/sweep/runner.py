@@ -8,8 +8,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..outputs import claim
 from .contact import write_contact
-from .execute import choose_executor, execute, finished
+from .execute import check_sweep_resources, choose_executor, execute, finished
 from .report import counts, make_row, rank_rows, write_plots, write_ranking, write_summary
 from .spec import Sweep, load_spec
 
@@ -52,8 +53,8 @@ class SweepResult:
 class Progress:
     """`sweep: 12/18 runs, 1 failed, ETA 8 s` on stderr, only when it is a terminal."""
 
-    def __init__(self, total: int, skipped: int, enabled: bool):
-        self.total, self.skipped = total, skipped
+    def __init__(self, total: int, skipped: int, enabled: bool, note: str = ""):
+        self.total, self.skipped, self.note = total, skipped, note
         self.enabled = enabled and sys.stderr.isatty()
         self.start = time.perf_counter()
 
@@ -66,7 +67,8 @@ class Progress:
         eta = f"{elapsed / ran * left:5.0f} s" if ran > 0 else "  ?"
         sys.stderr.write(f"\rsweep: {done + failed}/{self.total} runs"
                          + (f" ({self.skipped} skipped)" if self.skipped else "")
-                         + f", {failed} failed, ETA {eta}   ")
+                         + f", {failed} failed, ETA {eta}"
+                         + (f"  ({self.note})   " if self.note else "   "))
         sys.stderr.flush()
 
     def close(self) -> None:
@@ -92,7 +94,6 @@ def run_sweep(spec: Sweep | str | Path, out: str | Path | None = None, *,
     sweep = spec if isinstance(spec, Sweep) else load_spec(spec)
     executor = choose_executor(sweep, executor, workers, scheduler)
     out = Path(out) if out is not None else default_out(sweep)
-    out.mkdir(parents=True, exist_ok=True)
 
     rows, todo = {}, []
     for r in sweep.runs:
@@ -100,6 +101,13 @@ def run_sweep(spec: Sweep | str | Path, out: str | Path | None = None, *,
         rows[r.run_id] = make_row(r, outcome, sweep)
         if outcome is None:
             todo.append(r)
+    with claim([out]):
+        need = check_sweep_resources(sweep, todo, out, executor, workers, scheduler)
+        return _run_sweep(sweep, out, rows, todo, need, executor, workers, scheduler,
+                          progress, log, t0)
+
+
+def _run_sweep(sweep, out, rows, todo, need, executor, workers, scheduler, progress, log, t0):
     skipped = len(sweep.runs) - len(todo)
     extra = {"executor": executor, "out": str(out)}
     t_plan = time.perf_counter()
@@ -111,7 +119,7 @@ def run_sweep(spec: Sweep | str | Path, out: str | Path | None = None, *,
             log(f"note: {note}")
     write_summary(out, sweep, list(rows.values()), extra)
 
-    bar = Progress(len(sweep.runs), skipped, progress)
+    bar = Progress(len(sweep.runs), skipped, progress, note=need.note())
 
     def tally():
         c = counts(list(rows.values()))

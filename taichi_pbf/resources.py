@@ -1,0 +1,403 @@
+"""Memory and disk a run (or a batch, or a sweep) will need, estimated from its validated config
+before anything is allocated, and checked against what the machine has and what the user allows.
+
+The estimate is a small formula over counts that the config fixes: particles, binning cells,
+neighbour-table slots per particle, pixels of the previews, LEDs and frames. The byte counts per
+item are the named constants below; they follow the solver's and the writers' layouts and are
+checked against `Simulation.memory_bytes()` and real run folders by tests/test_resources.py, so
+a change of layout means a change of constants here.
+
+Two checks, with different limits:
+- `check_config` (from `Config`): what no machine of this one's size could run, and what Taichi
+  cannot even represent (an array dimension above 2^31 - 1). A `Config` that passes it can be
+  handed to `Simulation` without a Taichi error.
+- `check_run` / `check_sweep` (before a run or a sweep starts): the memory free now
+  (MemAvailable, a cgroup limit) or the user's `--max-memory` (TAICHI_PBF_MAX_MEMORY), and the
+  free disk under the output folder.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import re
+import shutil
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import ConfigError
+from .inputs import size_text
+
+# --- the solver's arrays (taichi_pbf/solver) -----------------------------------------------
+# Per particle: 5 vec2 f32 (positions, previous positions, corrections, ...) = 40, 3 f32 = 12,
+# 5 i32 ids = 20, the neighbour count i32 = 4.
+SOLVER_BYTES_PER_PARTICLE = 76
+SOLVER_BYTES_PER_CELL = 8  # cell start and count, i32 each
+SOLVER_BYTES_PER_SLOT = 4  # one i32 neighbour index
+# The table starts with room for a fluid at rest density, pi h^2 rho0 / m neighbours, plus slack.
+NEIGHBOUR_SLACK, NEIGHBOUR_EXTRA = 1.3, 4
+TAICHI_MAX_DIM = 2**31 - 1  # Taichi refuses an ndarray dimension above this
+
+# --- the rest of the process ----------------------------------------------------------------
+PROCESS_BYTES = 256 << 20  # Python, NumPy, Taichi and its compiled kernels (RSS of a small run)
+HOST_BYTES_PER_PARTICLE = 64  # NumPy copies read back each frame: positions, velocities, ...
+FRAME_BYTES = 2048  # per frame held to the end: metrics row, LED frame object, gravity
+LED_BYTES_PER_LED = 3 + 3 + 8  # per frame held: rgb, wire bytes, float64 level
+PARTICLE_FRAME_BYTES = 2 * 8  # output.particles: (x, y) float32 held, then stacked once more
+PIXEL_BYTES_HELD = 3 * 12  # per preview pixel: RGB, in 8 queued + 4 live copies per writer
+FIELD_PIXEL_WORK = 72  # per field-view pixel: float64 RGB working images while drawing it
+STENCIL_ELEMENT_BYTES = 28  # density sampling: f32 weights, i64 indices, f64 scatter weights
+STENCIL_CHUNK = 1 << 17  # density_grid's work chunk (taichi_pbf/sampler.py)
+GIF_MAX_SIDE = 65535
+
+# --- files ---------------------------------------------------------------------------------
+GIF_BYTES_PER_PIXEL = 0.25  # LZW of changed rectangles; the patch's GIFs measure ~0.17
+LEDS_H_BYTES_PER_BYTE = 11  # "0x1f, " and line breaks per wire byte
+METRICS_BYTES_PER_FRAME = 420
+POWER_CSV_BYTES_PER_FRAME = 40
+FIXED_FILE_BYTES = 256 << 10  # config.yaml, preview.png, layout.png, ledmap.json
+
+MEMORY_ENV = "TAICHI_PBF_MAX_MEMORY"
+
+
+@dataclass
+class Part:
+    what: str  # "neighbour table (1.2e+13 slots per particle x 128 particles)"
+    keys: tuple[str, ...]  # the config keys that set its size
+    bytes: float
+
+
+@dataclass
+class Estimate:
+    memory: list[Part] = field(default_factory=list)
+    disk: list[Part] = field(default_factory=list)
+
+    @property
+    def memory_bytes(self) -> float:
+        return sum(p.bytes for p in self.memory)
+
+    @property
+    def disk_bytes(self) -> float:
+        return sum(p.bytes for p in self.disk)
+
+    def biggest(self, kind: str) -> Part:
+        return max(getattr(self, kind), key=lambda p: p.bytes)
+
+    def __add__(self, other: Estimate) -> Estimate:
+        return Estimate(self.memory + other.memory, self.disk + other.disk)
+
+    def note(self) -> str:
+        """For progress lines: `~180 MiB RAM, ~9.1 MiB disk`."""
+        return f"~{size_text(self.memory_bytes)} RAM, ~{size_text(self.disk_bytes)} disk"
+
+
+# --- counts the config fixes -----------------------------------------------------------------
+
+
+def particles(cfg) -> int:
+    return (sum(b.count[0] * b.count[1] for b in cfg.scene.blocks)
+            + sum(f.n for f in cfg.scene.fills))
+
+
+def _ceil(x: float) -> float:
+    """math.ceil that passes inf and values beyond 2^53 through (they stay floats)."""
+    return math.ceil(x) if abs(x) < 2.0**53 else x
+
+
+def cells(cfg) -> float:
+    """Binning cells of one simulation (a float: it may be astronomically large)."""
+    w, h = cfg.sim.box
+    return (max(1.0, _ceil(w / cfg.sim.h - 1e-6)) * max(1.0, _ceil(h / cfg.sim.h - 1e-6)))
+
+
+def neighbour_slots(cfg) -> float:
+    """Neighbour-table slots per particle that the solver allocates at the start."""
+    s = cfg.sim
+    rest = math.pi * s.h * s.h * s.rest_density / s.mass
+    return math.floor(rest * NEIGHBOUR_SLACK) + NEIGHBOUR_EXTRA if math.isfinite(rest) else rest
+
+
+def field_pixels(cfg) -> tuple[float, float]:
+    """(width, height) of the field view in pixels (run.Views sizes it the same way)."""
+    bw, bh = cfg.sim.box
+    return max(8.0, float(_ceil(cfg.render.width * bw / bh - 0.5))), float(cfg.render.width)
+
+
+def _led_pixels(cfg) -> float:
+    pitch = max(8, round(cfg.render.width / cfg.leds.height))
+    return float(pitch * cfg.leds.width * pitch * cfg.leds.height)
+
+
+def _stencil(h: float, cell_w: float, cell_h: float) -> float:
+    """Elements density_grid works on for one particle on a grid of this cell size."""
+    return (2 * _ceil(h / cell_w) + 2) * (2 * _ceil(h / cell_h) + 2)
+
+
+def _led_count(cfg) -> float:
+    return float(cfg.leds.width * cfg.leds.height)
+
+
+# --- estimates -------------------------------------------------------------------------------
+
+
+def estimate(cfgs, *, previews: bool = True) -> Estimate:
+    """Memory and disk of these configs run as one batch (one Simulation)."""
+    cfgs = list(cfgs) if isinstance(cfgs, (list, tuple)) else [cfgs]
+    n = sum(particles(c) for c in cfgs)
+    slots = max(neighbour_slots(c) for c in cfgs)  # one table width for the whole batch
+    ncell = sum(cells(c) for c in cfgs)
+    est = Estimate()
+    est.memory += [
+        Part("Python, NumPy and Taichi themselves", (), PROCESS_BYTES),
+        Part(f"particles ({n} in all)", ("scene.blocks", "scene.fills"),
+             n * (SOLVER_BYTES_PER_PARTICLE + HOST_BYTES_PER_PARTICLE)),
+        Part(f"neighbour table ({slots:.3g} slots per particle x {n} particles)",
+             ("sim.h", "sim.rest_density", "sim.mass"), n * slots * SOLVER_BYTES_PER_SLOT),
+        Part(f"cell grid ({ncell:.3g} cells of size sim.h)", ("sim.box", "sim.h"),
+             ncell * SOLVER_BYTES_PER_CELL),
+    ]
+    for c in cfgs:
+        est = est + _outputs(c, previews)
+    return est
+
+
+def _outputs(cfg, previews: bool) -> Estimate:
+    frames, n, leds = cfg.output.frames, particles(cfg), _led_count(cfg)
+    est = Estimate()
+    held = frames * (FRAME_BYTES + leds * LED_BYTES_PER_LED
+                     + (n * PARTICLE_FRAME_BYTES if cfg.output.particles else 0))
+    keys = ("output.frames", "leds.width", "leds.height") + (
+        ("output.particles",) if cfg.output.particles else ())
+    est.memory.append(Part(f"{frames} frames held for the outputs", keys, held))
+    if cfg.leds.mode == "density" and cfg.leds.splat == "kernel":
+        w, h = cfg.sim.box
+        margin = cfg.leds.margin
+        cw, ch = (w - 2 * margin) / cfg.leds.width, (h - 2 * margin) / cfg.leds.height
+        elements = max(STENCIL_CHUNK, _stencil(cfg.sim.h, cw, ch))
+        est.memory.append(Part("LED density sampling (sim.h against the LED pitch)",
+                               ("sim.h", "leds.width", "leds.height"),
+                               elements * STENCIL_ELEMENT_BYTES))
+    if previews:
+        fw, fh = field_pixels(cfg)
+        pixels = fw * fh + _led_pixels(cfg)
+        both = pixels * 1.1  # side by side: both pictures and a caption strip
+        cell = cfg.sim.box[0] / max(4.0, fw // 2)
+        elements = max(STENCIL_CHUNK, _stencil(cfg.sim.h, cell, cell))
+        est.memory.append(Part(f"previews ({fw:.0f} x {fh:.0f} px field view)",
+                               ("render.width", "sim.box"),
+                               (pixels + both) * PIXEL_BYTES_HELD + fw * fh * FIELD_PIXEL_WORK
+                               + elements * STENCIL_ELEMENT_BYTES))
+        if cfg.render.gif or cfg.render.mp4:
+            shown = math.ceil(frames / cfg.render.stride)
+            est.disk.append(Part(f"animations ({shown} frames of {pixels + both:.3g} px)",
+                                 ("output.frames", "render.stride", "render.width"),
+                                 shown * (pixels + both) * GIF_BYTES_PER_PIXEL
+                                 * (1 + cfg.render.mp4)))
+    if cfg.output.leds:
+        wire = leds * 3
+        est.disk.append(Part("LED exports (leds.npz, leds.h, power.csv)",
+                             ("output.frames", "leds.width", "leds.height"),
+                             frames * (wire * (2 + LEDS_H_BYTES_PER_BYTE)
+                                       + POWER_CSV_BYTES_PER_FRAME)))
+    if cfg.output.particles:
+        est.disk.append(Part("particles.npz", ("output.frames", "output.particles"),
+                             frames * n * 8.0))
+    est.disk.append(Part("metrics.json and the fixed files", ("output.frames",),
+                         frames * METRICS_BYTES_PER_FRAME + FIXED_FILE_BYTES))
+    return est
+
+
+# --- what the machine has ------------------------------------------------------------------
+
+
+def _meminfo() -> dict[str, int]:
+    out = {}
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                key, _, rest = line.partition(":")
+                parts = rest.split()
+                if parts and parts[0].isdigit():
+                    out[key] = int(parts[0]) * 1024
+    except OSError:
+        pass
+    return out
+
+
+def _read_int(path: str) -> int | None:
+    try:
+        with open(path) as f:
+            text = f.read().strip()
+    except OSError:
+        return None
+    return int(text) if text.isdigit() else None
+
+
+def _cgroup() -> tuple[int | None, int | None]:
+    """(limit, usage) of this process's memory cgroup, v2 or v1; None where there is none."""
+    for limit_file, usage_file in (("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
+                                   ("/sys/fs/cgroup/memory/memory.limit_in_bytes",
+                                    "/sys/fs/cgroup/memory/memory.usage_in_bytes")):
+        limit = _read_int(limit_file)
+        if limit is not None and limit < 1 << 60:  # v1 writes "no limit" as a huge number
+            return limit, _read_int(usage_file)
+    return None, None
+
+
+def machine_memory() -> tuple[float, str]:
+    """(bytes, where from) of the memory this machine (or its cgroup) has in all."""
+    total = _meminfo().get("MemTotal")
+    if total is None:
+        try:
+            total = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (ValueError, OSError, AttributeError):
+            return math.inf, "this machine has"
+    limit, _ = _cgroup()
+    if limit is not None and limit < total:
+        return float(limit), "of this machine's cgroup limit"
+    return float(total), "this machine has in all"
+
+
+def free_memory() -> tuple[float, str]:
+    """(bytes, where from) of the memory a run may use now: MemAvailable, a cgroup's headroom
+    or the user's limit (TAICHI_PBF_MAX_MEMORY, set by --max-memory), whichever is least."""
+    options = []
+    avail = _meminfo().get("MemAvailable")
+    if avail is not None:
+        options.append((float(avail), "free on this machine (MemAvailable)"))
+    limit, usage = _cgroup()
+    if limit is not None:
+        options.append((float(limit - (usage or 0)), "free under this machine's cgroup limit"))
+    user = os.environ.get(MEMORY_ENV)
+    if user:
+        options.append((float(parse_size(user, "--max-memory")), "allowed by --max-memory"))
+    return min(options, default=(math.inf, "free"))
+
+
+SIZE_UNITS = {"": 1, "b": 1, "k": 1 << 10, "kb": 1000, "kib": 1 << 10, "m": 1 << 20,
+              "mb": 1000**2, "mib": 1 << 20, "g": 1 << 30, "gb": 1000**3, "gib": 1 << 30,
+              "t": 1 << 40, "tb": 1000**4, "tib": 1 << 40}
+
+
+def parse_size(text: str, where: str) -> int:
+    """`512M`, `8G`, `1.5GiB`, `2e9` -> bytes (K/M/G/T alone are binary, as in `free -h`)."""
+    m = re.fullmatch(r"\s*([0-9]+(?:\.[0-9]*)?(?:[eE][+-]?[0-9]+)?)\s*([A-Za-z]*)\s*", str(text))
+    if m and m.group(2).lower() in SIZE_UNITS:
+        value = float(m.group(1)) * SIZE_UNITS[m.group(2).lower()]
+        if 0 < value < 1 << 62:
+            return int(value)
+    raise ConfigError(f"{where}: {str(text)[:40]!r} is not a size: allowed is a positive number "
+                      "of bytes with an optional unit K, M, G, T (e.g. 512M, 8G)")
+
+
+@contextlib.contextmanager
+def memory_limit(size: str | None) -> Iterator[None]:
+    """Within the block, runs refuse estimates above `size` (--max-memory); worker processes
+    started meanwhile inherit it through the environment."""
+    if size is None:
+        yield
+        return
+    value = parse_size(size, "--max-memory")
+    previous = os.environ.get(MEMORY_ENV)
+    os.environ[MEMORY_ENV] = str(value)
+    try:
+        yield
+    finally:
+        if previous is None:
+            os.environ.pop(MEMORY_ENV, None)
+        else:
+            os.environ[MEMORY_ENV] = previous
+
+
+def free_disk(path: Path) -> float:
+    """Free bytes on the file system that will hold `path` (its nearest existing folder)."""
+    p = Path(os.path.abspath(path))
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    try:
+        return float(shutil.disk_usage(p).free)
+    except OSError:
+        return math.inf
+
+
+# --- checks ---------------------------------------------------------------------------------
+
+
+def _refuse_memory(est: Estimate, limit: float, where: str, what: str) -> ConfigError:
+    keyed = [p for p in est.memory if p.keys]
+    part = max(keyed, key=lambda p: p.bytes)
+    return ConfigError(f"{', '.join(part.keys)}: {what} needs about "
+                       f"{size_text(est.memory_bytes)} of memory, {size_text(part.bytes)} of it "
+                       f"for the {part.what}; more than the {size_text(limit)} {where}")
+
+
+def check_config(cfg) -> None:
+    """Refuse what Taichi cannot represent or no run on this machine could hold."""
+    n, slots, ncell = particles(cfg), neighbour_slots(cfg), cells(cfg)
+    if n * slots > TAICHI_MAX_DIM:
+        s = cfg.sim
+        raise ConfigError(
+            f"sim.h = {s.h:g}, sim.rest_density = {s.rest_density:g}, sim.mass = {s.mass:g}: "
+            f"the neighbour table would need {slots:.3g} "
+            f"slots per particle x {n} particles = {n * slots:.3g}, more than the "
+            f"{TAICHI_MAX_DIM} a Taichi array holds (pi h^2 rest_density / mass is the "
+            "neighbour count at rest: lower sim.h or sim.rest_density, or raise sim.mass)")
+    if ncell + 1 > TAICHI_MAX_DIM:
+        w, h = cfg.sim.box
+        raise ConfigError(f"sim.box = [{w:g}, {h:g}], sim.h = {cfg.sim.h:g}: {ncell:.3g} binning "
+                          f"cells (box / h per axis), more than the {TAICHI_MAX_DIM} a Taichi "
+                          "array holds: raise sim.h")
+    if cfg.render.gif or cfg.render.mp4:
+        fw, fh = field_pixels(cfg)
+        if fw > GIF_MAX_SIDE:
+            raise ConfigError(f"render.width, sim.box: the field view would be {fw:.3g} px "
+                              f"wide ({cfg.render.width} px high, box {cfg.sim.box[0]:g} x "
+                              f"{cfg.sim.box[1]:g}); animation frames are at most "
+                              f"{GIF_MAX_SIDE} px a side")
+    total, where = machine_memory()
+    est = estimate([cfg])
+    if est.memory_bytes > total:
+        raise _refuse_memory(est, total, where, "this run")
+
+
+def check_run(cfgs, out_dirs, *, previews: bool = True) -> Estimate:
+    """Before a run (or a batch) starts: memory free now, disk free under its folders."""
+    est = estimate(cfgs, previews=previews)
+    limit, where = free_memory()
+    if est.memory_bytes > limit:
+        raise _refuse_memory(est, limit, where, "this run" if len(cfgs) == 1 else
+                             f"this batch of {len(cfgs)} runs")
+    _check_disk(est, Path(out_dirs[0]) if out_dirs else Path.cwd(), "this run")
+    return est
+
+
+def _check_disk(est: Estimate, out: Path, what: str) -> None:
+    free = free_disk(out)
+    if est.disk_bytes > free:
+        part = est.biggest("disk")
+        raise ConfigError(f"{', '.join(part.keys)}: {what} writes about "
+                          f"{size_text(est.disk_bytes)} (mostly {part.what}: "
+                          f"{size_text(part.bytes)}), more than the {size_text(free)} free "
+                          f"on the disk of {out}")
+
+
+def check_sweep(batches: list[list], out: Path, *, previews: bool, parallel: int = 1,
+                memory: bool = True) -> Estimate:
+    """Before a sweep starts: its largest batch (times the batches run at once) must fit the
+    memory free now, and all its runs the disk."""
+    if not batches:
+        return Estimate()
+    per_batch = [estimate(b, previews=previews) for b in batches]
+    largest = max(per_batch, key=lambda e: e.memory_bytes)
+    at_once = min(parallel, len(batches))
+    limit, where = free_memory()
+    if memory and largest.memory_bytes * at_once > limit:
+        what = (f"its largest batch ({len(batches[per_batch.index(largest)])} runs)"
+                + (f" x {at_once} at once" if at_once > 1 else ""))
+        scaled = Estimate([Part(p.what, p.keys, p.bytes * at_once) for p in largest.memory])
+        raise _refuse_memory(scaled, limit, where, f"the sweep: {what}")
+    total = Estimate(disk=[p for e in per_batch for p in e.disk])
+    _check_disk(total, out, f"the sweep ({sum(len(b) for b in batches)} runs)")
+    return Estimate(largest.memory, total.disk)
