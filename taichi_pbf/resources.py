@@ -53,7 +53,7 @@ STENCIL_CHUNK = 1 << 17  # density_grid's work chunk (taichi_pbf/sampler.py)
 GIF_MAX_SIDE = 65535
 
 # --- files ---------------------------------------------------------------------------------
-GIF_BYTES_PER_PIXEL = 0.25  # LZW of changed rectangles; the patch's GIFs measure ~0.17
+GIF_BYTES_PER_PIXEL = 0.15  # LZW of changed rectangles; the patch measures 0.10 (1 s) to 0.17 (4 s)
 LEDS_H_BYTES_PER_BYTE = 11  # "0x1f, " and line breaks per wire byte
 METRICS_BYTES_PER_FRAME = 420
 POWER_CSV_BYTES_PER_FRAME = 40
@@ -140,6 +140,16 @@ def _led_count(cfg) -> float:
 
 
 # --- estimates -------------------------------------------------------------------------------
+
+
+def solver_bytes(cfgs) -> float:
+    """Bytes of the solver's Taichi arrays for these configs as one batch: the formula that
+    `Simulation.memory_bytes()` measures once they are allocated."""
+    cfgs = list(cfgs) if isinstance(cfgs, (list, tuple)) else [cfgs]
+    n = sum(particles(c) for c in cfgs)
+    slots = max(neighbour_slots(c) for c in cfgs)
+    return (n * (SOLVER_BYTES_PER_PARTICLE + slots * SOLVER_BYTES_PER_SLOT)
+            + sum(cells(c) for c in cfgs) * SOLVER_BYTES_PER_CELL)
 
 
 def estimate(cfgs, *, previews: bool = True) -> Estimate:
