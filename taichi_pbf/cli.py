@@ -156,7 +156,8 @@ def cmd_stream(args) -> int:
     from .run import stream
 
     stats = stream(cfg, args.ddp, order=args.order, loop=args.loop)
-    print(f"sent {stats['frames']} frames to {args.ddp} ({stats['late']} late)")
+    failed = f", {stats['failed']} not sent: no route to it" if stats.get("failed") else ""
+    print(f"sent {stats['frames']} frames to {args.ddp} ({stats['late']} late{failed})")
     return 0
 
 

@@ -379,7 +379,8 @@ def check_run(cfgs, out_dirs, *, previews: bool = True) -> Estimate:
     if est.memory_bytes > limit:
         raise _refuse_memory(est, limit, where, "this run" if len(cfgs) == 1 else
                              f"this batch of {len(cfgs)} runs")
-    _check_disk(est, Path(out_dirs[0]) if out_dirs else Path.cwd(), "this run")
+    if out_dirs:  # None: nothing is written (stream)
+        _check_disk(est, Path(out_dirs[0]), "this run")
     return est
 
 

@@ -416,20 +416,20 @@ def stream(cfg: Config, address: str, *, order: str = "wire", loop: bool = False
     """Simulate `cfg` and play its LED frames live over DDP to `address` (HOST[:PORT]) at
     render.fps. WLED applies its own colour order, so the payload is RGB: in wire order (WLED
     set up as a plain strip) or logical row-major order (WLED set up as a 2D matrix)."""
-    from .leds.ddp import DDP_PORT, DdpSender, ddp_payload, play
+    from .leds.ddp import DdpSender, ddp_payload, play
+    from .netout import TolerantSender, ddp_target
 
-    host, _, port = address.rpartition(":") if ":" in address else (address, "", "")
-    try:
-        port_n = int(port) if port else DDP_PORT
-    except ValueError:
-        raise ConfigError(f"--ddp: {address!r} is not HOST[:PORT]") from None
-    with DdpSender(host, port_n) as sender:
+    host, port_n = ddp_target(address)  # before anything is simulated
+    resources.check_run([cfg], None, previews=False)
+    with DdpSender(host, port_n) as raw:
+        sender = TolerantSender(raw)  # a receiver that is gone does not end the stream
         while True:
             sim, stages = Simulation(cfg), [led_stage(cfg)]
             clock = {"simulate": 0.0, "readback": 0.0, "leds": 0.0}
             leds = (_alive(per[0], sim).led for per in frames([cfg], sim, stages, clock))
             stats = play(leds, cfg.render.fps, sender,
                          payload=lambda fr: ddp_payload(fr, order=order))
+            stats["failed"] = sender.failed
             if not loop:
                 return stats
 
