@@ -42,6 +42,15 @@ def _why(err: OSError) -> str:
     return err.strerror or str(err)
 
 
+def as_path(value, what: str = "--out") -> Path:
+    """A folder given through the Python API as str or PathLike; ConfigError for anything else."""
+    if isinstance(value, (str, os.PathLike)) and str(value) != "":
+        if "\0" in str(value):
+            raise ConfigError(f"{what}: {str(value)!r} is not a valid path (a NUL byte)")
+        return Path(value)
+    raise ConfigError(f"{what}: {value!r} is not a folder path")
+
+
 def prepare_dir(path: str | Path, what: str = "--out") -> Path:
     """Make the folder `path` (and its parents) and prove it can take files; ConfigError if not."""
     path = Path(path)

@@ -60,6 +60,9 @@ POWER_CSV_BYTES_PER_FRAME = 40
 FIXED_FILE_BYTES = 256 << 10  # config.yaml, preview.png, layout.png, ledmap.json
 
 MEMORY_ENV = "TAICHI_PBF_MAX_MEMORY"
+# Runs one sweep spec may expand to: each is validated (about a millisecond) and gets a folder
+# before the first starts; beyond this a typo (a 10^9 grid) would hang the planning.
+MAX_RUNS = 100_000
 
 
 @dataclass

@@ -145,6 +145,11 @@ def run_batch(cfgs: list[Config], out_dirs: list[Path], *, progress: bool = True
     """Run compatible configs together, one run folder each. A simulation that fails is
     recorded (error.txt, RunResult.error naming the frame) and does not stop the others.
     Memory, disk and the folders are checked first, and the folders held while it runs."""
+    for c in cfgs:
+        if not isinstance(c, Config):
+            raise ConfigError(f"run: expected a Config, got {type(c).__name__} (build one with "
+                              "Config(mapping) or load_config(path))")
+    out_dirs = [outputs.as_path(o) for o in out_dirs]
     with outputs.claim(out_dirs):
         resources.check_run(cfgs, out_dirs, previews=previews)
         return _run_batch(cfgs, out_dirs, progress=progress, previews=previews)

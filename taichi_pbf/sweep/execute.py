@@ -121,8 +121,9 @@ def choose_executor(sweep: Sweep, executor: str | None, workers: int | None,
                     scheduler: str | None) -> str:
     if executor is not None and executor not in EXECUTORS:
         raise ConfigError(f"--executor: {executor!r} is not one of {', '.join(EXECUTORS)}")
-    if workers is not None and (isinstance(workers, bool) or workers < 1):
-        raise ConfigError(f"--workers: {workers} is out of range: allowed is an integer >= 1")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers < 1):
+        raise ConfigError(f"--workers: {workers!r} is out of range: allowed is an integer >= 1")
     if scheduler and executor not in (None, "dask"):
         raise ConfigError(f"--scheduler: only for --executor dask (got --executor {executor})")
     if executor is None:

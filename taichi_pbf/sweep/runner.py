@@ -8,7 +8,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..outputs import claim
+from ..errors import ConfigError
+from ..outputs import as_path, claim
 from .contact import write_contact
 from .execute import check_sweep_resources, choose_executor, execute, finished
 from .report import counts, make_row, rank_rows, write_plots, write_ranking, write_summary
@@ -91,9 +92,12 @@ def run_sweep(spec: Sweep | str | Path, out: str | Path | None = None, *,
     every batch; ranking.md, plots/ and contact.png/.gif at the end. `log` (e.g. print) gets a
     start line."""
     t0 = time.perf_counter()
+    if not isinstance(spec, (Sweep, str, Path, dict)):
+        raise ConfigError(f"sweep: expected a spec file, a mapping or a Sweep, got "
+                          f"{type(spec).__name__}")
     sweep = spec if isinstance(spec, Sweep) else load_spec(spec)
     executor = choose_executor(sweep, executor, workers, scheduler)
-    out = Path(out) if out is not None else default_out(sweep)
+    out = as_path(out) if out is not None else default_out(sweep)
 
     rows, todo = {}, []
     for r in sweep.runs:

@@ -25,6 +25,7 @@ from ..config import SECTIONS, Config, read_yaml, set_path
 from ..errors import ConfigError
 from ..inputs import read_text, yaml_loader
 from ..params import Param, _did_you_mean, check_value
+from ..resources import MAX_RUNS
 from ..run import SUMMARY_METRICS
 
 TOP_KEYS = ("name", "base", "set", "grid", "zip", "random", "repeats", "metrics", "objective",
@@ -322,6 +323,11 @@ class _Builder:
             for i, v in enumerate(values):
                 self._config(base_raw, {key: v}, base_dir, where + (i,), where, key)
 
+        planned = math.prod([len(v) for _, v, _ in grid] + [len(zipped[1]) or 1,
+                             len(random_rows[1]) or 1, len(repeats) or 1])
+        if planned > MAX_RUNS:
+            raise self.err((), f"the spec expands to {planned} runs, more than a sweep plans "
+                               f"(at most {MAX_RUNS}): split it")
         axes = [len(v) for _, v, _ in grid]
         loops = [list(itertools.product(*[v for _, v, _ in grid]))] if grid else [[()]]
         loops.append(zipped[1] if zipped[0] else [()])
@@ -477,6 +483,9 @@ class _Builder:
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise self.err(("random", "n") if "n" in r else ("random",),
                            f"random.n: {n!r} is not a number of samples (an integer >= 1)")
+        if n > MAX_RUNS:
+            raise self.err(("random", "n"), f"random.n: {n} is more runs than a sweep plans "
+                                            f"(at most {MAX_RUNS})")
         seed = r.get("seed", 0)
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise self.err(("random", "seed"), f"random.seed: {seed!r} is not an integer >= 0")
@@ -548,6 +557,9 @@ class _Builder:
         if isinstance(rep, int):
             if rep < 1:
                 raise self.err(("repeats",), f"repeats: {rep} is not a count >= 1")
+            if rep > MAX_RUNS:
+                raise self.err(("repeats",), f"repeats: {rep} is more runs than a sweep plans "
+                                             f"(at most {MAX_RUNS})")
             seeds = list(range(rep))
         else:
             seeds = self._list(rep, ("repeats",), "a count or a list of seeds")
