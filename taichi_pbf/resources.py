@@ -31,18 +31,19 @@ from .errors import ConfigError
 from .inputs import size_text
 
 # --- the solver's arrays (taichi_pbf/solver) -----------------------------------------------
-# Per particle: 5 vec2 f32 (positions, previous positions, corrections, ...) = 40, 3 f32 = 12,
-# 5 i32 ids = 20, the neighbour count i32 = 4.
-SOLVER_BYTES_PER_PARTICLE = 76
+# Per particle: 11 f32 state rows (position, previous position, two corrections, the list's
+# build position, lambda) = 44 and 3 i32 id rows = 12.
+SOLVER_BYTES_PER_PARTICLE = 56
 SOLVER_BYTES_PER_CELL = 8  # cell start and count, i32 each
 SOLVER_BYTES_PER_SLOT = 4  # one i32 neighbour index
-# The table starts with room for a fluid at rest density, pi h^2 rho0 / m neighbours, plus slack.
-NEIGHBOUR_SLACK, NEIGHBOUR_EXTRA = 1.3, 4
+# The list holds pairs within h (1 + sim.skin), and the table starts with room for a fluid at
+# rest density there, pi (h (1 + skin))^2 rho0 / m neighbours, plus slack; cells are that wide.
+NEIGHBOUR_SLACK, NEIGHBOUR_EXTRA, NEIGHBOUR_MIN = 1.1, 2, 2
 TAICHI_MAX_DIM = 2**31 - 1  # Taichi refuses an ndarray dimension above this
 
 # --- the rest of the process ----------------------------------------------------------------
 PROCESS_BYTES = 256 << 20  # Python, NumPy, Taichi and its compiled kernels (RSS of a small run)
-HOST_BYTES_PER_PARTICLE = 64  # NumPy copies read back each frame: positions, velocities, ...
+HOST_BYTES_PER_PARTICLE = 84  # NumPy: the (n, 5) f32 read-back table, positions, velocities
 FRAME_BYTES = 2048  # per frame held to the end: metrics row, LED frame object, gravity
 LED_BYTES_PER_LED = 3 + 3 + 8  # per frame held: rgb, wire bytes, float64 level
 PARTICLE_FRAME_BYTES = 2 * 8  # output.particles: (x, y) float32 held, then stacked once more
@@ -109,17 +110,36 @@ def _ceil(x: float) -> float:
     return math.ceil(x) if abs(x) < 2.0**53 else x
 
 
+def _list_radius(s) -> float:
+    return s.h * (1.0 + s.skin)
+
+
 def cells(cfg) -> float:
     """Binning cells of one simulation (a float: it may be astronomically large)."""
     w, h = cfg.sim.box
-    return (max(1.0, _ceil(w / cfg.sim.h - 1e-6)) * max(1.0, _ceil(h / cfg.sim.h - 1e-6)))
+    cell = _list_radius(cfg.sim)
+    return max(1.0, _ceil(w / cell - 1e-6)) * max(1.0, _ceil(h / cell - 1e-6))
 
 
 def neighbour_slots(cfg) -> float:
-    """Neighbour-table slots per particle that the solver allocates at the start."""
+    """Neighbour-table slots per particle once the solver has binned the starting scene: room
+    for a fluid at rest density, or the densest start block's count within the list radius
+    if that is more (the table widens to it on the first binning)."""
     s = cfg.sim
-    rest = math.pi * s.h * s.h * s.rest_density / s.mass
-    return math.floor(rest * NEIGHBOUR_SLACK) + NEIGHBOUR_EXTRA if math.isfinite(rest) else rest
+    radius = _list_radius(s)
+    rest = math.pi * radius**2 * s.rest_density / s.mass
+    if not math.isfinite(rest):
+        return rest
+    slots = max(NEIGHBOUR_MIN, math.floor(rest * NEIGHBOUR_SLACK) + NEIGHBOUR_EXTRA)
+    for b in cfg.scene.blocks:
+        across = 2 * radius / b.spacing + 1  # lattice points across the list's diameter
+        nx, ny = min(b.count[0], across), min(b.count[1], across)
+        inside = nx * ny * (math.pi / 4 if nx == ny == across else 1.0)
+        if math.isfinite(inside):
+            slots = max(slots, math.floor(inside) + NEIGHBOUR_EXTRA)
+        else:
+            return inside
+    return slots
 
 
 def field_pixels(cfg) -> tuple[float, float]:
@@ -355,12 +375,14 @@ def check_config(cfg) -> None:
             f"sim.h = {s.h:g}, sim.rest_density = {s.rest_density:g}, sim.mass = {s.mass:g}: "
             f"the neighbour table would need {slots:.3g} "
             f"slots per particle x {n} particles = {n * slots:.3g}, more than the "
-            f"{TAICHI_MAX_DIM} a Taichi array holds (pi h^2 rest_density / mass is the "
-            "neighbour count at rest: lower sim.h or sim.rest_density, or raise sim.mass)")
+            f"{TAICHI_MAX_DIM} a Taichi array holds (pi (h (1 + skin))^2 rest_density / mass "
+            "is the neighbour count at rest: lower sim.h or sim.rest_density, or raise "
+            "sim.mass)")
     if ncell + 1 > TAICHI_MAX_DIM:
         w, h = cfg.sim.box
         raise ConfigError(f"sim.box = [{w:g}, {h:g}], sim.h = {cfg.sim.h:g}: {ncell:.3g} binning "
-                          f"cells (box / h per axis), more than the {TAICHI_MAX_DIM} a Taichi "
+                          f"cells (box / (h (1 + skin)) per axis), more than the "
+                          f"{TAICHI_MAX_DIM} a Taichi "
                           "array holds: raise sim.h")
     if cfg.render.gif or cfg.render.mp4:
         fw, fh = field_pixels(cfg)

@@ -207,7 +207,7 @@ def test_set_values_that_are_not_text_or_not_sane_are_one_line(tmp_path, capsys)
         (["--set", "sim.h=" + "9" * 400], "sim.h: an integer of about 400 digits is out of"),
         (["--set", "sim.h=" + bomb], "sim.h: "),
         (["--set", "sim.h=" + "x" * 1_000_000], "sim.h: 'xxxxxxxx"),
-        (["--set", "=1"], "an override needs section.key"),
+        (["--set", "=1"], "a key path is section.key"),
     ]
     for extra, message in cases:
         code = main(["run", PATCH, "--out", out, "--quiet", *extra])

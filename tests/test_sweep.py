@@ -187,6 +187,32 @@ def test_spec_errors_name_the_line(tmp_path, body, message):
     assert "\n" not in str(err.value)
 
 
+@pytest.mark.parametrize("body, message", [
+    ("""
+     base: BASE
+     random:
+       seed: 1
+       params: {sim.h: {range: [1, 2]}}
+     """, "spec.yaml:2: random.n: missing: give an integer >= 1"),
+    ("""
+     base: BASE
+     grid: {sim.h: [1]}
+     contact:
+       frames: 3
+       size: 8
+     """, "spec.yaml:5: contact.size: 8 is out of range: allowed is an integer >= 16"),
+    ("""
+     base: BASE
+     grid: {sim.h: [1]}
+     objective: flikker
+     """, "spec.yaml:3: objective.metric: 'flikker' is not one of"),
+])
+def test_the_spec_sections_are_checked_by_their_declarations(tmp_path, body, message):
+    with pytest.raises(ConfigError) as err:
+        load_spec(spec_file(tmp_path, body))
+    assert str(err.value).startswith(message), str(err.value)
+
+
 def test_cli_prints_one_line_and_exits_2_on_a_bad_spec(tmp_path, capsys):
     p = spec_file(tmp_path, """
         base: BASE
@@ -433,3 +459,28 @@ def test_the_shipped_tensile_sweep_expands_validates_and_runs_shortened(tmp_path
     res = run_sweep(load_spec(spec, name="sweep_tensile"), tmp_path / "s", progress=False)
     assert res.counts["done"] == 4
     assert (res.out / "contact.png").stat().st_size > 0
+
+
+# --- no solver to check a spec ---------------------------------------------------------------
+
+
+def test_loading_a_sweep_spec_does_not_import_taichi():
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "from taichi_pbf.sweep.spec import load_spec\n"
+            f"sweep = load_spec({str(ROOT / 'configs' / 'sweep_tensile.yaml')!r})\n"
+            "assert len(sweep.runs) == 18, len(sweep.runs)\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'taichi'))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=ROOT, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]", out.stdout
+
+
+def test_summary_metric_names_are_the_ones_a_run_writes():
+    from taichi_pbf import metrics
+    from taichi_pbf import run as run_module
+
+    assert run_module.SUMMARY_METRICS == metrics.SUMMARY_METRICS

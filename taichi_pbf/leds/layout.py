@@ -4,7 +4,7 @@ Logical grid: x = 0..W-1 left to right, y = 0..H-1 top to bottom.  An index arra
 ``(H, W)``, dtype int32, ``index[y, x]`` = wire position of the LED at (x, y), ``-1`` = no LED
 there.  Present LEDs are numbered 0..count-1 contiguously along the wire.
 
-The NeoMatrix / WLED / FastLED rule (DESIGN.md section 4)::
+The NeoMatrix / WLED / FastLED rule (docs/leds.md)::
 
     xx = start_right ? W-1-x : x ;  yy = start_bottom ? H-1-y : y
     rows:    line = yy, pos = xx, L = W        columns: line = xx, pos = yy, L = H
@@ -34,7 +34,6 @@ __all__ = [
     "read_ledmap",
     "parse_ledmap",
     "format_ledmap",
-    "write_ledmap",
 ]
 
 STARTS = ("top-left", "top-right", "bottom-left", "bottom-right")
@@ -223,9 +222,3 @@ def format_ledmap(index: np.ndarray, name: str = "") -> str:
     return (f'{{"n": {json.dumps(d["n"])}, "width": {d["width"]}, "height": {d["height"]},'
             f' "map": [\n  {body}\n]}}\n')
 
-
-def write_ledmap(path, index: np.ndarray, name: str = "") -> None:
-    """Write ``index`` as a WLED ledmap.json (atomically); same as ``export.write_ledmap``."""
-    from .export import write_ledmap as _write
-
-    _write(path, index, name=name)

@@ -26,10 +26,9 @@ from ..config import Config, particle_count
 from ..errors import ConfigError
 from ..outputs import disk_full
 from ..run import batch_key, run_batch
+from .executors import EXECUTORS, SMALL_SIM
 from .spec import PlannedRun, Sweep
 
-EXECUTORS = ("batched", "sequential", "processes", "dask")
-SMALL_SIM = 4096  # particles per run up to which the default executor batches runs together
 OUTCOME_KEYS = ("status", "error", "summary", "wall_time_s", "batch_size")
 
 _lock = threading.Lock()  # Taichi is not thread-safe: one batch at a time per process
@@ -149,7 +148,7 @@ def check_sweep_resources(sweep: Sweep, runs: list[PlannedRun], out: Path, execu
     """Refuse (ConfigError) a sweep whose batches, as this executor runs them, would not fit
     the memory free now, or whose runs would not fit the disk under `out`."""
     if executor in ("batched", "sequential"):
-        chunks = groups(runs, sweep.batch_size if executor == "batched" else 1)
+        chunks = batch_groups(runs, sweep.batch_size if executor == "batched" else 1)
         parallel = 1
     else:
         parallel = workers or (os.cpu_count() or 1 if executor == "processes" else 2)
@@ -160,7 +159,7 @@ def check_sweep_resources(sweep: Sweep, runs: list[PlannedRun], out: Path, execu
                                  parallel=parallel, memory=not scheduler)
 
 
-def groups(runs: list[PlannedRun], size: int) -> list[list[PlannedRun]]:
+def batch_groups(runs: list[PlannedRun], size: int) -> list[list[PlannedRun]]:
     """Runs with equal batch keys, in sweep order, in chunks of at most `size`."""
     by_key: dict = {}
     for r in runs:
@@ -175,7 +174,7 @@ def _worker_chunks(runs: list[PlannedRun], batch_size: int, workers: int):
     """For workers: big sims one per task; small ones batched, with enough tasks to keep
     every worker busy and a result coming back often."""
     out = []
-    for g in groups(runs, len(runs) or 1):
+    for g in batch_groups(runs, len(runs) or 1):
         if max(particle_count(r.config) for r in g) > SMALL_SIM:
             out += [[r] for r in g]
         else:
@@ -193,7 +192,7 @@ def execute(sweep: Sweep, runs: list[PlannedRun], out: Path, executor: str,
     if executor in ("batched", "sequential"):
         runtime.init(runs[0].config.sim.arch)
         size = sweep.batch_size if executor == "batched" else 1
-        for chunk in groups(runs, size):
+        for chunk in batch_groups(runs, size):
             outcomes = execute_runs([r.config for r in chunk], [out / r.run_id for r in chunk],
                                     sweep.previews)
             yield list(zip(chunk, outcomes, strict=True))

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..inputs import read_text, read_yaml_file
-from ..params import Node, Param, Section, _did_you_mean, validate_section
+from ..params import Node, Param, Section, did_you_mean, validate_section
 
 SOLVER = Section("solver", "PBF settings shared by the cases, relative to the spacing dx.", (
     Param("h_over_dx", "float", 1.8, "Kernel radius h in particle spacings", "", lo=1.0, hi=4.0),
@@ -35,7 +35,7 @@ SOLVER = Section("solver", "PBF settings shared by the cases, relative to the sp
           "force that grows as 1/dt^2)", "", lo=-1.0, hi=0.0),
     Param("restitution", "float", 0.0, "Wall restitution (0: a wall stops the normal motion)",
           "", lo=0.0, hi=1.0),
-    Param("wall_density", "bool", False, "sim.wall_density: walls lend half-plane density "
+    Param("wall_density", "bool", True, "sim.wall_density: walls lend half-plane density "
           "(false: the plain clamp, particles pile onto the wall line)"),
 ))
 
@@ -160,7 +160,7 @@ def load_case(name: str, root: Path | None = None) -> tuple[Node, Node]:
         raise ConfigError(f"{path}: expected a mapping with keys {name}, solver")
     for key in raw:
         if key not in (name, "solver"):
-            hint = _did_you_mean(str(key), [name, "solver"])
+            hint = did_you_mean(str(key), [name, "solver"])
             raise ConfigError(f"{path}: {key}: unknown section{hint}; allowed: {name}, solver")
     return (validate_section(section, raw.get(name), f"{path.name}:{name}"),
             validate_section(SOLVER, raw.get("solver"), f"{path.name}:solver"))
@@ -202,7 +202,8 @@ def solver_config(solver: Node, *, dx: float, rest_density: float, gravity: floa
             "xsph": solver.xsph, "tensile_k": solver.tensile_k_over_h2 * h * h,
             "tensile_n": solver.tensile_n, "tensile_dq": solver.tensile_dq,
             "clamp": solver.clamp, "restitution": solver.restitution,
-            "wall_density": solver.wall_density}
+            "wall_density": solver.wall_density,
+            "reynolds": 0.0}  # the firmware's decay is a rule of the patch's units
 
 
 def gravity_config(g: float) -> dict:
