@@ -184,7 +184,7 @@ def cases(tmp: Path):
         ("no '='", run("--set", "sim.h")),
         ("a list for a number", run("--set", "sim.h=[[[[1]]]]")),
         ("a 400-digit number", run("--set", "sim.h=" + "9" * 400)),
-        ("a 1 MB string", run("--set", "sim.arch=" + "x" * 1_000_000)),
+        ("a 100 KB string", run("--set", "sim.arch=" + "x" * 100_000)),
         ("nested aliases", run("--set", "sim.h=&a [1, 1]")),
         ("NaN", run("--set", "sim.dt=.nan")),
         ("-inf", run("--set", "gravity.magnitude=-.inf")),

@@ -361,6 +361,12 @@ def free_disk(path: Path) -> float:
 def _refuse_memory(est: Estimate, limit: float, where: str, what: str) -> ConfigError:
     keyed = [p for p in est.memory if p.keys]
     part = max(keyed, key=lambda p: p.bytes)
+    if sum(p.bytes for p in keyed) <= limit:  # no setting is to blame: the limit is too low
+        fixed = est.biggest("memory")
+        head = "--max-memory" if "--max-memory" in where else "memory"
+        return ConfigError(f"{head}: {what} needs about {size_text(est.memory_bytes)} of memory, "
+                           f"{size_text(fixed.bytes)} of it for {fixed.what}; more than the "
+                           f"{size_text(limit)} {where}")
     return ConfigError(f"{', '.join(part.keys)}: {what} needs about "
                        f"{size_text(est.memory_bytes)} of memory, {size_text(part.bytes)} of it "
                        f"for the {part.what}; more than the {size_text(limit)} {where}")
