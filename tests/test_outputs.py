@@ -249,3 +249,14 @@ def test_a_sweep_killed_by_a_signal_resumes_and_loses_nothing(tmp_path, sig, cod
     for run in out.iterdir():
         if run.is_dir() and run.name != "plots":
             _complete(run)
+
+
+def test_validate_checks_its_out_before_any_case_runs(tmp_path, capsys):
+    (tmp_path / "f").write_text("x")
+    for where, message in (("/proc/taichi-pbf-test", "cannot create this folder"),
+                           (str(tmp_path / "f"), "is a file, not a folder")):
+        t0 = time.perf_counter()
+        code = main(["validate", "hydrostatic", "--out", where])
+        err = _one_line(capsys.readouterr().err)
+        assert code == 2 and f"--out {where}: " in err and message in err, err
+        assert time.perf_counter() - t0 < 5

@@ -80,6 +80,7 @@ def run_validation(cases=None, *, resolution: int | None = None,
                    out: str | Path = "runs/validation", quiet: bool = False) -> Validation:
     """Run the cases, write the report and figures into `out`; return the checks."""
     from .. import runtime
+    from ..outputs import prepare_dir
     from ..atomic import write_text
     from . import report
     from .convergence import convergence_levels
@@ -98,7 +99,7 @@ def run_validation(cases=None, *, resolution: int | None = None,
     if "convergence" in names:  # a bad --resolution is reported before anything runs
         ctx.levels = convergence_levels(resolution or ctx.conv.finest, ctx.conv.levels,
                                         ctx.conv.min_resolution)
-    out.mkdir(parents=True, exist_ok=True)
+    prepare_dir(out)  # an --out that cannot be made or written: one line, before any case runs
     runtime.init("cpu")
     result, sections = Validation(out), {}
     t_all = time.perf_counter()
