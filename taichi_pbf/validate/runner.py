@@ -80,8 +80,8 @@ def run_validation(cases=None, *, resolution: int | None = None,
                    out: str | Path = "runs/validation", quiet: bool = False) -> Validation:
     """Run the cases, write the report and figures into `out`; return the checks."""
     from .. import runtime
-    from ..outputs import prepare_dir
     from ..atomic import write_text
+    from ..outputs import prepare_dir
     from . import report
     from .convergence import convergence_levels
 
