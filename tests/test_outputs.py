@@ -260,3 +260,26 @@ def test_validate_checks_its_out_before_any_case_runs(tmp_path, capsys):
         err = _one_line(capsys.readouterr().err)
         assert code == 2 and f"--out {where}: " in err and message in err, err
         assert time.perf_counter() - t0 < 5
+
+
+def test_sigterm_stops_a_sweep_in_worker_processes_promptly(tmp_path):
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(f"base: {PATCH}\nset:\n  output.frames: 2000\n  render.gif: false\n"
+                    "grid:\n  sim.iterations: [1, 2, 3, 4]\ncontact: {gif: false}\n")
+    out = tmp_path / "s"
+    proc = subprocess.Popen([sys.executable, "-m", "taichi_pbf", "sweep", str(spec), "--quiet",
+                             "--out", str(out), "--executor", "processes", "--workers", "2"],
+                            cwd=ROOT, env=ENV, stderr=subprocess.PIPE, text=True)
+    try:  # both workers are inside a run once its folder has a lock
+        _wait_for(lambda: len(list(out.glob("*/.taichi-pbf.lock"))) == 2, proc)
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+        waited = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 143, err
+    assert waited < 10, f"waited {waited:.1f} s for the running runs"  # a run takes far longer
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["counts"]["done"] == len(list(out.glob("*/metrics.json")))

@@ -215,6 +215,13 @@ def _processes(sweep, runs, out, workers):
         for fut in cf.as_completed(futures):
             chunk = futures[fut]
             yield list(zip(chunk, _result_or_failure(fut.result, chunk, out), strict=True))
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: stop now, not when the running chunks end
+        # A run stopped midway has no metrics.json, so a resumed sweep redoes it; the runs
+        # already finished are complete on disk. (The pool has no public way to stop workers.)
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
