@@ -217,7 +217,7 @@ def test_a_signal_mid_run_aborts_the_gifs_and_truncates_nothing(tmp_path, sig, c
 @pytest.mark.parametrize("sig,code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_a_sweep_killed_by_a_signal_resumes_and_loses_nothing(tmp_path, sig, code):
     spec = tmp_path / "spec.yaml"
-    spec.write_text(f"base: {PATCH}\nset:\n  output.frames: 20\n  render.width: 48\n"
+    spec.write_text(f"base: {PATCH}\nset:\n  output.frames: 60\n  render.width: 48\n"
                     "grid:\n  sim.iterations: [1, 2, 3, 4, 5]\n"
                     "contact: {size: 32, frames: 2, gif: false}\n")
     out = tmp_path / "s"
