@@ -403,8 +403,35 @@ def check_config(cfg) -> None:
         raise _refuse_memory(est, total, where, "this run")
 
 
+def _check_batch_dims(cfgs, what: str) -> None:
+    """A batch shares one neighbour table and one cell table: each config can fit Taichi's
+    array limit while their sum does not."""
+    if len(cfgs) < 2:
+        return
+    n = sum(particles(c) for c in cfgs)
+    slots = max(neighbour_slots(c) for c in cfgs)
+    ncell = sum(cells(c) for c in cfgs)
+    if n * slots > TAICHI_MAX_DIM or ncell + 1 > TAICHI_MAX_DIM:
+        raise ConfigError(f"batch_size: {what} would need {n * slots:.3g} neighbour-table slots "
+                          f"and {ncell:.3g} cells in one simulation, more than the "
+                          f"{TAICHI_MAX_DIM} a Taichi array holds: run fewer at once")
+
+
+def check_simulation(cfgs) -> None:
+    """For `Simulation(configs)` built directly: a batch whose shared tables Taichi cannot hold,
+    or whose solver arrays exceed the memory free now, is a ConfigError before allocation."""
+    cfgs = list(cfgs) if isinstance(cfgs, (list, tuple)) else [cfgs]
+    _check_batch_dims(cfgs, f"this batch of {len(cfgs)} simulations")
+    need, (limit, where) = solver_bytes(cfgs), free_memory()
+    if need > limit:
+        raise ConfigError(f"sim.h, sim.rest_density, scene: the solver's arrays for "
+                          f"{len(cfgs)} simulation(s) need about {size_text(need)}, more than the "
+                          f"{size_text(limit)} {where}")
+
+
 def check_run(cfgs, out_dirs, *, previews: bool = True) -> Estimate:
     """Before a run (or a batch) starts: memory free now, disk free under its folders."""
+    _check_batch_dims(cfgs, f"this batch of {len(cfgs)} runs")
     est = estimate(cfgs, previews=previews)
     limit, where = free_memory()
     if est.memory_bytes > limit:
@@ -431,6 +458,8 @@ def check_sweep(batches: list[list], out: Path, *, previews: bool, parallel: int
     memory free now, and all its runs the disk."""
     if not batches:
         return Estimate()
+    for b in batches:
+        _check_batch_dims(b, f"a batch of {len(b)} runs")
     per_batch = [estimate(b, previews=previews) for b in batches]
     largest = max(per_batch, key=lambda e: e.memory_bytes)
     at_once = min(parallel, len(batches))

@@ -141,3 +141,25 @@ def test_machine_and_free_memory_are_read_and_the_user_limit_wins(monkeypatch):
     assert 0 < free <= total < float("inf")
     monkeypatch.setenv(resources.MEMORY_ENV, "1000")
     assert resources.free_memory() == (1000.0, "allowed by --max-memory")
+
+
+def test_a_batch_too_big_for_one_taichi_array_is_refused_though_each_run_fits(monkeypatch):
+    monkeypatch.setattr(resources, "TAICHI_MAX_DIM", 100_000)  # instead of 2^31 - 1 configs
+    cfg = Config({"sim": {"rest_density": 20.0}})  # 400 slots x 128 particles each
+    one = resources.particles(cfg) * resources.neighbour_slots(cfg)
+    assert one == 51200
+    with pytest.raises(ConfigError, match=r"batch_size: this batch of 4 runs would need 2.05e\+05 "
+                                          r"neighbour-table slots"):
+        resources.check_run([cfg] * 4, None)
+    with pytest.raises(ConfigError, match="a batch of 4 runs would need"):
+        resources.check_sweep([[cfg] * 4], Path("."), previews=False)
+    resources.check_run([cfg], None)  # alone it fits
+
+
+def test_the_check_for_simulations_built_directly(monkeypatch):
+    cfg = Config()
+    resources.check_simulation([cfg] * 3)
+    monkeypatch.setenv(resources.MEMORY_ENV, "1000")
+    with pytest.raises(ConfigError, match=r"the solver's arrays for 3 simulation\(s\) need about "
+                                          r".* KiB, more than the 1000 bytes allowed by"):
+        resources.check_simulation([cfg] * 3)
