@@ -19,6 +19,7 @@ Two checks, with different limits:
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import os
 import re
@@ -279,6 +280,7 @@ def _cgroup() -> tuple[int | None, int | None]:
     return None, None
 
 
+@functools.lru_cache(maxsize=1)  # every Config asks; the machine's total does not change
 def machine_memory() -> tuple[float, str]:
     """(bytes, where from) of the memory this machine (or its cgroup) has in all."""
     total = _meminfo().get("MemTotal")
