@@ -138,7 +138,13 @@ def _run_sweep(sweep, out, rows, todo, need, executor, workers, scheduler, progr
             tally()
     finally:
         bar.close()
-        # Interrupted or not, the summary on disk says what is finished.
+        # Interrupted or not, the summary on disk says what is finished: a signal can land
+        # after a run's folder is complete but before its row was updated, so look again.
+        for r in todo:
+            if rows[r.run_id]["status"] == "pending":
+                outcome = finished(out / r.run_id, r.canonical())
+                if outcome is not None:
+                    rows[r.run_id] = make_row(r, outcome, sweep)
         write_summary(out, sweep, rank_rows(list(rows.values()), sweep.objective), extra)
     t_exec = time.perf_counter()
 
