@@ -48,7 +48,10 @@ class AtomicFile:
 
     def abort(self) -> None:
         if not self.file.closed:
-            self.file.close()
+            try:
+                self.file.close()
+            except OSError:  # flushing the last buffer on a full disk: the file goes anyway
+                pass
         try:
             os.unlink(self.tmp)
         except FileNotFoundError:

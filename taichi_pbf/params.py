@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import difflib
 import math
+import numbers
 import re
+import reprlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -138,31 +140,47 @@ def _plain(value):
 
 
 def _fmt(value) -> str:
-    return repr(value) if isinstance(value, str) else _short(value)
+    return _REPR.repr(value) if isinstance(value, str) else _short(value)
+
+
+# Error messages show at most this much of a value, however long or deep it is.
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxstring, _REPR.maxlong, _REPR.maxother = 3, 60, 40, 60
+_REPR.maxlist = _REPR.maxtuple = _REPR.maxdict = 8
+INT_LIMIT = 2**63 - 1  # beyond int64 no array, seed or counter downstream can hold it
 
 
 def _short(value) -> str:
-    text = str(value).replace("True", "true").replace("False", "false").replace("None", "null")
+    if isinstance(value, int) and value.bit_length() > 128:  # str() refuses 4300+ digits
+        return f"an integer of about {int(value.bit_length() * math.log10(2))} digits"
+    text = str(value) if isinstance(value, (int, float, str)) else _REPR.repr(value)
+    text = text.replace("True", "true").replace("False", "false").replace("None", "null")
     return text if len(text) <= 60 else text[:57] + "..."
 
 
 def _number(value, path: str, p: Param, integer: bool):
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        if isinstance(value, str):
-            try:  # YAML reads 1e-6 (no dot) as a string; accept what is clearly a number
-                value = float(value)
-            except ValueError:
-                raise _not_allowed(value, p, path) from None
-        else:
-            raise _not_allowed(value, p, path)
+    if isinstance(value, str):
+        try:  # YAML reads 1e-6 (no dot) as a string; accept what is clearly a number
+            value = float(value)
+        except ValueError:
+            raise _not_allowed(value, p, path) from None
+    # numbers.Real: NumPy scalars from the Python API count as numbers too.
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise _not_allowed(value, p, path)
+    if not isinstance(value, numbers.Integral) and not math.isfinite(value):
+        raise _not_allowed(value, p, path)  # before int(): int(nan) and int(inf) raise
     if integer:
-        if float(value) != int(value):
+        if value != int(value):
             raise _not_allowed(value, p, path)
         value = int(value)
+        if abs(value) > INT_LIMIT:
+            raise ConfigError(f"{_fmt(value)} is out of range: allowed is {p.allowed()}", path)
     else:
-        value = float(value)
-        if not math.isfinite(value):
-            raise _not_allowed(value, p, path)
+        try:
+            value = float(value)
+        except OverflowError:  # an integer beyond the largest float
+            raise ConfigError(f"{_fmt(value)} is out of range: allowed is {p.allowed()}",
+                              path) from None
     if (p.lo is not None and value < p.lo) or (p.hi is not None and value > p.hi):
         raise ConfigError(f"{_fmt(value)} is out of range: allowed is {p.allowed()}", path)
     return value

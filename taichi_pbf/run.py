@@ -17,6 +17,7 @@ import yaml
 
 import render
 
+from . import outputs, resources
 from .atomic import atomic_open, write_json, write_text
 from .config import Config
 from .errors import ConfigError, SimulationError
@@ -131,7 +132,20 @@ def run(cfg: Config, out_dir: Path | None = None, *, progress: bool = True) -> R
 def run_batch(cfgs: list[Config], out_dirs: list[Path], *, progress: bool = True,
               previews: bool = True) -> list[RunResult]:
     """Run compatible configs together, one run folder each. A simulation that fails is
-    recorded (error.txt, RunResult.error naming the frame) and does not stop the others."""
+    recorded (error.txt, RunResult.error naming the frame) and does not stop the others.
+    Memory, disk and the folders are checked first, and the folders held while it runs."""
+    for c in cfgs:
+        if not isinstance(c, Config):
+            raise ConfigError(f"run: expected a Config, got {type(c).__name__} (build one with "
+                              "Config(mapping) or load_config(path))")
+    out_dirs = [outputs.as_path(o) for o in out_dirs]
+    with outputs.claim(out_dirs):
+        resources.check_run(cfgs, out_dirs, previews=previews)
+        return _run_batch(cfgs, out_dirs, progress=progress, previews=previews)
+
+
+def _run_batch(cfgs: list[Config], out_dirs: list[Path], *, progress: bool,
+               previews: bool) -> list[RunResult]:
     if len({batch_key(c) for c in cfgs}) != 1:
         raise ConfigError("run_batch: configs differ in sim.arch, sim.dt, render.fps or "
                           "output.frames and cannot share one batched simulation")
@@ -139,14 +153,13 @@ def run_batch(cfgs: list[Config], out_dirs: list[Path], *, progress: bool = True
     clock = {"setup": 0.0, "simulate": 0.0, "readback": 0.0, "leds": 0.0, "render": 0.0,
              "write": 0.0}
     outs = [Path(o) for o in out_dirs]
-    for o in outs:
-        o.mkdir(parents=True, exist_ok=True)
     sim = Simulation(cfgs)
     stages = [led_stage(c) for c in cfgs]
     records = [Record(c, s, o, previews) for c, s, o in zip(cfgs, stages, outs, strict=True)]
     clock["setup"] = time.perf_counter() - t0
     n_frames = cfgs[0].output.frames
     bar = Progress(n_frames, progress, "frame")
+    size = resources.estimate(cfgs, previews=previews).note()
     try:
         for f, per_sim in enumerate(frames(cfgs, sim, stages, clock)):
             t = time.perf_counter()
@@ -156,7 +169,7 @@ def run_batch(cfgs: list[Config], out_dirs: list[Path], *, progress: bool = True
                 else:
                     rec.add(fr)
             clock["render"] += time.perf_counter() - t
-            bar.update(f + 1, f"{bar.rate(sim.steps):8.0f} steps/s")
+            bar.update(f + 1, f"{bar.rate(sim.steps):8.0f} steps/s  ({size})")
             if all(r.error for r in records):
                 break
     except BaseException:

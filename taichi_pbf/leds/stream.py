@@ -5,34 +5,30 @@ only when a stream starts."""
 
 from __future__ import annotations
 
-from ..errors import ConfigError, SimulationError
-from .ddp import DDP_PORT, DdpSender, ddp_payload, play
-
-
-def parse_address(address: str) -> tuple[str, int]:
-    """HOST[:PORT] -> (host, port); the port defaults to DDP's 4048."""
-    host, _, port = address.rpartition(":") if ":" in address else (address, "", "")
-    try:
-        return host, int(port) if port else DDP_PORT
-    except ValueError:
-        raise ConfigError(f"--ddp: {address!r} is not HOST[:PORT]") from None
+from ..errors import SimulationError
+from .ddp import DdpSender, ddp_payload, play
 
 
 def stream(cfg, address: str, *, order: str = "wire", loop: bool = False) -> dict:
     """Simulate `cfg` and play its LED frames live over DDP to `address` (HOST[:PORT]) at
     render.fps. WLED applies its own colour order, so the payload is RGB: in wire order (WLED
     set up as a plain strip) or logical row-major order (WLED set up as a 2D matrix)."""
+    from .. import resources
+    from ..netout import TolerantSender, ddp_target
     from ..run import frames, led_stage
     from ..solver import Simulation
 
-    host, port = parse_address(address)
-    with DdpSender(host, port) as sender:
+    host, port = ddp_target(address)  # checked and resolved before anything is simulated
+    resources.check_run([cfg], None, previews=False)
+    with DdpSender(host, port) as raw:
+        sender = TolerantSender(raw)  # a receiver that is gone does not end the stream
         while True:
             sim, stages = Simulation(cfg), [led_stage(cfg)]
             clock = {"simulate": 0.0, "readback": 0.0, "leds": 0.0}
             leds = (_alive(per[0], sim).led for per in frames([cfg], sim, stages, clock))
             stats = play(leds, cfg.render.fps, sender,
                          payload=lambda fr: ddp_payload(fr, order=order))
+            stats["failed"] = sender.failed
             if not loop:
                 return stats
 

@@ -20,10 +20,11 @@ from pathlib import Path
 
 import yaml
 
-from .. import runtime
+from .. import resources, runtime
 from ..atomic import write_json, write_text
 from ..config import Config, particle_count
 from ..errors import ConfigError
+from ..outputs import disk_full
 from ..run import batch_key, run_batch
 from .executors import EXECUTORS, SMALL_SIM
 from .spec import PlannedRun, Sweep
@@ -69,6 +70,8 @@ def execute_runs(cfgs: list[Config], outs: list[Path], previews: bool) -> list[d
         results = run_batch(cfgs, outs, progress=False, previews=previews)
         return [outcome_of(r.metrics) for r in results]
     except Exception as err:  # noqa: BLE001 - recorded, not swallowed
+        if disk_full(err):  # every later run would fail alike: stop the sweep, in one line
+            raise
         if len(cfgs) > 1:
             return [o for c, d in zip(cfgs, outs, strict=True)
                     for o in execute_runs([c], [d], previews)]
@@ -117,8 +120,9 @@ def choose_executor(sweep: Sweep, executor: str | None, workers: int | None,
                     scheduler: str | None) -> str:
     if executor is not None and executor not in EXECUTORS:
         raise ConfigError(f"--executor: {executor!r} is not one of {', '.join(EXECUTORS)}")
-    if workers is not None and (isinstance(workers, bool) or workers < 1):
-        raise ConfigError(f"--workers: {workers} is out of range: allowed is an integer >= 1")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers < 1):
+        raise ConfigError(f"--workers: {workers!r} is out of range: allowed is an integer >= 1")
     if scheduler and executor not in (None, "dask"):
         raise ConfigError(f"--scheduler: only for --executor dask (got --executor {executor})")
     if executor is None:
@@ -137,6 +141,22 @@ def choose_executor(sweep: Sweep, executor: str | None, workers: int | None,
         except ImportError:
             raise ConfigError(DASK_MISSING) from None
     return executor
+
+
+def check_sweep_resources(sweep: Sweep, runs: list[PlannedRun], out: Path, executor: str,
+                          workers: int | None, scheduler: str | None) -> resources.Estimate:
+    """Refuse (ConfigError) a sweep whose batches, as this executor runs them, would not fit
+    the memory free now, or whose runs would not fit the disk under `out`."""
+    if executor in ("batched", "sequential"):
+        chunks = batch_groups(runs, sweep.batch_size if executor == "batched" else 1)
+        parallel = 1
+    else:
+        parallel = workers or (os.cpu_count() or 1 if executor == "processes" else 2)
+        chunks = _worker_chunks(runs, sweep.batch_size, parallel)
+    configs = [[r.config for r in c] for c in chunks]
+    # A remote Dask cluster's memory is not this machine's: only the disk is checked here.
+    return resources.check_sweep(configs, out, previews=sweep.previews,
+                                 parallel=parallel, memory=not scheduler)
 
 
 def batch_groups(runs: list[PlannedRun], size: int) -> list[list[PlannedRun]]:
@@ -195,6 +215,13 @@ def _processes(sweep, runs, out, workers):
         for fut in cf.as_completed(futures):
             chunk = futures[fut]
             yield list(zip(chunk, _result_or_failure(fut.result, chunk, out), strict=True))
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: stop now, not when the running chunks end
+        # A run stopped midway has no metrics.json, so a resumed sweep redoes it; the runs
+        # already finished are complete on disk. (The pool has no public way to stop workers.)
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
@@ -204,6 +231,8 @@ def _result_or_failure(get, chunk, out):
     try:
         return get()
     except Exception as err:  # noqa: BLE001 - recorded in each run's folder
+        if disk_full(err):
+            raise
         return [record_exception(r.config, out / r.run_id, err, 0.0) for r in chunk]
 
 

@@ -8,9 +8,11 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..errors import ConfigError
+from ..outputs import as_path, claim
 from ..progress import Progress
 from .contact import write_contact
-from .execute import choose_executor, execute, finished
+from .execute import check_sweep_resources, choose_executor, execute, finished
 from .report import counts, make_row, rank_rows, write_plots, write_ranking, write_summary
 from .spec import Sweep, load_spec
 
@@ -65,10 +67,12 @@ def run_sweep(spec: Sweep | str | Path, out: str | Path | None = None, *,
     every batch; ranking.md, plots/ and contact.png/.gif at the end. `log` (e.g. print) gets a
     start line."""
     t0 = time.perf_counter()
+    if not isinstance(spec, (Sweep, str, Path, dict)):
+        raise ConfigError(f"sweep: expected a spec file, a mapping or a Sweep, got "
+                          f"{type(spec).__name__}")
     sweep = spec if isinstance(spec, Sweep) else load_spec(spec)
     executor = choose_executor(sweep, executor, workers, scheduler)
-    out = Path(out) if out is not None else default_out(sweep)
-    out.mkdir(parents=True, exist_ok=True)
+    out = as_path(out) if out is not None else default_out(sweep)
 
     rows, todo = {}, []
     for r in sweep.runs:
@@ -76,6 +80,13 @@ def run_sweep(spec: Sweep | str | Path, out: str | Path | None = None, *,
         rows[r.run_id] = make_row(r, outcome, sweep)
         if outcome is None:
             todo.append(r)
+    with claim([out]):
+        need = check_sweep_resources(sweep, todo, out, executor, workers, scheduler)
+        return _run_sweep(sweep, out, rows, todo, need, executor, workers, scheduler,
+                          progress, log, t0)
+
+
+def _run_sweep(sweep, out, rows, todo, need, executor, workers, scheduler, progress, log, t0):
     skipped = len(sweep.runs) - len(todo)
     extra = {"executor": executor, "out": str(out)}
     t_plan = time.perf_counter()
@@ -91,7 +102,7 @@ def run_sweep(spec: Sweep | str | Path, out: str | Path | None = None, *,
 
     def tally():
         c = counts(list(rows.values()))
-        bar.update(c["done"] + c["failed"], f"{c['failed']} failed")
+        bar.update(c["done"] + c["failed"], f"{c['failed']} failed  ({need.note()})")
 
     try:
         for pairs in execute(sweep, todo, out, executor, workers, scheduler):
@@ -102,7 +113,13 @@ def run_sweep(spec: Sweep | str | Path, out: str | Path | None = None, *,
             tally()
     finally:
         bar.close()
-        # Interrupted or not, the summary on disk says what is finished.
+        # Interrupted or not, the summary on disk says what is finished: a signal can land
+        # after a run's folder is complete but before its row was updated, so look again.
+        for r in todo:
+            if rows[r.run_id]["status"] == "pending":
+                outcome = finished(out / r.run_id, r.canonical())
+                if outcome is not None:
+                    rows[r.run_id] = make_row(r, outcome, sweep)
         write_summary(out, sweep, rank_rows(list(rows.values()), sweep.objective), extra)
     t_exec = time.perf_counter()
 

@@ -23,6 +23,7 @@ import yaml
 
 from ..config import SECTIONS, Config, read_yaml
 from ..errors import ConfigError
+from ..inputs import read_text, yaml_loader
 from ..metrics import SUMMARY_METRICS
 from ..params import (
     Param,
@@ -34,6 +35,7 @@ from ..params import (
     resolve,
     validate_section,
 )
+from ..resources import MAX_RUNS
 
 TOP_KEYS = ("name", "base", "set", "grid", "zip", "random", "repeats", "metrics", "objective",
             "previews", "contact", "batch_size")
@@ -132,9 +134,7 @@ class _Lines:
 
 
 def _read_spec(path: Path) -> tuple[object, _Lines]:
-    if not path.is_file():
-        raise ConfigError(f"{path}: no such sweep spec")
-    loader = yaml.SafeLoader(path.read_text())
+    loader = yaml_loader(read_text(path, "sweep spec", shown=str(path)))
     try:
         node = loader.get_single_node()
         data = loader.construct_document(node) if node is not None else None
@@ -145,6 +145,8 @@ def _read_spec(path: Path) -> tuple[object, _Lines]:
         raise ConfigError(f"{where}: malformed YAML: {problem}") from None
     finally:
         loader.dispose()
+    if node is None:
+        raise ConfigError(f"{path}: the sweep spec holds only comments")
     table: dict = {}
 
     def walk(n, prefix):
@@ -300,6 +302,11 @@ class _Builder:
             for i, v in enumerate(values):
                 self._config(base_raw, {key: v}, base_dir, where + (i,), where, key)
 
+        planned = math.prod([len(v) for _, v, _ in grid] + [len(zipped[1]) or 1,
+                             len(random_rows[1]) or 1, len(repeats) or 1])
+        if planned > MAX_RUNS:
+            raise self.err((), f"the spec expands to {planned} runs, more than a sweep plans "
+                               f"(at most {MAX_RUNS}): split it")
         axes = [len(v) for _, v, _ in grid]
         loops = [list(itertools.product(*[v for _, v, _ in grid]))] if grid else [[()]]
         loops.append(zipped[1] if zipped[0] else [()])
@@ -455,6 +462,9 @@ class _Builder:
             return [], []
         r = self.section(RANDOM, r)
         n, seed, params = r["n"], r["seed"], r["params"]
+        if n > MAX_RUNS:
+            raise self.err(("random", "n"), f"random.n: {n} is more runs than a sweep plans "
+                                            f"(at most {MAX_RUNS})")
         if not params:
             raise self.err(("random", "params"),
                            "random.params: expected a mapping of key path -> {range: [lo, hi]} "
@@ -519,6 +529,9 @@ class _Builder:
         if isinstance(rep, int):
             if rep < 1:
                 raise self.err(("repeats",), f"repeats: {rep} is not a count >= 1")
+            if rep > MAX_RUNS:
+                raise self.err(("repeats",), f"repeats: {rep} is more runs than a sweep plans "
+                                             f"(at most {MAX_RUNS})")
             seeds = list(range(rep))
         else:
             seeds = self._list(rep, ("repeats",), "a count or a list of seeds")
