@@ -35,11 +35,11 @@ from .inputs import size_text
 # Per particle: 11 f32 state rows (position, previous position, two corrections, the list's
 # build position, lambda) = 44 and 3 i32 id rows = 12.
 SOLVER_BYTES_PER_PARTICLE = 56
-SOLVER_BYTES_PER_CELL = 8  # cell start and count, i32 each
+SOLVER_BYTES_PER_CELL = 4  # one i32 a cell (count, end, then start of its slots)
 SOLVER_BYTES_PER_SLOT = 4  # one i32 neighbour index
 # The list holds pairs within h (1 + sim.skin), and the table starts with room for a fluid at
-# rest density there, pi (h (1 + skin))^2 rho0 / m neighbours, plus slack; cells are that wide.
-NEIGHBOUR_SLACK, NEIGHBOUR_EXTRA, NEIGHBOUR_MIN = 1.1, 2, 2
+# rest density there, ceil(pi (h (1 + skin))^2 rho0 / m) neighbours; cells are that wide.
+NEIGHBOUR_SLACK, NEIGHBOUR_EXTRA, NEIGHBOUR_MIN = 1.0, 1, 2
 TAICHI_MAX_DIM = 2**31 - 1  # Taichi refuses an ndarray dimension above this
 
 # --- the rest of the process ----------------------------------------------------------------

@@ -12,7 +12,8 @@ from taichi_pbf import resources
 from taichi_pbf.cli import main
 from taichi_pbf.config import Config
 from taichi_pbf.errors import ConfigError
-from taichi_pbf.run import Progress, run
+from taichi_pbf.progress import Progress
+from taichi_pbf.run import run
 from taichi_pbf.solver import Simulation
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -43,8 +44,8 @@ def test_a_batch_estimate_is_within_a_factor_2_too():
 
 @pytest.mark.parametrize("key,value,message", [
     ("sim.h", "1e12", "sim.h = 1e+12, sim.rest_density = 1, sim.mass = 0.25: the neighbour "
-                      "table would need 1.99e+25 slots per particle x 128 particles"),
-    ("sim.rest_density", "1e12", "the neighbour table would need 1.99e+13 slots per particle"),
+                      "table would need 1.81e+25 slots per particle x 128 particles"),
+    ("sim.rest_density", "1e12", "the neighbour table would need 1.81e+13 slots per particle"),
     ("sim.h", "0.0001", "sim.box = [8, 8], sim.h = 0.0001: 4.44e+09 binning cells"),
     ("output.frames", "1000000000000", "output.frames, leds.width, leds.height: this run needs "
                                        "about"),
@@ -129,8 +130,8 @@ def test_the_progress_line_says_the_expected_size(monkeypatch):
     tty = Tty()
     monkeypatch.setattr(sys, "stderr", tty)
     note = resources.estimate(Config()).note()
-    bar = Progress(10, True, note=note)
-    bar.update(10, 100)
+    bar = Progress(10, True)
+    bar.update(10, f"100 steps/s  ({note})")
     assert note.startswith("~") and " RAM, ~" in note and note.endswith(" disk")
     assert f"({note})" in tty.getvalue()
 
@@ -145,10 +146,10 @@ def test_machine_and_free_memory_are_read_and_the_user_limit_wins(monkeypatch):
 
 def test_a_batch_too_big_for_one_taichi_array_is_refused_though_each_run_fits(monkeypatch):
     monkeypatch.setattr(resources, "TAICHI_MAX_DIM", 100_000)  # instead of 2^31 - 1 configs
-    cfg = Config({"sim": {"rest_density": 20.0}})  # 400 slots x 128 particles each
+    cfg = Config({"sim": {"rest_density": 20.0}})  # 362 slots x 128 particles each
     one = resources.particles(cfg) * resources.neighbour_slots(cfg)
-    assert one == 51200
-    with pytest.raises(ConfigError, match=r"batch_size: this batch of 4 runs would need 2.05e\+05 "
+    assert one == 46336
+    with pytest.raises(ConfigError, match=r"batch_size: this batch of 4 runs would need 1.85e\+05 "
                                           r"neighbour-table slots"):
         resources.check_run([cfg] * 4, None)
     with pytest.raises(ConfigError, match="a batch of 4 runs would need"):

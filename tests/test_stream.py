@@ -105,7 +105,7 @@ def test_send_errors_of_a_vanished_receiver_are_counted_not_raised():
 
 def test_the_address_is_checked_by_the_python_api_too():
     from taichi_pbf.config import Config
-    from taichi_pbf.run import stream
+    from taichi_pbf.leds.stream import stream
 
     with pytest.raises(ConfigError, match="does not resolve"):
         stream(Config(), "nowhere.invalid")

@@ -18,7 +18,7 @@ import numpy as np
 import taichi as ti
 
 from .. import runtime
-from ..errors import SimulationError
+from ..errors import ConfigError, SimulationError
 from ..gravity import direction
 from ..scene import initial_positions
 from . import drivers
@@ -79,9 +79,12 @@ class Simulation:
         simulation has at most PER_SIM_MAX particles. Both give the same bits."""
         configs = list(configs) if isinstance(configs, (list, tuple)) else [configs]
         if not configs:
-            raise ValueError("Simulation needs at least one config")
+            raise ConfigError("Simulation: needs at least one config")
         if driver not in (None, "per_sim", "parallel"):
-            raise ValueError(f"driver {driver!r} is not per_sim or parallel")
+            raise ConfigError(f"driver: {driver!r} is not one of per_sim, parallel")
+        from .. import resources
+
+        resources.check_simulation(configs)  # before anything is allocated
         runtime.init(arch or configs[0].sim.arch)
         self.configs = configs
         self.nsim = len(configs)
@@ -170,7 +173,7 @@ class Simulation:
         from ..config import particle_count
 
         if particle_count(cfg) != self.counts[sim]:
-            raise ValueError(f"set_config: simulation {sim} has {self.counts[sim]} particles, "
+            raise ConfigError(f"set_config: simulation {sim} has {self.counts[sim]} particles, "
                              f"the new config {particle_count(cfg)}")
         old = self.configs[sim]
         self.configs = [*self.configs[:sim], cfg, *self.configs[sim + 1:]]
@@ -359,13 +362,13 @@ class Simulation:
         vel = np.zeros_like(pos) if velocities is None else np.asarray(velocities, np.float32)
         n = r.stop - r.start
         if pos.shape != (n, 2) or vel.shape != (n, 2):
-            raise ValueError(f"set_state: simulation {sim} has {n} particles: positions and "
+            raise ConfigError(f"set_state: simulation {sim} has {n} particles: positions and "
                              f"velocities must be ({n}, 2), got {pos.shape} and {vel.shape}")
         w, h = self.configs[sim].sim.box
         if not (np.isfinite(pos).all() and np.isfinite(vel).all()):
-            raise ValueError("set_state: positions and velocities must be finite")
+            raise ConfigError("set_state: positions and velocities must be finite")
         if (pos < 0).any() or (pos[:, 0] > w).any() or (pos[:, 1] > h).any():
-            raise ValueError(f"set_state: positions must lie in the {w:g} x {h:g} box")
+            raise ConfigError(f"set_state: positions must lie in the {w:g} x {h:g} box")
         drivers.scatter_state(self._st, np.ascontiguousarray(np.stack([pos, vel], 1)), r.start,
                               float(self.configs[sim].sim.dt))
         simi = self._simi.to_numpy()
