@@ -22,8 +22,11 @@ def init(arch: str = "cpu") -> str:
 
     wanted = {"cpu": ti.cpu, "cuda": ti.cuda, "vulkan": ti.vulkan}[arch]
     # fast_math: the solver's inner loops are 1.7-3x slower without it (docs/performance.md).
+    # cfg_optimization off: Taichi's control-flow-graph pass is super-linear in kernel size;
+    # on the solver's one-launch-per-frame kernel it took 10 of 12 s of compiling, and the
+    # kernels run as fast without it (LLVM optimises them anyway; docs/performance.md).
     ti.init(arch=wanted, default_fp=ti.f32, fast_math=True, offline_cache=True,
-            log_level=ti.WARN, random_seed=0)
+            cfg_optimization=False, log_level=ti.WARN, random_seed=0)
     got = ti.lang.impl.current_cfg().arch
     if arch != "cpu" and got != wanted:
         # Taichi falls back to the CPU silently; a user who asked for a GPU must know.

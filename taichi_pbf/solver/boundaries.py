@@ -114,17 +114,23 @@ def touching(p: vec2, b: int, t: ti.f32, simf: F2A, simi: I2A, obst: F2A) -> boo
 @ti.func
 def half_plane(d: ti.f32, h: ti.f32):
     """Poly6 density (in units of rho0) of a half-plane of fluid at rest density whose edge is
-    d away, and its derivative in d: 1/2 - 128/(35 pi) F(asin(d/h)) with F = int cos^8."""
+    d away, and its derivative in d: 1/2 - 128/(35 pi) F(asin(d/h)) with F = int cos^8. The
+    multiple-angle sines come from sin and cos of the angle (one asin, no sin calls: smaller
+    and faster code)."""
     phi = 0.0
     dphi = 0.0
     if d < h:
         q = ti.max(d, 0.0) / h
-        th = ti.asin(q)
-        f = (35.0 * th / 128.0 + 7.0 / 32.0 * ti.sin(2.0 * th) + 7.0 / 128.0 * ti.sin(4.0 * th)
-             + ti.sin(6.0 * th) / 96.0 + ti.sin(8.0 * th) / 1024.0)
+        c2 = 1.0 - q * q
+        c = ti.sqrt(c2)
+        s2, k2 = 2.0 * q * c, 1.0 - 2.0 * q * q  # sin, cos of 2 theta
+        s4, k4 = 2.0 * s2 * k2, 1.0 - 2.0 * s2 * s2
+        s6 = s4 * k2 + k4 * s2
+        s8 = 2.0 * s4 * k4
+        f = 35.0 * ti.asin(q) / 128.0 + 7.0 / 32.0 * s2 + 7.0 / 128.0 * s4 + s6 / 96.0 \
+            + s8 / 1024.0
         phi = 0.5 - 128.0 / (35.0 * math.pi) * f
-        c = 1.0 - q * q
-        dphi = -128.0 / (35.0 * math.pi) * c * c * c * ti.sqrt(c) / h
+        dphi = -128.0 / (35.0 * math.pi) * c2 * c2 * c2 * c / h
     return phi, dphi
 
 
@@ -133,41 +139,37 @@ def lent_density(p: vec2, b: int, t: ti.f32, simf: F2A, simi: I2A, obst: F2A):
     """Density (in units of rho0) that walls and obstacles lend a particle (sim.wall_density),
     and its gradient: each acts as fluid at rest density filling the half-plane beyond its face,
     so particles near it see a full kernel instead of piling onto the face. An obstacle lends
-    through the face the particle is in front of (within the face's span)."""
+    through the face the particle is in front of (within the face's span). One loop over the
+    four walls and then the obstacles, so the half-plane integral is compiled once."""
     rho = 0.0
     grad = vec2(0.0, 0.0)
     if simf[b, PARAM.wall_density] > 0.0:
         hk = simf[b, PARAM.h]
         w, h = simf[b, PARAM.box_w], simf[b, PARAM.box_h]
-        for k in ti.static(range(4)):
-            d = 0.0
-            nrm = vec2(0.0, 0.0)  # into the fluid
-            if ti.static(k == 0):
-                d, nrm = p.x, vec2(1.0, 0.0)
-            elif ti.static(k == 1):
-                d, nrm = w - p.x, vec2(-1.0, 0.0)
-            elif ti.static(k == 2):
-                d, nrm = p.y, vec2(0.0, 1.0)
-            else:
-                d, nrm = h - p.y, vec2(0.0, -1.0)
-            phi, dphi = half_plane(d, hk)
-            rho += phi
-            grad += dphi * nrm
         first = simi[b, INT.obstacle_first]
-        for o in range(first, first + simi[b, INT.obstacle_count]):
-            lo, hi, _u = obstacle_box(obst, o, t)
+        for face in range(4 + simi[b, INT.obstacle_count]):
             d = 3.0e38
-            nrm = vec2(0.0, 0.0)
-            if lo.y <= p.y and p.y <= hi.y:
-                if p.x <= lo.x:
-                    d, nrm = lo.x - p.x, vec2(-1.0, 0.0)
-                elif p.x >= hi.x:
-                    d, nrm = p.x - hi.x, vec2(1.0, 0.0)
-            elif lo.x <= p.x and p.x <= hi.x:
-                if p.y <= lo.y:
-                    d, nrm = lo.y - p.y, vec2(0.0, -1.0)
-                elif p.y >= hi.y:
-                    d, nrm = p.y - hi.y, vec2(0.0, 1.0)
+            nrm = vec2(0.0, 0.0)  # the gradient of d in p
+            if face == 0:
+                d, nrm = p.x, vec2(1.0, 0.0)
+            elif face == 1:
+                d, nrm = w - p.x, vec2(-1.0, 0.0)
+            elif face == 2:
+                d, nrm = p.y, vec2(0.0, 1.0)
+            elif face == 3:
+                d, nrm = h - p.y, vec2(0.0, -1.0)
+            else:
+                lo, hi, _u = obstacle_box(obst, first + face - 4, t)
+                if lo.y <= p.y and p.y <= hi.y:
+                    if p.x <= lo.x:
+                        d, nrm = lo.x - p.x, vec2(-1.0, 0.0)
+                    elif p.x >= hi.x:
+                        d, nrm = p.x - hi.x, vec2(1.0, 0.0)
+                elif lo.x <= p.x and p.x <= hi.x:
+                    if p.y <= lo.y:
+                        d, nrm = lo.y - p.y, vec2(0.0, -1.0)
+                    elif p.y >= hi.y:
+                        d, nrm = p.y - hi.y, vec2(0.0, 1.0)
             if d < hk:
                 phi, dphi = half_plane(d, hk)
                 rho += phi

@@ -122,16 +122,45 @@ def scan_cells(k: int, acc, body: ti.template(), src: int, reach: int, r2max: ti
 def fold_neighbours(k: int, acc, body: ti.template(), src: int, width: int, st: F2A, ids: I2A,
                     nbr: I1A, cells: I1A, simf: F2A, simi: I2A, c: C8, aux: I1A):
     """Fold body over k's list neighbours (every particle within h + skin of it at the build),
-    from the table, or by scanning when the table was too narrow for k."""
+    from the table, or, when the table was too narrow for k, from its 3 x 3 build cells in the
+    same order. One loop for both, so the body is compiled once."""
     count = ids[IDS.count, k]
-    if count <= width:
-        base = k * width
-        for q in range(count):
-            acc = body(acc, k, nbr[base + q], src, st, ids, c, aux)
-    else:
+    listed = count <= width
+    base = k * width
+    lk = vec2(0.0, 0.0)
+    rl2 = 0.0
+    starts = ti.Vector([0, 0, 0])
+    sizes = ti.Vector([0, 0, 0])
+    if not listed:
         b = ids[IDS.sim, k]
+        lk = get(st, STATE.lx, k)
         rl = simf[b, PARAM.cell] * LIST_MARGIN
-        acc = scan_cells(k, acc, body, src, 1, rl * rl, st, ids, cells, simf, simi, c, aux)
+        rl2 = rl * rl
+        cx, cy = cell_of(lk, b, simf, simi)
+        nx, coff = simi[b, INT.nx], simi[b, INT.cell_offset]
+        x0, x1 = ti.max(cx - 1, 0), ti.min(cx + 2, nx)
+        for r in ti.static(range(3)):
+            yy = cy - 1 + r
+            if 0 <= yy and yy < simi[b, INT.ny]:
+                row = coff + yy * nx
+                starts[r] = cells[row + x0]
+                sizes[r] = cells[row + x1] - cells[row + x0]
+        count = sizes[0] + sizes[1] + sizes[2]
+    for q in range(count):
+        j = 0
+        take = True
+        if listed:
+            j = nbr[base + q]
+        else:
+            if q < sizes[0]:
+                j = starts[0] + q
+            elif q < sizes[0] + sizes[1]:
+                j = starts[1] + q - sizes[0]
+            else:
+                j = starts[2] + q - sizes[0] - sizes[1]
+            take = j != k and (lk - get(st, STATE.lx, j)).norm_sqr() < rl2
+        if take:
+            acc = body(acc, k, j, src, st, ids, c, aux)
     return acc
 
 
@@ -350,9 +379,10 @@ def jacobi_pass(it: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I
             acc = fold_neighbours(k, acc, lambda_body, src, width, st, ids, nbr, cells, simf,
                                   simi, c, nbr)
             t = time_of(b, simf, simi) + simf[b, PARAM.dt]
-            obst_rho, obst_grad = lent_density(get(st, src, k), b, t, simf, simi, obst)
-            gsum = vec2(acc[1], acc[2]) + obst_grad
-            con = ti.max(acc[0] * m_rho0 + obst_rho - 1.0, simf[b, PARAM.clamp])
+            lent_rho, lent_grad = lent_density(get(st, src, k), b, t, simf, simi, obst)
+            put(st, dst, k, lent_grad)  # for the correction below; dst is free until then
+            gsum = vec2(acc[1], acc[2]) + lent_grad
+            con = ti.max(acc[0] * m_rho0 + lent_rho - 1.0, simf[b, PARAM.clamp])
             st[STATE.lam, k] = -con / (acc[3] + gsum.norm_sqr() + simf[b, PARAM.eps])
     reset_flags(it + 1, b0, b1, simi)
     for k in range(lo, hi):
@@ -367,7 +397,7 @@ def jacobi_pass(it: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I
             acc = fold_neighbours(k, ti.Vector([0.0, 0.0, 0.0]), delta_body, src, width, st,
                                   ids, nbr, cells, simf, simi, c, nbr)
             t = time_of(b, simf, simi) + simf[b, PARAM.dt]
-            _rho, lent_grad = lent_density(p, b, t, simf, simi, obst)
+            lent_grad = get(st, dst, k)
             m_rho0 = simf[b, PARAM.mass] / simf[b, PARAM.rest_density]
             dx = vec2(acc[0] + acc[2], acc[1]) * m_rho0 + lam * lent_grad
             p += dx
