@@ -49,9 +49,10 @@ DESIGN_PEER = {1200: 0.59e6, 100000: 1.40e6, 1000000: 1.30e6}  # docs/performanc
 FULL_SIZES = [1200, 10_000, 100_000, 1_000_000]
 FULL_STEPS = {1200: 2500, 10_000: 350, 100_000: 40, 1_000_000: 8}
 BATCH = 256
-TARGETS = {  # the project's goals (DESIGN / brief), checked in the table
-    1200: ("ratio", 5.0), 100_000: ("ratio", 5.0), 1_000_000: ("ratio", 5.0),
-    "patch": ("steps_per_s", 30000.0), "batch": ("rate", 10e6), "startup_warm": ("s", 1.5),
+TARGETS = {  # the project's goals (the solver-throughput issue), checked in the table
+    1200: ("ratio", 5.0), 10_000: ("ratio", 5.0), 100_000: ("ratio", 5.0),
+    1_000_000: ("ratio", 5.0), "patch": ("steps_per_s", 50000.0), "batch": ("rate", 10e6),
+    "startup_warm": ("s", 1.5),
 }
 
 
@@ -750,7 +751,10 @@ def main(argv=None) -> int:
         _log(f"wrote {opts.out}")
     print(text_table(result))
     if opts.markdown:
-        opts.markdown.write_text(markdown(result) + "\n")
+        # Sections other scripts write (## Main job, ...) stay as they are.
+        old = opts.markdown.read_text() if opts.markdown.exists() else ""
+        tail = old[old.index("\n## ") + 1:] if "\n## " in old else ""
+        opts.markdown.write_text(markdown(result) + "\n" + ("\n" + tail if tail else ""))
         _log(f"wrote {opts.markdown}")
     bad = [c for c in result["cases"] for w in ("ours", "peer")
            if isinstance(c.get(w), dict) and "error" in c[w]]
