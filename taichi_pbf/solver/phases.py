@@ -93,6 +93,16 @@ def cell_of(p: vec2, b: int, simf: F2A, simi: I2A):
 
 
 @ti.func
+def cell_block(p: vec2, reach: int, b: int, simf: F2A, simi: I2A):
+    """The cells within `reach` of p's cell, clipped to the grid: columns [x0, x1), rows
+    [y0, y1), and the grid's row length and first cell."""
+    cx, cy = cell_of(p, b, simf, simi)
+    nx, ny = simi[b, INT.nx], simi[b, INT.ny]
+    return (ti.max(cx - reach, 0), ti.min(cx + reach + 1, nx), ti.max(cy - reach, 0),
+            ti.min(cy + reach + 1, ny), nx, simi[b, INT.cell_offset])
+
+
+@ti.func
 def time_of(b: int, simf: F2A, simi: I2A) -> ti.f32:
     return ti.cast(simi[b, INT.steps], ti.f32) * simf[b, PARAM.dt]
 
@@ -107,10 +117,8 @@ def scan_cells(k: int, acc, body: ti.template(), src: int, reach: int, r2max: ti
     sorted order, so each row of cells is one range of particles."""
     b = ids[IDS.sim, k]
     lk = get(st, STATE.lx, k)
-    cx, cy = cell_of(lk, b, simf, simi)
-    nx, coff = simi[b, INT.nx], simi[b, INT.cell_offset]
-    x0, x1 = ti.max(cx - reach, 0), ti.min(cx + reach + 1, nx)
-    for yy in range(ti.max(cy - reach, 0), ti.min(cy + reach + 1, simi[b, INT.ny])):
+    x0, x1, y0, y1, nx, coff = cell_block(lk, reach, b, simf, simi)
+    for yy in range(y0, y1):
         row = coff + yy * nx
         for j in range(cells[row + x0], cells[row + x1]):
             if j != k and (lk - get(st, STATE.lx, j)).norm_sqr() < r2max:
@@ -136,12 +144,10 @@ def fold_neighbours(k: int, acc, body: ti.template(), src: int, width: int, st: 
         lk = get(st, STATE.lx, k)
         rl = simf[b, PARAM.cell] * LIST_MARGIN
         rl2 = rl * rl
-        cx, cy = cell_of(lk, b, simf, simi)
-        nx, coff = simi[b, INT.nx], simi[b, INT.cell_offset]
-        x0, x1 = ti.max(cx - 1, 0), ti.min(cx + 2, nx)
+        x0, x1, y0, y1, nx, coff = cell_block(lk, 1, b, simf, simi)
         for r in ti.static(range(3)):
-            yy = cy - 1 + r
-            if 0 <= yy and yy < simi[b, INT.ny]:
+            yy = y0 + r
+            if yy < y1:
                 row = coff + yy * nx
                 starts[r] = cells[row + x0]
                 sizes[r] = cells[row + x1] - cells[row + x0]
@@ -308,12 +314,10 @@ def fill_list(every: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: 
             p = get(st, STATE.lx, k)
             rl = simf[b, PARAM.cell] * LIST_MARGIN
             rl2 = rl * rl
-            cx, cy = cell_of(p, b, simf, simi)
-            nx, coff = simi[b, INT.nx], simi[b, INT.cell_offset]
-            x0, x1 = ti.max(cx - 1, 0), ti.min(cx + 2, nx)
+            x0, x1, y0, y1, nx, coff = cell_block(p, 1, b, simf, simi)
             base = k * width
             m = 0
-            for yy in range(ti.max(cy - 1, 0), ti.min(cy + 2, simi[b, INT.ny])):
+            for yy in range(y0, y1):
                 row = coff + yy * nx
                 for j in range(cells[row + x0], cells[row + x1]):
                     if j != k and (p - get(st, STATE.lx, j)).norm_sqr() < rl2:
