@@ -62,9 +62,11 @@ def stage_table(code: Path) -> dict:
     from taichi_pbf.gravity import gravity_source
     from taichi_pbf.solver import Simulation
 
-    try:  # the preview writers' module, where this checkout has one
+    # The preview writers' module, where this checkout has one (asked of the tree, not of the
+    # import system: an editable install would hand over this checkout's module instead).
+    if (Path(code) / "taichi_pbf" / "previews.py").exists():
         from taichi_pbf import previews as views_mod
-    except ImportError:
+    else:
         from taichi_pbf import run as views_mod
 
     from taichi_pbf.run import led_stage
