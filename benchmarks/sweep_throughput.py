@@ -34,7 +34,7 @@ from taichi_pbf.sweep import load_spec, run_sweep  # noqa: E402
 def spec(runs: int, frames: int, previews: bool) -> dict:
     return {
         "base": str(ROOT / "configs" / "patch.yaml"),
-        "set": {"output.frames": frames, "render.width": 96, "render.stride": 2},
+        "set": {"output.frames": frames, "render.height": 96, "render.stride": 2},
         # N patches that differ only in k (every run costs the same as the default patch)
         "grid": {"sim.tensile_k": [round(0.02 * i / max(1, runs - 1), 8) for i in range(runs)]},
         "metrics": ["flicker", "compression_mean", "mean_ma"],

@@ -34,6 +34,6 @@ leds:
   mode: density
 render:
   fps: 100
-  width: 320
+  height: 320
 output:
   frames: 100                 # 1 s

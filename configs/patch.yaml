@@ -45,6 +45,6 @@ leds:
   brightness: 255
 render:
   fps: 60
-  width: 320
+  height: 320
 output:
   frames: 420

@@ -5,7 +5,7 @@
 base: patch.yaml
 set:
   output.frames: 180      # the tilt-left part of the patch's gravity script
-  render.width: 96        # small previews: each run's GIFs feed the contact sheet
+  render.height: 96       # small previews: each run's GIFs feed the contact sheet
   render.stride: 2        # every 2nd frame into the GIFs (30 fps)
 grid:
   sim.tensile_k: [0, 0.005, 0.01, 0.02, 0.05, 0.1]

@@ -32,6 +32,6 @@ leds:
   mode: density
 render:
   fps: 60
-  width: 512
+  height: 512
 output:
   frames: 60                  # 1 s

@@ -201,7 +201,7 @@ LEDS = Section("leds", "The LED matrix: sampling, colour, power and wiring (docs
 
 RENDER = Section("render", "Previews: field view, LED view, side by side.", (
     Param("fps", "float", 60.0, "Frames per second of simulated time", "1/s", lo=0.1, hi=1000.0),
-    Param("width", "int", 320, "Pixel height of the field view (the LED view matches it)", "px",
+    Param("height", "int", 320, "Pixel height of the field view (the LED view matches it)", "px",
           lo=16, hi=4096),
     Param("threshold", "float", 0.5, "Free surface at this fraction of rest density", "",
           lo=0.01, hi=10.0),

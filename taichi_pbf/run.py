@@ -337,9 +337,9 @@ class Views:
         """`out` None: pictures only (for measuring them), no animation files."""
         self.cfg, self.stage, self.out = cfg, stage, out
         r = cfg.render
-        self.pitch = max(8, int(round(r.width / cfg.leds.height)))
+        self.pitch = max(8, int(round(r.height / cfg.leds.height)))
         bw, bh = cfg.sim.box
-        self.size_px = (max(8, int(round(r.width * bw / bh))), r.width)  # (w, h): height fixed
+        self.size_px = (max(8, int(round(r.height * bw / bh))), r.height)  # (w, h): height fixed
         self.grid = render.field_shape(tuple(cfg.sim.box),
                                        (max(4, self.size_px[0] // FIELD_GRID_PX),
                                         max(4, self.size_px[1] // FIELD_GRID_PX)))

@@ -132,7 +132,7 @@ RUN_CONFIGS = sorted(p for p in (ROOT / "configs").glob("*.yaml")
 def test_every_shipped_config_runs(path, tmp_path):
     out = tmp_path / path.stem
     code = main(["run", str(path), "--frames", "3", "--out", str(out), "--quiet",
-                 "--set", "render.width=64"])
+                 "--set", "render.height=64"])
     assert code == 0
     m = json.loads((out / "metrics.json").read_text())
     assert m["status"] == "done" and len(m["frames"]) == 3

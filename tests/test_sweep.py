@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PATCH = ROOT / "configs" / "patch.yaml"
 
 # Short, cheap runs: 12 frames, no per-run GIFs unless a test asks, two metrics to plot.
-QUICK = {"output.frames": 12, "render.width": 32, "render.gif": False}
+QUICK = {"output.frames": 12, "render.height": 32, "render.gif": False}
 
 
 def spec_file(tmp_path, text, name="spec.yaml"):
