@@ -36,6 +36,6 @@ leds:
   mode: density
 render:
   fps: 100
-  width: 320
+  height: 320
 output:
   frames: 100                 # 1 s

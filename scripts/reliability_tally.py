@@ -199,7 +199,7 @@ def cases(tmp: Path):
                                               "leds.height=1024", "--set",
                                               "output.frames=100000")),
         ("a 409600 px wide field view", run("--set", "sim.box=[100, 1]", "--set",
-                                            "render.width=4096", "--set",
+                                            "render.height=4096", "--set",
                                             "scene.blocks=[{origin: [0.1, 0.1], "
                                             "count: [2, 2]}]")),
         ("--max-memory 100M", run("--max-memory", "100M")),

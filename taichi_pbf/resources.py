@@ -146,11 +146,11 @@ def neighbour_slots(cfg) -> float:
 def field_pixels(cfg) -> tuple[float, float]:
     """(width, height) of the field view in pixels (run.Views sizes it the same way)."""
     bw, bh = cfg.sim.box
-    return max(8.0, float(_ceil(cfg.render.width * bw / bh - 0.5))), float(cfg.render.width)
+    return max(8.0, float(_ceil(cfg.render.height * bw / bh - 0.5))), float(cfg.render.height)
 
 
 def _led_pixels(cfg) -> float:
-    pitch = max(8, round(cfg.render.width / cfg.leds.height))
+    pitch = max(8, round(cfg.render.height / cfg.leds.height))
     return float(pitch * cfg.leds.width * pitch * cfg.leds.height)
 
 
@@ -220,13 +220,13 @@ def _outputs(cfg, previews: bool) -> Estimate:
         cell = cfg.sim.box[0] / max(4.0, fw // 2)
         elements = max(STENCIL_CHUNK, _stencil(cfg.sim.h, cell, cell))
         est.memory.append(Part(f"previews ({fw:.0f} x {fh:.0f} px field view)",
-                               ("render.width", "sim.box"),
+                               ("render.height", "sim.box"),
                                (pixels + both) * PIXEL_BYTES_HELD + fw * fh * FIELD_PIXEL_WORK
                                + elements * STENCIL_ELEMENT_BYTES))
         if cfg.render.gif or cfg.render.mp4:
             shown = math.ceil(frames / cfg.render.stride)
             est.disk.append(Part(f"animations ({shown} frames of {pixels + both:.3g} px)",
-                                 ("output.frames", "render.stride", "render.width"),
+                                 ("output.frames", "render.stride", "render.height"),
                                  shown * (pixels + both) * GIF_BYTES_PER_PIXEL
                                  * (1 + cfg.render.mp4)))
     if cfg.output.leds:
@@ -395,8 +395,8 @@ def check_config(cfg) -> None:
     if cfg.render.gif or cfg.render.mp4:
         fw, fh = field_pixels(cfg)
         if fw > GIF_MAX_SIDE:
-            raise ConfigError(f"render.width, sim.box: the field view would be {fw:.3g} px "
-                              f"wide ({cfg.render.width} px high, box {cfg.sim.box[0]:g} x "
+            raise ConfigError(f"render.height, sim.box: the field view would be {fw:.3g} px "
+                              f"wide ({cfg.render.height} px high, box {cfg.sim.box[0]:g} x "
                               f"{cfg.sim.box[1]:g}); animation frames are at most "
                               f"{GIF_MAX_SIDE} px a side")
     total, where = machine_memory()

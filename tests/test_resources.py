@@ -61,15 +61,15 @@ def test_values_in_range_that_no_run_could_hold_are_one_line(capsys, key, value,
 
 
 def test_an_animation_wider_than_a_gif_allows_is_refused():
-    raw = {"sim": {"box": [100.0, 1.0]}, "render": {"width": 4096},
+    raw = {"sim": {"box": [100.0, 1.0]}, "render": {"height": 4096},
            "scene": {"blocks": [{"origin": [0.1, 0.1], "count": [2, 2]}]}}
-    with pytest.raises(ConfigError, match=r"render\.width, sim\.box: the field view would be "
+    with pytest.raises(ConfigError, match=r"render\.height, sim\.box: the field view would be "
                                           r"4.1e\+05 px wide"):
         Config(raw)
     # Without animations the preview still is drawn, and its memory is what refuses it.
-    with pytest.raises(ConfigError, match=r"render\.width, sim\.box: this run needs about .* "
+    with pytest.raises(ConfigError, match=r"render\.height, sim\.box: this run needs about .* "
                                           r"for the previews \(409600 x 4096 px field view\)"):
-        Config({**raw, "render": {"width": 4096, "gif": False}})
+        Config({**raw, "render": {"height": 4096, "gif": False}})
 
 
 def test_max_memory_refuses_runs_and_sweeps_naming_keys_and_estimate(tmp_path, capsys):
@@ -108,7 +108,7 @@ def test_sizes_that_are_not(text):
 
 def test_a_disk_too_small_for_the_run_is_refused_before_it_starts(tmp_path, monkeypatch):
     monkeypatch.setattr(resources, "free_disk", lambda path: 100_000.0)
-    with pytest.raises(ConfigError, match=r"output\.frames, render\.stride, render\.width: this "
+    with pytest.raises(ConfigError, match=r"output\.frames, render\.stride, render\.height: this "
                                           r"run writes about .* more than the 97.7 KiB free"):
         run(Config(), tmp_path / "o", progress=False)
     assert not (tmp_path / "o").exists()

@@ -319,7 +319,7 @@ class LiveServer:
 
         cfg, stage = self.session.cfg, self.session.stage
         box = tuple(cfg.sim.box)
-        size = render.field_shape(box, cfg.render.width)[::-1]
+        size = render.field_shape(box, cfg.render.height)[::-1]
         rho = density_grid(fr.positions, box, self.grid, h=cfg.sim.h, mass=cfg.sim.mass,
                            rest_density=cfg.sim.rest_density)
         r = cfg.render
