@@ -21,7 +21,11 @@ def chromium_path() -> str:
     path = os.environ.get("CHROMIUM") or shutil.which("chromium") or shutil.which(
         "chromium-browser")
     if not path:
-        pytest.fail("no chromium on PATH: apt-get install -y chromium (or set CHROMIUM)")
+        # CI installs it (.ci/run) and must not pass without these tests; elsewhere they skip.
+        why = "no chromium on PATH: apt-get install -y chromium (or set CHROMIUM)"
+        if os.environ.get("CI"):
+            pytest.fail(why)
+        pytest.skip(why)
     return path
 
 
