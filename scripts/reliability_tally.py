@@ -61,14 +61,20 @@ def _signal_mid_run(tmp: Path, sig) -> tuple[int, str]:
     return proc.returncode, _last_line(err) + f" (folder afterwards: {left or 'empty'})"
 
 
-def _second_writer(tmp: Path) -> tuple[int, str]:
-    out = tmp / "locked"
+def _holder(out: Path) -> subprocess.Popen:
+    """Another process holding `out`'s lock (returns once it holds it)."""
     holder = subprocess.Popen(
         [sys.executable, "-c", "import time; from taichi_pbf import outputs\n"
          f"with outputs.claim([{str(out)!r}]):\n    print('held', flush=True); time.sleep(60)"],
         stdout=subprocess.PIPE, text=True, cwd=ROOT, env=ENV)
+    holder.stdout.readline()
+    return holder
+
+
+def _second_writer(tmp: Path) -> tuple[int, str]:
+    out = tmp / "locked"
+    holder = _holder(out)
     try:
-        holder.stdout.readline()
         return _run(["run", PATCH, "--quiet", "--frames", "3", "--out", str(out)])
     finally:
         holder.kill()
@@ -77,11 +83,7 @@ def _second_writer(tmp: Path) -> tuple[int, str]:
 
 def _after_crash(tmp: Path) -> tuple[int, str]:
     out = tmp / "crashed"
-    holder = subprocess.Popen(
-        [sys.executable, "-c", "import time; from taichi_pbf import outputs\n"
-         f"with outputs.claim([{str(out)!r}]):\n    print('held', flush=True); time.sleep(60)"],
-        stdout=subprocess.PIPE, text=True, cwd=ROOT, env=ENV)
-    holder.stdout.readline()
+    holder = _holder(out)
     holder.send_signal(signal.SIGKILL)
     holder.wait()
     code, line = _run(["run", PATCH, "--quiet", "--frames", "3", "--out", str(out)])

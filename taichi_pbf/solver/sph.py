@@ -2,7 +2,7 @@
 
 poly6:          W(r)      =  4 / (pi h^8) (h^2 - r^2)^3          for r < h
 spiky gradient: grad W(d) = -30 / (pi h^5) (h - r)^2 d / r        for 0 < r < h
-The coefficients depend on h only, so the solver passes them in precomputed per simulation.
+The coefficients depend on h only, so the solver packs them per simulation (tables.param_row).
 """
 
 import math
@@ -10,14 +10,6 @@ import math
 import taichi as ti
 
 vec2 = ti.types.vector(2, ti.f32)
-
-
-def poly6_coef(h: float) -> float:
-    return 4.0 / (math.pi * h**8)
-
-
-def spiky_coef(h: float) -> float:
-    return -30.0 / (math.pi * h**5)
 
 
 @ti.func
