@@ -181,7 +181,10 @@ class Simulation:
                              for p in cfg.interaction.pushes]
         if cfg.gravity.to_dict() != old.gravity.to_dict():
             self._gravity[sim] = cfg.gravity.magnitude * direction(cfg.gravity.angle)
-        regrid = grid_of(cfg.sim) != grid_of(old.sim) or cfg.sim.skin != old.sim.skin
+        # A new cell size (h or skin) invalidates the list and the cells even where the grid
+        # keeps its shape.
+        regrid = (grid_of(cfg.sim) != grid_of(old.sim) or cfg.sim.skin != old.sim.skin
+                  or cfg.sim.h != old.sim.h)
         simi = self._upload_tables(self._simi.to_numpy())
         if regrid:
             simi[:, INT.stale] = 1  # every simulation's cells moved within the cell table
