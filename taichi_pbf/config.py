@@ -364,11 +364,6 @@ def _check_combinations(cfg: Config) -> None:
         raise ConfigError(f"{cfg.leds.margin:g} leaves no box for the LED grid", "leds.margin")
 
 
-def particle_count(cfg: Config) -> int:
-    blocks = sum(b.count[0] * b.count[1] for b in cfg.scene.blocks)
-    return blocks + sum(f.n for f in cfg.scene.fills)
-
-
 def json_schema() -> dict:
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",

@@ -11,7 +11,7 @@ import numpy as np
 
 import render
 
-from . import sampler
+from . import geometry, sampler
 from .config import Config
 from .leds import LedStage
 
@@ -26,9 +26,8 @@ class Views:
         """`out` None: pictures only (for measuring them), no animation files."""
         self.cfg, self.stage, self.out = cfg, stage, out
         r = cfg.render
-        self.pitch = max(8, int(round(r.height / cfg.leds.height)))
-        bw, bh = cfg.sim.box
-        self.size_px = (max(8, int(round(r.height * bw / bh))), r.height)  # (w, h): height fixed
+        self.pitch = geometry.led_pitch(cfg)
+        self.size_px = geometry.field_size_px(cfg)
         self.grid = render.field_shape(tuple(cfg.sim.box),
                                        (max(4, self.size_px[0] // FIELD_GRID_PX),
                                         max(4, self.size_px[1] // FIELD_GRID_PX)))

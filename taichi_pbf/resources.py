@@ -28,7 +28,9 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from . import geometry
 from .errors import ConfigError
+from .geometry import ceil_big
 from .inputs import size_text
 
 # --- the solver's arrays (taichi_pbf/solver) -----------------------------------------------
@@ -101,34 +103,17 @@ class Estimate:
 # --- counts the config fixes -----------------------------------------------------------------
 
 
-def particles(cfg) -> int:
-    return (sum(b.count[0] * b.count[1] for b in cfg.scene.blocks)
-            + sum(f.n for f in cfg.scene.fills))
-
-
-def _ceil(x: float) -> float:
-    """math.ceil that passes inf and values beyond 2^53 through (they stay floats)."""
-    return math.ceil(x) if abs(x) < 2.0**53 else x
-
-
-def _list_radius(s) -> float:
-    return s.h * (1.0 + s.skin)
-
-
 def cells(cfg) -> float:
     """Binning cells of one simulation (a float: it may be astronomically large)."""
-    w, h = cfg.sim.box
-    cell = _list_radius(cfg.sim)
-    return max(1.0, _ceil(w / cell - 1e-6)) * max(1.0, _ceil(h / cell - 1e-6))
+    return geometry.cell_count(cfg.sim)
 
 
 def neighbour_slots(cfg) -> float:
     """Neighbour-table slots per particle once the solver has binned the starting scene: room
     for a fluid at rest density, or the densest start block's count within the list radius
     if that is more (the table widens to it on the first binning)."""
-    s = cfg.sim
-    radius = _list_radius(s)
-    rest = math.pi * radius**2 * s.rest_density / s.mass
+    radius = geometry.list_radius(cfg.sim)
+    rest = geometry.rest_neighbours(cfg.sim)
     if not math.isfinite(rest):
         return rest
     slots = max(NEIGHBOUR_MIN, math.floor(rest * NEIGHBOUR_SLACK) + NEIGHBOUR_EXTRA)
@@ -144,19 +129,19 @@ def neighbour_slots(cfg) -> float:
 
 
 def field_pixels(cfg) -> tuple[float, float]:
-    """(width, height) of the field view in pixels (run.Views sizes it the same way)."""
-    bw, bh = cfg.sim.box
-    return max(8.0, float(_ceil(cfg.render.height * bw / bh - 0.5))), float(cfg.render.height)
+    """(width, height) of the field view in pixels (the previews size it by the same rule)."""
+    w, h = geometry.field_size_px(cfg)
+    return float(w), float(h)
 
 
 def _led_pixels(cfg) -> float:
-    pitch = max(8, round(cfg.render.height / cfg.leds.height))
+    pitch = geometry.led_pitch(cfg)
     return float(pitch * cfg.leds.width * pitch * cfg.leds.height)
 
 
 def _stencil(h: float, cell_w: float, cell_h: float) -> float:
     """Elements density_grid works on for one particle on a grid of this cell size."""
-    return (2 * _ceil(h / cell_w) + 2) * (2 * _ceil(h / cell_h) + 2)
+    return (2 * ceil_big(h / cell_w) + 2) * (2 * ceil_big(h / cell_h) + 2)
 
 
 def _led_count(cfg) -> float:
@@ -170,7 +155,7 @@ def solver_bytes(cfgs) -> float:
     """Bytes of the solver's Taichi arrays for these configs as one batch: the formula that
     `Simulation.memory_bytes()` measures once they are allocated."""
     cfgs = list(cfgs) if isinstance(cfgs, (list, tuple)) else [cfgs]
-    n = sum(particles(c) for c in cfgs)
+    n = sum(geometry.particle_count(c) for c in cfgs)
     slots = max(neighbour_slots(c) for c in cfgs)
     return (n * (SOLVER_BYTES_PER_PARTICLE + slots * SOLVER_BYTES_PER_SLOT)
             + sum(cells(c) for c in cfgs) * SOLVER_BYTES_PER_CELL)
@@ -179,7 +164,7 @@ def solver_bytes(cfgs) -> float:
 def estimate(cfgs, *, previews: bool = True) -> Estimate:
     """Memory and disk of these configs run as one batch (one Simulation)."""
     cfgs = list(cfgs) if isinstance(cfgs, (list, tuple)) else [cfgs]
-    n = sum(particles(c) for c in cfgs)
+    n = sum(geometry.particle_count(c) for c in cfgs)
     slots = max(neighbour_slots(c) for c in cfgs)  # one table width for the whole batch
     ncell = sum(cells(c) for c in cfgs)
     est = Estimate()
@@ -198,7 +183,7 @@ def estimate(cfgs, *, previews: bool = True) -> Estimate:
 
 
 def _outputs(cfg, previews: bool) -> Estimate:
-    frames, n, leds = cfg.output.frames, particles(cfg), _led_count(cfg)
+    frames, n, leds = cfg.output.frames, geometry.particle_count(cfg), _led_count(cfg)
     est = Estimate()
     held = frames * (FRAME_BYTES + leds * LED_BYTES_PER_LED
                      + (n * PARTICLE_FRAME_BYTES if cfg.output.particles else 0))
@@ -376,7 +361,7 @@ def _refuse_memory(est: Estimate, limit: float, where: str, what: str) -> Config
 
 def check_config(cfg) -> None:
     """Refuse what Taichi cannot represent or no run on this machine could hold."""
-    n, slots, ncell = particles(cfg), neighbour_slots(cfg), cells(cfg)
+    n, slots, ncell = geometry.particle_count(cfg), neighbour_slots(cfg), cells(cfg)
     if n * slots > TAICHI_MAX_DIM:
         s = cfg.sim
         raise ConfigError(
@@ -410,7 +395,7 @@ def _check_batch_dims(cfgs, what: str) -> None:
     array limit while their sum does not."""
     if len(cfgs) < 2:
         return
-    n = sum(particles(c) for c in cfgs)
+    n = sum(geometry.particle_count(c) for c in cfgs)
     slots = max(neighbour_slots(c) for c in cfgs)
     ncell = sum(cells(c) for c in cfgs)
     if n * slots > TAICHI_MAX_DIM or ncell + 1 > TAICHI_MAX_DIM:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from taichi_pbf import resources
+from taichi_pbf import geometry, resources
 from taichi_pbf.cli import main
 from taichi_pbf.config import Config
 from taichi_pbf.errors import ConfigError
@@ -147,7 +147,7 @@ def test_machine_and_free_memory_are_read_and_the_user_limit_wins(monkeypatch):
 def test_a_batch_too_big_for_one_taichi_array_is_refused_though_each_run_fits(monkeypatch):
     monkeypatch.setattr(resources, "TAICHI_MAX_DIM", 100_000)  # instead of 2^31 - 1 configs
     cfg = Config({"sim": {"rest_density": 20.0}})  # 362 slots x 128 particles each
-    one = resources.particles(cfg) * resources.neighbour_slots(cfg)
+    one = geometry.particle_count(cfg) * resources.neighbour_slots(cfg)
     assert one == 46336
     with pytest.raises(ConfigError, match=r"batch_size: this batch of 4 runs would need 1.85e\+05 "
                                           r"neighbour-table slots"):

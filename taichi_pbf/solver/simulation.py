@@ -19,6 +19,7 @@ import taichi as ti
 
 from .. import runtime
 from ..errors import ConfigError, SimulationError
+from ..geometry import grid_shape, particle_count, rest_neighbours
 from ..gravity import direction
 from ..scene import initial_positions
 from . import drivers
@@ -33,7 +34,6 @@ from .tables import (
     PARAM,
     PUSH,
     STATE,
-    grid_of,
     int_row,
     obstacle_row,
     param_row,
@@ -113,10 +113,9 @@ class Simulation:
         self._st = _upload(ti.f32, st)
         self._ids = _upload(ti.i32, ids)
         self._simi = _upload(ti.i32, simi)
-        # Room for a fluid at rest density: pi (h + skin)^2 rho0 / m list neighbours. Denser
-        # spots scan their cells instead; the table widens once they are more than a few.
-        rest = max(np.pi * (c.sim.h * (1 + c.sim.skin)) ** 2 * c.sim.rest_density / c.sim.mass
-                   for c in configs)
+        # Room for a fluid at rest density: pi (h (1 + skin))^2 rho0 / m list neighbours.
+        # Denser spots scan their cells instead; the table widens once they are more than a few.
+        rest = max(rest_neighbours(c.sim) for c in configs)
         self._width = max(2, math.ceil(rest))
         self._nbr = ti.ndarray(ti.i32, (self.n * self._width,))
         # What a measurement reads out: a row per simulation (DIAG), then a row per particle
@@ -143,7 +142,7 @@ class Simulation:
         # One table: the simulations' parameter rows, then every obstacle's, then every push's.
         push_first = self.nsim + sum(len(c.scene.obstacles) for c in self.configs)
         for b, c in enumerate(self.configs):
-            nx, ny = grid_of(c.sim)
+            nx, ny = grid_shape(c.sim)
             simf.append(param_row(c.sim))
             new[b] = int_row(c.sim, n=int(self.counts[b]), offset=int(self.offsets[b]),
                              cell_offset=cell_offset,
@@ -170,8 +169,6 @@ class Simulation:
         """Replace simulation `sim`'s parameters (solver, box, obstacles, pushes, gravity) by a
         validated Config's, keeping its particles, their velocities and its step count: live
         tuning, without recompiling. The particle count must stay the same."""
-        from ..config import particle_count
-
         if particle_count(cfg) != self.counts[sim]:
             raise ConfigError(f"set_config: simulation {sim} has {self.counts[sim]} particles, "
                              f"the new config {particle_count(cfg)}")
@@ -183,7 +180,7 @@ class Simulation:
             self._gravity[sim] = cfg.gravity.magnitude * direction(cfg.gravity.angle)
         # A new cell size (h or skin) invalidates the list and the cells even where the grid
         # keeps its shape.
-        regrid = (grid_of(cfg.sim) != grid_of(old.sim) or cfg.sim.skin != old.sim.skin
+        regrid = (grid_shape(cfg.sim) != grid_shape(old.sim) or cfg.sim.skin != old.sim.skin
                   or cfg.sim.h != old.sim.h)
         simi = self._upload_tables(self._simi.to_numpy())
         if regrid:

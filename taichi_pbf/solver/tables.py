@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import math
 
+from ..geometry import grid_shape, list_radius
+
 
 class Columns:
     """Named columns of a table. `cols.name` is the column's index; `cols.row(values)` packs a
@@ -35,7 +37,7 @@ class Columns:
 # Per-simulation float parameters.
 PARAM = Columns("param", (
     "box_w", "box_h",  # the tank spans [0, box_w] x [0, box_h]
-    "h", "cell",  # kernel radius; binning cell = neighbour-list radius h + skin
+    "h", "cell",  # kernel radius; binning cell = neighbour-list radius h (1 + skin)
     "skin_half2",  # (skin / 2)^2: a particle that moved further since the build forces a rebuild
     "mass", "rest_density", "dt", "clamp", "eps",
     "tensile_k", "inv_w_dq",  # s_corr = -k (W(r) * inv_w_dq)^n
@@ -109,7 +111,7 @@ def param_row(s) -> list:
     poly6 = 4.0 / (math.pi * h**8)
     w_dq = poly6 * (h * h - (s.tensile_dq * h) ** 2) ** 3
     return PARAM.row({
-        "box_w": s.box[0], "box_h": s.box[1], "h": h, "cell": h * (1.0 + s.skin),
+        "box_w": s.box[0], "box_h": s.box[1], "h": h, "cell": list_radius(s),
         "skin_half2": (0.5 * s.skin * h) ** 2, "mass": s.mass, "rest_density": s.rest_density,
         "dt": s.dt, "clamp": s.clamp, "eps": s.eps, "tensile_k": s.tensile_k,
         "inv_w_dq": 1.0 / w_dq, "restitution": s.restitution,
@@ -120,15 +122,9 @@ def param_row(s) -> list:
     })
 
 
-def grid_of(s) -> tuple[int, int]:
-    """Cells along x and y: cells of the list radius h (1 + skin) covering the box."""
-    cell = s.h * (1.0 + s.skin)
-    return (max(1, math.ceil(s.box[0] / cell - 1e-6)), max(1, math.ceil(s.box[1] / cell - 1e-6)))
-
-
 def int_row(s, *, n: int, offset: int, cell_offset: int, obstacles: tuple[int, int],
             pushes: tuple[int, int]) -> list:
-    nx, ny = grid_of(s)
+    nx, ny = grid_shape(s)
     return INT.row({
         "n": n, "offset": offset, "iterations": s.iterations, "tensile_n": s.tensile_n,
         "nx": nx, "ny": ny, "cell_offset": cell_offset,

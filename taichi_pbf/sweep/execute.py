@@ -22,8 +22,9 @@ import yaml
 
 from .. import resources, runtime
 from ..atomic import write_json, write_text
-from ..config import Config, particle_count
+from ..config import Config
 from ..errors import ConfigError
+from ..geometry import particle_count
 from ..outputs import disk_full
 from ..run import batch_key, run_batch
 from .executors import EXECUTORS, SMALL_SIM
