@@ -57,7 +57,7 @@ def stage_table(code: Path) -> dict:
     import numpy as np
 
     import render
-    from taichi_pbf import runtime, sampler
+    from taichi_pbf import runtime
     from taichi_pbf.config import load_config
     from taichi_pbf.gravity import gravity_source
     from taichi_pbf.solver import Simulation
@@ -73,15 +73,13 @@ def stage_table(code: Path) -> dict:
 
     runtime.init("cpu")
     cfg = load_config(CONFIG)
-    box, r = tuple(cfg.sim.box), cfg.render
     # One untimed frame first: kernels loaded, lookup tables and glyphs built.
     warm_sim, warm_stage = Simulation(cfg), led_stage(cfg)
     warm_sim.step(2)
     warm_sim.diagnostics(0)
     views = views_mod.Views(cfg, warm_stage, None)
     p, v = warm_sim.positions(0), warm_sim.velocities(0)
-    _draw(views, render, sampler, cfg, warm_stage, p, v, 0, 0.0, warm_stage.frame(p, v),
-          (0.0, -100.0), box, r)
+    _draw(views, p, v, 0, 0.0, warm_stage.frame(p, v), (0.0, -100.0))
     sim, stage = Simulation(cfg), led_stage(cfg)
     views = views_mod.Views(cfg, stage, None)
     source = gravity_source(cfg)
@@ -112,8 +110,7 @@ def stage_table(code: Path) -> dict:
                 continue
             drawn += 1
             g = source.at(np.array([sim.time]))[0]
-            times, pics = _draw(views, render, sampler, cfg, stage, pos, vel, f, sim.time, led,
-                                g, box, r)
+            times, pics = _draw(views, pos, vel, f, sim.time, led, g)
             for k in ("field_view", "led_view", "compose"):
                 clock[k] += times[k]
             t5 = time.perf_counter()
@@ -134,41 +131,17 @@ def _gif_writer(render, views, path: Path, fps: float):
     return make(path.name, path, fps) if make else render.GifWriter(path, fps)
 
 
-def _draw(views, render, sampler, cfg, stage, pos, vel, index, t, led, gravity, box, r):
-    """One frame's three pictures, each step timed; through the checkout's own Views where it
-    splits them (`field`, `leds`, `compose`), else through the render calls Views.add made."""
-    times = {}
+def _draw(views, pos, vel, index, t, led, gravity):
+    """One frame's three pictures through the checkout's own drawing code (`field`, `leds`,
+    `compose`, which every measured revision has), each step timed."""
     t0 = time.perf_counter()
-    if hasattr(views, "field"):
-        field_img = views.field(pos, vel, t, gravity)
-        t1 = time.perf_counter()
-        led_img = views.leds(led)
-        t2 = time.perf_counter()
-        both = views.compose(field_img, led_img, index, t, led)
-    else:
-        from taichi_pbf.run import obstacle_at
-
-        density = sampler.density_grid(pos, box, views.grid, h=cfg.sim.h, mass=cfg.sim.mass,
-                                       rest_density=cfg.sim.rest_density)
-        by_speed = r.color_by_speed
-        import numpy as np
-        field_img = render.field_view(
-            density, box=box, size_px=views.size_px, threshold=r.threshold,
-            positions=pos if by_speed or r.dots else None,
-            speeds=np.linalg.norm(vel, axis=1) if by_speed else None, dots=r.dots,
-            color_by_speed=by_speed, obstacles=[obstacle_at(o, t) for o in cfg.scene.obstacles],
-            gravity=tuple(gravity))
-        t1 = time.perf_counter()
-        led_img = render.led_view(
-            stage.unorient(led.rgb), mask=stage.unorient(stage.mask), pitch_px=views.pitch,
-            dot=r.led_dot, glow=r.led_glow, as_light=r.led_as_light,
-            wiring=stage.unorient(stage.index) if r.wiring else None)
-        t2 = time.perf_counter()
-        caption = (f"t={t:.2f} s  frame {index}  lit {led.lit}/{stage.count}  "
-                   f"{led.current_ma:.0f} mA")
-        both = render.side_by_side(field_img, led_img, caption=caption)
+    field_img = views.field(pos, vel, t, gravity)
+    t1 = time.perf_counter()
+    led_img = views.leds(led)
+    t2 = time.perf_counter()
+    both = views.compose(field_img, led_img, index, t, led)
     t3 = time.perf_counter()
-    times["field_view"], times["led_view"], times["compose"] = t1 - t0, t2 - t1, t3 - t2
+    times = {"field_view": t1 - t0, "led_view": t2 - t1, "compose": t3 - t2}
     return times, (field_img, led_img, both)
 
 

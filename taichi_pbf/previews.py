@@ -19,33 +19,21 @@ FIELD_GRID_PX = 2  # the field view samples density every 2 px and upsamples (sm
 ANIMATIONS = ("field.gif", "leds.gif", "side_by_side.gif", "side_by_side.mp4")
 
 
-class Views:
-    """Field, LED and side-by-side pictures of the rendered frames, streamed into GIFs."""
+class Pictures:
+    """The pictures of one frame: the field view, the LED view and both side by side with the
+    caption. The one way a frame is drawn, for runs, live mode and the benchmarks."""
 
-    def __init__(self, cfg: Config, stage: LedStage, out: Path | None):
-        """`out` None: pictures only (for measuring them), no animation files."""
-        self.cfg, self.stage, self.out = cfg, stage, out
-        r = cfg.render
+    def __init__(self, cfg: Config, stage: LedStage):
+        self.cfg, self.stage = cfg, stage
         self.pitch = geometry.led_pitch(cfg)
         self.size_px = geometry.field_size_px(cfg)
         self.grid = render.field_shape(tuple(cfg.sim.box),
                                        (max(4, self.size_px[0] // FIELD_GRID_PX),
                                         max(4, self.size_px[1] // FIELD_GRID_PX)))
-        # The preview still is taken 60% of the way in: the fluid is moving by then.
-        self.preview_frame = int(round(0.6 * (cfg.output.frames - 1)))
-        self.preview = None
         # The LED stage works in the matrix's mounted layout; previews show it upright.
         self._mask = stage.unorient(stage.mask)
-        self._wiring = stage.unorient(stage.index) if r.wiring else None
-        names = ["field.gif", "leds.gif", "side_by_side.gif"] if r.gif and out else []
-        if r.mp4 and out:
-            names.append("side_by_side.mp4")
-        fps = r.fps / r.stride
-        # Each animation encodes on a thread of its own while the solver runs the next frame.
-        self.writers = {n: render.BackgroundWriter(self.gif_writer(n, out / n, fps))
-                        for n in names}
+        self._wiring = stage.unorient(stage.index) if cfg.render.wiring else None
 
-    # -- the pictures of one frame -------------------------------------------------------------
     def field(self, positions, velocities, t: float, gravity) -> np.ndarray:
         cfg = self.cfg
         box, r = tuple(cfg.sim.box), cfg.render
@@ -71,11 +59,36 @@ class Views:
                    f"{led.current_ma:.0f} mA")
         return render.side_by_side(field_img, led_img, caption=caption)
 
+    def draw(self, positions, velocities, t: float, gravity, led, index: int):
+        """(field view, LED view, side by side) of one frame."""
+        field_img = self.field(positions, velocities, t, gravity)
+        led_img = self.leds(led)
+        return field_img, led_img, self.compose(field_img, led_img, index, t, led)
+
+
+class Views(Pictures):
+    """A run's frames drawn (`Pictures`) and streamed into the animation files."""
+
+    def __init__(self, cfg: Config, stage: LedStage, out: Path | None):
+        """`out` None: pictures only (for measuring them), no animation files."""
+        super().__init__(cfg, stage)
+        self.out = out
+        r = cfg.render
+        # The preview still is taken 60% of the way in: the fluid is moving by then.
+        self.preview_frame = int(round(0.6 * (cfg.output.frames - 1)))
+        self.preview = None
+        names = ["field.gif", "leds.gif", "side_by_side.gif"] if r.gif and out else []
+        if r.mp4 and out:
+            names.append("side_by_side.mp4")
+        fps = r.fps / r.stride
+        # Each animation encodes on a thread of its own while the solver runs the next frame.
+        self.writers = {n: render.BackgroundWriter(self.gif_writer(n, out / n, fps))
+                        for n in names}
+
     def add(self, fr) -> None:
         """Draw a frame (a run.Frame) and hand its pictures to the animation writers."""
-        field_img = self.field(fr.positions, fr.velocities, fr.t, fr.gravity)
-        led_img = self.leds(fr.led)
-        both = self.compose(field_img, led_img, fr.index, fr.t, fr.led)
+        field_img, led_img, both = self.draw(fr.positions, fr.velocities, fr.t, fr.gravity,
+                                             fr.led, fr.index)
         if fr.index <= self.preview_frame:
             self.preview = both
         for name, img in zip(ANIMATIONS, (field_img, led_img, both, both), strict=True):
