@@ -179,7 +179,7 @@ def cmd_validate(args) -> int:
 
 def cmd_stream(args) -> int:
     cfg = _load(args, args.frames)
-    from .leds.stream import stream
+    from .stream import stream
 
     stats = stream(cfg, args.ddp, order=args.order, loop=args.loop)
     failed = f", {stats['failed']} not sent: no route to it" if stats.get("failed") else ""

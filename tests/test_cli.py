@@ -141,7 +141,7 @@ def test_every_shipped_config_runs(path, tmp_path):
 def test_stream_plays_every_frame_to_a_loopback_ddp_receiver(tmp_path, capsys):
     import socket
 
-    from taichi_pbf.leds.ddp import parse_header
+    from taichi_pbf.netout.ddp import parse_header
 
     # The frames a normal run of the same config produces, for comparison byte by byte.
     out = tmp_path / "ref"

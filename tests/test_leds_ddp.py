@@ -1,4 +1,4 @@
-"""Tests for taichi_pbf.leds.ddp: packet layout, a loopback receiver, pacing.
+"""Tests for taichi_pbf.netout.ddp: packet layout, a loopback receiver, pacing.
 
 Only ever sends to 127.0.0.1.
 """
@@ -10,7 +10,7 @@ import pytest
 
 from taichi_pbf.config import Config
 from taichi_pbf.leds import LedStage
-from taichi_pbf.leds.ddp import (
+from taichi_pbf.netout.ddp import (
     DDP_PORT,
     DdpSender,
     ddp_packets,

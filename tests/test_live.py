@@ -19,11 +19,11 @@ from taichi_pbf import cli
 from taichi_pbf.config import Config, load_config
 from taichi_pbf.errors import ConfigError, SimulationError
 from taichi_pbf.gravity import gravity_source, read_recorded, step_times, write_recorded
-from taichi_pbf.leds.ddp import DDP_HEADER_LEN, ddp_payload, parse_header
 from taichi_pbf.live import imu
 from taichi_pbf.live.protocol import decode_frame, encode_frame, grid_shape
 from taichi_pbf.live.server import Background, Driver, LiveServer
 from taichi_pbf.live.session import LiveSession
+from taichi_pbf.netout.ddp import DDP_HEADER_LEN, ddp_payload, parse_header
 
 
 def patch(**overrides) -> Config:

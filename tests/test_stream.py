@@ -10,8 +10,8 @@ import pytest
 
 from taichi_pbf.cli import main
 from taichi_pbf.errors import ConfigError
-from taichi_pbf.leds.ddp import ddp_packets, parse_header
 from taichi_pbf.netout import TolerantSender, ddp_target
+from taichi_pbf.netout.ddp import ddp_packets, parse_header
 
 ROOT = Path(__file__).resolve().parents[1]
 PATCH = str(ROOT / "configs" / "patch.yaml")
@@ -105,7 +105,7 @@ def test_send_errors_of_a_vanished_receiver_are_counted_not_raised():
 
 def test_the_address_is_checked_by_the_python_api_too():
     from taichi_pbf.config import Config
-    from taichi_pbf.leds.stream import stream
+    from taichi_pbf.stream import stream
 
     with pytest.raises(ConfigError, match="does not resolve"):
         stream(Config(), "nowhere.invalid")

@@ -1,7 +1,6 @@
 """LED stage: particles -> levels -> colour -> gamma -> brightness -> current limit -> layout
--> colour order -> wire bytes, plus exports (npz, C header, ledmap.json, power CSV) and DDP
-streaming.  Pure numpy; no Taichi (but `stream`, which drives a simulation: it imports the
-solver only when a stream starts).
+-> colour order -> wire bytes, plus exports (npz, C header, ledmap.json, power CSV). Pure
+numpy; no Taichi. Sending the frames to a real matrix is `taichi_pbf.netout`'s job.
 
 Typical use::
 

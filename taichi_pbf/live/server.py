@@ -134,7 +134,7 @@ class Client:
 
 
 def parse_ddp(address: str) -> tuple[str, int]:
-    from ..leds.ddp import DDP_PORT
+    from ..netout.ddp import DDP_PORT
 
     host, sep, port = address.rpartition(":")
     if not sep:
@@ -177,7 +177,7 @@ class LiveServer:
         self.last_frame = None
         self.url = ""
         if ddp:
-            from ..leds.ddp import DdpSender
+            from ..netout.ddp import DdpSender
 
             self.ddp_address = parse_ddp(ddp)
             self.ddp = DdpSender(*self.ddp_address)
@@ -260,7 +260,7 @@ class LiveServer:
             self.loop.call_soon_threadsafe(self._fan_out, data)
 
     def _send_ddp(self, fr) -> None:
-        from ..leds.ddp import ddp_payload
+        from ..netout.ddp import ddp_payload
 
         try:
             self.ddp.send_frame(ddp_payload(fr.led, order=self.ddp_order))

@@ -1,23 +1,18 @@
-"""`taichi-pbf stream`: simulate a config and play its LED frames live over DDP (ddp.py).
-
-The rest of taichi_pbf.leds is pure numpy; this module drives the simulation, which it imports
-only when a stream starts."""
+"""`taichi-pbf stream`: simulate a config and play its LED frames live over DDP."""
 
 from __future__ import annotations
 
-from ..errors import SimulationError
-from .ddp import DdpSender, ddp_payload, play
+from . import resources
+from .errors import SimulationError
+from .netout import DdpSender, TolerantSender, ddp_payload, ddp_target, play
+from .run import frames, led_stage
+from .solver import Simulation
 
 
 def stream(cfg, address: str, *, order: str = "wire", loop: bool = False) -> dict:
     """Simulate `cfg` and play its LED frames live over DDP to `address` (HOST[:PORT]) at
     render.fps. WLED applies its own colour order, so the payload is RGB: in wire order (WLED
     set up as a plain strip) or logical row-major order (WLED set up as a 2D matrix)."""
-    from .. import resources
-    from ..netout import TolerantSender, ddp_target
-    from ..run import frames, led_stage
-    from ..solver import Simulation
-
     host, port = ddp_target(address)  # checked and resolved before anything is simulated
     resources.check_run([cfg], None, previews=False)
     with DdpSender(host, port) as raw:

@@ -1,5 +1,9 @@
 """Stream LED frames to a real matrix with DDP (Distributed Display Protocol) over UDP.
 
+UDP has no connection: a WLED that is switched off, rebooting or out of Wi-Fi range makes
+sends fail (no route, host unreachable, no buffer space) or vanish silently. Neither should end a
+stream that is meant to run until the matrix is back: `TolerantSender` counts failed frames.
+
 Header (10 bytes, no timecode), as in the 3waylabs DDP spec and WLED's handler:
 
     byte 0   flags: 0x40 (version 1) | 0x01 (push) on the frame's last packet only
@@ -42,6 +46,7 @@ __all__ = [
     "parse_header",
     "next_sequence",
     "DdpSender",
+    "TolerantSender",
     "play",
 ]
 
@@ -155,6 +160,24 @@ class DdpSender:
 
     def __exit__(self, *exc):
         self.close()
+
+
+class TolerantSender:
+    """Wraps a DdpSender: a frame whose send fails is counted in `failed`, and the stream goes
+    on (the next frame may well get through)."""
+
+    def __init__(self, sender):
+        self.sender = sender
+        self.failed = 0
+        self.last_error: str | None = None
+
+    def send_frame(self, wire) -> int:
+        try:
+            return self.sender.send_frame(wire)
+        except OSError as err:
+            self.failed += 1
+            self.last_error = err.strerror or str(err)
+            return 0
 
 
 def play(frames: Iterable, fps: float, sender, *, payload: Callable | None = None,
