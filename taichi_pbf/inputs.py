@@ -190,3 +190,62 @@ def read_yaml_file(path: str | Path, what: str, *, shown: str | None = None,
     if data is None and not allow_empty:
         raise ConfigError(f"{name}: the {what} holds only comments (write {{}} for all defaults)")
     return data
+
+
+# --- YAML with line numbers (specs report errors at their line) --------------------------------
+
+
+class LineTable:
+    """Line numbers of spec keys and list items, by key path tuple."""
+
+    def __init__(self, source: str, table: dict):
+        self.source, self.table = source, table
+
+    def of(self, path: tuple) -> int | None:
+        path = tuple(path)
+        while path:
+            if path in self.table:
+                return self.table[path]
+            path = path[:-1]
+        return self.table.get((), None)
+
+    def error(self, path: tuple, message: str) -> ConfigError:
+        line = self.of(path)
+        where = f"{self.source}:{line}" if line else self.source
+        return ConfigError(f"{where}: {message}")
+
+
+def read_yaml_lines(path: Path, what: str) -> tuple[object, LineTable]:
+    """A YAML file (`what` names it in errors: "sweep spec") and the line of each key path."""
+    loader = yaml_loader(read_text(path, what, shown=str(path)))
+    try:
+        node = loader.get_single_node()
+        data = loader.construct_document(node) if node is not None else None
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f"{path.name}:{mark.line + 1}" if mark else path.name
+        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+        raise ConfigError(f"{where}: malformed YAML: {problem}") from None
+    finally:
+        loader.dispose()
+    if node is None:
+        raise ConfigError(f"{path}: the {what} holds only comments")
+    table: dict = {}
+
+    def walk(n, prefix):
+        table.setdefault(prefix, n.start_mark.line + 1)
+        if isinstance(n, yaml.MappingNode):
+            for k, v in n.value:
+                key = k.value if isinstance(k, yaml.ScalarNode) else None
+                if key is None:
+                    continue
+                table[prefix + (key,)] = k.start_mark.line + 1
+                walk(v, prefix + (key,))
+        elif isinstance(n, yaml.SequenceNode):
+            for i, v in enumerate(n.value):
+                table[prefix + (i,)] = v.start_mark.line + 1
+                walk(v, prefix + (i,))
+
+    if node is not None:
+        walk(node, ())
+    return data, LineTable(path.name, table)

@@ -17,7 +17,8 @@ import render
 from render import text
 
 from ..run import led_stage
-from .spec import Sweep, format_value
+from .expand import format_value
+from .spec import Sweep
 
 STILL_AT = 0.6  # contact.png shows each run 60% of the way in, like a run's preview.png
 MAX_GIF_RUNS = 100  # above this many runs contact.gif is left out (contact.png is still made)

@@ -10,7 +10,8 @@ import math
 from pathlib import Path
 
 from ..atomic import write_bytes, write_json, write_text
-from .spec import PlannedRun, Sweep, folder_safe, format_value
+from .expand import PlannedRun, folder_safe, format_value
+from .spec import Sweep
 
 STATUSES = ("done", "failed", "pending")
 

@@ -1,5 +1,6 @@
-"""Sweep specs: read the YAML (keeping line numbers), expand grid/zip/random/repeats into runs,
-and validate every run's full Config before anything starts.
+"""Sweep specs: the spec's own declarations, and the reading and checking of a spec (its YAML
+read with line numbers by `inputs.read_yaml_lines`; its runs laid out by `expand.py`), so that
+every run's full Config is validated before anything starts.
 
 Errors are ConfigErrors naming the spec file and line, then the spec key path:
 
@@ -10,20 +11,15 @@ from __future__ import annotations
 
 import collections
 import copy
-import hashlib
-import itertools
-import json
 import math
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from ..config import SECTIONS, Config, read_yaml
 from ..errors import ConfigError
-from ..inputs import read_text, yaml_loader
+from ..inputs import LineTable, read_yaml_lines
 from ..metrics import SUMMARY_METRICS
 from ..params import (
     Param,
@@ -36,6 +32,15 @@ from ..params import (
     validate_section,
 )
 from ..resources import MAX_RUNS
+from .expand import (
+    SEED_KEY,
+    PlannedRun,
+    combinations,
+    folder_safe,
+    format_value,
+    plan_runs,
+    short_names,
+)
 
 TOP_KEYS = ("name", "base", "set", "grid", "zip", "random", "repeats", "metrics", "objective",
             "previews", "contact", "batch_size")
@@ -45,7 +50,6 @@ SAMPLERS = ("range", "log_range", "choices")
 KNOWN_METRICS = SUMMARY_METRICS
 DEFAULT_METRICS = ("compression_mean", "compression_max", "kinetic_energy_mean", "lit_mean",
                    "flicker", "mean_ma", "peak_ma", "runtime_h")
-SEED_KEY = "scene.seed"
 
 # The spec's own sections and settings, declared like a run's parameters (docs/sweeps.md).
 RANDOM = Section("random", "Random samples: every listed key drawn n times, reproducibly.", (
@@ -71,24 +75,6 @@ BATCH_SIZE = Param("batch_size", "int", 256, "Most runs in one batched simulatio
 
 
 @dataclass
-class PlannedRun:
-    """One run of a sweep: its swept values, its validated config and its folder name."""
-
-    index: int
-    params: dict  # swept key path -> value, in sweep order
-    label: str  # readable, folder-safe: "tensile_k=0.05,iterations=3"
-    digest: str  # sha256 of the canonical JSON of the resolved config
-    config: Config
-
-    @property
-    def run_id(self) -> str:
-        return f"{self.label}-{self.digest[:8]}"
-
-    def canonical(self) -> dict:
-        return self.config.to_dict()
-
-
-@dataclass
 class Sweep:
     """A validated, expanded sweep spec (see docs/sweeps.md)."""
 
@@ -108,64 +94,6 @@ class Sweep:
 
     def short_names(self) -> dict[str, str]:
         return short_names(self.swept)
-
-
-# --- YAML with line numbers ------------------------------------------------------------------
-
-
-class _Lines:
-    """Line numbers of spec keys and list items, by key path tuple."""
-
-    def __init__(self, source: str, table: dict):
-        self.source, self.table = source, table
-
-    def of(self, path: tuple) -> int | None:
-        path = tuple(path)
-        while path:
-            if path in self.table:
-                return self.table[path]
-            path = path[:-1]
-        return self.table.get((), None)
-
-    def error(self, path: tuple, message: str) -> ConfigError:
-        line = self.of(path)
-        where = f"{self.source}:{line}" if line else self.source
-        return ConfigError(f"{where}: {message}")
-
-
-def _read_spec(path: Path) -> tuple[object, _Lines]:
-    loader = yaml_loader(read_text(path, "sweep spec", shown=str(path)))
-    try:
-        node = loader.get_single_node()
-        data = loader.construct_document(node) if node is not None else None
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        where = f"{path.name}:{mark.line + 1}" if mark else path.name
-        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
-        raise ConfigError(f"{where}: malformed YAML: {problem}") from None
-    finally:
-        loader.dispose()
-    if node is None:
-        raise ConfigError(f"{path}: the sweep spec holds only comments")
-    table: dict = {}
-
-    def walk(n, prefix):
-        table.setdefault(prefix, n.start_mark.line + 1)
-        if isinstance(n, yaml.MappingNode):
-            for k, v in n.value:
-                key = k.value if isinstance(k, yaml.ScalarNode) else None
-                if key is None:
-                    continue
-                table[prefix + (key,)] = k.start_mark.line + 1
-                walk(v, prefix + (key,))
-        elif isinstance(n, yaml.SequenceNode):
-            for i, v in enumerate(n.value):
-                table[prefix + (i,)] = v.start_mark.line + 1
-                walk(v, prefix + (i,))
-
-    if node is not None:
-        walk(node, ())
-    return data, _Lines(path.name, table)
 
 
 # --- key paths -------------------------------------------------------------------------------
@@ -191,37 +119,6 @@ def _related(a: str, b: str) -> bool:
     return a == b or a.startswith(b + ".") or b.startswith(a + ".")
 
 
-# --- values ----------------------------------------------------------------------------------
-
-
-def format_value(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, float):
-        return f"{value:.6g}"
-    if isinstance(value, (list, tuple)):
-        return "x".join(format_value(v) for v in value)
-    if value is None:
-        return "null"
-    return str(value)
-
-
-def folder_safe(text: str, limit: int = 96) -> str:
-    text = re.sub(r"[^A-Za-z0-9._,=+-]+", "_", text).strip("._") or "run"
-    return text[:limit].rstrip("._,=") or "run"
-
-
-def short_names(keys: list[str]) -> dict[str, str]:
-    """Last path component where that is unambiguous, else the whole path."""
-    lasts = [k.split(".")[-1] for k in keys]
-    return {k: (last if lasts.count(last) == 1 else k) for k, last in zip(keys, lasts, strict=True)}
-
-
-def digest_of(canonical: dict) -> str:
-    text = json.dumps(canonical, sort_keys=True, separators=(",", ":"), allow_nan=False)
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
 def _round6(x: float) -> float:
     return float(f"{x:.6g}")
 
@@ -234,18 +131,18 @@ def load_spec(spec: str | Path | dict, *, base_dir: Path | None = None,
     """Read, expand and validate a sweep spec (a YAML file, or a mapping with `base_dir` for its
     relative paths). Raises ConfigError naming the spec line."""
     if isinstance(spec, dict):
-        data, lines = copy.deepcopy(spec), _Lines(name or "sweep", {})
+        data, lines = copy.deepcopy(spec), LineTable(name or "sweep", {})
         path, root = None, Path(base_dir) if base_dir is not None else Path.cwd()
         stem = name or "sweep"
     else:
         path = Path(spec)
-        data, lines = _read_spec(path)
+        data, lines = read_yaml_lines(path, "sweep spec")
         root, stem = path.parent, path.stem
     return _Builder(data, lines, root, stem, path).build()
 
 
 class _Builder:
-    def __init__(self, data, lines: _Lines, root: Path, stem: str, path: Path | None):
+    def __init__(self, data, lines: LineTable, root: Path, stem: str, path: Path | None):
         self.data, self.lines, self.root, self.stem, self.path = data, lines, root, stem, path
         self.seen: dict[str, tuple] = {}  # swept key -> spec path tuple where it was swept
 
@@ -307,29 +204,10 @@ class _Builder:
         if planned > MAX_RUNS:
             raise self.err((), f"the spec expands to {planned} runs, more than a sweep plans "
                                f"(at most {MAX_RUNS}): split it")
-        axes = [len(v) for _, v, _ in grid]
-        loops = [list(itertools.product(*[v for _, v, _ in grid]))] if grid else [[()]]
-        loops.append(zipped[1] if zipped[0] else [()])
-        loops.append(random_rows[1] if random_rows[0] else [()])
-        loops.append([(s,) for s in repeats] if repeats else [()])
-        axes += [len(x) for x in loops[1:] if x != [()]]
-        keys = ([k for k, _, _ in grid] + zipped[0] + random_rows[0]
-                + ([SEED_KEY] if repeats else []))
+        keys, axes, combos = combinations(grid, zipped, random_rows, repeats)
         wheres = [self.seen[k] for k in keys]  # where in the spec each key is swept
-        names = short_names(keys)
-        runs, digests, dupes = [], set(), 0
-        for combo in itertools.product(*loops):
-            values = [v for part in combo for v in part]
-            params = dict(zip(keys, values, strict=True))
-            cfg = self._run_config(base_raw, params, base_dir, keys, wheres)
-            label = folder_safe(",".join(f"{names[k]}={format_value(v)}" for k, v in params.items())
-                             or "base")
-            digest = digest_of(cfg.to_dict())
-            if digest in digests:
-                dupes += 1
-                continue
-            digests.add(digest)
-            runs.append(PlannedRun(len(runs), params, label, digest, cfg))
+        runs, dupes = plan_runs(keys, combos, lambda params: self._run_config(
+            base_raw, params, base_dir, keys, wheres))
         archs = {r.config.sim.arch for r in runs}
         if len(archs) > 1:
             raise self.err(wheres[keys.index("sim.arch")] if "sim.arch" in keys else (),

@@ -21,14 +21,15 @@ says which); 2 bad input (unknown case, bad --resolution, bad case file: ConfigE
 
 Layout, as in `sweep/`: `cases.py` declares the settings and reads the files; `dam_break.py`,
 `convergence.py` and `hydrostatic.py` each simulate and score one case in `run(ctx)`;
-`runner.py` runs the requested cases and writes the report (`report.py`, `plots.py`).
+`results.py` is what a case returns; `runner.py` runs the requested cases and writes the report
+(`report.py`, `plots.py`).
 """
 
 from ..lazy import lazy_getattr
 
 # Names resolved on first use: the case modules import the solver (and Taichi), which reading
 # and checking the case files (`cases.py`) does not need.
-_LAZY = {"CASE_NAMES": "runner", "CaseResult": "runner", "Check": "runner", "Context": "runner",
+_LAZY = {"CASE_NAMES": "runner", "CaseResult": "results", "Check": "results", "Context": "runner",
          "Validation": "runner", "main": "runner", "run_validation": "runner",
          "convergence_levels": "convergence"}
 

@@ -10,7 +10,7 @@ from ..errors import ConfigError
 from . import plots
 from .dam_break import scored_run
 from .measure import curve_difference
-from .runner import CaseResult, Check
+from .results import CaseResult, Check
 
 
 def convergence_levels(finest: int, levels: int, min_resolution: int) -> list[int]:

@@ -26,7 +26,7 @@ from ..config import Config
 from ..solver import Simulation
 from . import measure, plots
 from .cases import gravity_config, particles_scene, solver_config, with_variant
-from .runner import CaseResult, Check
+from .results import CaseResult, Check
 
 MATCH_PASSES = 3  # at most this many add-rows-and-resettle rounds
 

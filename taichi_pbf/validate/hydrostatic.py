@@ -21,7 +21,7 @@ from ..config import Config
 from ..solver import Simulation
 from . import measure, plots
 from .cases import gravity_config, solver_config, with_variant
-from .runner import CaseResult, Check
+from .results import CaseResult, Check
 
 
 @dataclass

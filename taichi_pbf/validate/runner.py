@@ -15,25 +15,9 @@ from pathlib import Path
 from ..errors import ConfigError
 from ..params import did_you_mean
 from . import cases as cf
+from .results import Check
 
 CASE_NAMES = ("dam_break", "convergence", "hydrostatic")  # also the order they run in
-
-
-@dataclass
-class Check:
-    case: str
-    name: str
-    value: float
-    limit: float
-    passed: bool
-    note: str = ""
-
-
-@dataclass
-class CaseResult:
-    checks: list[Check]
-    files: list[str]  # written into the output folder
-    data: tuple  # what the report's section of the case shows (report.py)
 
 
 @dataclass
