@@ -118,8 +118,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser().print_help()
         return 2
+    from .machine import memory_limit
     from .outputs import Terminated, describe_os_error, terminate_as_interrupt
-    from .resources import memory_limit
 
     try:
         with terminate_as_interrupt(), memory_limit(getattr(args, "max_memory", None)):

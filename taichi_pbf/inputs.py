@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import errno
 import os
+import re
 import stat
 from pathlib import Path
 
@@ -38,6 +39,22 @@ def size_text(n: float) -> str:
         if n < 1024 or unit == "EiB":
             return f"{n:.3g} {unit}"
     raise AssertionError
+
+
+SIZE_UNITS = {"": 1, "b": 1, "k": 1 << 10, "kb": 1000, "kib": 1 << 10, "m": 1 << 20,
+              "mb": 1000**2, "mib": 1 << 20, "g": 1 << 30, "gb": 1000**3, "gib": 1 << 30,
+              "t": 1 << 40, "tb": 1000**4, "tib": 1 << 40}
+
+
+def parse_size(text: str, where: str) -> int:
+    """`512M`, `8G`, `1.5GiB`, `2e9` -> bytes (K/M/G/T alone are binary, as in `free -h`)."""
+    m = re.fullmatch(r"\s*([0-9]+(?:\.[0-9]*)?(?:[eE][+-]?[0-9]+)?)\s*([A-Za-z]*)\s*", str(text))
+    if m and m.group(2).lower() in SIZE_UNITS:
+        value = float(m.group(1)) * SIZE_UNITS[m.group(2).lower()]
+        if 0 < value < 1 << 62:
+            return int(value)
+    raise ConfigError(f"{where}: {str(text)[:40]!r} is not a size: allowed is a positive number "
+                      "of bytes with an optional unit K, M, G, T (e.g. 512M, 8G)")
 
 
 def _reason(err: OSError) -> str:

@@ -18,13 +18,7 @@ Two checks, with different limits:
 
 from __future__ import annotations
 
-import contextlib
-import functools
 import math
-import os
-import re
-import shutil
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -32,6 +26,7 @@ from . import geometry
 from .errors import ConfigError
 from .geometry import ceil_big
 from .inputs import size_text
+from .machine import free_disk, free_memory, machine_memory
 
 # --- the solver's arrays (taichi_pbf/solver) -----------------------------------------------
 # Per particle: 11 f32 state rows (position, previous position, two corrections, the list's
@@ -63,7 +58,6 @@ METRICS_BYTES_PER_FRAME = 420
 POWER_CSV_BYTES_PER_FRAME = 40
 FIXED_FILE_BYTES = 256 << 10  # config.yaml, preview.png, layout.png, ledmap.json
 
-MEMORY_ENV = "TAICHI_PBF_MAX_MEMORY"
 # Runs one sweep spec may expand to: each is validated (about a millisecond) and gets a folder
 # before the first starts; beyond this a typo (a 10^9 grid) would hang the planning.
 MAX_RUNS = 100_000
@@ -226,120 +220,6 @@ def _outputs(cfg, previews: bool) -> Estimate:
     est.disk.append(Part("metrics.json and the fixed files", ("output.frames",),
                          frames * METRICS_BYTES_PER_FRAME + FIXED_FILE_BYTES))
     return est
-
-
-# --- what the machine has ------------------------------------------------------------------
-
-
-def _meminfo() -> dict[str, int]:
-    out = {}
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                key, _, rest = line.partition(":")
-                parts = rest.split()
-                if parts and parts[0].isdigit():
-                    out[key] = int(parts[0]) * 1024
-    except OSError:
-        pass
-    return out
-
-
-def _read_int(path: str) -> int | None:
-    try:
-        with open(path) as f:
-            text = f.read().strip()
-    except OSError:
-        return None
-    return int(text) if text.isdigit() else None
-
-
-def _cgroup() -> tuple[int | None, int | None]:
-    """(limit, usage) of this process's memory cgroup, v2 or v1; None where there is none."""
-    for limit_file, usage_file in (("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
-                                   ("/sys/fs/cgroup/memory/memory.limit_in_bytes",
-                                    "/sys/fs/cgroup/memory/memory.usage_in_bytes")):
-        limit = _read_int(limit_file)
-        if limit is not None and limit < 1 << 60:  # v1 writes "no limit" as a huge number
-            return limit, _read_int(usage_file)
-    return None, None
-
-
-@functools.lru_cache(maxsize=1)  # every Config asks; the machine's total does not change
-def machine_memory() -> tuple[float, str]:
-    """(bytes, where from) of the memory this machine (or its cgroup) has in all."""
-    total = _meminfo().get("MemTotal")
-    if total is None:
-        try:
-            total = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-        except (ValueError, OSError, AttributeError):
-            return math.inf, "this machine has"
-    limit, _ = _cgroup()
-    if limit is not None and limit < total:
-        return float(limit), "of this machine's cgroup limit"
-    return float(total), "this machine has in all"
-
-
-def free_memory() -> tuple[float, str]:
-    """(bytes, where from) of the memory a run may use now: MemAvailable, a cgroup's headroom
-    or the user's limit (TAICHI_PBF_MAX_MEMORY, set by --max-memory), whichever is least."""
-    options = []
-    avail = _meminfo().get("MemAvailable")
-    if avail is not None:
-        options.append((float(avail), "free on this machine (MemAvailable)"))
-    limit, usage = _cgroup()
-    if limit is not None:
-        options.append((float(limit - (usage or 0)), "free under this machine's cgroup limit"))
-    user = os.environ.get(MEMORY_ENV)
-    if user:
-        options.append((float(parse_size(user, "--max-memory")), "allowed by --max-memory"))
-    return min(options, default=(math.inf, "free"))
-
-
-SIZE_UNITS = {"": 1, "b": 1, "k": 1 << 10, "kb": 1000, "kib": 1 << 10, "m": 1 << 20,
-              "mb": 1000**2, "mib": 1 << 20, "g": 1 << 30, "gb": 1000**3, "gib": 1 << 30,
-              "t": 1 << 40, "tb": 1000**4, "tib": 1 << 40}
-
-
-def parse_size(text: str, where: str) -> int:
-    """`512M`, `8G`, `1.5GiB`, `2e9` -> bytes (K/M/G/T alone are binary, as in `free -h`)."""
-    m = re.fullmatch(r"\s*([0-9]+(?:\.[0-9]*)?(?:[eE][+-]?[0-9]+)?)\s*([A-Za-z]*)\s*", str(text))
-    if m and m.group(2).lower() in SIZE_UNITS:
-        value = float(m.group(1)) * SIZE_UNITS[m.group(2).lower()]
-        if 0 < value < 1 << 62:
-            return int(value)
-    raise ConfigError(f"{where}: {str(text)[:40]!r} is not a size: allowed is a positive number "
-                      "of bytes with an optional unit K, M, G, T (e.g. 512M, 8G)")
-
-
-@contextlib.contextmanager
-def memory_limit(size: str | None) -> Iterator[None]:
-    """Within the block, runs refuse estimates above `size` (--max-memory); worker processes
-    started meanwhile inherit it through the environment."""
-    if size is None:
-        yield
-        return
-    value = parse_size(size, "--max-memory")
-    previous = os.environ.get(MEMORY_ENV)
-    os.environ[MEMORY_ENV] = str(value)
-    try:
-        yield
-    finally:
-        if previous is None:
-            os.environ.pop(MEMORY_ENV, None)
-        else:
-            os.environ[MEMORY_ENV] = previous
-
-
-def free_disk(path: Path) -> float:
-    """Free bytes on the file system that will hold `path` (its nearest existing folder)."""
-    p = Path(os.path.abspath(path))
-    while not p.exists() and p != p.parent:
-        p = p.parent
-    try:
-        return float(shutil.disk_usage(p).free)
-    except OSError:
-        return math.inf
 
 
 # --- checks ---------------------------------------------------------------------------------

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from taichi_pbf import geometry, resources
+from taichi_pbf import geometry, inputs, machine, resources
 from taichi_pbf.cli import main
 from taichi_pbf.config import Config
 from taichi_pbf.errors import ConfigError
@@ -97,13 +97,13 @@ def test_max_memory_refuses_runs_and_sweeps_naming_keys_and_estimate(tmp_path, c
 @pytest.mark.parametrize("text,size", [("512M", 512 << 20), ("8G", 8 << 30), ("1.5GiB", 3 << 29),
                                        ("2e9", 2_000_000_000), ("10 MB", 10_000_000)])
 def test_sizes(text, size):
-    assert resources.parse_size(text, "--max-memory") == size
+    assert inputs.parse_size(text, "--max-memory") == size
 
 
 @pytest.mark.parametrize("text", ["", "-1G", "0", "1X", "nan", "1e99G"])
 def test_sizes_that_are_not(text):
     with pytest.raises(ConfigError, match="is not a size"):
-        resources.parse_size(text, "--max-memory")
+        inputs.parse_size(text, "--max-memory")
 
 
 def test_a_disk_too_small_for_the_run_is_refused_before_it_starts(tmp_path, monkeypatch):
@@ -137,11 +137,11 @@ def test_the_progress_line_says_the_expected_size(monkeypatch):
 
 
 def test_machine_and_free_memory_are_read_and_the_user_limit_wins(monkeypatch):
-    total, _ = resources.machine_memory()
-    free, _ = resources.free_memory()
+    total, _ = machine.machine_memory()
+    free, _ = machine.free_memory()
     assert 0 < free <= total < float("inf")
-    monkeypatch.setenv(resources.MEMORY_ENV, "1000")
-    assert resources.free_memory() == (1000.0, "allowed by --max-memory")
+    monkeypatch.setenv(machine.MEMORY_ENV, "1000")
+    assert machine.free_memory() == (1000.0, "allowed by --max-memory")
 
 
 def test_a_batch_too_big_for_one_taichi_array_is_refused_though_each_run_fits(monkeypatch):
@@ -160,7 +160,7 @@ def test_a_batch_too_big_for_one_taichi_array_is_refused_though_each_run_fits(mo
 def test_the_check_for_simulations_built_directly(monkeypatch):
     cfg = Config()
     resources.check_simulation([cfg] * 3)
-    monkeypatch.setenv(resources.MEMORY_ENV, "1000")
+    monkeypatch.setenv(machine.MEMORY_ENV, "1000")
     with pytest.raises(ConfigError, match=r"the solver's arrays for 3 simulation\(s\) need about "
                                           r".* KiB, more than the 1000 bytes allowed by"):
         resources.check_simulation([cfg] * 3)
