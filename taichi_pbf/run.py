@@ -140,12 +140,12 @@ def run_batch(cfgs: list[Config], out_dirs: list[Path], *, progress: bool = True
                               "Config(mapping) or load_config(path))")
     out_dirs = [outputs.as_path(o) for o in out_dirs]
     with outputs.claim(out_dirs):
-        resources.check_run(cfgs, out_dirs, previews=previews)
-        return _run_batch(cfgs, out_dirs, progress=progress, previews=previews)
+        need = resources.check_run(cfgs, out_dirs, previews=previews)
+        return _run_batch(cfgs, out_dirs, need, progress=progress, previews=previews)
 
 
-def _run_batch(cfgs: list[Config], out_dirs: list[Path], *, progress: bool,
-               previews: bool) -> list[RunResult]:
+def _run_batch(cfgs: list[Config], out_dirs: list[Path], need: resources.Estimate, *,
+               progress: bool, previews: bool) -> list[RunResult]:
     if len({batch_key(c) for c in cfgs}) != 1:
         raise ConfigError("run_batch: configs differ in sim.arch, sim.dt, render.fps or "
                           "output.frames and cannot share one batched simulation")
@@ -153,13 +153,13 @@ def _run_batch(cfgs: list[Config], out_dirs: list[Path], *, progress: bool,
     clock = {"setup": 0.0, "simulate": 0.0, "readback": 0.0, "leds": 0.0, "render": 0.0,
              "write": 0.0}
     outs = [Path(o) for o in out_dirs]
-    sim = Simulation(cfgs)
+    sim = Simulation(cfgs, checked=True)
     stages = [led_stage(c) for c in cfgs]
     records = [Record(c, s, o, previews) for c, s, o in zip(cfgs, stages, outs, strict=True)]
     clock["setup"] = time.perf_counter() - t0
     n_frames = cfgs[0].output.frames
     bar = Progress(n_frames, progress, "frame")
-    size = resources.estimate(cfgs, previews=previews).note()
+    size = need.note()
     try:
         for f, per_sim in enumerate(frames(cfgs, sim, stages, clock)):
             t = time.perf_counter()

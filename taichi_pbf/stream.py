@@ -18,7 +18,7 @@ def stream(cfg, address: str, *, order: str = "wire", loop: bool = False) -> dic
     with DdpSender(host, port) as raw:
         sender = TolerantSender(raw)  # a receiver that is gone does not end the stream
         while True:
-            sim, stages = Simulation(cfg), [led_stage(cfg)]
+            sim, stages = Simulation(cfg, checked=True), [led_stage(cfg)]
             clock = {"simulate": 0.0, "readback": 0.0, "leds": 0.0}
             leds = (_alive(per[0], sim).led for per in frames([cfg], sim, stages, clock))
             stats = play(leds, cfg.render.fps, sender,

@@ -73,18 +73,21 @@ class Simulation:
     (128, 2)
     """
 
-    def __init__(self, configs, *, arch: str | None = None, driver: str | None = None):
+    def __init__(self, configs, *, arch: str | None = None, driver: str | None = None,
+                 checked: bool = False):
         """`driver`: "per_sim" (each simulation on one thread, many steps a launch) or
         "parallel" (every phase parallel over all particles); default: per_sim when every
-        simulation has at most PER_SIM_MAX particles. Both give the same bits."""
+        simulation has at most PER_SIM_MAX particles. Both give the same bits. `checked`: the
+        caller has already checked these configs' memory as one batch (resources.check_run)."""
         configs = list(configs) if isinstance(configs, (list, tuple)) else [configs]
         if not configs:
             raise ConfigError("Simulation: needs at least one config")
         if driver not in (None, "per_sim", "parallel"):
             raise ConfigError(f"driver: {driver!r} is not one of per_sim, parallel")
-        from .. import resources
+        if not checked:
+            from .. import resources
 
-        resources.check_simulation(configs)  # before anything is allocated
+            resources.check_simulation(configs)  # before anything is allocated
         runtime.init(arch or configs[0].sim.arch)
         self.configs = configs
         self.nsim = len(configs)
