@@ -83,6 +83,22 @@ class _Writer:
     """A streaming writer: `append` frames, then `close` (commit) or `abort` (leave nothing);
     as a context manager it commits on success and aborts on an exception."""
 
+    def _open(self, path, fps) -> None:
+        """Check the frame rate and open the temp file beside `path` that close() renames."""
+        self.fps = float(fps)
+        if not self.fps > 0:
+            raise ValueError(f"fps must be positive, got {fps}")
+        self.path = Path(path)
+        self._file = AtomicFile(path)
+
+    def write_all(self, frames):
+        """Append every frame of an iterable, then close (abort on an error). Returns the
+        path."""
+        with self:
+            for frame in frames:
+                self.append(frame)
+        return self.path
+
     def __enter__(self):
         return self
 
@@ -110,12 +126,8 @@ class GifWriter(_Writer):
     """
 
     def __init__(self, path, fps, *, loop=0, palette=None):
-        self.fps = float(fps)
-        if not self.fps > 0:
-            raise ValueError(f"fps must be positive, got {fps}")
-        self.path = Path(path)
+        self._open(path, fps)
         self._loop = int(loop)
-        self._file = AtomicFile(path)
         self._prev = None
         self._count = 0
         self._elapsed_cs = 0
@@ -335,10 +347,7 @@ def _skip_sub_blocks(data, pos):
 
 def write_gif(path, frames, fps, *, loop=0):
     """Write frames (an iterable of uint8 images) as a looping GIF at `fps`. Returns the path."""
-    with GifWriter(path, fps, loop=loop) as w:
-        for frame in frames:
-            w.append(frame)
-    return w.path
+    return GifWriter(path, fps, loop=loop).write_all(frames)
 
 
 class Mp4Writer(_Writer):
@@ -350,11 +359,7 @@ class Mp4Writer(_Writer):
             import imageio_ffmpeg  # noqa: F401 - only checks it is installed
         except ImportError:
             raise RuntimeError(MP4_MISSING) from None
-        self.fps = float(fps)
-        if not self.fps > 0:
-            raise ValueError(f"fps must be positive, got {fps}")
-        self.path = Path(path)
-        self._file = AtomicFile(path)
+        self._open(path, fps)
         # ffmpeg writes the file itself, by name.
         self._file.file.close()
         self._writer = iio2.get_writer(
@@ -420,10 +425,7 @@ class Mp4Writer(_Writer):
 
 def write_mp4(path, frames, fps, *, crf=18):
     """Write frames as an H.264 MP4 (needs imageio-ffmpeg). Returns the path."""
-    with Mp4Writer(path, fps, crf=crf) as w:
-        for frame in frames:
-            w.append(frame)
-    return w.path
+    return Mp4Writer(path, fps, crf=crf).write_all(frames)
 
 
 class AnimationWriter(_Writer):

@@ -163,6 +163,36 @@ def _stencil_axis(coord, step, n, k, h2):
     return d2, idx
 
 
+def _stencil(box, shape, margin: float, h: float):
+    """The grid (grid_geometry), h, the footprint's half-widths kx, ky in cells and sides
+    sx, sy, and h^2 in float32: what both density samplers start from."""
+    g = grid_geometry(box, shape, margin)
+    h = float(h)
+    if h <= 0:
+        raise ValueError(f"h must be positive, got {h}")
+    kx, ky = int(math.ceil(h / g[2])), int(math.ceil(h / g[3]))
+    return g, h, kx, ky, 2 * kx + 2, 2 * ky + 2, np.float32(h * h)
+
+
+def _in_reach(p, g, h: float) -> np.ndarray:
+    """Particles within h of the grid area (the others cannot contribute)."""
+    gx0, gy1, cw, ch, rows, cols = g
+    return ((p[:, 0] > gx0 - h) & (p[:, 0] < gx0 + cols * cw + h)
+            & (p[:, 1] < gy1 + h) & (p[:, 1] > gy1 - rows * ch - h))
+
+
+def _poly6_stencil(q, g, kx: int, ky: int, h2, base):
+    """Flat grid indices (offset by `base`, per particle or 0) and unscaled poly6 weights
+    (h^2 - r^2)^3 of each particle's footprint, for one np.bincount."""
+    gx0, gy1, cw, ch, rows, cols = g
+    dx2, ci = _stencil_axis(q[:, 0] - gx0, cw, cols, kx, h2)
+    dy2, ri = _stencil_axis(gy1 - q[:, 1], ch, rows, ky, h2)
+    w = h2 - (dy2[:, None, :] + dx2[None, :, :])
+    np.maximum(w, 0.0, out=w)
+    w *= w * w  # w <- w^3
+    return (ri * cols + base)[:, None, :] + ci[None, :, :], w
+
+
 def density_grid(
     positions,
     box,
@@ -186,25 +216,13 @@ def density_grid(
     footprints (an image grid) are instead added block by block (``_density_blocks``).
     """
     p = _positions(positions)
-    gx0, gy1, cw, ch, rows, cols = grid_geometry(box, shape, margin)
-    h = float(h)
-    if h <= 0:
-        raise ValueError(f"h must be positive, got {h}")
+    g, h, kx, ky, sx, sy, h2 = _stencil(box, shape, margin, h)
+    gx0, gy1, cw, ch, rows, cols = g
     out = np.zeros(rows * cols, dtype=np.float64)
     n = p.shape[0]
     if n == 0:
         return out.reshape(rows, cols)
-    kx = int(math.ceil(h / cw))
-    ky = int(math.ceil(h / ch))
-    sx, sy = 2 * kx + 2, 2 * ky + 2
-    h2 = np.float32(h * h)
-    # Particles further than h from the grid area cannot contribute.
-    keep = (
-        (p[:, 0] > gx0 - h)
-        & (p[:, 0] < gx0 + cols * cw + h)
-        & (p[:, 1] < gy1 + h)
-        & (p[:, 1] > gy1 - rows * ch - h)
-    )
+    keep = _in_reach(p, g, h)
     if not keep.all():
         p = p[keep]
         n = p.shape[0]
@@ -223,13 +241,7 @@ def density_grid(
         return out.astype(np.float64)
     chunk = max(1, _CHUNK_ELEMENTS // (sx * sy))
     for s in range(0, n, chunk):
-        q = p[s : s + chunk]
-        dx2, ci = _stencil_axis(q[:, 0] - gx0, cw, cols, kx, h2)
-        dy2, ri = _stencil_axis(gy1 - q[:, 1], ch, rows, ky, h2)
-        w = h2 - (dy2[:, None, :] + dx2[None, :, :])
-        np.maximum(w, 0.0, out=w)
-        w *= w * w  # w <- w^3
-        flat = (ri * cols)[:, None, :] + ci[None, :, :]
+        flat, w = _poly6_stencil(p[s : s + chunk], g, kx, ky, h2, 0)
         out += np.bincount(flat.ravel(), weights=w.ravel(), minlength=rows * cols)
     out *= 4.0 / (math.pi * h**8) * float(mass) / float(rest_density)
     return out.reshape(rows, cols)
@@ -253,35 +265,23 @@ def density_grids(
     bit for bit the same. Other sets go through density_grid one by one.
     """
     sets = [_positions(p) for p in positions]
-    gx0, gy1, cw, ch, rows, cols = grid_geometry(box, shape, margin)
-    h = float(h)
-    if h <= 0:
-        raise ValueError(f"h must be positive, got {h}")
-    kx, ky = int(math.ceil(h / cw)), int(math.ceil(h / ch))
-    sx, sy = 2 * kx + 2, 2 * ky + 2
+    g, h, kx, ky, sx, sy, h2 = _stencil(box, shape, margin, h)
+    gx0, gy1, cw, ch, rows, cols = g
     one_chunk = min(_SORT_ABOVE, max(1, _CHUNK_ELEMENTS // (sx * sy)))
     if sx * sy >= _BLOCK_POINTS or any(p.shape[0] > one_chunk for p in sets):
         return np.stack([density_grid(p, box, shape, h=h, mass=mass, rest_density=rest_density,
                                       margin=margin) for p in sets])
     n_cells = rows * cols
     out = np.zeros(len(sets) * n_cells, dtype=np.float64)
-    h2 = np.float32(h * h)
     kept, owner = [], []
     for k, p in enumerate(sets):
-        keep = ((p[:, 0] > gx0 - h) & (p[:, 0] < gx0 + cols * cw + h)
-                & (p[:, 1] < gy1 + h) & (p[:, 1] > gy1 - rows * ch - h))
+        keep = _in_reach(p, g, h)
         q = p if keep.all() else p[keep]
         kept.append(q)
         owner.append(np.full(q.shape[0], k * n_cells, dtype=np.int64))
     q = np.concatenate(kept) if kept else np.zeros((0, 2))
     if q.shape[0]:
-        base = np.concatenate(owner)
-        dx2, ci = _stencil_axis(q[:, 0] - gx0, cw, cols, kx, h2)
-        dy2, ri = _stencil_axis(gy1 - q[:, 1], ch, rows, ky, h2)
-        w = h2 - (dy2[:, None, :] + dx2[None, :, :])
-        np.maximum(w, 0.0, out=w)
-        w *= w * w
-        flat = (ri * cols + base)[:, None, :] + ci[None, :, :]
+        flat, w = _poly6_stencil(q, g, kx, ky, h2, np.concatenate(owner))
         out += np.bincount(flat.ravel(), weights=w.ravel(), minlength=out.size)
     out *= 4.0 / (math.pi * h**8) * float(mass) / float(rest_density)
     return out.reshape(len(sets), rows, cols)
