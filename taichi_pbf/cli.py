@@ -212,9 +212,10 @@ def cmd_firmware(args) -> int:
 def cmd_live(args) -> int:
     if not 0 <= args.port < 65536:
         raise ConfigError(f"--port: {args.port} is not in 0..65535")
+    cfg = _load(args)
     from .live.server import main as live_main
 
-    return live_main(args)
+    return live_main(cfg, args)
 
 
 def cmd_schema(args) -> int:

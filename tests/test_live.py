@@ -21,8 +21,9 @@ from taichi_pbf.errors import ConfigError, SimulationError
 from taichi_pbf.gravity import gravity_source, read_recorded, step_times, write_recorded
 from taichi_pbf.leds.ddp import DDP_HEADER_LEN, ddp_payload, parse_header
 from taichi_pbf.live import imu
+from taichi_pbf.live.driver import Driver
 from taichi_pbf.live.protocol import decode_frame, encode_frame, grid_shape
-from taichi_pbf.live.server import Background, Driver, LiveServer
+from taichi_pbf.live.server import Background, LiveServer
 from taichi_pbf.live.session import LiveSession
 
 
@@ -392,7 +393,7 @@ def test_bad_command_line_input_is_one_line_exit_2(tmp_path, capsys):
              (["--cert", str(tmp_path / "none.pem"), "--key", "k.pem"], "no such file"),
              (["--cert", "c.pem"], "--cert and --key go together"),
              (["--imu", "udp:nope"], "--imu: 'udp:nope'"),
-             (["--ddp", "host:port"], "--ddp: 'host:port' is not HOST[:PORT]")]
+             (["--ddp", "host:port"], "--ddp: 'host:port': port 'port' is not a number")]
     try:
         for extra, message in cases:
             assert cli.main(["live", "configs/patch.yaml", *extra]) == 2

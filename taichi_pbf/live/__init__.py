@@ -2,6 +2,7 @@
 or UDP accelerometer), shown in a browser and on a real LED matrix over DDP, tuned while it runs
 and recorded as a run folder that `taichi-pbf run` replays bit for bit. docs/live.md."""
 
-from .session import TUNABLES, LiveFrame, LiveSession
+from .session import LiveFrame, LiveSession
+from .tunables import TUNABLES
 
 __all__ = ["LiveFrame", "LiveSession", "TUNABLES"]

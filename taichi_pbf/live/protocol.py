@@ -22,7 +22,8 @@ Server -> page, binary, one message per shown frame (little-endian):
 
 about 4 kB for the 8 x 8 patch with a 64 x 64 grid. Server -> page text messages are JSON:
 `hello` (once: the config, the tunables, colour tables), `status` (tuned values, recording,
-notices). Page -> server text messages are JSON commands, see `server.Handler`.
+notices). Page -> server text messages are JSON commands, see `LiveServer.handle` in
+`server.py`.
 """
 
 from __future__ import annotations

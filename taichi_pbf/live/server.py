@@ -1,9 +1,10 @@
-"""`taichi-pbf live`: the wall-clock driver, the web server and the WebSocket.
+"""`taichi-pbf live`: the web server and the WebSocket around one `LiveSession`.
 
-Threads: the driver steps the `LiveSession` against the wall clock and encodes each shown frame;
-aiohttp serves the page and the WebSocket on an asyncio loop; an IMU source, if any, reads on a
-thread of its own. The driver hands finished frames to the loop, and each page's sender keeps
-only the newest one, so a slow browser drops frames instead of slowing the simulation.
+Threads: the driver (`driver.py`) steps the session against the wall clock and this server
+encodes each shown frame; aiohttp serves the page and the WebSocket on an asyncio loop; an IMU
+source, if any, reads on a thread of its own. The driver hands finished frames to the loop, and
+each page's sender keeps only the newest one, so a slow browser drops frames instead of slowing
+the simulation. The tunables are `tunables.py`'s, the Picture is `snapshot.py`'s.
 """
 
 from __future__ import annotations
@@ -11,114 +12,28 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
-import math
 import os
 import signal
 import ssl
-import sys
 import threading
-import time
 from collections import deque
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 
-import numpy as np
 from aiohttp import WSMsgType, web
 
-from ..config import SECTIONS, Config
+from ..config import Config
 from ..errors import ConfigError
+from ..netout import ddp_target
 from . import protocol
-from .session import LED_TUNABLES, PAGE_TUNABLES, SOLVER_TUNABLES, TUNABLES, LiveSession
+from .driver import Driver, log
+from .session import LiveSession
+from .snapshot import Snapshots
+from .tunables import TUNABLES, tunable_specs, value
 
 STATIC = Path(__file__).parent / "static"
-MAX_LAG_S = 0.25  # behind by more than this (a stall), the driver skips ahead instead
-RATE_WINDOW_S = 1.0
 STATUS_S = 1.0
-
-
-def log(message: str) -> None:
-    print(f"taichi-pbf live: {message}", file=sys.stderr, flush=True)
-
-
-# --- the wall-clock driver ---------------------------------------------------------------------
-
-
-class Driver:
-    """Runs the session at render.fps against a monotonic clock: frame k is due at t0 + k/fps,
-    and every due frame is simulated (whole steps, so the simulation never drifts from the
-    wall clock); only the newest is shown. After a stall longer than MAX_LAG_S it skips ahead."""
-
-    def __init__(self, session: LiveSession, publish, *, clock=time.perf_counter, wait=None):
-        """`clock` (seconds) and `wait(seconds)` are the real ones unless a test drives time."""
-        self.session, self.publish, self.clock = session, publish, clock
-        self._stop = threading.Event()
-        self.wait = wait or self._stop.wait
-        self._thread = threading.Thread(target=self._run, name="live-driver", daemon=True)
-        self.frames_done = 0
-        self.skipped = 0
-        self.sim_fps = 0.0
-        self.cpu = 0.0
-        self._stamps: deque[float] = deque()
-        self._cpu_mark = (time.perf_counter(), time.process_time())
-        self.error: BaseException | None = None
-
-    def start(self) -> Driver:
-        self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self._stop.set()
-        if threading.current_thread() is not self._thread:
-            self._thread.join(timeout=5)
-
-    @property
-    def running(self) -> bool:
-        return self._thread.is_alive()
-
-    def _run(self) -> None:
-        s = self.session
-        fps = s.fps
-        max_lag = max(1, int(MAX_LAG_S * fps))
-        try:
-            self.publish(s.next_frame(), self)
-            t0 = self.clock() - (s.frame - 1) / fps  # that frame is shown now
-            while not self._stop.is_set():
-                # The epsilon: a wait that ends on a frame's due time makes it due, rounding
-                # or not (else the loop would spin on a wait of 0).
-                due = int(math.floor((self.clock() - t0) * fps + 1e-6))
-                if due - s.frame > max_lag:
-                    n = s.skip_to(due)
-                    self.skipped += n
-                    s.notice(f"the simulation fell {n / fps:.2f} s behind the clock (a stall); "
-                             "skipped ahead")
-                fr = None
-                while s.frame <= due and not self._stop.is_set():
-                    fr = s.next_frame()
-                    self._count()
-                if fr is not None:
-                    self.publish(fr, self)
-                wait = t0 + s.frame / fps - self.clock()
-                if wait > 0:
-                    self.wait(wait)
-        except BaseException as err:  # reported by the server; the page says so too
-            self.error = err
-            log(f"the driver stopped: {type(err).__name__}: {err}")
-
-    def _count(self) -> None:
-        now = time.perf_counter()
-        self.frames_done += 1
-        self._stamps.append(now)
-        while self._stamps and now - self._stamps[0] > RATE_WINDOW_S:
-            self._stamps.popleft()
-        if len(self._stamps) > 1:
-            self.sim_fps = (len(self._stamps) - 1) / max(self._stamps[-1] - self._stamps[0],
-                                                         1e-9)
-        t_mark, cpu_mark = self._cpu_mark
-        if now - t_mark >= RATE_WINDOW_S:
-            cpu = time.process_time()
-            self.cpu = (cpu - cpu_mark) / (now - t_mark)
-            self._cpu_mark = (now, cpu)
 
 
 # --- the server --------------------------------------------------------------------------------
@@ -131,21 +46,6 @@ class Client:
     latest: bytes | None = None
     texts: deque = field(default_factory=deque)
     sent: int = 0
-
-
-def parse_ddp(address: str) -> tuple[str, int]:
-    from ..leds.ddp import DDP_PORT
-
-    host, sep, port = address.rpartition(":")
-    if not sep:
-        host, port = address, ""
-    try:
-        number = int(port) if port else DDP_PORT
-    except ValueError:
-        raise ConfigError(f"--ddp: {address!r} is not HOST[:PORT]") from None
-    if not host or not 0 < number < 65536:
-        raise ConfigError(f"--ddp: {address!r} is not HOST[:PORT] with a port in 1..65535")
-    return host, number
 
 
 class LiveServer:
@@ -176,10 +76,11 @@ class LiveServer:
         self.grid = protocol.grid_shape(session.cfg.sim.box)
         self.last_frame = None
         self.url = ""
+        self.snapshots = Snapshots()
         if ddp:
             from ..leds.ddp import DdpSender
 
-            self.ddp_address = parse_ddp(ddp)
+            self.ddp_address = ddp_target(ddp)
             self.ddp = DdpSender(*self.ddp_address)
         session.on_notice = self._notice
 
@@ -304,42 +205,10 @@ class LiveServer:
         fr = self.last_frame
         if fr is None:
             raise web.HTTPServiceUnavailable(text="no frame yet")
-        png = await asyncio.get_running_loop().run_in_executor(None, self._render, fr)
+        s = self.session
+        png = await asyncio.get_running_loop().run_in_executor(
+            None, self.snapshots.png, fr, s.cfg, s.stage)
         return web.Response(body=png, content_type="image/png")
-
-    def _render(self, fr) -> bytes:
-        import io
-
-        from PIL import Image
-
-        import render
-
-        from ..previews import obstacle_at
-        from ..sampler import density_grid
-
-        cfg, stage = self.session.cfg, self.session.stage
-        box = tuple(cfg.sim.box)
-        size = render.field_shape(box, cfg.render.height)[::-1]
-        rho = density_grid(fr.positions, box, self.grid, h=cfg.sim.h, mass=cfg.sim.mass,
-                           rest_density=cfg.sim.rest_density)
-        r = cfg.render
-        field_img = render.field_view(
-            rho, box=box, size_px=size, threshold=r.threshold,
-            positions=fr.positions if r.dots or r.color_by_speed else None,
-            speeds=np.hypot(*fr.velocities.T) if r.color_by_speed else None,
-            dots=r.dots, color_by_speed=r.color_by_speed,
-            obstacles=[obstacle_at(o, fr.t) for o in cfg.scene.obstacles],
-            gravity=tuple(fr.gravity))
-        led_img = render.led_view(stage.unorient(fr.led.rgb), mask=stage.unorient(stage.mask),
-                                  pitch_px=max(8, round(size[1] / cfg.leds.height)),
-                                  dot=cfg.render.led_dot, glow=cfg.render.led_glow,
-                                  as_light=cfg.render.led_as_light)
-        caption = (f"t={fr.t:.2f} s  frame {fr.sim_frame}  lit {fr.led.lit}/{stage.count}  "
-                   f"{fr.led.current_ma:.0f} mA")
-        buf = io.BytesIO()
-        Image.fromarray(render.side_by_side(field_img, led_img, caption=caption)).save(
-            buf, format="PNG")
-        return buf.getvalue()
 
     async def _websocket(self, request):
         ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=1 << 16)
@@ -460,35 +329,12 @@ class LiveServer:
 
     def status(self) -> dict:
         s = self.session
-        values = {k: _value(s.cfg, k) for k in TUNABLES}
+        values = {k: value(s.cfg, k) for k in TUNABLES}
         return {"type": "status", "values": values,
                 "recording": str(s.recording) if s.recording else None,
                 "recordings": [str(p) for p in s.recordings[-5:]],
                 "battery_mah": s.cfg.leds.battery_mah, "voltage": s.cfg.leds.voltage,
                 "tilt_source": s.tilt_source}
-
-
-def _value(cfg: Config, key: str):
-    section, name = key.split(".")
-    return getattr(getattr(cfg, section), name)
-
-
-def tunable_specs(cfg: Config) -> list[dict]:
-    """The page's controls, from the parameter declarations (description, choices, bounds)."""
-    params = {f"{s.name}.{p.name}": p for s in SECTIONS for p in s.params}
-    group = {**{k: "solver" for k in SOLVER_TUNABLES}, **{k: "leds" for k in LED_TUNABLES},
-             **{k: "view" for k in PAGE_TUNABLES}}
-    out = []
-    for key, rng in TUNABLES.items():
-        p = params[key]
-        spec = {"key": key, "kind": p.kind, "help": p.doc, "unit": p.unit, "group": group[key],
-                "value": _value(cfg, key)}
-        if p.kind == "choice":
-            spec["choices"] = list(p.choices)
-        if rng is not None:
-            spec["lo"], spec["hi"], spec["step"] = rng
-        out.append(spec)
-    return out
 
 
 def _ssl_context(cert: str | None, key: str | None):
@@ -532,18 +378,16 @@ class Background:
         self.loop.close()
 
 
-def main(args) -> int:
-    """The `taichi-pbf live` command (argparse namespace from cli.py)."""
-    from ..cli import _load
-
-    cfg = _load(args)
+def main(cfg: Config, args) -> int:
+    """The `taichi-pbf live` command: `cfg` loaded by cli.py, the rest of its argparse
+    namespace in `args`."""
     # Bad input is exit 2 before the simulation starts.
     if args.imu:
         from .imu import parse_source
 
         parse_source(args.imu)
     if args.ddp:
-        parse_ddp(args.ddp)
+        ddp_target(args.ddp)
     _ssl_context(args.cert, args.key)
     server = LiveServer(LiveSession(cfg), host=args.host, port=args.port, ddp=args.ddp,
                         ddp_order=args.order, cert=args.cert, key=args.key, record=args.record,
@@ -574,4 +418,4 @@ def main(args) -> int:
     return 0
 
 
-__all__ = ["Background", "Driver", "LiveServer", "main", "parse_ddp", "tunable_specs"]
+__all__ = ["Background", "LiveServer", "main"]

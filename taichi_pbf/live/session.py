@@ -1,7 +1,7 @@
 """The live patch: one simulation, its LED stage and what the user does to it, frame by frame.
 
 `LiveSession` knows nothing of clocks, sockets or threads: `next_frame()` produces frame
-`session.frame` and advances, so a test (or the wall-clock driver in `server.py`) decides when
+`session.frame` and advances, so a test (or the wall-clock driver in `driver.py`) decides when
 frames happen. Frame f of the current simulation sits at step round(f / fps / dt), exactly as in
 `taichi_pbf.run.frames`, so a recording replays through `taichi-pbf run` bit for bit.
 
@@ -25,37 +25,7 @@ from ..errors import ConfigError, SimulationError
 from ..gravity import direction
 from ..run import Frame, Record, led_stage
 from ..solver import Simulation
-
-# Tunable on the page: these keep the particle count, the cell grid and the frame/step mapping,
-# so a change re-packs the solver's tables (or rebuilds the LED stage) and the fluid goes on.
-# (lo, hi, step) give the slider's range where the declaration has no upper bound or a range
-# far wider than is useful to drag through; validation is still the declaration's.
-SOLVER_TUNABLES = {
-    "sim.iterations": (1, 10, 1),
-    "sim.tensile_k": (0.0, 0.1, 0.001),
-    "sim.tensile_n": (1, 8, 1),
-    "sim.tensile_dq": (0.0, 0.9, 0.01),
-    "sim.restitution": (0.0, 1.0, 0.01),
-    "sim.xsph": (0.0, 0.2, 0.002),
-    "sim.vorticity": (0.0, 20.0, 0.1),
-    "sim.reynolds": (0.0, 1000.0, 5.0),
-    "sim.clamp": (-0.1, 0.0, 0.001),
-    "sim.max_speed": (0.0, 100.0, 1.0),
-    "sim.wall_density": None,
-    "gravity.magnitude": (0.0, 400.0, 1.0),
-}
-LED_TUNABLES = {
-    "leds.mode": None,
-    "leds.palette": None,
-    "leds.color": None,
-    "leds.gamma": (1.0, 3.5, 0.05),
-    "leds.brightness": (0, 255, 1),
-    "leds.max_ma": (0.0, 4000.0, 10.0),
-    "leds.smoothing": (0.0, 0.95, 0.01),
-    "leds.battery_mah": (50.0, 5000.0, 50.0),
-}
-PAGE_TUNABLES = {"render.threshold": (0.1, 1.5, 0.01)}  # the page draws the field itself
-TUNABLES = SOLVER_TUNABLES | LED_TUNABLES | PAGE_TUNABLES
+from .tunables import LED_TUNABLES, SOLVER_TUNABLES, TUNABLES
 
 MAX_TILT_G = 4.0  # an input beyond 4 g is a glitch (MPU-6050 spans +-2 g at power-on)
 # A click's push: 15 times the patch's gravity for 0.3 s within 1.5 units opens a hole in the
