@@ -89,7 +89,7 @@ def main() -> int:
                                          args=["--headless", "--no-sandbox", "--disable-gpu"])
             page = browser.new_page(viewport={"width": 1120, "height": 700})
             page.goto(url)
-            page.wait_for_function("window.live && live.drawn > 10", timeout=30000)
+            page.wait_for_function("() => window.live && live.drawn > 10", timeout=30000)
             page.wait_for_timeout(1500)  # past the start-up and the first settling
 
             # Sustained rate and CPU, with the page connected and drawing.
@@ -114,7 +114,7 @@ def main() -> int:
             for i in range(args.presses):
                 page.wait_for_timeout(1500)  # the fluid comes (mostly) to rest
                 page.keyboard.press(keys[i % 2])
-                page.wait_for_function("live.pendingKey === null", timeout=5000, polling=10)
+                page.wait_for_function("() => live.pendingKey === null", timeout=5000, polling=10)
             latencies = page.evaluate("live.latencies")
             inputs = page.evaluate("live.inputLatencies")
             browser.close()

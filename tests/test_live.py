@@ -366,8 +366,8 @@ def test_ddp_frames_on_loopback_and_tilt_command():
     packets = []
     with Background(server):
         assert server.handle(json.dumps({"cmd": "tilt", "gx": 1, "gy": 0})) is None
-        assert "not a command" in server.handle("{oops")
-        assert "unknown command" in server.handle('{"cmd": "fly"}')
+        assert "not JSON" in server.handle("{oops")["text"]
+        assert "unknown command" in server.handle('{"cmd": "fly"}')["text"]
         end = time.monotonic() + 0.5
         while time.monotonic() < end:
             packets.append(rx.recv(2048))

@@ -69,7 +69,7 @@ def test_keys_tilt_both_views_a_slider_reaches_the_solver_and_frames_keep_up(bro
         errors = []
         page.on("pageerror", lambda e: errors.append(str(e)))
         page.goto(bg.url)
-        page.wait_for_function("window.live && live.drawn > 5", timeout=10000)
+        page.wait_for_function("() => window.live && live.drawn > 5", timeout=10000)
         page.wait_for_timeout(500)  # the start block settles on the floor, spread evenly
         r0, d0, w0 = page.evaluate(COUNTS)
         left, right = page.evaluate(LED_HALVES)
@@ -88,7 +88,7 @@ def test_keys_tilt_both_views_a_slider_reaches_the_solver_and_frames_keep_up(bro
         assert wait_until(lambda: session.sim.configs[0].sim.restitution == 0.75, 2)
         assert session.cfg.sim.restitution == 0.75
         page.wait_for_function(
-            "live.status && live.status.values['sim.restitution'] === 0.75", timeout=2000)
+            "() => live.status && live.status.values['sim.restitution'] === 0.75", timeout=2000)
         # A slider the solver visibly obeys: the speed clamp, while the fluid still sloshes.
         speeds = []
 
@@ -127,11 +127,11 @@ def test_keys_tilt_both_views_a_slider_reaches_the_solver_and_frames_keep_up(bro
 
         # Record: a take starts from the scene; a slider move ends it, and the page says so.
         page.click("#record")
-        page.wait_for_function("live.status && live.status.recording !== null", timeout=2000)
+        page.wait_for_function("() => live.status && live.status.recording !== null", timeout=2000)
         assert session.recording is not None and session.recording.parent == tmp_path
         page.wait_for_timeout(300)
         page.locator("#tune-leds-brightness").fill("120")
-        page.wait_for_function("document.getElementById('notices').textContent"
+        page.wait_for_function("() => document.getElementById('notices').textContent"
                                ".includes('leds.brightness changed ends a take')", timeout=2000)
         assert session.recording is None and len(session.recordings) == 1
         assert (session.recordings[0] / "gravity.csv").is_file()
@@ -165,7 +165,7 @@ def test_https_page_reads_device_orientation(browser, tmp_path):
         context = browser.new_context(ignore_https_errors=True)
         page = context.new_page()
         page.goto(bg.url)
-        page.wait_for_function("window.live && live.received > 3", timeout=10000)
+        page.wait_for_function("() => window.live && live.received > 3", timeout=10000)
         assert page.evaluate("window.isSecureContext")
         page.click("#phone")
         # A phone held upright: gravity straight down the screen.

@@ -4,7 +4,14 @@ Threads: the driver (`driver.py`) steps the session against the wall clock and t
 encodes each shown frame; aiohttp serves the page and the WebSocket on an asyncio loop; an IMU
 source, if any, reads on a thread of its own. The driver hands finished frames to the loop, and
 each page's sender keeps only the newest one, so a slow browser drops frames instead of slowing
-the simulation. The tunables are `tunables.py`'s, the Picture is `snapshot.py`'s.
+the simulation. The tunables are `tunables.py`'s, the Picture is `snapshot.py`'s, who may connect
+is `access.py`'s and what a message may say is `commands.py`'s.
+
+Fair sharing: each connection has a budget of messages and bytes a second (`Budget`); beyond it
+messages are dropped with one line a second, and a client that goes on flooding is closed.
+Recording starts or stops, and the scene resets, at most once a second; a page's text messages
+wait in a short queue (the status only ever as its latest), so a slow page costs memory for a
+few messages only.
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ import os
 import signal
 import ssl
 import threading
+import time
 from collections import deque
 from dataclasses import dataclass, field
 from datetime import datetime
@@ -27,6 +35,8 @@ from ..config import Config
 from ..errors import ConfigError
 from ..netout import ddp_target
 from . import protocol
+from .access import Access, beyond_loopback, shown
+from .commands import BadMessage, Parser
 from .driver import Driver, log
 from .session import LiveSession
 from .snapshot import Snapshots
@@ -34,18 +44,50 @@ from .tunables import TUNABLES, tunable_specs, value
 
 STATIC = Path(__file__).parent / "static"
 STATUS_S = 1.0
+MESSAGES_PER_S, MESSAGE_BURST = 100.0, 200.0  # per connection
+BYTES_PER_S, BYTES_BURST = 64e3, 256e3
+FLOOD_DROPS = 400  # messages dropped within FLOOD_WINDOW_S: the connection is closed
+FLOOD_WINDOW_S = 2.0
+TEXTS_QUEUED = 64  # notices and replies waiting for one page
+MAX_CLIENTS = 100
+ONCE_PER_S = 1.0  # record start/stop, reset
+MAX_WS_BYTES = 1 << 20  # aiohttp closes beyond this; commands.MAX_MESSAGE_BYTES answers below
 
 
-# --- the server --------------------------------------------------------------------------------
+class Budget:
+    """A token bucket: `rate` a second, at most `burst` saved up."""
+
+    def __init__(self, rate: float, burst: float, clock=time.monotonic):
+        self.rate, self.burst, self.clock = rate, burst, clock
+        self.level, self.t = burst, clock()
+
+    def take(self, amount: float = 1.0) -> bool:
+        now = self.clock()
+        self.level = min(self.burst, self.level + (now - self.t) * self.rate)
+        self.t = now
+        if self.level >= amount:
+            self.level -= amount
+            return True
+        return False
 
 
 @dataclass(eq=False)  # one per open page, told apart by identity
 class Client:
     ws: web.WebSocketResponse
+    remote: str = ""
     wake: asyncio.Event = field(default_factory=asyncio.Event)
     latest: bytes | None = None
-    texts: deque = field(default_factory=deque)
+    texts: deque = field(default_factory=lambda: deque(maxlen=TEXTS_QUEUED))
+    status_due: bool = False
     sent: int = 0
+    messages: Budget = field(default_factory=lambda: Budget(MESSAGES_PER_S, MESSAGE_BURST))
+    bytes: Budget = field(default_factory=lambda: Budget(BYTES_PER_S, BYTES_BURST))
+    drops: deque = field(default_factory=deque)  # times of dropped messages
+    told_drop: float = -1e9
+
+    def queue(self, message: dict) -> None:
+        self.texts.append(json.dumps(message))
+        self.wake.set()
 
 
 class LiveServer:
@@ -54,13 +96,17 @@ class LiveServer:
     def __init__(self, session: LiveSession, *, host: str = "127.0.0.1", port: int = 8000,
                  ddp: str | None = None, ddp_order: str = "wire", cert: str | None = None,
                  key: str | None = None, record: str | None = None, imu: str | None = None,
-                 takes_dir: str | Path = Path("runs") / "live", quiet: bool = False):
+                 takes_dir: str | Path = Path("runs") / "live", quiet: bool = False,
+                 token: str | None = None):
         """`record`: a take starts at once into this folder (later takes: DIR-2, DIR-3, ...);
-        `takes_dir`: where the page's Record button puts takes otherwise."""
+        `takes_dir`: where the page's Record button puts takes otherwise; `token`: the token
+        when one is needed (access.py; default: a fresh random one)."""
         self.session, self.host, self.port = session, host, port
         self.ddp_order, self.quiet = ddp_order, quiet
         self.ssl = _ssl_context(cert, key)
         self.scheme = "https" if self.ssl else "http"
+        self.access = Access(host, self.scheme, token)
+        self.parser = Parser(session.cfg.sim.box)
         self.record_dir = Path(record) if record else None
         self.takes_dir = Path(takes_dir)
         self.takes = 0
@@ -77,19 +123,31 @@ class LiveServer:
         self.last_frame = None
         self.url = ""
         self.snapshots = Snapshots()
+        self._snapshot_lock: asyncio.Lock | None = None
+        self._snapshot_png: tuple | None = None  # (frame, png) of the last one drawn
+        self._last = {"record": -1e9, "reset": -1e9}
+        self.refused = 0
         if ddp:
             from ..leds.ddp import DdpSender
 
             self.ddp_address = ddp_target(ddp)
             self.ddp = DdpSender(*self.ddp_address)
         session.on_notice = self._notice
+        session.on_revert = self._reverted
+
+    @property
+    def token(self) -> str | None:
+        return self.access.token
 
     # --- lifecycle ---------------------------------------------------------------------------
 
     async def start(self) -> str:
-        """Bind the page, start the driver (and IMU); returns the page's URL."""
+        """Bind the page, start the driver (and IMU); returns the page's URL (with the token
+        when one is needed)."""
         self.loop = asyncio.get_running_loop()
-        app = web.Application()
+        self._snapshot_lock = asyncio.Lock()
+        app = web.Application(middlewares=[self._guard])
+        app.on_response_prepare.append(self._headers)
         app.router.add_get("/", self._index)
         app.router.add_get("/ws", self._websocket)
         app.router.add_get("/snapshot.png", self._snapshot)
@@ -105,12 +163,17 @@ class LiveServer:
                               f"{err.strerror or err} (another server there? pick another "
                               "--port)") from None
         port = self.runner.addresses[0][1]  # the real one when --port 0
-        shown = "127.0.0.1" if self.host in ("", "0.0.0.0") else self.host
-        self.url = f"{self.scheme}://{shown}:{port}/"
+        self.access.set_port(port)
+        name = "127.0.0.1" if self.host in ("", "0.0.0.0", "::") else self.host
+        if ":" in name:
+            name = f"[{name}]"
+        self.url = f"{self.scheme}://{name}:{port}/"
+        if self.token:
+            self.url += f"?token={self.token}"
         if self.imu_text:
             self._open_imu()
         if self.record_dir is not None:
-            self.toggle_record()
+            self.toggle_record(force=True)
         self.driver = Driver(self.session, self._publish).start()
         self._status_task = asyncio.create_task(self._status_loop())
         return self.url
@@ -180,40 +243,81 @@ class LiveServer:
         """Any thread: one line on stderr, and the pages hear of it."""
         if not self.quiet:
             log(text)
+        self._soon(self._broadcast, {"type": "notice", "text": text})
+        self._soon(self._broadcast_status)
+
+    def _reverted(self, key: str, value, why: str) -> None:
+        """Any thread: a tuned value went back (session._diverged); the pages are told."""
+        self._soon(self._broadcast, {"type": "reverted", "key": key, "value": value,
+                                     "why": why})
+
+    def _soon(self, fn, *args) -> None:
         if self.loop is not None:
-            with contextlib.suppress(RuntimeError):
-                self.loop.call_soon_threadsafe(self._broadcast, {"type": "notice",
-                                                                 "text": text})
-                self.loop.call_soon_threadsafe(self._broadcast_status)
+            with contextlib.suppress(RuntimeError):  # the loop has closed: shutting down
+                self.loop.call_soon_threadsafe(fn, *args)
 
     def _broadcast(self, message: dict) -> None:
-        text = json.dumps(message)
         for c in self.clients:
-            c.texts.append(text)
-            c.wake.set()
+            c.queue(message)
 
     def _broadcast_status(self) -> None:
-        self._broadcast(self.status())
+        for c in self.clients:  # each page gets the latest status once, however many changed
+            c.status_due = True
+            c.wake.set()
 
     # --- HTTP --------------------------------------------------------------------------------
 
+    @web.middleware
+    async def _guard(self, request, handler):
+        """Host allow-list and token on every request (access.py): else 403, one line."""
+        why = self.access.refusal(request)
+        if why is not None:
+            return self._refuse(request, why)
+        return await handler(request)
+
+    def _refuse(self, request, why: str):
+        self.refused += 1
+        say, quiet = self.access.should_log(why.split(" ", 1)[0], request.remote)
+        if say and not self.quiet:
+            more = f" ({quiet} more like it refused)" if quiet else ""
+            log(f"refused {request.method} {shown(request.path, 60)} from {request.remote}: "
+                f"{why}{more}")
+        return web.Response(status=403, text=f"403 Forbidden: {why}\n")
+
+    async def _headers(self, request, response) -> None:
+        for k, v in self.access.headers(request).items():
+            response.headers.setdefault(k, v)
+
     async def _index(self, request):
-        return web.FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-cache"})
+        response = web.FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-cache"})
+        if self.token and self.access.token_ok(request):  # the page's later requests carry it
+            response.set_cookie(self.access.cookie, self.token, httponly=True,
+                                samesite="Strict", secure=self.scheme == "https")
+        return response
 
     async def _snapshot(self, request):
-        """The current frame drawn by the renderer, as `taichi-pbf run`'s preview.png is."""
-        fr = self.last_frame
-        if fr is None:
-            raise web.HTTPServiceUnavailable(text="no frame yet")
-        s = self.session
-        png = await asyncio.get_running_loop().run_in_executor(
-            None, self.snapshots.png, fr, s.cfg, s.stage)
-        return web.Response(body=png, content_type="image/png")
+        """The current frame drawn by the renderer, as `taichi-pbf run`'s preview.png is: one
+        drawing at a time, and one per frame however many ask."""
+        async with self._snapshot_lock:
+            fr = self.last_frame
+            if fr is None:
+                raise web.HTTPServiceUnavailable(text="no frame yet")
+            if self._snapshot_png is None or self._snapshot_png[0] is not fr:
+                s = self.session
+                png = await asyncio.get_running_loop().run_in_executor(
+                    None, self.snapshots.png, fr, s.cfg, s.stage)
+                self._snapshot_png = (fr, png)
+            return web.Response(body=self._snapshot_png[1], content_type="image/png")
 
     async def _websocket(self, request):
-        ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=1 << 16)
+        why = self.access.origin_refusal(request)
+        if why is not None:
+            return self._refuse(request, why)
+        if len(self.clients) >= MAX_CLIENTS:
+            raise web.HTTPServiceUnavailable(text=f"{MAX_CLIENTS} pages are open, the most")
+        ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=MAX_WS_BYTES)
         await ws.prepare(request)
-        client = Client(ws)
+        client = Client(ws, remote=str(request.remote))
         self.clients.add(client)
         if not self.quiet:
             log(f"page connected from {request.remote} ({len(self.clients)} open)")
@@ -222,10 +326,18 @@ class LiveServer:
             await ws.send_str(json.dumps(self.hello()))
             await ws.send_str(json.dumps(self.status()))
             async for msg in ws:
-                if msg.type == WSMsgType.TEXT:
-                    reply = self.handle(msg.data)
+                if msg.type in (WSMsgType.TEXT, WSMsgType.BINARY):
+                    if not self._admit(client, msg.data):
+                        if self._flooding(client):
+                            log(f"closed the page from {client.remote}: it flooded (more than "
+                                f"{FLOOD_DROPS} messages over its budget in "
+                                f"{FLOOD_WINDOW_S:g} s)")
+                            await ws.close(code=1008, message=b"flooding")
+                            break
+                        continue
+                    reply = self.handle(msg.data, client)
                     if reply:
-                        await ws.send_str(json.dumps({"type": "error", "text": reply}))
+                        client.queue(reply)
                 elif msg.type == WSMsgType.ERROR:
                     break
         except ConnectionError:
@@ -239,6 +351,26 @@ class LiveServer:
                 log(f"page closed ({len(self.clients)} open); the simulation runs on")
         return ws
 
+    def _admit(self, client: Client, data) -> bool:
+        """Within the client's budget of messages and bytes? Else dropped, with one line to it
+        a second."""
+        size = len(data)
+        if client.messages.take() and client.bytes.take(size):
+            return True
+        now = time.monotonic()
+        client.drops.append(now)
+        while client.drops and now - client.drops[0] > FLOOD_WINDOW_S:
+            client.drops.popleft()
+        if now - client.told_drop >= 1.0:
+            client.told_drop = now
+            client.queue({"type": "error", "text": (
+                f"too many messages: at most {MESSAGES_PER_S:g} a second and "
+                f"{BYTES_PER_S / 1e3:g} kB a second; dropping until the rate falls")})
+        return False
+
+    def _flooding(self, client: Client) -> bool:
+        return len(client.drops) > FLOOD_DROPS
+
     async def _sender(self, client: Client) -> None:
         while not client.ws.closed:
             await client.wake.wait()
@@ -246,6 +378,9 @@ class LiveServer:
             try:
                 while client.texts:
                     await client.ws.send_str(client.texts.popleft())
+                if client.status_due:
+                    client.status_due = False
+                    await client.ws.send_str(json.dumps(self.status()))
                 data, client.latest = client.latest, None
                 if data is not None:
                     await client.ws.send_bytes(data)
@@ -255,45 +390,77 @@ class LiveServer:
 
     # --- commands from the page --------------------------------------------------------------
 
-    def handle(self, text: str) -> str | None:
-        """One JSON command from the page; returns a one-line error, or None."""
+    def handle(self, text, client: Client | None = None) -> dict | None:
+        """One message from a page, inside one error boundary: the reply for that page (an
+        error line, a pong) or None. Nothing a message holds reaches the session unchecked,
+        and nothing it does raises out of here."""
         try:
-            msg = json.loads(text)
-            cmd = msg["cmd"]
-        except (ValueError, KeyError, TypeError):
-            return f"not a command: {text[:60]!r}"
-        s = self.session
-        try:
-            if cmd == "tilt":
-                s.set_tilt(float(msg["gx"]), float(msg["gy"]), str(msg.get("source", "page")))
-                return None
-            if cmd == "push":
-                return s.push(float(msg["x"]), float(msg["y"]), pull=bool(msg.get("pull")))
-            if cmd == "set":
-                err = s.tune(str(msg["key"]), msg["value"])
-                if err is None:
-                    self._broadcast_status()
-                return err
-            if cmd == "record":
-                self.toggle_record()
-                return None
-            if cmd == "reset":
-                s.reset()
-                self._broadcast_status()
-                return None
-        except (KeyError, TypeError, ValueError) as err:
-            return f"{cmd}: bad arguments ({err})"
-        return f"unknown command {cmd!r}"
+            command = self.parser.parse(text)
+            error = self._do(command.cmd, command.args)
+        except BadMessage as err:
+            error = str(err)
+        except Exception as err:  # a bug, not the client's fault: one line each way
+            log(f"internal error handling a message: {type(err).__name__}: {shown(err)}")
+            error = f"internal error: {type(err).__name__}"
+        if error is None:
+            return None
+        if error == "pong":
+            return {"type": "pong"}
+        return {"type": "error", "text": error.replace("\n", " ")}
 
-    def toggle_record(self) -> None:
+    def _do(self, cmd: str, args: dict) -> str | None:
         s = self.session
+        if cmd == "ping":
+            return "pong"
+        if cmd == "tilt":
+            s.set_tilt(args["gx"], args["gy"], args["source"])
+            return None
+        if cmd == "push":
+            return s.push(args["x"], args["y"], pull=args["pull"])
+        if cmd == "set":
+            err = s.tune(args["key"], args["value"])
+            if err is None:
+                self._broadcast_status()
+            return err
+        if cmd == "record":
+            return self.toggle_record()
+        if cmd == "reset":
+            wait = self._too_soon("reset")
+            if wait:
+                return f"reset: at most once a second; again in {wait:.1f} s"
+            s.reset()
+            self._broadcast_status()
+            return None
+        raise AssertionError(cmd)
+
+    def _too_soon(self, what: str) -> float:
+        now = time.monotonic()
+        left = self._last[what] + ONCE_PER_S - now
+        if left > 0:
+            return left
+        self._last[what] = now
+        return 0.0
+
+    def toggle_record(self, force: bool = False) -> str | None:
+        """Start a take, or stop the one running; None, or why not."""
+        if not force:
+            wait = self._too_soon("record")
+            if wait:
+                return f"record: at most once a second; again in {wait:.1f} s"
+        s = self.session
+        error = None
         if s.recording is not None:
             s.stop_recording()
         else:
-            s.start_recording(self._next_take_dir())
-            s.notice(f"recording to {s.recording} (a parameter change or reset ends the take)")
+            error = s.start_recording(self._next_take_dir())
+            if error is None:
+                s.notice(f"recording to {s.recording} (a parameter change or reset ends the "
+                         "take)")
+            else:
+                self.takes -= 1
         if self.loop is not None:
             self._broadcast_status()
+        return error
 
     def _next_take_dir(self) -> Path:
         self.takes += 1
@@ -396,9 +563,13 @@ def main(cfg: Config, args) -> int:
     async def serve():
         url = await server.start()
         log(f"{url} ({cfg.name}: {cfg.render.fps:g} fps; Ctrl-C to stop)")
-        if args.host not in ("127.0.0.1", "localhost", "::1"):
-            log(f"open to the network on {args.host}: other devices use this computer's "
-                "address instead of 127.0.0.1")
+        if server.token:
+            log("this URL holds the session's token: every page and connection needs it "
+                "(docs/live.md, Security)")
+        if beyond_loopback(args.host):
+            log(f"warning: open to the network on {args.host}: anyone on this LAN can reach "
+                "the port (the token keeps them out; use a network you trust). Other devices "
+                "use this computer's address instead of 127.0.0.1, with the same ?token=")
         if server.ddp:
             log(f"LED frames to {server.ddp_address[0]}:{server.ddp_address[1]} over DDP")
         done = asyncio.Event()

@@ -1,5 +1,7 @@
 // taichi-pbf live page: draws the frames the server sends (taichi_pbf/live/protocol.py) and
-// sends back tilts, pushes and parameter changes. No build step, no libraries.
+// sends back tilts, pushes and parameter changes (taichi_pbf/live/commands.py). No build step,
+// no libraries. Every string from the server goes into the page as text (textContent), never as
+// HTML, and the server's Content-Security-Policy allows no inline script.
 "use strict";
 
 const HEADER_BYTES = 40;
@@ -14,7 +16,7 @@ const LED_CHANGE = 8;                // LED byte change that counts as a changed
 const live = {                       // state, also read by the browser tests
   hello: null, status: null, frame: null, fresh: false,
   received: 0, drawn: 0, fps: 0, stamps: [], ledChanges: 0, lastLed: null,
-  currents: [], tilt: [0, -1], magnitude: 1, errors: [],
+  currents: [], tilt: [0, -1], magnitude: 1, errors: [], reverted: [],
   pendingKey: null, latencies: [], inputLatencies: [], lastLedChange: 0,
 };
 window.live = live;
@@ -22,6 +24,10 @@ window.live = live;
 const $ = (id) => document.getElementById(id);
 const fieldCanvas = $("field"), ledCanvas = $("leds"), dial = $("dial");
 let ws = null;
+// Bound beyond loopback, the server needs its token: the page's URL carries it (?token=...),
+// and so do the WebSocket and the Picture link.
+const TOKEN = new URLSearchParams(location.search).get("token");
+const WITH_TOKEN = TOKEN ? `?token=${encodeURIComponent(TOKEN)}` : "";
 
 function send(obj) {
   if (ws && ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify(obj));
@@ -29,7 +35,7 @@ function send(obj) {
 
 function connect() {
   const scheme = location.protocol === "https:" ? "wss:" : "ws:";
-  ws = new WebSocket(`${scheme}//${location.host}/ws`);
+  ws = new WebSocket(`${scheme}//${location.host}/ws${WITH_TOKEN}`);
   ws.binaryType = "arraybuffer";
   ws.onmessage = (ev) => {
     if (typeof ev.data === "string") onText(JSON.parse(ev.data));
@@ -48,6 +54,7 @@ function onText(msg) {
   else if (msg.type === "status") onStatus(msg);
   else if (msg.type === "notice") addNotice(msg.text, false);
   else if (msg.type === "error") { live.errors.push(msg.text); addNotice(msg.text, true); }
+  else if (msg.type === "reverted") live.reverted.push(msg);  // the notice says it in words
 }
 
 function onFrame(buf) {
@@ -373,8 +380,19 @@ function drawDial() {
   ctx.fillStyle = "#5fb4ff"; ctx.beginPath(); ctx.arc(ex, ey, 5, 0, 2 * Math.PI); ctx.fill();
   const deg = Math.round(a * 180 / Math.PI);
   const from = live.status ? live.status.tilt_source : "";
-  $("dialtext").innerHTML = `gravity ${deg}°<br>${m.toFixed(2)} g` +
-    (from ? `<br><small>from ${from}</small>` : "");
+  const lines = [`gravity ${deg}°`, `${m.toFixed(2)} g`];
+  const box = $("dialtext");
+  box.textContent = "";
+  for (const [i, text] of lines.entries()) {
+    if (i) box.appendChild(document.createElement("br"));
+    box.appendChild(document.createTextNode(text));
+  }
+  if (from) {
+    const small = document.createElement("small");
+    small.textContent = `from ${from}`;
+    box.appendChild(document.createElement("br"));
+    box.appendChild(small);
+  }
 }
 
 function drawStats() {
@@ -498,6 +516,7 @@ function enablePhone() {
   } else go();
 }
 $("phone").addEventListener("click", enablePhone);
+$("snapshot").href = `/snapshot.png${WITH_TOKEN}`;
 $("record").addEventListener("click", () => send({ cmd: "record" }));
 $("reset").addEventListener("click", () => send({ cmd: "reset" }));
 
