@@ -70,10 +70,6 @@ def declarations(box) -> dict[str, Section]:
     }
 
 
-def _no_constants(name: str):
-    raise BadMessage(f"{name} is not a number JSON allows: numbers must be finite")
-
-
 class Parser:
     """Messages of one session's box."""
 
@@ -101,7 +97,9 @@ class Parser:
         if size > MAX_MESSAGE_BYTES:
             raise BadMessage(f"message of {size} bytes refused: at most {MAX_MESSAGE_BYTES}")
         try:
-            msg = json.loads(text, parse_constant=_no_constants)
+            # NaN and Infinity parse (as Python's json reads them) and are then refused by the
+            # declaration of the field they are in, which the error names.
+            msg = json.loads(text)
         except json.JSONDecodeError as err:
             raise BadMessage(f"not JSON: {err.msg} at character {err.pos}") from None
         if not isinstance(msg, dict):
