@@ -1,20 +1,45 @@
 """Live mode in a real browser: headless Chromium (Debian's `chromium`, driven by Playwright
 through `executable_path`; .ci/run installs it) loads the page from a server on 127.0.0.1."""
 
+import asyncio
+import http.server
+import json
 import os
+import re
 import shutil
+import socket
 import subprocess
+import threading
 import time
+from pathlib import Path
 
+import aiohttp
 import numpy as np
 import pytest
+from live_process import LiveProcess, Loop
 from playwright import sync_api
 
-from taichi_pbf.config import Config
+from taichi_pbf.config import Config, load_config
 from taichi_pbf.live.server import Background, LiveServer
 from taichi_pbf.live.session import LiveSession
 
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu"]
+# evil.example resolves to 127.0.0.1 in this browser: DNS rebinding without DNS.
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu",
+                 "--host-resolver-rules=MAP evil.example 127.0.0.1"]
+
+
+def loopback2_available() -> bool:
+    try:
+        with socket.socket() as s:
+            s.bind(("127.0.0.2", 0))
+        return True
+    except OSError:
+        return False
+
+
+def cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def chromium_path() -> str:
@@ -179,3 +204,216 @@ def test_https_page_reads_device_orientation(browser, tmp_path):
                       "{alpha: 0, beta: 0, gamma: 30}))")
         assert wait_until(lambda: np.allclose(session.tilt, [0.5, 0.0], atol=1e-9), 2)
         context.close()
+
+
+# --- a hostile web ---------------------------------------------------------------------------
+
+EVIL_PAGE = """<!doctype html><meta charset="utf-8"><title>evil</title>
+<script>
+window.result = {open: false, closed: null, messages: 0};
+const ws = new WebSocket("ws://127.0.0.1:%(port)d/ws");
+ws.onopen = () => { result.open = true;
+  ws.send(JSON.stringify({cmd: "tilt", gx: 1, gy: 0, source: "keys"}));
+  ws.send(JSON.stringify({cmd: "record"})); };
+ws.onmessage = () => { result.messages++; };
+ws.onclose = (e) => { result.closed = e.code; };
+</script>
+<iframe id="framed" src="http://127.0.0.1:%(port)d/"></iframe>
+"""
+
+
+class EvilSite:
+    """A page of another origin: a second loopback port, serving EVIL_PAGE."""
+
+    def __init__(self, live_port: int):
+        body = (EVIL_PAGE % {"port": live_port}).encode()
+
+        class Handler(http.server.BaseHTTPRequestHandler):
+            def do_GET(self):
+                self.send_response(200)
+                self.send_header("Content-Type", "text/html")
+                self.end_headers()
+                self.wfile.write(body)
+
+            def log_message(self, *args):
+                pass
+
+        self.httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}/"
+        threading.Thread(target=self.httpd.serve_forever, daemon=True).start()
+
+    def close(self):
+        self.httpd.shutdown()
+        self.httpd.server_close()
+
+
+def port_of(url: str) -> int:
+    return int(re.search(r":(\d+)/", url).group(1))
+
+
+def test_a_page_of_another_origin_cannot_drive_frame_or_rebind_it(browser, capsys, tmp_path):
+    session = LiveSession(Config())
+    server = LiveServer(session, port=0, takes_dir=tmp_path)
+    with Background(server) as bg:
+        port = port_of(bg.url)
+        evil = EvilSite(port)
+        try:
+            page = browser.new_page()
+            page.goto(evil.url)
+            page.wait_for_function("() => result.closed !== null", timeout=5000)
+            result = page.evaluate("result")
+            assert result == {"open": False, "closed": 1006, "messages": 0}
+            page.wait_for_timeout(800)  # time for the framed page to connect, if it could
+            assert server.clients == set()  # framing refused: the live page never ran
+            assert session.tilt_source == "config" and session.recording is None
+            assert not any(tmp_path.iterdir())
+            # DNS rebinding: evil.example resolves to 127.0.0.1 (--host-resolver-rules).
+            response = page.goto(f"http://evil.example:{port}/")
+            assert response.status == 403
+            assert "not one this server was started for" in page.content()
+            page.close()
+        finally:
+            evil.close()
+    err = capsys.readouterr().err
+    assert re.search(rf"refused GET '/ws' from 127\.0\.0\.1: Origin 'http://127\.0\.0\.1:"
+                     rf"{port_of(evil.url)}' is not this page's", err), err
+    assert f"Host 'evil.example:{port}' is not one this server was started for" in err
+    assert "page connected" not in err
+
+
+XSS_IMG = '<img src=x onerror="window.__xss=1">'
+XSS_SVG = "<svg onload=window.__xss=2>"
+XSS_SCRIPT = '"><script>window.__xss=3</script>'
+WATCH_CSP = """window.__violations = [];
+document.addEventListener('securitypolicyviolation', (e) => __violations.push(e.violatedDirective));
+"""
+
+
+def test_html_in_every_string_the_page_shows_stays_text(browser, tmp_path):
+    # The config's name (its file name), the take folder (notices, the recording line) and
+    # every string field of every command (echoed in the error lines) carry HTML payloads.
+    cfg_path = tmp_path / f"{XSS_IMG}.yaml"
+    cfg_path.write_text(open("configs/patch.yaml").read())
+    cfg = load_config(cfg_path)
+    assert cfg.name == XSS_IMG
+    takes = tmp_path / XSS_SVG.replace("/", "")
+    session = LiveSession(cfg)
+    server = LiveServer(session, port=0, takes_dir=takes, quiet=True)
+    with Background(server) as bg:
+        page = browser.new_page()
+        page.add_init_script(WATCH_CSP)
+        errors = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(bg.url)
+        page.wait_for_function("() => window.live && live.drawn > 2", timeout=10000)
+        sent = []
+        for payload in (XSS_IMG, XSS_SVG, XSS_SCRIPT):
+            sent += [{"cmd": payload},
+                     {"cmd": "tilt", "gx": payload, "gy": 0},
+                     {"cmd": "tilt", "gx": 0, "gy": -1, "source": payload},
+                     {"cmd": "push", "x": payload, "y": 1, "pull": payload},
+                     {"cmd": "set", "key": payload, "value": 1},
+                     {"cmd": "set", "key": "leds.mode", "value": payload},
+                     {"cmd": "set", "key": "leds.palette", "value": [payload]},
+                     {"cmd": "record", payload: payload}]
+        for msg in sent:
+            page.evaluate("(m) => send(m)", msg)
+        page.wait_for_function(f"() => live.errors.length >= {len(sent)}", timeout=5000)
+        page.evaluate("() => send({cmd: 'record'})")  # the take folder's name, in two places
+        page.wait_for_function("() => live.status && live.status.recording", timeout=3000)
+        page.wait_for_timeout(300)
+        assert page.evaluate("() => window.__xss") is None
+        assert page.evaluate("() => __violations") == []  # no HTML was parsed, so CSP saw nothing
+        assert page.evaluate("() => document.querySelectorAll('img, svg, iframe').length") == 0
+        assert page.evaluate("() => document.scripts.length") == 1  # live.js alone
+        text = page.inner_text("body")
+        assert XSS_IMG in text and XSS_SVG in text and XSS_SCRIPT in text  # shown, as text
+        assert session.tilt_source == "config"  # the stored-XSS way in is refused
+        assert not errors
+        page.close()
+
+
+@pytest.mark.skipif(not loopback2_available(), reason="127.0.0.2 cannot be bound here")
+def test_the_page_needs_the_token_beyond_the_default_loopback_address(browser):
+    session = LiveSession(Config())
+    server = LiveServer(session, host="127.0.0.2", port=0, quiet=True)
+    with Background(server) as bg:
+        page = browser.new_page()
+        bare = bg.url.split("?")[0]
+        assert page.goto(bare).status == 403
+        assert page.goto(bare + "static/live.js").status == 403
+        assert page.goto(bare + "?token=wrong").status == 403
+        response = page.goto(bg.url)  # the printed URL: ?token=...
+        assert response.status == 200
+        page.wait_for_function("() => window.live && live.drawn > 3", timeout=10000)
+        assert page.evaluate("() => document.getElementById('snapshot').href").endswith(
+            f"/snapshot.png?token={server.token}")
+        page.keyboard.press("ArrowLeft")
+        assert wait_until(lambda: session.tilt_source == "keys", 2)
+        page.close()
+
+
+def test_a_flood_from_one_client_leaves_another_page_at_55_fps(browser, tmp_path):
+    """The server in a process of its own (live_process.py); this process floods it over three
+    connections at once (40 records, 3000 pushes each, as fast as they go, then tilts, tunes and
+    deep messages), reconnecting whenever it is closed, for 4 s; the page watches."""
+    with LiveProcess(tmp_path) as live:
+        page = browser.new_page()
+        page.goto(live.url)
+        page.wait_for_function("() => window.live && live.drawn > 10", timeout=20000)
+        # The page's rate before the flood, on this machine now (a loaded CI box may not give
+        # 60 without any flood: the floor is then that rate, less 2).
+        b0, v0 = page.evaluate("[live.received, performance.now()]")
+        page.wait_for_timeout(2000)
+        b1, v1 = page.evaluate("[live.received, performance.now()]")
+        baseline = (b1 - b0) / ((v1 - v0) / 1000)
+        loop = Loop()
+        counts = {"sent": 0, "connected": 0, "refused": 0}
+        cpu0, t_cpu0 = cpu_seconds(live.proc.pid), time.monotonic()
+
+        async def flooder(end):
+            burst = ([json.dumps({"cmd": "record"})] * 40
+                     + [json.dumps({"cmd": "push", "x": 4, "y": 2})] * 3000
+                     + [json.dumps({"cmd": "tilt", "gx": 1e308, "gy": 1})] * 500
+                     + [json.dumps({"cmd": "set", "key": "sim.xsph", "value": 0.01})] * 500
+                     + ["[" * 4000] * 100)
+            async with aiohttp.ClientSession() as cs:
+                while time.monotonic() < end:
+                    try:
+                        async with cs.ws_connect(live.ws_url) as ws:
+                            counts["connected"] += 1
+                            for text in burst:
+                                if time.monotonic() > end or ws.closed:
+                                    break
+                                await ws.send_str(text)
+                                counts["sent"] += 1
+                            await ws.receive(timeout=max(0.05, end - time.monotonic()))
+                    except aiohttp.WSServerHandshakeError as err:
+                        counts["refused"] += 1  # a flooder is kept out for a while
+                        assert err.status == 429
+                        await asyncio.sleep(0.01)
+                    except (aiohttp.ClientError, ConnectionError, asyncio.TimeoutError):
+                        pass
+
+        r0, w0 = page.evaluate("[live.received, performance.now()]")
+        end = time.monotonic() + 4.0
+        futures = [loop.start(flooder(end)) for _ in range(3)]
+        for f in futures:
+            f.result(30)
+        r1, w1 = page.evaluate("[live.received, performance.now()]")
+        cores = (cpu_seconds(live.proc.pid) - cpu0) / (time.monotonic() - t_cpu0)
+        loop.close()
+        fps = (r1 - r0) / ((w1 - w0) / 1000)
+        takes = list((tmp_path / "runs" / "live").glob("*")) if (tmp_path / "runs").exists() \
+            else []
+        print(f"flood: {counts['sent']} messages over {counts['connected']} connections in 4 s "
+              f"({counts['refused']} more refused); "
+              f"the page received {fps:.1f} frames a second ({baseline:.1f} before it); server "
+              f"{cores:.2f} cores; {len(takes)} take folders")
+        assert counts["sent"] > 5000
+        assert fps >= min(55.0, baseline - 2.0), (fps, baseline)
+        assert 1 <= len(takes) <= 5  # record: at most once a second
+        assert live.proc.poll() is None
+        page.close()
+    err = "".join(live.lines)
+    assert "it flooded" in err and "Traceback" not in err

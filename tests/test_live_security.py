@@ -269,7 +269,12 @@ def test_fuzzing_every_message_type_against_a_running_server(tmp_path):
 
         statuses = []
         time.sleep(0.5)
+        # The rate before the fuzzing, on this machine now (a loaded CI box may not give 60
+        # without any fuzzing: the floor is then that rate, less 2).
+        b0 = time.monotonic()
+        time.sleep(1.5)
         t0 = time.monotonic()
+        baseline = watcher.fps(b0, t0)
 
         @settings(max_examples=150, deadline=None, database=None,
                   suppress_health_check=list(HealthCheck))
@@ -293,12 +298,13 @@ def test_fuzzing_every_message_type_against_a_running_server(tmp_path):
             fps = watcher.fps(t0, t1)
             got = [f for t, f in zip(watcher.stamps, watcher.frames, strict=True) if t0 <= t < t1]
             print(f"fuzz: {seen['examples']} examples in {t1 - t0:.1f} s, {seen['errors']} "
-                  f"refused; the other connection got {fps:.1f} frames a second (simulated "
+                  f"refused; the other connection got {fps:.1f} frames a second ({baseline:.1f} "
+                  "before; simulated "
                   f"{(got[-1] - got[0]) / (t1 - t0):.1f}, {len(got) / (got[-1] - got[0] + 1):.1%}"
                   " of them delivered)")
             assert live.proc.poll() is None  # it stays up
             assert seen["errors"] >= seen["examples"] // 3  # most fuzz is refused
-            assert fps >= 55, fps
+            assert fps >= min(55.0, baseline - 2.0), (fps, baseline)
             # Nothing bad reached the simulation: gravity finite and within 4 g, every tuned
             # value within its declared (live) range.
             g = np.array(watcher.gravity)

@@ -48,6 +48,8 @@ MESSAGES_PER_S, MESSAGE_BURST = 100.0, 200.0  # per connection
 BYTES_PER_S, BYTES_BURST = 64e3, 256e3
 FLOOD_DROPS = 400  # messages dropped within FLOOD_WINDOW_S: the connection is closed
 FLOOD_WINDOW_S = 2.0
+FLOOD_PENALTY_S = 5.0  # after closing a flooder, no new WebSocket from its address this long
+CONNECTS_PER_S, CONNECT_BURST = 10.0, 30.0  # new WebSockets per address
 TEXTS_QUEUED = 64  # notices and replies waiting for one page
 MAX_CLIENTS = 100
 ONCE_PER_S = 1.0  # record start/stop, reset
@@ -127,6 +129,9 @@ class LiveServer:
         self._snapshot_png: tuple | None = None  # (frame, png) of the last one drawn
         self._last = {"record": -1e9, "reset": -1e9}
         self.refused = 0
+        self._connects: dict[str, Budget] = {}  # per remote address
+        self._penalty: dict[str, float] = {}  # remote address -> no WebSocket until then
+        self._hello_text: tuple | None = None  # (config, its hello as sent)
         if ddp:
             from ..leds.ddp import DdpSender
 
@@ -315,23 +320,29 @@ class LiveServer:
             return self._refuse(request, why)
         if len(self.clients) >= MAX_CLIENTS:
             raise web.HTTPServiceUnavailable(text=f"{MAX_CLIENTS} pages are open, the most")
+        remote = str(request.remote)
+        busy = self._connect_refusal(remote)
+        if busy:
+            return web.Response(status=429, text=f"429 Too Many Requests: {busy}\n")
         ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=MAX_WS_BYTES)
         await ws.prepare(request)
-        client = Client(ws, remote=str(request.remote))
+        client = Client(ws, remote=remote)
         self.clients.add(client)
         if not self.quiet:
             log(f"page connected from {request.remote} ({len(self.clients)} open)")
         sender = asyncio.create_task(self._sender(client))
         try:
-            await ws.send_str(json.dumps(self.hello()))
+            await ws.send_str(self.hello_text())
             await ws.send_str(json.dumps(self.status()))
             async for msg in ws:
                 if msg.type in (WSMsgType.TEXT, WSMsgType.BINARY):
                     if not self._admit(client, msg.data):
                         if self._flooding(client):
+                            self._penalty[remote] = time.monotonic() + FLOOD_PENALTY_S
                             log(f"closed the page from {client.remote}: it flooded (more than "
                                 f"{FLOOD_DROPS} messages over its budget in "
-                                f"{FLOOD_WINDOW_S:g} s)")
+                                f"{FLOOD_WINDOW_S:g} s); no new connection from there for "
+                                f"{FLOOD_PENALTY_S:g} s")
                             await ws.close(code=1008, message=b"flooding")
                             break
                         continue
@@ -350,6 +361,17 @@ class LiveServer:
             if not self.quiet:
                 log(f"page closed ({len(self.clients)} open); the simulation runs on")
         return ws
+
+    def _connect_refusal(self, remote: str) -> str | None:
+        now = time.monotonic()
+        if self._penalty.get(remote, 0.0) > now:
+            return "this address flooded the server; try again in a few seconds"
+        if len(self._connects) > 1000:
+            self._connects.clear()
+        budget = self._connects.setdefault(remote, Budget(CONNECTS_PER_S, CONNECT_BURST))
+        if not budget.take():
+            return f"at most {CONNECTS_PER_S:g} new connections a second"
+        return None
 
     def _admit(self, client: Client, data) -> bool:
         """Within the client's budget of messages and bytes? Else dropped, with one line to it
@@ -477,6 +499,13 @@ class LiveServer:
         return out
 
     # --- what the page is told ---------------------------------------------------------------
+
+    def hello_text(self) -> str:
+        """hello() as JSON, made once per config (a page that reconnects costs little)."""
+        cfg = self.session.cfg
+        if self._hello_text is None or self._hello_text[0] is not cfg:
+            self._hello_text = (cfg, json.dumps(self.hello()))
+        return self._hello_text[1]
 
     def hello(self) -> dict:
         s = self.session
