@@ -410,6 +410,19 @@ def test_a_take_is_on_disk_as_it_happens_and_its_figures_are_sane(tmp_path, monk
     one = session.stop_recording()
     assert np.load(one / "leds.npz")["rgb"].shape[0] == 1
     assert len(read_recorded(one / "gravity.csv")) == 1
+    # A full disk mid-take ends the take with a message; the simulation goes on.
+    assert session.start_recording(tmp_path / "full") is None
+    session.next_frame()
+
+    def no_space(fd):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(live_take.os, "fsync", no_space)
+    session.next_frame()
+    assert session.recording is None
+    assert "No space left on device" in session.notices[-1]
+    assert "what was flushed before is kept" in session.notices[-1]
+    assert session.next_frame().steps > 0
 
 
 def test_sigkill_mid_take_keeps_the_take_up_to_the_last_second_and_it_replays(tmp_path):

@@ -154,8 +154,11 @@ class LiveSession:
             fr = LiveFrame(self.frame, f, self.sim.time, pos, vel, g, diag, led, max(n, 0),
                            self.recorder is not None)
             if self.recorder is not None:
-                self.recorder.add(fr, steps, t_step)
-                full = self.recorder.full or self._disk_full()
+                try:
+                    self.recorder.add(fr, steps, t_step)
+                    full = self.recorder.full or self._disk_full()
+                except OSError as err:  # the disk filled up, the folder went: the take ends
+                    full = f"a failed write ({err.strerror or err})"
                 if full:
                     self._end_take(full)
             self._prune_pushes()
@@ -310,9 +313,12 @@ class LiveSession:
                 return (f"not recording: {free >> 20} MB free on the disk of {out_dir}, under "
                         f"{takes.MIN_FREE_BYTES >> 20} MB")
             self._start(self.cfg)
+            try:
+                self.recorder = takes.Take(self.cfg, self.stage, Path(out_dir),
+                                           self._config_pushes(self.cfg))
+            except OSError as err:
+                return f"not recording: cannot write {out_dir}: {err.strerror or err}"
             self.take += 1
-            self.recorder = takes.Take(self.cfg, self.stage, Path(out_dir),
-                                       self._config_pushes(self.cfg))
             return None
 
     def _disk_full(self) -> str | None:
@@ -332,7 +338,14 @@ class LiveSession:
         if take is None:
             return None
         reason = f" ({why} ends a take)" if why else ""
-        out = take.finish(self.sim)
+        try:
+            out = take.finish(self.sim)
+        except OSError as err:
+            take.close()
+            self.notice(f"the take in {take.out} could not be finished ({err.strerror or err})"
+                        f"{reason}; what was flushed before is kept: taichi-pbf run "
+                        f"{take.out / 'config.yaml'} replays it")
+            return None
         self.takes_bytes += take.bytes
         if out is None:
             self.notice(f"the take had no frame: nothing written{reason}")

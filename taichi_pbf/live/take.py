@@ -156,7 +156,7 @@ class Take:
             self._g_text.append(_rows(0, self.first_gravity))
             self.steps = 1
         self.flush()
-        self._close()
+        self.close()
         self.record.cfg = self.replay_config(self.frames)
         clock = {"setup": 0.0, "simulate": self.simulate_s, "readback": 0.0, "leds": 0.0,
                  "render": 0.0, "write": 0.0}
@@ -165,7 +165,7 @@ class Take:
         return self.out
 
     def discard(self) -> None:
-        self._close()
+        self.close()
         for name in ("gravity.csv", LEDS_RAW, "config.yaml"):
             (self.out / name).unlink(missing_ok=True)
         if self._made:
@@ -174,7 +174,7 @@ class Take:
             except OSError:
                 pass
 
-    def _close(self) -> None:
+    def close(self) -> None:
         for f in (self._gravity, self._leds):
             if not f.closed:
                 f.close()
