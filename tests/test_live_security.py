@@ -161,6 +161,20 @@ def test_the_tilt_clamp_holds_for_any_input():
             clamp_tilt(*bad)
 
 
+def test_an_imu_reading_of_1e308_is_a_bad_line_and_the_filter_survives():
+    from taichi_pbf.live import imu
+
+    got = []
+    feed = imu.LineFeed(imu.ImuMapping(Config()), lambda gx, gy: got.append(clamp_tilt(gx, gy)),
+                        imu.Complainer("test"), cutoff=2.0)
+    feed.feed("0,0,1")
+    for line in ("1e308,1e308,1e308", "-1e308,0,1e308", "1e300,0,0"):
+        feed.feed(line)
+    feed.feed("0,0,1")
+    assert feed.bad == 3 and feed.good == 2
+    assert got == [(0.0, -1.0), (0.0, -1.0)]
+
+
 def test_every_field_of_every_command_refuses_bad_values_in_one_line(tmp_path):
     session = LiveSession(Config())
     server = LiveServer(session, port=0, takes_dir=tmp_path, quiet=True)

@@ -28,6 +28,7 @@ from ..gravity import axis_matrix, units_per_g
 REOPEN_S = 1.0
 QUIET_S = 5.0
 HEADER_WORDS = {"t", "ax", "ay", "az", "gx", "gy", "gz"}
+MAX_READING_G = 1000.0
 
 
 class ImuUnavailable(Exception):
@@ -121,8 +122,15 @@ class LineFeed:
             return
         if acc is None:
             return
-        self.good += 1
         tilt = np.array(self.mapping.tilt(acc))
+        # A reading beyond MAX_READING_G is a glitch, not a tilt; it must not reach the filter,
+        # whose state it would make infinite for good.
+        if not (np.isfinite(tilt).all() and np.abs(tilt).max() <= MAX_READING_G):
+            self.bad += 1
+            self.complain(f"ignored line {line.strip()[:40]!r}: beyond {MAX_READING_G:g} g",
+                          key="bad line")
+            return
+        self.good += 1
         if self.cutoff > 0:
             now = self.clock()
             if self._state is None:
