@@ -446,3 +446,18 @@ def test_the_command_records_until_sigterm_and_run_replays_it(tmp_path):
     live_npz, replay_npz = np.load(out / "leds.npz"), np.load(tmp_path / "replay" / "leds.npz")
     assert len(live_npz["rgb"]) > 10
     assert np.array_equal(replay_npz["wire"], live_npz["wire"])
+
+
+def test_live_never_imports_the_command_line():
+    # cli hands live a loaded Config; an import of cli from live would be a circle.
+    import ast
+    from pathlib import Path
+
+    for path in Path("taichi_pbf/live").glob("*.py"):
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                names = [node.module or ""] + [a.name for a in node.names]
+                assert not any(n == "cli" or n.endswith(".cli") for n in names), path
+            elif isinstance(node, ast.Import):
+                assert not any(a.name.endswith(".cli") for a in node.names), path

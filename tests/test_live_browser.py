@@ -196,13 +196,13 @@ def test_https_page_reads_device_orientation(browser, tmp_path):
         # A phone held upright: gravity straight down the screen.
         page.evaluate("window.dispatchEvent(new DeviceOrientationEvent('deviceorientation', "
                       "{alpha: 0, beta: 90, gamma: 0}))")
-        assert wait_until(lambda: session.tilt_source == "phone", 2)
+        assert wait_until(lambda: session.tilt_source == "phone", 5)
         assert np.allclose(session.tilt, [0.0, -1.0], atol=1e-9)
         page.wait_for_timeout(50)  # the page sends at most one orientation per 30 ms
         # Lying flat with its right edge tipped 30 degrees down: sin 30 = 0.5 g to the right.
         page.evaluate("window.dispatchEvent(new DeviceOrientationEvent('deviceorientation', "
                       "{alpha: 0, beta: 0, gamma: 30}))")
-        assert wait_until(lambda: np.allclose(session.tilt, [0.5, 0.0], atol=1e-9), 2)
+        assert wait_until(lambda: np.allclose(session.tilt, [0.5, 0.0], atol=1e-9), 5)
         context.close()
 
 

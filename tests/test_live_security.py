@@ -28,7 +28,8 @@ from taichi_pbf.live import session as live_session
 from taichi_pbf.live import take as live_take
 from taichi_pbf.live.access import beyond_loopback, host_name, needs_token
 from taichi_pbf.live.commands import COMMANDS, MAX_MESSAGE_BYTES
-from taichi_pbf.live.server import Background, Budget, LiveServer
+from taichi_pbf.live.limits import Budget
+from taichi_pbf.live.server import Background, LiveServer
 from taichi_pbf.live.session import MAX_TILT_G, LiveSession, clamp_tilt
 from taichi_pbf.live.tunables import TUNABLES, param, tunable_specs
 
@@ -361,7 +362,7 @@ def test_budget_pushes_coalesce_and_record_reset_once_a_second(tmp_path, monkeyp
     assert "reset: at most once a second" in server.handle('{"cmd": "reset"}')["text"]
     assert server.handle('{"cmd": "record"}') is None and session.recording is not None
     assert "record: at most once a second" in server.handle('{"cmd": "record"}')["text"]
-    server._last = {"record": -1e9, "reset": -1e9}  # a second later
+    server.once.last.clear()  # a second later
     assert server.handle('{"cmd": "record"}') is None and session.recording is None
     # A take of no frame at all writes nothing.
     assert session.recordings == [] and not any(tmp_path.iterdir())

@@ -7,11 +7,9 @@ each page's sender keeps only the newest one, so a slow browser drops frames ins
 the simulation. The tunables are `tunables.py`'s, the Picture is `snapshot.py`'s, who may connect
 is `access.py`'s and what a message may say is `commands.py`'s.
 
-Fair sharing: each connection has a budget of messages and bytes a second (`Budget`); beyond it
-messages are dropped with one line a second, and a client that goes on flooding is closed.
-Recording starts or stops, and the scene resets, at most once a second; a page's text messages
-wait in a short queue (the status only ever as its latest), so a slow page costs memory for a
-few messages only.
+Fair sharing is `limits.py`'s: budgets per connection and per address, record and reset once a
+second. A page's text messages wait in a short queue (the status only ever as its latest), so a
+slow page costs memory for a few messages only.
 """
 
 from __future__ import annotations
@@ -23,7 +21,6 @@ import os
 import signal
 import ssl
 import threading
-import time
 from collections import deque
 from dataclasses import dataclass, field
 from datetime import datetime
@@ -34,7 +31,7 @@ from aiohttp import WSMsgType, web
 from ..config import Config
 from ..errors import ConfigError
 from ..netout import ddp_target
-from . import protocol
+from . import limits, protocol
 from .access import Access, beyond_loopback, shown
 from .commands import BadMessage, Parser
 from .driver import Driver, log
@@ -44,33 +41,7 @@ from .tunables import TUNABLES, tunable_specs, value
 
 STATIC = Path(__file__).parent / "static"
 STATUS_S = 1.0
-MESSAGES_PER_S, MESSAGE_BURST = 100.0, 200.0  # per connection
-BYTES_PER_S, BYTES_BURST = 64e3, 256e3
-FLOOD_DROPS = 400  # messages dropped within FLOOD_WINDOW_S: the connection is closed
-FLOOD_WINDOW_S = 2.0
-FLOOD_PENALTY_S = 5.0  # after closing a flooder, no new WebSocket from its address this long
-CONNECTS_PER_S, CONNECT_BURST = 10.0, 30.0  # new WebSockets per address
-TEXTS_QUEUED = 64  # notices and replies waiting for one page
-MAX_CLIENTS = 100
-ONCE_PER_S = 1.0  # record start/stop, reset
 MAX_WS_BYTES = 1 << 20  # aiohttp closes beyond this; commands.MAX_MESSAGE_BYTES answers below
-
-
-class Budget:
-    """A token bucket: `rate` a second, at most `burst` saved up."""
-
-    def __init__(self, rate: float, burst: float, clock=time.monotonic):
-        self.rate, self.burst, self.clock = rate, burst, clock
-        self.level, self.t = burst, clock()
-
-    def take(self, amount: float = 1.0) -> bool:
-        now = self.clock()
-        self.level = min(self.burst, self.level + (now - self.t) * self.rate)
-        self.t = now
-        if self.level >= amount:
-            self.level -= amount
-            return True
-        return False
 
 
 @dataclass(eq=False)  # one per open page, told apart by identity
@@ -79,13 +50,10 @@ class Client:
     remote: str = ""
     wake: asyncio.Event = field(default_factory=asyncio.Event)
     latest: bytes | None = None
-    texts: deque = field(default_factory=lambda: deque(maxlen=TEXTS_QUEUED))
+    texts: deque = field(default_factory=lambda: deque(maxlen=limits.TEXTS_QUEUED))
     status_due: bool = False
     sent: int = 0
-    messages: Budget = field(default_factory=lambda: Budget(MESSAGES_PER_S, MESSAGE_BURST))
-    bytes: Budget = field(default_factory=lambda: Budget(BYTES_PER_S, BYTES_BURST))
-    drops: deque = field(default_factory=deque)  # times of dropped messages
-    told_drop: float = -1e9
+    inbound: limits.Inbound = field(default_factory=limits.Inbound)
 
     def queue(self, message: dict) -> None:
         self.texts.append(json.dumps(message))
@@ -127,10 +95,9 @@ class LiveServer:
         self.snapshots = Snapshots()
         self._snapshot_lock: asyncio.Lock | None = None
         self._snapshot_png: tuple | None = None  # (frame, png) of the last one drawn
-        self._last = {"record": -1e9, "reset": -1e9}
+        self.once = limits.Once()
+        self.addresses = limits.Addresses()
         self.refused = 0
-        self._connects: dict[str, Budget] = {}  # per remote address
-        self._penalty: dict[str, float] = {}  # remote address -> no WebSocket until then
         self._hello_text: tuple | None = None  # (config, its hello as sent)
         if ddp:
             from ..leds.ddp import DdpSender
@@ -318,10 +285,11 @@ class LiveServer:
         why = self.access.origin_refusal(request)
         if why is not None:
             return self._refuse(request, why)
-        if len(self.clients) >= MAX_CLIENTS:
-            raise web.HTTPServiceUnavailable(text=f"{MAX_CLIENTS} pages are open, the most")
+        if len(self.clients) >= limits.MAX_CLIENTS:
+            raise web.HTTPServiceUnavailable(
+                text=f"{limits.MAX_CLIENTS} pages are open, the most")
         remote = str(request.remote)
-        busy = self._connect_refusal(remote)
+        busy = self.addresses.refusal(remote)
         if busy:
             return web.Response(status=429, text=f"429 Too Many Requests: {busy}\n")
         ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=MAX_WS_BYTES)
@@ -336,13 +304,16 @@ class LiveServer:
             await ws.send_str(json.dumps(self.status()))
             async for msg in ws:
                 if msg.type in (WSMsgType.TEXT, WSMsgType.BINARY):
-                    if not self._admit(client, msg.data):
-                        if self._flooding(client):
-                            self._penalty[remote] = time.monotonic() + FLOOD_PENALTY_S
+                    admitted, told = client.inbound.admit(len(msg.data))
+                    if told:
+                        client.queue({"type": "error", "text": told})
+                    if not admitted:
+                        if client.inbound.flooding:
+                            self.addresses.flooded(remote)
                             log(f"closed the page from {client.remote}: it flooded (more than "
-                                f"{FLOOD_DROPS} messages over its budget in "
-                                f"{FLOOD_WINDOW_S:g} s); no new connection from there for "
-                                f"{FLOOD_PENALTY_S:g} s")
+                                f"{limits.FLOOD_DROPS} messages over its budget in "
+                                f"{limits.FLOOD_WINDOW_S:g} s); no new connection from there "
+                                f"for {limits.FLOOD_PENALTY_S:g} s")
                             await ws.close(code=1008, message=b"flooding")
                             break
                         continue
@@ -361,37 +332,6 @@ class LiveServer:
             if not self.quiet:
                 log(f"page closed ({len(self.clients)} open); the simulation runs on")
         return ws
-
-    def _connect_refusal(self, remote: str) -> str | None:
-        now = time.monotonic()
-        if self._penalty.get(remote, 0.0) > now:
-            return "this address flooded the server; try again in a few seconds"
-        if len(self._connects) > 1000:
-            self._connects.clear()
-        budget = self._connects.setdefault(remote, Budget(CONNECTS_PER_S, CONNECT_BURST))
-        if not budget.take():
-            return f"at most {CONNECTS_PER_S:g} new connections a second"
-        return None
-
-    def _admit(self, client: Client, data) -> bool:
-        """Within the client's budget of messages and bytes? Else dropped, with one line to it
-        a second."""
-        size = len(data)
-        if client.messages.take() and client.bytes.take(size):
-            return True
-        now = time.monotonic()
-        client.drops.append(now)
-        while client.drops and now - client.drops[0] > FLOOD_WINDOW_S:
-            client.drops.popleft()
-        if now - client.told_drop >= 1.0:
-            client.told_drop = now
-            client.queue({"type": "error", "text": (
-                f"too many messages: at most {MESSAGES_PER_S:g} a second and "
-                f"{BYTES_PER_S / 1e3:g} kB a second; dropping until the rate falls")})
-        return False
-
-    def _flooding(self, client: Client) -> bool:
-        return len(client.drops) > FLOOD_DROPS
 
     async def _sender(self, client: Client) -> None:
         while not client.ws.closed:
@@ -447,7 +387,7 @@ class LiveServer:
         if cmd == "record":
             return self.toggle_record()
         if cmd == "reset":
-            wait = self._too_soon("reset")
+            wait = self.once.wait("reset")
             if wait:
                 return f"reset: at most once a second; again in {wait:.1f} s"
             s.reset()
@@ -455,18 +395,10 @@ class LiveServer:
             return None
         raise AssertionError(cmd)
 
-    def _too_soon(self, what: str) -> float:
-        now = time.monotonic()
-        left = self._last[what] + ONCE_PER_S - now
-        if left > 0:
-            return left
-        self._last[what] = now
-        return 0.0
-
     def toggle_record(self, force: bool = False) -> str | None:
         """Start a take, or stop the one running; None, or why not."""
         if not force:
-            wait = self._too_soon("record")
+            wait = self.once.wait("record")
             if wait:
                 return f"record: at most once a second; again in {wait:.1f} s"
         s = self.session
