@@ -26,7 +26,13 @@ from taichi_pbf.errors import SimulationError
 from taichi_pbf.gravity import read_recorded
 from taichi_pbf.live import session as live_session
 from taichi_pbf.live import take as live_take
-from taichi_pbf.live.access import beyond_loopback, host_name, needs_token
+from taichi_pbf.live.access import (
+    allowed_hosts,
+    beyond_loopback,
+    host_name,
+    interface_addresses,
+    needs_token,
+)
 from taichi_pbf.live.commands import COMMANDS, MAX_MESSAGE_BYTES
 from taichi_pbf.live.limits import Budget
 from taichi_pbf.live.server import Background, LiveServer
@@ -112,6 +118,10 @@ def test_host_names_and_where_a_token_is_needed():
     assert needs_token("127.0.0.2") and needs_token("0.0.0.0") and needs_token("")
     assert not beyond_loopback("127.0.0.2") and not beyond_loopback("localhost")
     assert beyond_loopback("0.0.0.0") and beyond_loopback("192.168.1.20")
+    # Bound to every interface, a phone uses this computer's LAN address: it is allowed.
+    everywhere = allowed_hosts("0.0.0.0")
+    assert interface_addresses() <= everywhere and "127.0.0.1" in everywhere
+    assert allowed_hosts("127.0.0.2") == {"127.0.0.1", "localhost", "::1", "127.0.0.2"}
 
 
 @pytest.mark.skipif(not loopback2_available(), reason="127.0.0.2 cannot be bound here")

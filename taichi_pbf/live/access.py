@@ -74,14 +74,42 @@ def host_name(header: str | None) -> str | None:
     return name if _HOST_CHARS.match(name) else None
 
 
+def interface_addresses() -> set[str]:
+    """The addresses of this machine's network interfaces (Linux: read locally, nothing is
+    sent); empty where they cannot be read."""
+    out: set[str] = set()
+    try:
+        import fcntl
+        import struct
+
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            for _, name in socket.if_nameindex():
+                try:
+                    packed = fcntl.ioctl(s.fileno(), 0x8915,  # SIOCGIFADDR
+                                         struct.pack("256s", name[:15].encode()))
+                    out.add(socket.inet_ntoa(packed[20:24]))
+                except OSError:
+                    pass
+    except (ImportError, OSError, AttributeError):
+        pass
+    try:
+        with open("/proc/net/if_inet6") as f:
+            for line in f:
+                hexa = line.split()[0]
+                out.add(str(ipaddress.ip_address(bytes.fromhex(hexa))))
+    except (OSError, ValueError, IndexError):
+        pass
+    return out
+
+
 def local_names() -> set[str]:
     """This machine's own names and addresses (for a server bound to every interface)."""
-    names = {socket.gethostname(), socket.getfqdn()}
-    for name in list(names):
-        try:
-            names |= {info[4][0] for info in socket.getaddrinfo(name, None)}
-        except (OSError, UnicodeError):
-            pass
+    names = {socket.gethostname()}
+    try:
+        names |= {info[4][0] for info in socket.getaddrinfo(socket.gethostname(), None)}
+    except (OSError, UnicodeError):
+        pass
+    names |= interface_addresses()
     names |= {f"{n}.local" for n in list(names) if n and "." not in n and ":" not in n}
     return {n.lower() for n in names if n}
 
