@@ -292,7 +292,8 @@ class LiveServer:
         busy = self.addresses.refusal(remote)
         if busy:
             return web.Response(status=429, text=f"429 Too Many Requests: {busy}\n")
-        ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=MAX_WS_BYTES)
+        # autoping off: a client's pings count against its budget like any message.
+        ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=MAX_WS_BYTES, autoping=False)
         await ws.prepare(request)
         client = Client(ws, remote=remote)
         self.clients.add(client)
@@ -303,7 +304,7 @@ class LiveServer:
             await ws.send_str(self.hello_text())
             await ws.send_str(json.dumps(self.status()))
             async for msg in ws:
-                if msg.type in (WSMsgType.TEXT, WSMsgType.BINARY):
+                if msg.type in (WSMsgType.TEXT, WSMsgType.BINARY, WSMsgType.PING):
                     admitted, told = client.inbound.admit(len(msg.data))
                     if told:
                         client.queue({"type": "error", "text": told})
@@ -316,6 +317,9 @@ class LiveServer:
                                 f"for {limits.FLOOD_PENALTY_S:g} s")
                             await ws.close(code=1008, message=b"flooding")
                             break
+                        continue
+                    if msg.type == WSMsgType.PING:
+                        await ws.pong(msg.data)
                         continue
                     reply = self.handle(msg.data, client)
                     if reply:
