@@ -401,9 +401,11 @@ def test_a_diverging_tuned_value_goes_back_and_the_page_is_told(tmp_path):
     session.sim.step = diverge  # this simulation only; the restart is a fresh one
     fr = session.next_frame()
     assert fr.sim_frame == 0 and session.cfg.sim.vorticity == 0.0
-    assert told == [("sim.vorticity", 0.0, "the simulation diverged (simulation diverged at "
-                     "step 9 (t = 0.09 s): NaN in particle 3)")]
-    assert "sim.vorticity = 20.0 made the simulation diverge" in session.notices[-1]
+    assert list(session.reverted) == told == [
+        ("sim.vorticity", 0.0, "the simulation diverged (simulation diverged at step 9 "
+         "(t = 0.09 s): NaN in particle 3)")]
+    assert session.notices[-1].startswith("sim.vorticity = 20.0: the simulation diverged (")
+    assert "back to 0.0, its last good value; restarted" in session.notices[-1]
     # A value the solver survives for PROBATION_S is the good one from then on.
     assert session.tune("sim.xsph", 0.1) is None
     for _ in range(int(live_session.PROBATION_S * session.fps) + 2):
@@ -435,6 +437,14 @@ def test_a_take_is_on_disk_as_it_happens_and_its_figures_are_sane(tmp_path, monk
     one = session.stop_recording()
     assert np.load(one / "leds.npz")["rgb"].shape[0] == 1
     assert len(read_recorded(one / "gravity.csv")) == 1
+    # A take ends at its caps, with a message.
+    monkeypatch.setattr(live_take, "MAX_TAKE_S", 3 / session.fps)
+    assert session.start_recording(tmp_path / "capped") is None
+    for _ in range(4):
+        session.next_frame()
+    assert session.recording is None and "reached its cap of" in session.notices[-1]
+    assert "minutes) ends a take" in session.notices[-1]
+    assert np.load(tmp_path / "capped" / "leds.npz")["rgb"].shape[0] == 3
     # A full disk mid-take ends the take with a message; the simulation goes on.
     assert session.start_recording(tmp_path / "full") is None
     session.next_frame()

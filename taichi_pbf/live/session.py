@@ -110,7 +110,7 @@ class LiveSession:
         self.trial: dict[str, object] = {}
         self.trial_until = 0
         self.restarted_at: float | None = None  # wall time of the last divergence restart
-        self.reverted: list[tuple[str, object, str]] = []  # (key, value, why) for the pages
+        self.reverted: deque[tuple] = deque(maxlen=NOTICES_KEPT)  # (key, value, why)
         _warm_up(cfg)
         self._start(cfg)
 
@@ -183,7 +183,8 @@ class LiveSession:
                 if self.on_revert is not None:
                     self.on_revert(key, old, why)
                 bad = tunables.value(self.cfg, key)
-                self.notice(f"{key} = {bad!r} made {why}; back to {old!r}, its last good value")
+                self.notice(f"{key} = {bad!r}: {why}; back to {old!r}, its last good value; "
+                            "restarted from the initial scene")
             self.cfg = self.cfg.replace(back)
         else:
             self.notice(f"simulation diverged ({err}); restarted from the initial scene")
@@ -241,7 +242,7 @@ class LiveSession:
         if self.recorder is not None:
             self.recorder.pushes.append(push)
             if len(self.recorder.pushes) >= MAX_TAKE_PUSHES:
-                self._end_take(f"{MAX_TAKE_PUSHES} clicks, a take's most,")
+                self._end_take(f"its click number {MAX_TAKE_PUSHES}, a take's most,")
         self.sim.set_pushes(self._config_pushes(self.cfg) + self.live_pushes, sim=0)
 
     def _prune_pushes(self) -> None:
@@ -256,8 +257,8 @@ class LiveSession:
     def tune(self, key: str, value) -> str | None:
         """Set one tunable parameter from the next frame on; None when done, else the one-line
         reason (an unknown key, a value the declaration does not allow)."""
-        if key not in TUNABLES:
-            return f"{key}: not tunable live; tunable: {', '.join(TUNABLES)}"
+        if not isinstance(key, str) or key not in TUNABLES:
+            return f"{key!r:.60}: not tunable live; tunable: {', '.join(TUNABLES)}"
         with self._lock:
             try:  # the live range (what the page offers), then the config's own rules
                 new = self.cfg.replace({key: tunables.check(key, value)})

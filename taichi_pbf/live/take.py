@@ -13,7 +13,8 @@ last flush, and the replay of that part is exact:
                   the stage's layout (LedFrame.rgb), appended; a finished take has leds.npz
                   instead (and leds.h, ledmap.json, power.csv, layout.png, metrics.json)
 
-A take that never got a frame writes nothing (its folder is removed if it made it).
+A take that never got a frame writes nothing (its folder is removed if it made it); one cut before
+its first flush has no config.yaml, so it is no take.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from ..run import Frame, Record
 
 FLUSH_S = 1.0
 MAX_TAKE_BYTES = 256 << 20  # one take's appended files; then it ends, with a message
+MAX_TAKE_S = 1800.0  # one take's length (its frames are also held in memory until it ends)
 MIN_FREE_BYTES = 256 << 20  # a take does not start, and ends, when the disk has less free
 LEDS_RAW = "leds.rgb"
 GRAVITY_HEADER = ("# gravity of every step, sim units/s^2, y-up (taichi-pbf live)\n"
@@ -103,6 +105,8 @@ class Take:
         """Why the take must end now (its size cap, the disk nearly full), or None."""
         if self.bytes >= MAX_TAKE_BYTES:
             return f"the take reached its cap of {MAX_TAKE_BYTES >> 20} MB"
+        if self.frames >= MAX_TAKE_S * self.cfg.render.fps:
+            return f"the take reached its cap of {MAX_TAKE_S / 60:g} minutes"
         return None
 
     def flush(self) -> None:
@@ -188,5 +192,5 @@ def read_kept_leds(out: Path, shape: tuple[int, int]) -> np.ndarray:
     return raw[:raw.size // size * size].reshape(-1, *shape, 3)
 
 
-__all__ = ["FLUSH_S", "MAX_TAKE_BYTES", "MIN_FREE_BYTES", "Take", "free_bytes",
+__all__ = ["FLUSH_S", "MAX_TAKE_BYTES", "MAX_TAKE_S", "MIN_FREE_BYTES", "Take", "free_bytes",
            "read_kept_leds"]
