@@ -443,7 +443,7 @@ def test_a_take_is_on_disk_as_it_happens_and_its_figures_are_sane(tmp_path, monk
     for _ in range(4):
         session.next_frame()
     assert session.recording is None and "reached its cap of" in session.notices[-1]
-    assert "minutes) ends a take" in session.notices[-1]
+    assert "minutes ends a take" in session.notices[-1]
     assert np.load(tmp_path / "capped" / "leds.npz")["rgb"].shape[0] == 3
     # A full disk mid-take ends the take with a message; the simulation goes on.
     assert session.start_recording(tmp_path / "full") is None
