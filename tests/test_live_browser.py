@@ -184,9 +184,13 @@ def test_https_page_reads_device_orientation(browser, tmp_path):
                     "-subj", "/CN=localhost", "-keyout", str(key), "-out", str(cert)],
                    check=True, capture_output=True)
     session = LiveSession(Config())
-    server = LiveServer(session, port=0, cert=str(cert), key=str(key), quiet=True)
+    # Served "beyond" the default loopback address where it can be (a phone on the LAN's
+    # route): HTTPS and the token together.
+    host = "127.0.0.2" if loopback2_available() else "127.0.0.1"
+    server = LiveServer(session, host=host, port=0, cert=str(cert), key=str(key), quiet=True)
     with Background(server) as bg:
-        assert bg.url.startswith("https://127.0.0.1:")
+        assert bg.url.startswith(f"https://{host}:")
+        assert (server.token is not None) == (host == "127.0.0.2")
         context = browser.new_context(ignore_https_errors=True)
         page = context.new_page()
         page.goto(bg.url)
