@@ -95,8 +95,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("config")
     p.add_argument("--port", type=int, default=8000, help="page port (default 8000; 0: any)")
     p.add_argument("--host", default="127.0.0.1",
-                   help="address to serve on (default 127.0.0.1; 0.0.0.0 opens it to the LAN; "
-                        "any other needs the token it prints)")
+                   help="address to serve on (default 127.0.0.1; any other needs the token it "
+                        "prints; 0.0.0.0 opens it to the LAN)")
     p.add_argument("--ddp", metavar="HOST[:PORT]", help="also send the LED frames to WLED")
     p.add_argument("--order", choices=("wire", "logical"), default="wire",
                    help="DDP payload order, as for stream")

@@ -22,7 +22,9 @@ Server -> page, binary, one message per shown frame (little-endian):
 
 about 4 kB for the 8 x 8 patch with a 64 x 64 grid. Server -> page text messages are JSON:
 `hello` (once: the config, the tunables, colour tables), `status` (tuned values, recording,
-notices). Page -> server text messages are JSON commands, see `LiveServer.handle` in
+notices), `notice`, `error` (one line: what was wrong with a message), `reverted` (a tuned
+value the solver diverged with went back), `pong`. Page -> server text messages are JSON
+commands, declared and checked in `commands.py` and carried out by `LiveServer.handle` in
 `server.py`.
 """
 
