@@ -247,9 +247,10 @@ def messages(draw):
     """Any command with any fields of any type: a JSON text (NaN and Infinity included), or
     something that is not JSON at all, or very deep nesting."""
     kind = draw(st.sampled_from(["command", "command", "command", "deep", "junk"]))
-    if kind == "deep":
-        depth = draw(st.integers(100, 5000))
-        return draw(st.sampled_from(["[", '{"a":', '{"cmd": "set", "value": ['])) * depth
+    if kind == "deep":  # up to 4000 bytes: parsed (not refused for its size), and within the
+        # connection's byte budget at this pace
+        prefix = draw(st.sampled_from(["[", '{"a":', '{"cmd": "set", "value": [']))
+        return prefix * draw(st.integers(100, 4000 // len(prefix)))
     if kind == "junk":
         return draw(st.text(max_size=60))
     msg = {"cmd": draw(st.sampled_from(COMMANDS) | json_value)}
@@ -313,7 +314,7 @@ def test_fuzzing_every_message_type_against_a_running_server(tmp_path):
                 statuses.append(status)
             seen["examples"] += 1
             seen["errors"] += len(errors)
-            time.sleep(0.012)  # two messages per example: under 100 a second, the budget
+            time.sleep(0.015)  # two messages per example: under 100 a second, the budget
 
         try:
             fuzz()
