@@ -20,8 +20,9 @@ from taichi_pbf.config import Config, load_config
 from taichi_pbf.errors import ConfigError, SimulationError
 from taichi_pbf.gravity import gravity_source, read_recorded, step_times, write_recorded
 from taichi_pbf.live import imu
+from taichi_pbf.live.driver import Driver
 from taichi_pbf.live.protocol import decode_frame, encode_frame, grid_shape
-from taichi_pbf.live.server import Background, Driver, LiveServer
+from taichi_pbf.live.server import Background, LiveServer
 from taichi_pbf.live.session import LiveSession
 from taichi_pbf.netout.ddp import DDP_HEADER_LEN, ddp_payload, parse_header
 
@@ -365,8 +366,8 @@ def test_ddp_frames_on_loopback_and_tilt_command():
     packets = []
     with Background(server):
         assert server.handle(json.dumps({"cmd": "tilt", "gx": 1, "gy": 0})) is None
-        assert "not a command" in server.handle("{oops")
-        assert "unknown command" in server.handle('{"cmd": "fly"}')
+        assert "not JSON" in server.handle("{oops")["text"]
+        assert "unknown command" in server.handle('{"cmd": "fly"}')["text"]
         end = time.monotonic() + 0.5
         while time.monotonic() < end:
             packets.append(rx.recv(2048))
@@ -392,7 +393,7 @@ def test_bad_command_line_input_is_one_line_exit_2(tmp_path, capsys):
              (["--cert", str(tmp_path / "none.pem"), "--key", "k.pem"], "no such file"),
              (["--cert", "c.pem"], "--cert and --key go together"),
              (["--imu", "udp:nope"], "--imu: 'udp:nope'"),
-             (["--ddp", "host:port"], "--ddp: 'host:port' is not HOST[:PORT]")]
+             (["--ddp", "host:port"], "--ddp: 'host:port': port 'port' is not a number")]
     try:
         for extra, message in cases:
             assert cli.main(["live", "configs/patch.yaml", *extra]) == 2
@@ -445,3 +446,18 @@ def test_the_command_records_until_sigterm_and_run_replays_it(tmp_path):
     live_npz, replay_npz = np.load(out / "leds.npz"), np.load(tmp_path / "replay" / "leds.npz")
     assert len(live_npz["rgb"]) > 10
     assert np.array_equal(replay_npz["wire"], live_npz["wire"])
+
+
+def test_live_never_imports_the_command_line():
+    # cli hands live a loaded Config; an import of cli from live would be a circle.
+    import ast
+    from pathlib import Path
+
+    for path in Path("taichi_pbf/live").glob("*.py"):
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                names = [node.module or ""] + [a.name for a in node.names]
+                assert not any(n == "cli" or n.endswith(".cli") for n in names), path
+            elif isinstance(node, ast.Import):
+                assert not any(a.name.endswith(".cli") for a in node.names), path

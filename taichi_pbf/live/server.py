@@ -1,9 +1,15 @@
-"""`taichi-pbf live`: the wall-clock driver, the web server and the WebSocket.
+"""`taichi-pbf live`: the web server and the WebSocket around one `LiveSession`.
 
-Threads: the driver steps the `LiveSession` against the wall clock and encodes each shown frame;
-aiohttp serves the page and the WebSocket on an asyncio loop; an IMU source, if any, reads on a
-thread of its own. The driver hands finished frames to the loop, and each page's sender keeps
-only the newest one, so a slow browser drops frames instead of slowing the simulation.
+Threads: the driver (`driver.py`) steps the session against the wall clock and this server
+encodes each shown frame; aiohttp serves the page and the WebSocket on an asyncio loop; an IMU
+source, if any, reads on a thread of its own. The driver hands finished frames to the loop, and
+each page's sender keeps only the newest one, so a slow browser drops frames instead of slowing
+the simulation. The tunables are `tunables.py`'s, the Picture is `snapshot.py`'s, who may connect
+is `access.py`'s and what a message may say is `commands.py`'s.
+
+Fair sharing is `limits.py`'s: budgets per connection and per address, record and reset once a
+second. A page's text messages wait in a short queue (the status only ever as its latest), so a
+slow page costs memory for a few messages only.
 """
 
 from __future__ import annotations
@@ -11,141 +17,47 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
-import math
 import os
 import signal
 import ssl
-import sys
 import threading
-import time
 from collections import deque
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 
-import numpy as np
 from aiohttp import WSMsgType, web
 
-from ..config import SECTIONS, Config
+from ..config import Config
 from ..errors import ConfigError
-from . import protocol
-from .session import LED_TUNABLES, PAGE_TUNABLES, SOLVER_TUNABLES, TUNABLES, LiveSession
+from ..netout import ddp_target
+from . import limits, protocol
+from .access import Access, beyond_loopback, shown
+from .commands import BadMessage, Parser
+from .driver import Driver, log
+from .session import LiveSession
+from .snapshot import Snapshots
+from .tunables import TUNABLES, tunable_specs, value
 
 STATIC = Path(__file__).parent / "static"
-MAX_LAG_S = 0.25  # behind by more than this (a stall), the driver skips ahead instead
-RATE_WINDOW_S = 1.0
 STATUS_S = 1.0
-
-
-def log(message: str) -> None:
-    print(f"taichi-pbf live: {message}", file=sys.stderr, flush=True)
-
-
-# --- the wall-clock driver ---------------------------------------------------------------------
-
-
-class Driver:
-    """Runs the session at render.fps against a monotonic clock: frame k is due at t0 + k/fps,
-    and every due frame is simulated (whole steps, so the simulation never drifts from the
-    wall clock); only the newest is shown. After a stall longer than MAX_LAG_S it skips ahead."""
-
-    def __init__(self, session: LiveSession, publish, *, clock=time.perf_counter, wait=None):
-        """`clock` (seconds) and `wait(seconds)` are the real ones unless a test drives time."""
-        self.session, self.publish, self.clock = session, publish, clock
-        self._stop = threading.Event()
-        self.wait = wait or self._stop.wait
-        self._thread = threading.Thread(target=self._run, name="live-driver", daemon=True)
-        self.frames_done = 0
-        self.skipped = 0
-        self.sim_fps = 0.0
-        self.cpu = 0.0
-        self._stamps: deque[float] = deque()
-        self._cpu_mark = (time.perf_counter(), time.process_time())
-        self.error: BaseException | None = None
-
-    def start(self) -> Driver:
-        self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self._stop.set()
-        if threading.current_thread() is not self._thread:
-            self._thread.join(timeout=5)
-
-    @property
-    def running(self) -> bool:
-        return self._thread.is_alive()
-
-    def _run(self) -> None:
-        s = self.session
-        fps = s.fps
-        max_lag = max(1, int(MAX_LAG_S * fps))
-        try:
-            self.publish(s.next_frame(), self)
-            t0 = self.clock() - (s.frame - 1) / fps  # that frame is shown now
-            while not self._stop.is_set():
-                # The epsilon: a wait that ends on a frame's due time makes it due, rounding
-                # or not (else the loop would spin on a wait of 0).
-                due = int(math.floor((self.clock() - t0) * fps + 1e-6))
-                if due - s.frame > max_lag:
-                    n = s.skip_to(due)
-                    self.skipped += n
-                    s.notice(f"the simulation fell {n / fps:.2f} s behind the clock (a stall); "
-                             "skipped ahead")
-                fr = None
-                while s.frame <= due and not self._stop.is_set():
-                    fr = s.next_frame()
-                    self._count()
-                if fr is not None:
-                    self.publish(fr, self)
-                wait = t0 + s.frame / fps - self.clock()
-                if wait > 0:
-                    self.wait(wait)
-        except BaseException as err:  # reported by the server; the page says so too
-            self.error = err
-            log(f"the driver stopped: {type(err).__name__}: {err}")
-
-    def _count(self) -> None:
-        now = time.perf_counter()
-        self.frames_done += 1
-        self._stamps.append(now)
-        while self._stamps and now - self._stamps[0] > RATE_WINDOW_S:
-            self._stamps.popleft()
-        if len(self._stamps) > 1:
-            self.sim_fps = (len(self._stamps) - 1) / max(self._stamps[-1] - self._stamps[0],
-                                                         1e-9)
-        t_mark, cpu_mark = self._cpu_mark
-        if now - t_mark >= RATE_WINDOW_S:
-            cpu = time.process_time()
-            self.cpu = (cpu - cpu_mark) / (now - t_mark)
-            self._cpu_mark = (now, cpu)
-
-
-# --- the server --------------------------------------------------------------------------------
+MAX_WS_BYTES = 1 << 20  # aiohttp closes beyond this; commands.MAX_MESSAGE_BYTES answers below
 
 
 @dataclass(eq=False)  # one per open page, told apart by identity
 class Client:
     ws: web.WebSocketResponse
+    remote: str = ""
     wake: asyncio.Event = field(default_factory=asyncio.Event)
     latest: bytes | None = None
-    texts: deque = field(default_factory=deque)
+    texts: deque = field(default_factory=lambda: deque(maxlen=limits.TEXTS_QUEUED))
+    status_due: bool = False
     sent: int = 0
+    inbound: limits.Inbound = field(default_factory=limits.Inbound)
 
-
-def parse_ddp(address: str) -> tuple[str, int]:
-    from ..netout.ddp import DDP_PORT
-
-    host, sep, port = address.rpartition(":")
-    if not sep:
-        host, port = address, ""
-    try:
-        number = int(port) if port else DDP_PORT
-    except ValueError:
-        raise ConfigError(f"--ddp: {address!r} is not HOST[:PORT]") from None
-    if not host or not 0 < number < 65536:
-        raise ConfigError(f"--ddp: {address!r} is not HOST[:PORT] with a port in 1..65535")
-    return host, number
+    def queue(self, message: dict) -> None:
+        self.texts.append(json.dumps(message))
+        self.wake.set()
 
 
 class LiveServer:
@@ -154,13 +66,17 @@ class LiveServer:
     def __init__(self, session: LiveSession, *, host: str = "127.0.0.1", port: int = 8000,
                  ddp: str | None = None, ddp_order: str = "wire", cert: str | None = None,
                  key: str | None = None, record: str | None = None, imu: str | None = None,
-                 takes_dir: str | Path = Path("runs") / "live", quiet: bool = False):
+                 takes_dir: str | Path = Path("runs") / "live", quiet: bool = False,
+                 token: str | None = None):
         """`record`: a take starts at once into this folder (later takes: DIR-2, DIR-3, ...);
-        `takes_dir`: where the page's Record button puts takes otherwise."""
+        `takes_dir`: where the page's Record button puts takes otherwise; `token`: the token
+        when one is needed (access.py; default: a fresh random one)."""
         self.session, self.host, self.port = session, host, port
         self.ddp_order, self.quiet = ddp_order, quiet
         self.ssl = _ssl_context(cert, key)
         self.scheme = "https" if self.ssl else "http"
+        self.access = Access(host, self.scheme, token)
+        self.parser = Parser(session.cfg.sim.box)
         self.record_dir = Path(record) if record else None
         self.takes_dir = Path(takes_dir)
         self.takes = 0
@@ -176,19 +92,34 @@ class LiveServer:
         self.grid = protocol.grid_shape(session.cfg.sim.box)
         self.last_frame = None
         self.url = ""
+        self.snapshots = Snapshots()
+        self._snapshot_lock: asyncio.Lock | None = None
+        self._snapshot_png: tuple | None = None  # (frame, png) of the last one drawn
+        self.once = limits.Once()
+        self.addresses = limits.Addresses()
+        self.refused = 0
+        self._hello_text: tuple | None = None  # (config, its hello as sent)
         if ddp:
             from ..netout.ddp import DdpSender
 
-            self.ddp_address = parse_ddp(ddp)
+            self.ddp_address = ddp_target(ddp)
             self.ddp = DdpSender(*self.ddp_address)
         session.on_notice = self._notice
+        session.on_revert = self._reverted
+
+    @property
+    def token(self) -> str | None:
+        return self.access.token
 
     # --- lifecycle ---------------------------------------------------------------------------
 
     async def start(self) -> str:
-        """Bind the page, start the driver (and IMU); returns the page's URL."""
+        """Bind the page, start the driver (and IMU); returns the page's URL (with the token
+        when one is needed)."""
         self.loop = asyncio.get_running_loop()
-        app = web.Application()
+        self._snapshot_lock = asyncio.Lock()
+        app = web.Application(middlewares=[self._guard])
+        app.on_response_prepare.append(self._headers)
         app.router.add_get("/", self._index)
         app.router.add_get("/ws", self._websocket)
         app.router.add_get("/snapshot.png", self._snapshot)
@@ -204,12 +135,17 @@ class LiveServer:
                               f"{err.strerror or err} (another server there? pick another "
                               "--port)") from None
         port = self.runner.addresses[0][1]  # the real one when --port 0
-        shown = "127.0.0.1" if self.host in ("", "0.0.0.0") else self.host
-        self.url = f"{self.scheme}://{shown}:{port}/"
+        self.access.set_port(port)
+        name = "127.0.0.1" if self.host in ("", "0.0.0.0", "::") else self.host
+        if ":" in name:
+            name = f"[{name}]"
+        self.url = f"{self.scheme}://{name}:{port}/"
+        if self.token:
+            self.url += f"?token={self.token}"
         if self.imu_text:
             self._open_imu()
         if self.record_dir is not None:
-            self.toggle_record()
+            self.toggle_record(force=True)
         self.driver = Driver(self.session, self._publish).start()
         self._status_task = asyncio.create_task(self._status_loop())
         return self.url
@@ -279,84 +215,115 @@ class LiveServer:
         """Any thread: one line on stderr, and the pages hear of it."""
         if not self.quiet:
             log(text)
+        self._soon(self._broadcast, {"type": "notice", "text": text})
+        self._soon(self._broadcast_status)
+
+    def _reverted(self, key: str, value, why: str) -> None:
+        """Any thread: a tuned value went back (session._diverged); the pages are told."""
+        self._soon(self._broadcast, {"type": "reverted", "key": key, "value": value,
+                                     "why": why})
+
+    def _soon(self, fn, *args) -> None:
         if self.loop is not None:
-            with contextlib.suppress(RuntimeError):
-                self.loop.call_soon_threadsafe(self._broadcast, {"type": "notice",
-                                                                 "text": text})
-                self.loop.call_soon_threadsafe(self._broadcast_status)
+            with contextlib.suppress(RuntimeError):  # the loop has closed: shutting down
+                self.loop.call_soon_threadsafe(fn, *args)
 
     def _broadcast(self, message: dict) -> None:
-        text = json.dumps(message)
         for c in self.clients:
-            c.texts.append(text)
-            c.wake.set()
+            c.queue(message)
 
     def _broadcast_status(self) -> None:
-        self._broadcast(self.status())
+        for c in self.clients:  # each page gets the latest status once, however many changed
+            c.status_due = True
+            c.wake.set()
 
     # --- HTTP --------------------------------------------------------------------------------
 
+    @web.middleware
+    async def _guard(self, request, handler):
+        """Host allow-list and token on every request (access.py): else 403, one line."""
+        why = self.access.refusal(request)
+        if why is not None:
+            return self._refuse(request, why)
+        return await handler(request)
+
+    def _refuse(self, request, why: str):
+        self.refused += 1
+        say, quiet = self.access.should_log(why.split(" ", 1)[0], request.remote)
+        if say and not self.quiet:
+            more = f" ({quiet} more like it refused)" if quiet else ""
+            log(f"refused {request.method} {shown(request.path, 60)} from {request.remote}: "
+                f"{why}{more}")
+        return web.Response(status=403, text=f"403 Forbidden: {why}\n")
+
+    async def _headers(self, request, response) -> None:
+        for k, v in self.access.headers(request).items():
+            response.headers.setdefault(k, v)
+
     async def _index(self, request):
-        return web.FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-cache"})
+        response = web.FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-cache"})
+        if self.token and self.access.token_ok(request):  # the page's later requests carry it
+            response.set_cookie(self.access.cookie, self.token, httponly=True,
+                                samesite="Strict", secure=self.scheme == "https")
+        return response
 
     async def _snapshot(self, request):
-        """The current frame drawn by the renderer, as `taichi-pbf run`'s preview.png is."""
-        fr = self.last_frame
-        if fr is None:
-            raise web.HTTPServiceUnavailable(text="no frame yet")
-        png = await asyncio.get_running_loop().run_in_executor(None, self._render, fr)
-        return web.Response(body=png, content_type="image/png")
-
-    def _render(self, fr) -> bytes:
-        import io
-
-        from PIL import Image
-
-        import render
-
-        from ..previews import obstacle_at
-        from ..sampler import density_grid
-
-        cfg, stage = self.session.cfg, self.session.stage
-        box = tuple(cfg.sim.box)
-        size = render.field_shape(box, cfg.render.height)[::-1]
-        rho = density_grid(fr.positions, box, self.grid, h=cfg.sim.h, mass=cfg.sim.mass,
-                           rest_density=cfg.sim.rest_density)
-        r = cfg.render
-        field_img = render.field_view(
-            rho, box=box, size_px=size, threshold=r.threshold,
-            positions=fr.positions if r.dots or r.color_by_speed else None,
-            speeds=np.hypot(*fr.velocities.T) if r.color_by_speed else None,
-            dots=r.dots, color_by_speed=r.color_by_speed,
-            obstacles=[obstacle_at(o, fr.t) for o in cfg.scene.obstacles],
-            gravity=tuple(fr.gravity))
-        led_img = render.led_view(stage.unorient(fr.led.rgb), mask=stage.unorient(stage.mask),
-                                  pitch_px=max(8, round(size[1] / cfg.leds.height)),
-                                  dot=cfg.render.led_dot, glow=cfg.render.led_glow,
-                                  as_light=cfg.render.led_as_light)
-        caption = (f"t={fr.t:.2f} s  frame {fr.sim_frame}  lit {fr.led.lit}/{stage.count}  "
-                   f"{fr.led.current_ma:.0f} mA")
-        buf = io.BytesIO()
-        Image.fromarray(render.side_by_side(field_img, led_img, caption=caption)).save(
-            buf, format="PNG")
-        return buf.getvalue()
+        """The current frame drawn by the renderer, as `taichi-pbf run`'s preview.png is: one
+        drawing at a time, and one per frame however many ask."""
+        async with self._snapshot_lock:
+            fr = self.last_frame
+            if fr is None:
+                raise web.HTTPServiceUnavailable(text="no frame yet")
+            if self._snapshot_png is None or self._snapshot_png[0] is not fr:
+                s = self.session
+                png = await asyncio.get_running_loop().run_in_executor(
+                    None, self.snapshots.png, fr, s.cfg, s.stage)
+                self._snapshot_png = (fr, png)
+            return web.Response(body=self._snapshot_png[1], content_type="image/png")
 
     async def _websocket(self, request):
-        ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=1 << 16)
+        why = self.access.origin_refusal(request)
+        if why is not None:
+            return self._refuse(request, why)
+        if len(self.clients) >= limits.MAX_CLIENTS:
+            raise web.HTTPServiceUnavailable(
+                text=f"{limits.MAX_CLIENTS} pages are open, the most")
+        remote = str(request.remote)
+        busy = self.addresses.refusal(remote)
+        if busy:
+            return web.Response(status=429, text=f"429 Too Many Requests: {busy}\n")
+        # autoping off: a client's pings count against its budget like any message.
+        ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=MAX_WS_BYTES, autoping=False)
         await ws.prepare(request)
-        client = Client(ws)
+        client = Client(ws, remote=remote)
         self.clients.add(client)
         if not self.quiet:
             log(f"page connected from {request.remote} ({len(self.clients)} open)")
         sender = asyncio.create_task(self._sender(client))
         try:
-            await ws.send_str(json.dumps(self.hello()))
+            await ws.send_str(self.hello_text())
             await ws.send_str(json.dumps(self.status()))
             async for msg in ws:
-                if msg.type == WSMsgType.TEXT:
-                    reply = self.handle(msg.data)
+                if msg.type in (WSMsgType.TEXT, WSMsgType.BINARY, WSMsgType.PING):
+                    admitted, told = client.inbound.admit(len(msg.data))
+                    if told:
+                        client.queue({"type": "error", "text": told})
+                    if not admitted:
+                        if client.inbound.flooding:
+                            self.addresses.flooded(remote)
+                            log(f"closed the page from {client.remote}: it flooded (more than "
+                                f"{limits.FLOOD_DROPS} messages over its budget in "
+                                f"{limits.FLOOD_WINDOW_S:g} s); no new connection from there "
+                                f"for {limits.FLOOD_PENALTY_S:g} s")
+                            await ws.close(code=1008, message=b"flooding")
+                            break
+                        continue
+                    if msg.type == WSMsgType.PING:
+                        await ws.pong(msg.data)
+                        continue
+                    reply = self.handle(msg.data, client)
                     if reply:
-                        await ws.send_str(json.dumps({"type": "error", "text": reply}))
+                        client.queue(reply)
                 elif msg.type == WSMsgType.ERROR:
                     break
         except ConnectionError:
@@ -377,6 +344,9 @@ class LiveServer:
             try:
                 while client.texts:
                     await client.ws.send_str(client.texts.popleft())
+                if client.status_due:
+                    client.status_due = False
+                    await client.ws.send_str(json.dumps(self.status()))
                 data, client.latest = client.latest, None
                 if data is not None:
                     await client.ws.send_bytes(data)
@@ -386,45 +356,69 @@ class LiveServer:
 
     # --- commands from the page --------------------------------------------------------------
 
-    def handle(self, text: str) -> str | None:
-        """One JSON command from the page; returns a one-line error, or None."""
+    def handle(self, text, client: Client | None = None) -> dict | None:
+        """One message from a page, inside one error boundary: the reply for that page (an
+        error line, a pong) or None. Nothing a message holds reaches the session unchecked,
+        and nothing it does raises out of here."""
         try:
-            msg = json.loads(text)
-            cmd = msg["cmd"]
-        except (ValueError, KeyError, TypeError):
-            return f"not a command: {text[:60]!r}"
-        s = self.session
-        try:
-            if cmd == "tilt":
-                s.set_tilt(float(msg["gx"]), float(msg["gy"]), str(msg.get("source", "page")))
-                return None
-            if cmd == "push":
-                return s.push(float(msg["x"]), float(msg["y"]), pull=bool(msg.get("pull")))
-            if cmd == "set":
-                err = s.tune(str(msg["key"]), msg["value"])
-                if err is None:
-                    self._broadcast_status()
-                return err
-            if cmd == "record":
-                self.toggle_record()
-                return None
-            if cmd == "reset":
-                s.reset()
-                self._broadcast_status()
-                return None
-        except (KeyError, TypeError, ValueError) as err:
-            return f"{cmd}: bad arguments ({err})"
-        return f"unknown command {cmd!r}"
+            command = self.parser.parse(text)
+            error = self._do(command.cmd, command.args)
+        except BadMessage as err:
+            error = str(err)
+        except Exception as err:  # a bug, not the client's fault: one line each way
+            log(f"internal error handling a message: {type(err).__name__}: {shown(err)}")
+            error = f"internal error: {type(err).__name__}"
+        if error is None:
+            return None
+        if error == "pong":
+            return {"type": "pong"}
+        return {"type": "error", "text": error.replace("\n", " ")}
 
-    def toggle_record(self) -> None:
+    def _do(self, cmd: str, args: dict) -> str | None:
         s = self.session
+        if cmd == "ping":
+            return "pong"
+        if cmd == "tilt":
+            s.set_tilt(args["gx"], args["gy"], args["source"])
+            return None
+        if cmd == "push":
+            return s.push(args["x"], args["y"], pull=args["pull"])
+        if cmd == "set":
+            err = s.tune(args["key"], args["value"])
+            if err is None:
+                self._broadcast_status()
+            return err
+        if cmd == "record":
+            return self.toggle_record()
+        if cmd == "reset":
+            wait = self.once.wait("reset")
+            if wait:
+                return f"reset: at most once a second; again in {wait:.1f} s"
+            s.reset()
+            self._broadcast_status()
+            return None
+        raise AssertionError(cmd)
+
+    def toggle_record(self, force: bool = False) -> str | None:
+        """Start a take, or stop the one running; None, or why not."""
+        if not force:
+            wait = self.once.wait("record")
+            if wait:
+                return f"record: at most once a second; again in {wait:.1f} s"
+        s = self.session
+        error = None
         if s.recording is not None:
             s.stop_recording()
         else:
-            s.start_recording(self._next_take_dir())
-            s.notice(f"recording to {s.recording} (a parameter change or reset ends the take)")
+            error = s.start_recording(self._next_take_dir())
+            if error is None:
+                s.notice(f"recording to {s.recording} (a parameter change or reset ends the "
+                         "take)")
+            else:
+                self.takes -= 1
         if self.loop is not None:
             self._broadcast_status()
+        return error
 
     def _next_take_dir(self) -> Path:
         self.takes += 1
@@ -441,6 +435,13 @@ class LiveServer:
         return out
 
     # --- what the page is told ---------------------------------------------------------------
+
+    def hello_text(self) -> str:
+        """hello() as JSON, made once per config (a page that reconnects costs little)."""
+        cfg = self.session.cfg
+        if self._hello_text is None or self._hello_text[0] is not cfg:
+            self._hello_text = (cfg, json.dumps(self.hello()))
+        return self._hello_text[1]
 
     def hello(self) -> dict:
         s = self.session
@@ -460,35 +461,12 @@ class LiveServer:
 
     def status(self) -> dict:
         s = self.session
-        values = {k: _value(s.cfg, k) for k in TUNABLES}
+        values = {k: value(s.cfg, k) for k in TUNABLES}
         return {"type": "status", "values": values,
                 "recording": str(s.recording) if s.recording else None,
                 "recordings": [str(p) for p in s.recordings[-5:]],
                 "battery_mah": s.cfg.leds.battery_mah, "voltage": s.cfg.leds.voltage,
                 "tilt_source": s.tilt_source}
-
-
-def _value(cfg: Config, key: str):
-    section, name = key.split(".")
-    return getattr(getattr(cfg, section), name)
-
-
-def tunable_specs(cfg: Config) -> list[dict]:
-    """The page's controls, from the parameter declarations (description, choices, bounds)."""
-    params = {f"{s.name}.{p.name}": p for s in SECTIONS for p in s.params}
-    group = {**{k: "solver" for k in SOLVER_TUNABLES}, **{k: "leds" for k in LED_TUNABLES},
-             **{k: "view" for k in PAGE_TUNABLES}}
-    out = []
-    for key, rng in TUNABLES.items():
-        p = params[key]
-        spec = {"key": key, "kind": p.kind, "help": p.doc, "unit": p.unit, "group": group[key],
-                "value": _value(cfg, key)}
-        if p.kind == "choice":
-            spec["choices"] = list(p.choices)
-        if rng is not None:
-            spec["lo"], spec["hi"], spec["step"] = rng
-        out.append(spec)
-    return out
 
 
 def _ssl_context(cert: str | None, key: str | None):
@@ -532,18 +510,16 @@ class Background:
         self.loop.close()
 
 
-def main(args) -> int:
-    """The `taichi-pbf live` command (argparse namespace from cli.py)."""
-    from ..cli import _load
-
-    cfg = _load(args)
+def main(cfg: Config, args) -> int:
+    """The `taichi-pbf live` command: `cfg` loaded by cli.py, the rest of its argparse
+    namespace in `args`."""
     # Bad input is exit 2 before the simulation starts.
     if args.imu:
         from .imu import parse_source
 
         parse_source(args.imu)
     if args.ddp:
-        parse_ddp(args.ddp)
+        ddp_target(args.ddp)
     _ssl_context(args.cert, args.key)
     server = LiveServer(LiveSession(cfg), host=args.host, port=args.port, ddp=args.ddp,
                         ddp_order=args.order, cert=args.cert, key=args.key, record=args.record,
@@ -552,9 +528,13 @@ def main(args) -> int:
     async def serve():
         url = await server.start()
         log(f"{url} ({cfg.name}: {cfg.render.fps:g} fps; Ctrl-C to stop)")
-        if args.host not in ("127.0.0.1", "localhost", "::1"):
-            log(f"open to the network on {args.host}: other devices use this computer's "
-                "address instead of 127.0.0.1")
+        if server.token:
+            log("this URL holds the session's token: every page and connection needs it "
+                "(docs/live.md, Security)")
+        if beyond_loopback(args.host):
+            log(f"warning: open to the network on {args.host}: anyone on this LAN can reach "
+                "the port (the token keeps them out; use a network you trust). Other devices "
+                "use this computer's address instead of 127.0.0.1, with the same ?token=")
         if server.ddp:
             log(f"LED frames to {server.ddp_address[0]}:{server.ddp_address[1]} over DDP")
         done = asyncio.Event()
@@ -574,4 +554,4 @@ def main(args) -> int:
     return 0
 
 
-__all__ = ["Background", "Driver", "LiveServer", "main", "parse_ddp", "tunable_specs"]
+__all__ = ["Background", "LiveServer", "main"]
