@@ -13,6 +13,7 @@ import yaml
 
 from . import resources
 from .errors import ConfigError
+from .firmware.boards import BOARD_NAMES, DEFAULT_BOARD
 from .inputs import yaml_loader
 from .leds.layout import MAJORS, ROTATIONS, STARTS
 from .leds.pipeline import MODES, PALETTES, SHAPES, SPLATS
@@ -146,6 +147,12 @@ GRAVITY = Section("gravity", "Where 'down' is, over time (the IMU drives it on t
           "up the strips); gravity = -acceleration", choices=("+X", "-X", "+Y", "-Y", "+Z", "-Z")),
     Param("trace_lowpass", "float", 0.0, "Zero-phase (forward-backward first-order) low-pass of "
           "the trace, -3 dB at this frequency (0 = off)", "Hz", lo=0.0),
+    Param("imu_tau", "float", 0.05, "Time constant of the causal first-order low-pass the "
+          "firmware applies to the IMU once a frame (0 = off); trace_filter=causal replays it",
+          "s", lo=0.0),
+    Param("trace_filter", "choice", "zero-phase", "zero-phase: trace_lowpass forward-backward; "
+          "causal: the firmware's filter (sampled once a frame, imu_tau, held for the frame's "
+          "steps)", choices=("zero-phase", "causal")),
     Param("trace_loop", "bool", True, "Repeat the trace when the run is longer than it (false: "
           "hold its last sample)"),
     Param("recorded", "path", "", "source=recorded: CSV step,gx,gy of the exact gravity of every "
@@ -230,7 +237,23 @@ OUTPUT = Section("output", "What a run writes.", (
     Param("leds", "bool", True, "Write leds.npz, leds.h, ledmap.json, power.csv, layout.png"),
 ))
 
-SECTIONS: tuple[Section, ...] = (SIM, SCENE, GRAVITY, INTERACTION, LEDS, RENDER, OUTPUT)
+FIRMWARE = Section("firmware", "`taichi-pbf firmware`: the board and its wiring "
+                   "(docs/firmware.md).", (
+    Param("board", "choice", DEFAULT_BOARD, "Board to build for (--board overrides)",
+          choices=BOARD_NAMES),
+    Param("i2c_scl", "str", "", "MPU-6050 SCL pin (empty: the board's, PB6; or PB8)"),
+    Param("i2c_sda", "str", "", "MPU-6050 SDA pin (empty: the board's, PB7; or PB9)"),
+    Param("led_pin", "str", "", "WS2812 data pin, SPI1 MOSI (empty: the board's, PA7; or PB5)"),
+    Param("imu_dlpf", "int", 3, "MPU-6050 digital low-pass setting (CONFIG register, 3 = 44 Hz)",
+          "", lo=0, hi=6),
+    Param("imu_timeout_us", "int", 1000, "Longest wait on one I2C flag before a fault", "us",
+          lo=10, hi=100000),
+    Param("imu_retry_max", "int", 64, "After IMU faults, retry after 1, 2, 4, ... frames, at "
+          "most this many apart", "frames", lo=1, hi=100000),
+))
+
+SECTIONS: tuple[Section, ...] = (SIM, SCENE, GRAVITY, INTERACTION, LEDS, RENDER, OUTPUT,
+                                 FIRMWARE)
 
 
 class Config:
@@ -255,6 +278,7 @@ class Config:
     leds: Node
     render: Node
     output: Node
+    firmware: Node
 
     def to_dict(self) -> dict:
         return {s.name: getattr(self, s.name).to_dict() for s in SECTIONS}
@@ -360,6 +384,10 @@ def _check_combinations(cfg: Config) -> None:
     if cfg.leds.off_level > cfg.leds.on_level:
         raise ConfigError(f"{cfg.leds.off_level:g} is above leds.on_level = "
                           f"{cfg.leds.on_level:g}", "leds.off_level")
+    from .firmware.boards import BOARDS, resolve_pins
+
+    fw = cfg.firmware
+    resolve_pins(BOARDS[fw.board], fw.i2c_scl, fw.i2c_sda, fw.led_pin)
     if 2 * cfg.leds.margin >= min(w, h):
         raise ConfigError(f"{cfg.leds.margin:g} leaves no box for the LED grid", "leds.margin")
 

@@ -361,6 +361,64 @@ class TraceGravity(GravitySource):
                 f"loop={self.loop})")
 
 
+class CausalTraceGravity(GravitySource):
+    """A trace as the firmware sees it (`gravity.trace_filter: causal`): the patch reads its IMU
+    once a frame, at t = f / fps, and filters the reading causally, y_f = y_(f-1) + alpha
+    (x_f - y_(f-1)) with alpha = 1 - exp(-1 / (fps tau)) (the first reading starts the filter),
+    in float32 as the C does; the steps that lead to frame f (taichi-pbf's frame rule: frame f
+    follows step round(f / fps / dt)) all use y_f. `trace` is the unfiltered trace source."""
+
+    kind = "trace"
+
+    def __init__(self, trace: GravitySource, fps: float, dt: float, tau: float):
+        self.trace, self.fps, self.dt, self.tau = trace, float(fps), float(dt), float(tau)
+        self.alpha = causal_alpha(fps, tau)
+        self._y = np.zeros((0, 2), np.float32)  # y_f, computed as far as asked
+
+    def filtered(self, frames: int) -> np.ndarray:
+        """(frames, 2) float32: y_0 .. y_(frames-1)."""
+        if frames > len(self._y):
+            n0 = len(self._y)
+            n1 = max(frames, 2 * n0, 64)
+            x = self.trace.at(np.arange(n0, n1, dtype=np.float64) / self.fps)
+            y = np.empty((n1, 2), np.float32)
+            y[:n0] = self._y
+            a = np.float32(self.alpha)
+            prev = x[0] if n0 == 0 else self._y[-1]
+            for k in range(n0, n1):
+                prev = x[0] if k == 0 else prev + a * (x[k - n0] - prev)
+                y[k] = prev
+            self._y = y
+        return self._y[:frames]
+
+    def frame_of_step(self, k: np.ndarray) -> np.ndarray:
+        """The frame whose steps include step k: the first f with round(f / fps / dt) > k."""
+        k = np.asarray(k, np.int64)
+
+        def steps_before(f):
+            return np.rint(f / self.fps / self.dt)  # numpy rounds half to even, like round()
+
+        f = np.maximum(np.floor(k * self.dt * self.fps).astype(np.int64), 0)
+        while np.any(up := steps_before(f) <= k):
+            f = f + up
+        while np.any(down := (f > 0) & (steps_before(f - 1) > k)):
+            f = f - down
+        return f
+
+    def _at(self, t):
+        k = np.rint(np.asarray(t, np.float64) / self.dt).astype(np.int64)
+        f = self.frame_of_step(k)
+        return self.filtered(int(f.max()) + 1 if len(f) else 1)[f]
+
+    def __repr__(self):
+        return f"CausalTraceGravity({self.trace!r}, tau={self.tau:g} s, {self.fps:g} fps)"
+
+
+def causal_alpha(fps: float, tau: float) -> float:
+    """The gain of the firmware's once-a-frame first-order low-pass (1: no filtering)."""
+    return 1.0 if tau <= 0 else 1.0 - math.exp(-1.0 / (float(fps) * float(tau)))
+
+
 # --- recorded per-step gravity ------------------------------------------------------------------
 
 RECORDED_COLUMNS = ("step", "gx", "gy")
@@ -460,9 +518,13 @@ def gravity_source(cfg) -> GravitySource:
         if not g.trace:
             raise ConfigError("gravity.trace: source is trace but no trace file is given")
         trace = read_trace(cfg.resolve_path(g.trace))
-        return TraceGravity(trace, magnitude=g.magnitude, units=g.trace_units,
-                            lsb_per_g=g.trace_lsb_per_g, trace_x=g.trace_x, trace_y=g.trace_y,
-                            cutoff=g.trace_lowpass, loop=g.trace_loop)
+        causal = g.trace_filter == "causal"
+        source = TraceGravity(trace, magnitude=g.magnitude, units=g.trace_units,
+                              lsb_per_g=g.trace_lsb_per_g, trace_x=g.trace_x, trace_y=g.trace_y,
+                              cutoff=0.0 if causal else g.trace_lowpass, loop=g.trace_loop)
+        if causal:
+            return CausalTraceGravity(source, cfg.render.fps, cfg.sim.dt, g.imu_tau)
+        return source
     if g.source == "recorded":
         if not g.recorded:
             raise ConfigError("gravity.recorded: source is recorded but no gravity file is given")

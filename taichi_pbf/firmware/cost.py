@@ -7,7 +7,8 @@ the IMU read. The instruction counts come from a linear model whose constants
 (`calibration.json`, next to this file) were measured in QEMU with `-icount` by
 `python -m taichi_pbf.firmware.measure --calibrate` (the command and the date are in the file):
 
-    step  = N * (iterations * per_particle_iteration * pairs + per_particle) + per_step
+    step  = N * (iterations * per_particle_iteration * pairs + per_particle)
+            + iterations * per_pass + per_step
     pairs = 1 + pair_slope * (neighbours / neighbours_ref - 1)
     led   = led_base + led_per_led * LEDs + led_per_particle * N
 
@@ -65,7 +66,7 @@ def step_instructions(cfg, n: int | None = None, iterations: int | None = None) 
     if cfg.sim.xsph > 0 or cfg.sim.vorticity > 0:
         extra = c["per_particle_finish_pairs"] * pairs
     return n * (it * c["per_particle_iteration"] * pairs + c["per_particle"] + extra) \
-        + c["per_step"]
+        + it * c.get("per_pass", 0.0) + c["per_step"]
 
 
 def led_instructions(cfg, n: int | None = None) -> float:

@@ -19,6 +19,11 @@ from ..sampler import _CHUNK_ELEMENTS, grid_geometry  # the chunk the C must not
 from ..scene import initial_positions
 from ..solver.tables import PARAM, param_row
 
+# Cells of h / CELL_DIV. Cells of h / 2 cut the candidates of the half stencil by a third
+# (3.1 h^2 of area against 4.5 h^2) but cost more than that in ranges and cells: measured on
+# configs/patch.yaml, 221,449 instructions a step against 194,394 with cells of h.
+CELL_DIV = 1
+
 MODES = {"occupancy": 0, "count": 1, "density": 2, "hysteresis": 3}
 
 
@@ -73,6 +78,19 @@ def _int_list(values, per_line: int = 16) -> str:
     return "{\n    " + ",\n    ".join(lines) + "\n}"
 
 
+def pair_pool(n: int, h: float, rest_density: float, mass: float) -> int:
+    """Pairs the pool holds: 1.25 x the n * (neighbours / 2) pairs at rest density."""
+    return max(1, n * math.ceil(0.5 * 1.25 * math.pi * h * h * rest_density / mass))
+
+
+def cell_inv(h: float) -> float:
+    """CELL_DIV / h as a float32, rounded down (cells never narrower than h / CELL_DIV)."""
+    v = np.float32(CELL_DIV / h)
+    while float(v) * h > CELL_DIV:
+        v = np.nextafter(v, np.float32(0))
+    return float(v)
+
+
 def _define(name: str, value) -> str:
     return f"#define {name} {value}"
 
@@ -107,8 +125,8 @@ def config_header(cfg: Config, scene: np.ndarray | None = None) -> str:
     scene = initial_positions(cfg) if scene is None else np.asarray(scene, np.float32)
     n = len(scene)
     hk = float(s.h)
-    nx = max(1, math.ceil(s.box[0] / hk - 1e-6))
-    ny = max(1, math.ceil(s.box[1] / hk - 1e-6))
+    nx = max(1, math.ceil(s.box[0] * CELL_DIV / hk - 1e-6))
+    ny = max(1, math.ceil(s.box[1] * CELL_DIV / hk - 1e-6))
     param = param_row(s)  # the very values the Taichi solver holds (rounded to float32 here)
     ix, sx = _imu_axis(cfg.gravity.trace_x)
     iy, sy = _imu_axis(cfg.gravity.trace_y)
@@ -118,6 +136,9 @@ def config_header(cfg: Config, scene: np.ndarray | None = None) -> str:
         "/* Solver (float32 values of the sim section, as the Taichi solver holds them). */",
         _define("PBF_N", n),
         _define("PBF_BOX_W", f32(s.box[0])), _define("PBF_BOX_H", f32(s.box[1])),
+        "/* Binning: cells of h / PBF_CELL_DIV (PBF_CELL_INV: the float32 of PBF_CELL_DIV / h",
+        "   rounded down, so a cell is never narrower), PBF_NX x PBF_NY of them. */",
+        _define("PBF_CELL_DIV", CELL_DIV), _define("PBF_CELL_INV", f32(cell_inv(hk))),
         _define("PBF_NX", nx), _define("PBF_NY", ny),
         _define("PBF_H", f32(hk)), _define("PBF_MASS", f32(s.mass)),
         _define("PBF_REST_DENSITY", f32(s.rest_density)), _define("PBF_DT", f32(s.dt)),
@@ -133,12 +154,11 @@ def config_header(cfg: Config, scene: np.ndarray | None = None) -> str:
         _define("PBF_WALL_DENSITY", int(bool(s.wall_density))),
         _define("PBF_POLY6", f32(param[PARAM.poly6])),
         _define("PBF_SPIKY", f32(param[PARAM.spiky])),
-        "/* Pairs kept per pass: 1.5 x the pairs of a fluid at rest density (more only cost a",
-        "   second scan of the cells, for the particles that do not fit); -DPBF_NB_POOL=...",
-        "   trades RAM for time. */",
+        "/* Pairs kept per pass (each pair once, 16 bytes): 1.25 x the pairs of a fluid at rest",
+        "   density; the particles whose pairs do not fit have theirs computed afresh (slower,",
+        "   the same answer); -DPBF_NB_POOL=... trades RAM for time. */",
         "#ifndef PBF_NB_POOL",
-        _define("PBF_NB_POOL", n * math.ceil(1.5 * (math.pi * hk * hk * s.rest_density / s.mass
-                                                     + 1))),
+        _define("PBF_NB_POOL", pair_pool(n, hk, s.rest_density, s.mass)),
         "#endif",
         "",
         "/* Fixed obstacles: {lower-left, upper-right} corners. */",
@@ -227,3 +247,124 @@ def _led_lines(cfg: Config, n: int) -> list[str]:
         f"static const uint16_t LED_WIRE_CELL[LED_COUNT] = {_int_list(wire_cells(stage))};",
     ]
     return out
+
+
+# --- board.h and board.mk ------------------------------------------------------------------
+
+# WS2812B datasheet timings (ns): high time of a 0 and of a 1 (each +-150), low times
+# (T0L 850, T1L 450, each +-150), the bit period (1250 +-600), and the reset/latch low time of
+# current parts (> 280 us; old parts: 50 us).
+WS_T0H, WS_T1H, WS_T0L, WS_T1L, WS_TOL = 400.0, 800.0, 850.0, 450.0, 150.0
+WS_BIT, WS_BIT_TOL, WS_RESET_US = 1250.0, 600.0, 300.0
+
+
+def ws2812_timing(apb2_hz: int) -> dict:
+    """The SPI encoding of a WS2812 bit at this bus clock: the prescaler (2^(br+1)), the SPI
+    bits per LED bit and how many of them are high for a 0 and a 1, with the resulting times
+    (ns); the fewest SPI bits that meet every datasheet tolerance, then the closest to the
+    nominal times."""
+    best = None
+    for br in range(8):
+        bit_ns = 1e9 * 2 ** (br + 1) / apb2_hz
+        for n in range(2, 9):
+            for h0 in range(1, n):
+                for h1 in range(h0 + 1, n):
+                    t = {"t0h": h0 * bit_ns, "t1h": h1 * bit_ns, "t0l": (n - h0) * bit_ns,
+                         "t1l": (n - h1) * bit_ns, "bit": n * bit_ns}
+                    ok = (abs(t["t0h"] - WS_T0H) <= WS_TOL and abs(t["t1h"] - WS_T1H) <= WS_TOL
+                          and abs(t["t0l"] - WS_T0L) <= WS_TOL
+                          and abs(t["t1l"] - WS_T1L) <= WS_TOL
+                          and abs(t["bit"] - WS_BIT) <= WS_BIT_TOL)
+                    if not ok:
+                        continue
+                    err = abs(t["t0h"] - WS_T0H) + abs(t["t1h"] - WS_T1H)
+                    key = (n, err)
+                    if best is None or key < best[0]:
+                        best = (key, {"br": br, "bits": n, "high0": h0, "high1": h1,
+                                      "spi_hz": apb2_hz / 2 ** (br + 1), **t})
+    if best is None:
+        raise ConfigError(f"firmware.board: no SPI prescaler of {apb2_hz / 1e6:g} MHz meets the "
+                          "WS2812B timings")
+    out = best[1]
+    out["reset_bytes"] = math.ceil(WS_RESET_US * 1e3 / (out["t0h"] + out["t0l"])
+                                   * out["bits"] / 8)
+    out["lead_bytes"] = 1
+    return out
+
+
+BOARD_TEST_FRAMES = 12
+
+
+def board_header(cfg: Config, board) -> str:
+    """board.h: the board's clock tree, pins, WS2812 encoding and the main loop's settings."""
+    from ..gravity import causal_alpha, direction
+    from .boards import HSI_HZ, resolve_pins
+
+    c = board.clock
+    fw = cfg.firmware
+    pins = resolve_pins(board, fw.i2c_scl, fw.i2c_sda, fw.led_pin)
+    ws = ws2812_timing(c.apb2_hz)
+    down = direction(cfg.gravity.angle) * float(cfg.gravity.magnitude)
+    vos = {"blackpill-f401": 2, "blackpill-f411": 3, "qemu-f405": 1}.get(board.name, 3)
+    lines = [
+        "/* Generated by `taichi-pbf firmware --board`; do not edit. */",
+        "#ifndef FW_BOARD_H", "#define FW_BOARD_H", "",
+        f'#define FW_BOARD_NAME "{board.name}"',
+        f'#define FW_MCU "{board.mcu}"',
+        f"#define FW_FLASH_BYTES {board.flash_bytes}u",
+        f"#define FW_RAM_BYTES {board.ram_bytes}u",
+        "",
+        f"/* Clock tree: HSE {c.hse_hz / 1e6:g} MHz / M {c.pllm} * N {c.plln} / P {c.pllp} = "
+        f"{c.sysclk_hz / 1e6:g} MHz (Q {c.pllq}); AHB /{c.ahb_div}, APB1 /{c.apb1_div} = "
+        f"{c.apb1_hz / 1e6:g} MHz, APB2 /{c.apb2_div} = {c.apb2_hz / 1e6:g} MHz; {c.flash_latency}"
+        " flash wait states. Without the crystal: HSI. */",
+        f"#define FW_HSE_HZ {c.hse_hz}u", f"#define FW_HSI_HZ {HSI_HZ}u",
+        f"#define FW_PLLM {c.pllm}", f"#define FW_PLLN {c.plln}", f"#define FW_PLLP {c.pllp}",
+        f"#define FW_PLLQ {c.pllq}", f"#define FW_AHB_DIV {c.ahb_div}u",
+        f"#define FW_APB1_DIV {c.apb1_div}u", f"#define FW_APB2_DIV {c.apb2_div}u",
+        f"#define FW_FLASH_LATENCY {c.flash_latency}", f"#define FW_SYSCLK_HZ {c.sysclk_hz}u",
+        f"#define FW_PWR_VOS {vos} /* regulator scale for this clock (PWR_CR bits 14-15) */",
+        "",
+        f"/* MPU-6050 on {board.i2c}: SCL {pins.scl.name}, SDA {pins.sda.name}. */",
+        f"#define FW_I2C_SCL_PORT {pins.scl.port}", f"#define FW_I2C_SCL_PIN {pins.scl.number}",
+        f"#define FW_I2C_SCL_AF {pins.scl.af}",
+        f"#define FW_I2C_SDA_PORT {pins.sda.port}", f"#define FW_I2C_SDA_PIN {pins.sda.number}",
+        f"#define FW_I2C_SDA_AF {pins.sda.af}",
+        f"#define FW_I2C_TIMEOUT_US {int(fw.imu_timeout_us)}u",
+        f"#define FW_MPU_DLPF {int(fw.imu_dlpf)}",
+        f"#define FW_IMU_RETRY_MAX {int(fw.imu_retry_max)}u",
+        f"/* gravity.imu_tau = {cfg.gravity.imu_tau:g} s at {cfg.render.fps:g} fps: "
+        "1 - exp(-1 / (fps tau)). */",
+        f"#define FW_IMU_ALPHA {f32(causal_alpha(cfg.render.fps, cfg.gravity.imu_tau))}",
+        "/* Gravity before the first good IMU reading: gravity.angle, gravity.magnitude. */",
+        f"#define FW_GRAVITY_DEFAULT_X {f32(down[0])}",
+        f"#define FW_GRAVITY_DEFAULT_Y {f32(down[1])}",
+        "",
+        "/* The frame rule of taichi-pbf run: frame f after round(f / fps / dt) steps. */",
+        f"#define FW_FPS_D {f64(cfg.render.fps)}", f"#define FW_DT_D {f64(cfg.sim.dt)}",
+        "",
+        f"/* WS2812 data on {pins.led.name} ({board.led_spi} MOSI, AF{pins.led.af}), DMA"
+        f"{board.led_dma[0]} stream {board.led_dma[1]} channel {board.led_dma[2]}: SPI at "
+        f"{ws['spi_hz'] / 1e6:.4g} MHz (APB2 / {2 ** (ws['br'] + 1)}), {ws['bits']} SPI bits an "
+        f"LED bit: T0H {ws['t0h']:.0f} ns, T1H {ws['t1h']:.0f} ns, T0L {ws['t0l']:.0f} ns, T1L "
+        f"{ws['t1l']:.0f} ns, a bit {ws['bit']:.0f} ns; then {ws['reset_bytes']} zero bytes "
+        f"(>= {WS_RESET_US:g} us low: reset/latch). */",
+        f"#define FW_LED_PORT {pins.led.port}", f"#define FW_LED_PIN {pins.led.number}",
+        f"#define FW_LED_AF {pins.led.af}",
+        f"#define FW_DMA_STREAM {board.led_dma[1]}", f"#define FW_DMA_CHANNEL {board.led_dma[2]}",
+        f"#define FW_WS_SPI_BR {ws['br']}", f"#define FW_WS_SPI_HZ {f64(ws['spi_hz'])}",
+        f"#define FW_WS_BITS {ws['bits']}", f"#define FW_WS_HIGH0 {ws['high0']}",
+        f"#define FW_WS_HIGH1 {ws['high1']}", f"#define FW_WS_LEAD_BYTES {ws['lead_bytes']}",
+        f"#define FW_WS_RESET_BYTES {ws['reset_bytes']}",
+        f"#define FW_WS_RESET_US {f64(WS_RESET_US)}",
+        "",
+        f"/* make board-test: frames the test build runs and mirrors to USART1. */",
+        f"#define FW_BOARD_TEST_FRAMES {BOARD_TEST_FRAMES}u",
+        "", "#endif", "",
+    ]
+    return "\n".join(lines)
+
+
+def board_makefile(board) -> str:
+    return (f"# Generated by `taichi-pbf firmware --board`: the board this folder builds for.\n"
+            f"BOARD = {board.name}\nFLASH_ORIGIN = 0x{board.flash_origin:08x}\n")

@@ -1,35 +1,45 @@
-"""Measuring the firmware in QEMU: builds, sizes, instruction counts (`-icount`)."""
+"""Measuring the firmware: builds, sizes, and instruction counts in QEMU (`-icount`).
+
+- `measure_folder`: what report.md and report.json give for a written folder: flash and RAM
+  of the board image (and of the solver and LED stage), the golden test's pass and cost, the
+  bench at the config's N (gentle start, the config's "down": instructions per particle per
+  step and per LED frame), the table over N and iterations, and `make board-test`'s line;
+- `calibrate`: the constants of the cost model (`cost.py`, calibration.json) regenerated from
+  the bench: ``python -m taichi_pbf.firmware.measure --calibrate [CONFIG]``.
+"""
 
 from __future__ import annotations
 
+import json
 import math
 import re
 import shutil
 import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
 from ..config import Config
 from ..scene import initial_positions
-from .folder import SOURCES, source_dir
+from .folder import EMULATOR_BOARD, source_dir, source_files
 from .golden import gentle_start
-from .headers import config_header
+from .headers import board_header, board_makefile, config_header
 
 TABLE_N = (64, 128, 256, 512)
 TABLE_ITERATIONS = (1, 2, 3, 4)
-QEMU_TIMEOUT_S = 120
+QEMU_TIMEOUT_S = 300
 
 
 def missing_tools() -> list[str]:
-    """The cross tools `make arm` and `make emulate` need that are not on PATH."""
-    return [t for t in ("arm-none-eabi-gcc", "arm-none-eabi-size", "qemu-system-arm", "make")
-            if shutil.which(t) is None]
+    """The cross tools the board image and the emulator runs need that are not on PATH."""
+    return [t for t in ("arm-none-eabi-gcc", "arm-none-eabi-size", "arm-none-eabi-objcopy",
+                        "qemu-system-arm", "make", "cc") if shutil.which(t) is None]
 
 
-def _make(folder: Path, target: str) -> str:
+def _make(folder: Path, target: str, *args: str) -> str:
     try:
-        proc = subprocess.run(["make", "-s", "-C", str(folder), target], capture_output=True,
-                              text=True, timeout=QEMU_TIMEOUT_S)
+        proc = subprocess.run(["make", "-s", "-C", str(folder), target, *args],
+                              capture_output=True, text=True, timeout=QEMU_TIMEOUT_S)
     except subprocess.TimeoutExpired:
         raise RuntimeError(f"make {target} in {folder} took more than {QEMU_TIMEOUT_S} s") from None
     if proc.returncode != 0 or "No such file" in proc.stderr:
@@ -38,12 +48,21 @@ def _make(folder: Path, target: str) -> str:
 
 
 def parse_sizes(text: str) -> dict:
+    """Flash and RAM from `make arm` (solver + LED stage, golden image) or `make size` (the
+    board image)."""
+    out = {}
     m = re.search(r"solver \+ LED stage.*?flash (\d+) bytes, RAM (\d+) bytes", text)
+    if m:
+        out.update(flash=int(m[1]), ram=int(m[2]))
     g = re.search(r"golden test image.*?flash (\d+) bytes, RAM (\d+) bytes", text)
-    if not (m and g):
-        raise RuntimeError(f"make arm printed no sizes:\n{text}")
-    return {"flash": int(m[1]), "ram": int(m[2]), "image_flash": int(g[1]),
-            "image_ram": int(g[2])}
+    if g:
+        out.update(image_flash=int(g[1]), image_ram=int(g[2]))
+    b = re.search(r"board image.*?flash (\d+) bytes, RAM (\d+) bytes", text)
+    if b:
+        out.update(board_flash=int(b[1]), board_ram=int(b[2]))
+    if not out:
+        raise RuntimeError(f"make printed no sizes:\n{text}")
+    return out
 
 
 def parse_emulate(text: str) -> dict:
@@ -53,45 +72,167 @@ def parse_emulate(text: str) -> dict:
     return {"step": int(m[1]), "led": int(m[2]), "frame": int(m[3])}
 
 
+def parse_bench(text: str) -> dict:
+    row = {}
+    for what, val in re.findall(r"^bench \d+ (\w+) (\d+)$", text, re.M):
+        row[what] = int(val)
+    if not row:
+        raise RuntimeError(f"make bench printed nothing:\n{text}")
+    return row
+
+
+def parse_board_test(text: str) -> dict:
+    m = re.search(r"^board-test: (\d+) frames, (\d+) overruns, .*$", text, re.M)
+    if not m or "PASS" not in m[0]:
+        raise RuntimeError(f"make board-test did not pass:\n{text}")
+    return {"frames": int(m[1]), "overruns": int(m[2]), "line": m[0]}
+
+
 def bench_config(cfg: Config, n: int) -> Config:
     """The config's fluid at another resolution: the same box and fluid area, n particles at rest
     density on the floor, mass and h scaled so each particle keeps its number of neighbours."""
     n0 = len(initial_positions(cfg))
     ratio = n0 / n
-    scaled = cfg.replace({"sim.mass": cfg.sim.mass * ratio, "sim.h": cfg.sim.h * math.sqrt(ratio),
-                          "scene.blocks": [],
-                          "scene.fills": [{"lower": [0.0, 0.0], "upper": list(cfg.sim.box),
-                                           "n": n}]})
-    return scaled
+    return cfg.replace({"sim.mass": cfg.sim.mass * ratio, "sim.h": cfg.sim.h * math.sqrt(ratio),
+                        "scene.blocks": [],
+                        "scene.fills": [{"lower": [0.0, 0.0], "upper": list(cfg.sim.box),
+                                         "n": n}]})
+
+
+def bench_folder(cfg: Config, folder: Path) -> None:
+    """A folder whose bench (and sizes) run `cfg` from its gentle start (no golden data)."""
+    from .boards import BOARDS
+
+    b = BOARDS[cfg.firmware.board]
+    src = source_dir()
+    for name in source_files(b.name):
+        (folder / name).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(src / name, folder / name)
+    (folder / "fluid_config.h").write_text(config_header(cfg, gentle_start(cfg)))
+    (folder / "board.h").write_text(board_header(cfg, b))
+    (folder / "board.mk").write_text(board_makefile(b))
+    (folder / "golden.h").write_text("")
+    (folder / "board_expect.h").write_text("")
+
+
+def bench(cfg: Config) -> dict:
+    """Instructions per step at iterations 1-4, per LED frame and per WS2812 send for `cfg`
+    from its gentle start under its "down", and the flash and RAM of its board image."""
+    with tempfile.TemporaryDirectory(prefix="taichi-pbf-bench-") as tmp:
+        folder = Path(tmp)
+        bench_folder(cfg, folder)
+        row = parse_bench(_make(folder, "bench"))
+        sizes = parse_sizes(_make(folder, "size"))
+    row.update(flash=sizes["board_flash"], ram=sizes["board_ram"], solver_flash=sizes["flash"],
+               solver_ram=sizes["ram"])
+    return row
 
 
 def measure_table(cfg: Config) -> dict:
-    """Instructions per step (iterations 1-4) and per LED frame for each N of the table, each
-    built from the source folder into a scratch folder and run under QEMU."""
-    table = {}
-    with tempfile.TemporaryDirectory(prefix="taichi-pbf-bench-") as tmp:
-        for n in TABLE_N:
-            folder = Path(tmp) / f"n{n}"
-            folder.mkdir()
-            bc = bench_config(cfg, n)
-            for name in SOURCES:
-                shutil.copy(source_dir() / name, folder / name)
-            (folder / "fluid_config.h").write_text(config_header(bc, gentle_start(bc)))
-            (folder / "golden.h").write_text("")
-            text = _make(folder, "bench") + _make(folder, "size")
-            sizes = re.search(r"solver \+ LED stage.*?flash (\d+) bytes, RAM (\d+) bytes", text)
-            row = {"flash": int(sizes[1]), "ram": int(sizes[2])}
-            for it, val in re.findall(r"^bench \d+ (\w+) (\d+)$", text, re.M):
-                row[it] = int(val)
-            table[n] = row
-    return table
+    """`bench` for each N of the table (the config's fluid area, neighbours kept)."""
+    return {n: bench(bench_config(cfg, n)) for n in TABLE_N}
 
 
-def measure_folder(cfg: Config, out: Path) -> dict:
+def measure_folder(cfg: Config, out: Path, board=None) -> dict:
+    """Everything report.md and report.json need, measured in `out` (written for `board`)."""
     missing = missing_tools()
     if missing:
         return {"missing": missing}
     figures = parse_sizes(_make(out, "arm"))
+    figures.update(parse_sizes(_make(out, "size")))
     figures["emulate"] = parse_emulate(_make(out, "emulate"))
+    figures["bench"] = bench(cfg)
     figures["table"] = measure_table(cfg)
+    figures["board_test"] = parse_board_test(_make(out, "board-test"))
     return figures
+
+
+# --- the cost model's constants ------------------------------------------------------------
+
+def _fit(xs: list[float], ys: list[float]) -> tuple[float, float]:
+    """Least-squares line y = a x + b."""
+    n = len(xs)
+    mx, my = sum(xs) / n, sum(ys) / n
+    sxx = sum((x - mx) ** 2 for x in xs)
+    a = sum((x - mx) * (y - my) for x, y in zip(xs, ys, strict=True)) / sxx
+    return a, my - a * mx
+
+
+def calibrate(cfg: Config, command: str) -> dict:
+    """calibration.json's constants measured on `cfg` (see cost.py for the model)."""
+    from datetime import date
+
+    from .cost import neighbours
+
+    table = measure_table(cfg)
+    ns = list(TABLE_N)
+    # Per pass: the slope of the step over iterations, per particle, averaged over N.
+    per_pass = [(table[n]["4"] - table[n]["1"]) / 3.0 for n in ns]
+    a_pass, b_pass = _fit(ns, per_pass)
+    rest = [table[n]["1"] - per_pass[k] for k, n in enumerate(ns)]
+    a_rest, b_rest = _fit(ns, rest)
+    a_led, b_led = _fit(ns, [table[n]["led"] for n in ns])
+    # More neighbours: the same N with h x 1.25 (1.56 x the pairs).
+    n0 = len(initial_positions(cfg))
+    wide = bench(bench_config(cfg, n0).replace({"sim.h": cfg.sim.h * 1.25}))
+    base = table[min(ns, key=lambda n: abs(n - n0))] if n0 not in table else table[n0]
+    pass0 = (base["4"] - base["1"]) / 3.0
+    pass1 = (wide["4"] - wide["1"]) / 3.0
+    slope = (pass1 / pass0 - 1.0) / (1.25 ** 2 - 1.0)
+    # LEDs: 16 x 16 against 8 x 8 at the config's N.
+    big = bench(bench_config(cfg, n0).replace({"leds.width": 16, "leds.height": 16}))
+    leds0 = cfg.leds.width * cfg.leds.height
+    per_led = (big["led"] - base["led"]) / (256 - leds0)
+    cpi = measure_cpi(cfg)
+    return {
+        "command": command,
+        "measured": date.today().isoformat(),
+        "board_measured": EMULATOR_BOARD,
+        "per_particle_iteration": round(a_pass, 2),
+        "per_particle": round(a_rest, 2),
+        "per_pass": round(b_pass, 1),
+        "per_step": round(b_rest, 1),
+        "per_particle_finish_pairs": 0.0,
+        "pair_slope": round(slope, 4),
+        "neighbours_ref": neighbours(cfg),
+        "led_base": round(b_led - per_led * leds0, 1),
+        "led_per_led": round(per_led, 2),
+        "led_per_particle": round(a_led, 2),
+        "loop_overhead": float(base.get("wire", 0)),
+        "cpi": cpi["worst"],
+        "cpi_best": cpi["best"],
+        "table": {str(n): table[n] for n in ns},
+    }
+
+
+def measure_cpi(cfg: Config) -> dict:
+    """Cycles per instruction of the golden test's solver and LED stage (cpi.py)."""
+    from . import cpi as cpi_model
+    from .folder import write_folder
+
+    with tempfile.TemporaryDirectory(prefix="taichi-pbf-cpi-") as tmp:
+        write_folder(cfg, Path(tmp), board=EMULATOR_BOARD, measure=False)
+        _make(Path(tmp), "arm")
+        count, best, worst, _mix, _pf = cpi_model.run(Path(tmp))
+    return {"best": round(best / count, 3), "worst": round(worst / count, 3)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] != "--calibrate":
+        print("usage: python -m taichi_pbf.firmware.measure --calibrate [CONFIG]",
+              file=sys.stderr)
+        return 2
+    from ..config import load_config
+    from .cost import CALIBRATION
+
+    path = argv[1] if len(argv) > 1 else "configs/patch.yaml"
+    cfg = load_config(path)
+    data = calibrate(cfg, f"python -m taichi_pbf.firmware.measure --calibrate {path}")
+    CALIBRATION.write_text(json.dumps(data, indent=2) + "\n")
+    print(f"wrote {CALIBRATION}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

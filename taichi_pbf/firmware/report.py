@@ -154,3 +154,12 @@ def _assumption_lines() -> list[str]:
         "No hardware was tested: these are emulator counts and a modelled cycle range, not "
         "timings on a board.", "",
     ]
+
+
+def write_reports(cfg: Config, board, out, figures: dict) -> None:
+    """report.md and report.json in `out`."""
+    from pathlib import Path
+
+    from ..atomic import write_text
+
+    write_text(Path(out) / "report.md", report_text(cfg, figures))

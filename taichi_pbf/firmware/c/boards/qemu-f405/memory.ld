@@ -1,6 +1,8 @@
-/* STM32F405 memory map: 1 MiB flash at 0x08000000, 128 KiB SRAM at 0x20000000 (the 64 KiB CCM
- * is left out: newlib's heap and the stack live in SRAM). newlib's start-up code reads
- * __bss_start__, __bss_end__ and __end__ (start of the heap). */
+/* STM32F405 (QEMU's netduinoplus2; the 64 KiB CCM is left out) memory map: 1024 KiB flash at 0x08000000, 128 KiB SRAM at 0x20000000. The stack is
+ * reserved at the top of RAM (.stack, FW_STACK_SIZE bytes): the link fails if data, bss and
+ * stack do not fit together. The semihosting test images (newlib) also read __bss_start__,
+ * __bss_end__ and __end__ (the start of newlib's heap). */
+FW_STACK_SIZE = 4096;
 MEMORY
 {
     FLASH (rx) : ORIGIN = 0x08000000, LENGTH = 1024K
@@ -56,4 +58,9 @@ SECTIONS
     } > RAM
     __end__ = .;
     end = .;
+    .stack ORIGIN(RAM) + LENGTH(RAM) - FW_STACK_SIZE (NOLOAD) : {
+        . += FW_STACK_SIZE;
+    } > RAM
+    ASSERT(__bss_end__ <= ORIGIN(RAM) + LENGTH(RAM) - FW_STACK_SIZE,
+           "data + bss + stack do not fit the RAM")
 }

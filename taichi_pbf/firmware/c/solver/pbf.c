@@ -12,6 +12,13 @@
 
 #define PBF_NCELL (PBF_NX * PBF_NY)
 
+/* The pair loops are the step's cost: their helpers must be inlined whatever the call count. */
+#if defined(__GNUC__)
+#define PBF_INLINE static inline __attribute__((always_inline))
+#else
+#define PBF_INLINE static inline
+#endif
+
 #if PBF_N <= 65535 && PBF_NCELL < 65535
 typedef uint16_t pbf_index; /* halves the binning tables: RAM is the scarce resource */
 #else
@@ -23,7 +30,6 @@ int pbf_iterations = PBF_ITERATIONS;
 static pbf_vec2 pos[PBF_N];      /* x */
 static pbf_vec2 prev[PBF_N];     /* x_prev */
 static pbf_vec2 pred[2][PBF_N];  /* x*: ping-pong between Jacobi passes */
-static float lambda[PBF_N];
 #if PBF_XSPH_ON || PBF_VORTICITY_ON
 static pbf_vec2 vel[PBF_N];
 #endif
@@ -35,15 +41,6 @@ static float omega[PBF_N];
 static pbf_index cell_of[PBF_N];
 static pbf_index order[PBF_N];
 static pbf_index cell_start[PBF_NCELL + 1];
-/* The pairs a pass finds while computing lambda, kept for its position deltas (scanning the
- * cells again cost a tenth of a step). A particle whose pairs do not fit the pool is marked
- * NB_RESCAN and its cells are scanned again: the pool bounds RAM, not correctness. The
- * generator sizes it (fluid_config.h); -DPBF_NB_POOL=... overrides. */
-#define NB_RESCAN 0xFFFFu
-static pbf_index nb_list[PBF_NB_POOL];
-static uint32_t nb_first[PBF_N];
-static uint16_t nb_count[PBF_N];
-
 static const float m_rho0 = PBF_MASS / PBF_REST_DENSITY;
 
 /* Scripted pushes: {t0, t1, centre x, centre y, radius, strength}. */
@@ -68,6 +65,7 @@ static float poly6(float r2)
     return w;
 }
 
+#if PBF_VORTICITY_ON
 static pbf_vec2 spiky_grad(pbf_vec2 d, float r, float coef)
 {
     pbf_vec2 g = {0.0f, 0.0f};
@@ -79,6 +77,7 @@ static pbf_vec2 spiky_grad(pbf_vec2 d, float r, float coef)
     }
     return g;
 }
+#endif
 
 /* x^n for 1 <= n <= 15 by squaring, the same products in the same order as the Taichi solver. */
 static float ipow(float x, int n)
@@ -98,7 +97,7 @@ static float clampf(float v, float lo, float hi)
 
 static int cell_index(pbf_vec2 p, int *cx, int *cy)
 {
-    const float inv = 1.0f / PBF_H;
+    const float inv = PBF_CELL_INV; /* cells of h / PBF_CELL_DIV, never narrower */
     int x = (int)(p.x * inv), y = (int)(p.y * inv);
     x = x < 0 ? 0 : (x > PBF_NX - 1 ? PBF_NX - 1 : x);
     y = y < 0 ? 0 : (y > PBF_NY - 1 ? PBF_NY - 1 : y);
@@ -132,10 +131,11 @@ static void bin(const pbf_vec2 *p)
  * visited row by row, as the Taichi solver's neighbour search does. */
 #define FOR_NEIGHBOURS(p, i, BODY)                                                             \
     do {                                                                                       \
+        const int R_ = PBF_CELL_DIV;                                                           \
         int cx_, cy_;                                                                          \
         (void)cell_index((p)[i], &cx_, &cy_);                                                  \
-        int x0_ = cx_ > 0 ? cx_ - 1 : 0, x1_ = cx_ + 2 < PBF_NX ? cx_ + 2 : PBF_NX;            \
-        int y0_ = cy_ > 0 ? cy_ - 1 : 0, y1_ = cy_ + 2 < PBF_NY ? cy_ + 2 : PBF_NY;            \
+        int x0_ = cx_ > R_ ? cx_ - R_ : 0, x1_ = cx_ + R_ + 1 < PBF_NX ? cx_ + R_ + 1 : PBF_NX;\
+        int y0_ = cy_ > R_ ? cy_ - R_ : 0, y1_ = cy_ + R_ + 1 < PBF_NY ? cy_ + R_ + 1 : PBF_NY;\
         for (int yy_ = y0_; yy_ < y1_; yy_++) {                                                \
             int row_ = yy_ * PBF_NX;                                                           \
             for (int k_ = cell_start[row_ + x0_]; k_ < cell_start[row_ + x1_]; k_++) {         \
@@ -271,75 +271,236 @@ static pbf_vec2 project(pbf_vec2 p)
     return p;
 }
 
-/* One Jacobi pass from src into dst. */
+/* --- the Jacobi pass ------------------------------------------------------------------------
+ * Each pass works on a copy of the positions in cell order (sx, sy: particle order[k] at slot
+ * k), so a cell's particles and a row of three cells are contiguous, and visits every pair
+ * once: from slot k, the rest of its own cell and the next cell of its row, and the three
+ * cells above it (a half stencil). A pair's terms go to both particles (the gradient with
+ * opposite signs), and since every partner of k found from k has a higher slot, slot k's sums
+ * are complete when its own pairs are done: lambda comes out of the same loop. The pairs within
+ * h are kept with their spiky gradient and tensile term for the position deltas, which then
+ * cost a multiply-add per pair. Coincident pairs (r = 0: no gradient) are kept apart, at the
+ * far end of the same pool. A pass whose pairs do not fit the pool keeps those of the slots
+ * before the first that overflowed and recomputes the others' pairs from the cells: the pool
+ * bounds RAM, never the answer. The sums run in another order than the Taichi solver's, which
+ * the golden test's tolerances allow for. */
+typedef struct {
+    float rho, g2, gx, gy; /* lambda's sums; then gx, gy: the deltas, rho: the +x pushes, */
+} pbf_slot;                /* g2: lambda (one base address for a pair's partner) */
+#define LAMBDA(k) (slot[k].g2)
+typedef struct {
+    float gx, gy, scorr; /* spiky gradient times m / rho0, and the tensile term */
+    uint32_t j;
+} pbf_pair;
+static pbf_vec2 spos[PBF_N]; /* positions of the pass, cell order */
+static pbf_slot slot[PBF_N];
+#if PBF_WALL_DENSITY
+static pbf_vec2 s_gwall[PBF_N];
+#endif
+/* From the front: pairs; from the back: coincident pairs as (k, j) in `j` of two entries. */
+static pbf_pair pairs[PBF_NB_POOL];
+static uint32_t pair_end[PBF_N]; /* slot k's pairs end here (start: slot k-1's end) */
+
+/* The half stencil of cell (cx, cy): the slots [lo[u], hi[u]) of the PBF_CELL_DIV rows above
+ * it, cells cx - PBF_CELL_DIV .. cx + PBF_CELL_DIV (clipped to the grid); returns how many rows,
+ * and in *same_hi the end of the cells to its right in its own row. */
+static int half_stencil(int cx, int cy, int *lo, int *hi, int *same_hi)
+{
+    const int R = PBF_CELL_DIV;
+    int x0 = cx > R ? cx - R : 0, x1 = cx + R + 1 < PBF_NX ? cx + R + 1 : PBF_NX, n = 0;
+    *same_hi = cell_start[cy * PBF_NX + x1];
+    for (int yy = cy + 1; yy <= cy + R && yy < PBF_NY; yy++, n++) {
+        lo[n] = cell_start[yy * PBF_NX + x0];
+        hi[n] = cell_start[yy * PBF_NX + x1];
+    }
+    return n;
+}
+
+/* The spiky gradient times m / rho0 (lambda's gradient, the same operations as the Taichi
+ * solver's) and the tensile term of a pair within h, r > 0. The deltas sum the pair terms
+ * times this gradient, where the Taichi solver sums them times the plain gradient and then
+ * multiplies by m / rho0: the same value, rounded once more or less (bit for bit the same
+ * where m / rho0 is a power of two, as on the patch). */
+PBF_INLINE void pair_terms(float dx, float dy, float r2, pbf_pair *p)
+{
+    const float cs = PBF_SPIKY * (PBF_MASS / PBF_REST_DENSITY);
+    float r = sqrtf(r2);
+    float q = PBF_H - r;
+    float s = 0.0f;
+    if (r < PBF_H)
+        s = cs * q * q / r;
+    p->gx = dx * s;
+    p->gy = dy * s;
+    p->scorr = -PBF_TENSILE_K * ipow(poly6(r2) * PBF_TENSILE_INV_WDQ, PBF_TENSILE_N);
+}
+
+/* The pool's state while the pairs are found. */
+typedef struct {
+    uint32_t fill, back; /* [0, fill): pairs; [back, PBF_NB_POOL): coincident pairs */
+    int stored;          /* slots from here on keep no pairs */
+} pbf_pool;
+
+/* Lambda's sums over slot k's pairs with the slots [lo, hi), scattered to both; `keep`: the
+ * pairs go to the pool (while it has room). */
+PBF_INLINE void lambda_pairs(int k, int lo, int hi, pbf_slot *a, pbf_pool *pool, int keep)
+{
+    const float h2 = PBF_H * PBF_H, xk = spos[k].x, yk = spos[k].y;
+    const pbf_vec2 *end = spos + hi;
+    for (const pbf_vec2 *pj = spos + lo; pj < end; pj++) {
+        float dx = xk - pj->x, dy = yk - pj->y;
+        float r2 = dx * dx + dy * dy;
+        if (!(r2 < h2))
+            continue; /* most candidates end here: keep this path short */
+        int j = (int)(pj - spos);
+        pbf_slot *b = &slot[j];
+        float w = poly6(r2);
+        a->rho += w;
+        b->rho += w;
+        if (r2 == 0.0f) {
+            if (keep && pool->back - pool->fill >= 2) {
+                pairs[--pool->back].j = (uint32_t)j;
+                pairs[--pool->back].j = (uint32_t)k;
+            } else if (keep) {
+                pool->stored = k;
+                keep = 0;
+            }
+            continue;
+        }
+        pbf_pair t;
+        pair_terms(dx, dy, r2, &t);
+        float lx = t.gx, ly = t.gy, l2 = lx * lx + ly * ly;
+        a->gx += lx;
+        a->gy += ly;
+        a->g2 += l2;
+        b->gx -= lx;
+        b->gy -= ly;
+        b->g2 += l2;
+        if (keep) {
+            if (pool->fill < pool->back) {
+                t.j = (uint32_t)j;
+                pairs[pool->fill++] = t;
+            } else {
+                pool->stored = k;
+                keep = 0;
+            }
+        }
+    }
+}
+
+/* Slot k's deltas from its pairs with the slots [lo, hi), computed afresh (its pairs are not
+ * in the pool), scattered to both; coincident pairs push k along +x. */
+PBF_INLINE void delta_pairs(int k, int lo, int hi, pbf_slot *a)
+{
+    const float h2 = PBF_H * PBF_H, xk = spos[k].x, yk = spos[k].y, lk = LAMBDA(k);
+    const pbf_vec2 *end = spos + hi;
+    for (const pbf_vec2 *pj = spos + lo; pj < end; pj++) {
+        float dx = xk - pj->x, dy = yk - pj->y;
+        float r2 = dx * dx + dy * dy;
+        if (!(r2 < h2))
+            continue;
+        int j = (int)(pj - spos);
+        if (r2 == 0.0f) {
+            a->rho += lk + LAMBDA(j);
+            continue;
+        }
+        pbf_pair t;
+        pair_terms(dx, dy, r2, &t);
+        float s = lk + LAMBDA(j) + t.scorr;
+        float vx = s * t.gx, vy = s * t.gy;
+        a->gx += vx;
+        a->gy += vy;
+        slot[j].gx -= vx;
+        slot[j].gy -= vy;
+    }
+}
+
 static void jacobi_pass(const pbf_vec2 *src, pbf_vec2 *dst)
 {
-    const float cs_lambda = PBF_SPIKY * m_rho0;
-    uint32_t fill = 0;
+    const float w0 = poly6(0.0f);
+    pbf_pool pool = {0, PBF_NB_POOL, PBF_N};
     bin(src);
-    for (int i = 0; i < PBF_N; i++) {
-        float rho = 0.0f, g2 = 0.0f;
-        pbf_vec2 gsum = {0.0f, 0.0f}, gwall;
-        uint32_t count = 0;
-        nb_first[i] = fill;
-        FOR_NEIGHBOURS(src, i, {
-            if (fill + count < PBF_NB_POOL && count < NB_RESCAN)
-                nb_list[fill + count] = (pbf_index)j;
-            count++;
-            rho += poly6(r2);
-            pbf_vec2 g = spiky_grad(d, sqrtf(r2), cs_lambda);
-            gsum.x += g.x;
-            gsum.y += g.y;
-            g2 += g.x * g.x + g.y * g.y;
-        });
-        float wall = pbf_wall_density(src[i], &gwall);
-        gsum.x += gwall.x;
-        gsum.y += gwall.y;
-        float c = rho * m_rho0 + wall - 1.0f;
-        if (c < PBF_CLAMP)
-            c = PBF_CLAMP;
-        lambda[i] = -c / (g2 + (gsum.x * gsum.x + gsum.y * gsum.y) + PBF_EPS);
-        if (fill + count <= PBF_NB_POOL && count < NB_RESCAN) {
-            nb_count[i] = (uint16_t)count;
-            fill += count;
-        } else {
-            nb_count[i] = NB_RESCAN;
-        }
+    for (int k = 0; k < PBF_N; k++) {
+        spos[k] = src[order[k]];
+        slot[k].rho = slot[k].g2 = slot[k].gx = slot[k].gy = 0.0f;
     }
-    for (int i = 0; i < PBF_N; i++) {
-        const float lam = lambda[i];
-        pbf_vec2 dx = {0.0f, 0.0f}, gwall;
-        float coincident = 0.0f;
-#define DELTA_BODY                                                                             \
-    if (r2 == 0.0f) {                                                                          \
-        /* Coincident pair: no gradient to follow, so the lower index pushes along +x (the     \
-         * pair separates; a particle with itself adds nothing). */                            \
-        if (i < j)                                                                             \
-            coincident += lam + lambda[j];                                                     \
-    } else {                                                                                   \
-        float scorr = -PBF_TENSILE_K * ipow(poly6(r2) * PBF_TENSILE_INV_WDQ, PBF_TENSILE_N);  \
-        pbf_vec2 g = spiky_grad(d, sqrtf(r2), PBF_SPIKY);                                      \
-        float s = lam + lambda[j] + scorr;                                                     \
-        dx.x += s * g.x;                                                                       \
-        dx.y += s * g.y;                                                                       \
-    }
-        if (nb_count[i] != NB_RESCAN) {
-            const pbf_index *nb = nb_list + nb_first[i];
-            for (int q = 0; q < nb_count[i]; q++) {
-                int j = nb[q];
-                pbf_vec2 d = {src[i].x - src[j].x, src[i].y - src[j].y};
-                float r2 = d.x * d.x + d.y * d.y;
-                DELTA_BODY
+    /* Density, gradient sums and lambda, cell by cell. */
+    for (int cy = 0; cy < PBF_NY; cy++) {
+        for (int cx = 0; cx < PBF_NX; cx++) {
+            int c = cy * PBF_NX + cx, lo[PBF_CELL_DIV], hi[PBF_CELL_DIV], same_hi;
+            int rows = half_stencil(cx, cy, lo, hi, &same_hi);
+            for (int k = cell_start[c]; k < cell_start[c + 1]; k++) {
+                pbf_slot a = slot[k];
+                uint32_t first = pool.fill, first_back = pool.back;
+                int keep = k < pool.stored;
+                a.rho += w0;
+                lambda_pairs(k, k + 1, same_hi, &a, &pool, keep);
+                for (int u = 0; u < rows; u++)
+                    lambda_pairs(k, lo[u], hi[u], &a, &pool, k < pool.stored);
+                if (keep && k == pool.stored) { /* this slot overflowed: drop what it kept */
+                    pool.fill = first;
+                    pool.back = first_back;
+                }
+                pair_end[k] = pool.fill;
+                float wall = 0.0f;
+#if PBF_WALL_DENSITY
+                wall = pbf_wall_density(spos[k], &s_gwall[k]);
+                a.gx += s_gwall[k].x;
+                a.gy += s_gwall[k].y;
+#endif
+                float con = a.rho * m_rho0 + wall - 1.0f;
+                if (con < PBF_CLAMP)
+                    con = PBF_CLAMP;
+                LAMBDA(k) = -con / (a.g2 + (a.gx * a.gx + a.gy * a.gy) + PBF_EPS);
+                slot[k].gx = slot[k].gy = slot[k].rho = 0.0f; /* from here on: the deltas */
             }
-        } else {
-            FOR_NEIGHBOURS(src, i, { DELTA_BODY });
         }
-#undef DELTA_BODY
-        (void)pbf_wall_density(src[i], &gwall);
-        pbf_vec2 p = src[i];
-        p.x += (dx.x + coincident) * m_rho0 + lam * gwall.x;
-        p.y += dx.y * m_rho0 + lam * gwall.y;
-        dst[i] = project(p);
+    }
+    /* The deltas: the kept pairs (a multiply-add each), the coincident pushes, then the slots
+     * that kept none. */
+    const pbf_pair *q = pairs;
+    for (int k = 0; k < pool.stored; k++) {
+        const float lk = LAMBDA(k);
+        float ax = slot[k].gx, ay = slot[k].gy;
+        for (const pbf_pair *e = pairs + pair_end[k]; q < e; q++) {
+            pbf_slot *b = &slot[q->j];
+            float s = lk + b->g2 + q->scorr; /* g2: lambda */
+            float vx = s * q->gx, vy = s * q->gy;
+            ax += vx;
+            ay += vy;
+            b->gx -= vx;
+            b->gy -= vy;
+        }
+        slot[k].gx = ax;
+        slot[k].gy = ay;
+    }
+    for (uint32_t e = pool.back; e < PBF_NB_POOL; e += 2) {
+        uint32_t k = pairs[e].j, j = pairs[e + 1].j; /* k: the lower index (slot order) */
+        slot[k].rho += LAMBDA(k) + LAMBDA(j);
+    }
+    for (int cy = 0; cy < PBF_NY && pool.stored < PBF_N; cy++) {
+        for (int cx = 0; cx < PBF_NX; cx++) {
+            int c = cy * PBF_NX + cx, lo[PBF_CELL_DIV], hi[PBF_CELL_DIV], same_hi;
+            int rows = half_stencil(cx, cy, lo, hi, &same_hi);
+            int k0 = cell_start[c] > pool.stored ? cell_start[c] : pool.stored;
+            for (int k = k0; k < cell_start[c + 1]; k++) {
+                pbf_slot a = slot[k];
+                delta_pairs(k, k + 1, same_hi, &a);
+                for (int u = 0; u < rows; u++)
+                    delta_pairs(k, lo[u], hi[u], &a);
+                slot[k] = a;
+            }
+        }
+    }
+    for (int k = 0; k < PBF_N; k++) {
+        pbf_vec2 p = spos[k];
+        const float lam = LAMBDA(k);
+        pbf_vec2 gwall = {0.0f, 0.0f};
+#if PBF_WALL_DENSITY
+        gwall = s_gwall[k];
+#endif
+        p.x += (slot[k].gx + slot[k].rho * m_rho0) + lam * gwall.x;
+        p.y += slot[k].gy + lam * gwall.y;
+        dst[order[k]] = project(p);
     }
 }
 

@@ -1,11 +1,12 @@
 /* Instructions per step for iterations 1..4 and per LED frame, from the scene in
- * fluid_config.h (run under QEMU; see clock.h). Prints "bench N ITER INSTRUCTIONS_PER_STEP"
- * and "bench N led INSTRUCTIONS_PER_FRAME". */
+ * fluid_config.h (run under QEMU; see cycles.h). Prints "bench N ITER INSTRUCTIONS_PER_STEP"
+ * "bench N led INSTRUCTIONS_PER_FRAME" and "bench N wire INSTRUCTIONS_PER_SEND". */
 #include <stdio.h>
 
-#include "clock.h"
+#include "cycles.h"
 #include "led.h"
 #include "pbf.h"
+#include "ws2812.h"
 
 extern int pbf_iterations;
 
@@ -17,7 +18,7 @@ static uint8_t wire[LED_COUNT * 3];
 
 int main(void)
 {
-    fw_clock_start();
+    fw_cycles_start();
     double tpi = fw_ticks_per_instruction();
     for (int iters = 1; iters <= 4; iters++) {
         pbf_iterations = iters;
@@ -34,5 +35,11 @@ int main(void)
     uint64_t t0 = fw_ticks();
     led_frame(pbf_positions(), wire);
     printf("bench %d led %.0f\n", PBF_N, (double)(fw_ticks() - t0) / tpi);
+    /* The WS2812 hand-off of a frame (encoding and the DMA start; QEMU models no DMA, so the
+     * transfer itself, which runs beside the next frame, is not in it). */
+    ws2812_init(1000u);
+    t0 = fw_ticks();
+    (void)ws2812_send(wire);
+    printf("bench %d wire %.0f\n", PBF_N, (double)(fw_ticks() - t0) / tpi);
     return 0;
 }

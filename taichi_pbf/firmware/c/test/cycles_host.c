@@ -1,6 +1,6 @@
-#include "clock.h"
+#include "cycles.h"
 
-void fw_clock_start(void)
+void fw_cycles_start(void)
 {
 }
 

@@ -4,7 +4,7 @@
  * main; returning from main ends QEMU). */
 #include <stdint.h>
 
-#include "clock.h"
+#include "cycles.h"
 
 extern uint32_t __data_load__, __data_start__, __data_end__, __stack_top__;
 extern void _mainCRTStartup(void);
@@ -46,7 +46,7 @@ __attribute__((section(".isr_vector"), used)) static void (*const vectors[16])(v
     Default_Handler, 0, Default_Handler, SysTick_Handler,
 };
 
-void fw_clock_start(void)
+void fw_cycles_start(void)
 {
     SYST_RVR = SYST_MAX;
     SYST_CVR = 0;

@@ -2,11 +2,11 @@
  * check them against the Taichi run of the same config. Prints one line per check and ends
  * with "golden: PASS" or "golden: FAIL" (the exit status says the same on the host; under
  * QEMU's semihosting the line is what counts). On the target it also counts instructions per
- * step and per LED frame (clock.h). */
+ * step and per LED frame (cycles.h). */
 #include <stdio.h>
 #include <string.h>
 
-#include "clock.h"
+#include "cycles.h"
 #include "golden.h"
 #include "led.h"
 #include "pbf.h"
@@ -95,7 +95,7 @@ static int unexplained(int f, const pbf_vec2 *xy, const pbf_vec2 *ref_xy)
 int main(void)
 {
     int failures = 0;
-    fw_clock_start();
+    fw_cycles_start();
     double tpi = fw_ticks_per_instruction();
 
     /* 1. The LED stage alone, on the Taichi run's own positions: must be byte-exact. */
@@ -132,7 +132,7 @@ int main(void)
         double diff = 0.0;
         if (check < GOLDEN_CHECKS && GOLDEN_CHECK_STEP[check] == s) {
             diff = max_abs_diff(pbf_positions(), GOLDEN_XY[check]);
-            double tol = s <= 5 ? GOLDEN_TOL_5 : GOLDEN_TOL_10;
+            double tol = GOLDEN_CHECK_TOL[check];
             int ok = diff <= tol;
             printf("step %d: positions within %.3g of the Taichi run (allowed %.0e): %s\n", s,
                    diff, tol, ok ? "ok" : "FAIL");

@@ -1,0 +1,112 @@
+#include "ws2812.h"
+
+#include "hw.h"
+#include "stm32f4.h"
+
+#if FW_WS_BITS > 8 || FW_WS_HIGH1 >= FW_WS_BITS || FW_WS_HIGH0 >= FW_WS_HIGH1
+#error "board.h: WS2812 encoding out of range"
+#endif
+
+/* Four LED bits (a nibble, most significant first) as 4 * FW_WS_BITS SPI bits. */
+static uint32_t nibble[16];
+static int nibble_ready;
+static uint8_t frame_buf[WS_FRAME_BYTES];
+static uint32_t ws_spins = 100000u;
+
+static void make_nibbles(void)
+{
+    const uint32_t one = ((1u << FW_WS_HIGH1) - 1u) << (FW_WS_BITS - FW_WS_HIGH1);
+    const uint32_t zero = ((1u << FW_WS_HIGH0) - 1u) << (FW_WS_BITS - FW_WS_HIGH0);
+    for (uint32_t v = 0; v < 16u; v++) {
+        uint32_t p = 0;
+        for (int b = 3; b >= 0; b--)
+            p = (p << FW_WS_BITS) | (((v >> b) & 1u) ? one : zero);
+        nibble[v] = p;
+    }
+    nibble_ready = 1;
+}
+
+int ws2812_encode(const uint8_t *wire, int n, uint8_t *out)
+{
+    int w = 0;
+    uint64_t acc = 0;
+    int bits = 0;
+    if (!nibble_ready)
+        make_nibbles();
+    for (int k = 0; k < FW_WS_LEAD_BYTES; k++)
+        out[w++] = 0;
+    for (int k = 0; k < n; k++) {
+        for (int half = 1; half >= 0; half--) {
+            acc = (acc << (4 * FW_WS_BITS)) | nibble[(wire[k] >> (4 * half)) & 0xFu];
+            bits += 4 * FW_WS_BITS;
+            while (bits >= 8) {
+                bits -= 8;
+                out[w++] = (uint8_t)(acc >> bits);
+            }
+        }
+    }
+    if (bits > 0)
+        out[w++] = (uint8_t)(acc << (8 - bits)); /* the rest of the byte is low */
+    for (int k = 0; k < FW_WS_RESET_BYTES; k++)
+        out[w++] = 0;
+    return w;
+}
+
+void ws2812_init(uint32_t spins)
+{
+    const int port = FW_LED_PORT, pin = FW_LED_PIN;
+    ws_spins = spins;
+    REG_SET(RCC_AHB1ENR, (1u << port) | RCC_AHB1ENR_DMA2);
+    REG_SET(RCC_APB2ENR, RCC_APB2ENR_SPI1);
+    REG_WR(GPIO_MODER(port), (REG_RD(GPIO_MODER(port)) & ~(3u << (2 * pin))) | (2u << (2 * pin)));
+    REG_CLR(GPIO_OTYPER(port), 1u << pin);
+    REG_SET(GPIO_OSPEEDR(port), 3u << (2 * pin));
+    uint32_t afr = pin < 8 ? GPIO_AFRL(port) : GPIO_AFRH(port);
+    int shift = 4 * (pin & 7);
+    REG_WR(afr, (REG_RD(afr) & ~(0xFu << shift)) | ((uint32_t)FW_LED_AF << shift));
+    /* Master, transmit only (one-line bidirectional, output), software slave select, 8 bits,
+     * most significant bit first, clock idle low. */
+    REG_WR(SPI_CR1, SPI_CR1_MSTR | SPI_CR1_SSM | SPI_CR1_SSI | SPI_CR1_BIDIMODE | SPI_CR1_BIDIOE |
+                        ((uint32_t)FW_WS_SPI_BR << SPI_CR1_BR_SHIFT));
+    REG_WR(SPI_CR2, SPI_CR2_TXDMAEN);
+    REG_SET(SPI_CR1, SPI_CR1_SPE);
+    REG_WR(DMA_SCR(FW_DMA_STREAM), 0);
+}
+
+int ws2812_idle(void)
+{
+    return !(REG_RD(DMA_SCR(FW_DMA_STREAM)) & DMA_SCR_EN) && !(REG_RD(SPI_SR) & SPI_SR_BSY);
+}
+
+static void clear_flags(void)
+{
+    /* Streams 0-3 in LIFCR, 4-7 in HIFCR, at bit offsets 0, 6, 16, 22. */
+    static const uint8_t offset[4] = {0, 6, 16, 22};
+    uint32_t reg = FW_DMA_STREAM < 4 ? DMA_LIFCR : DMA_HIFCR;
+    REG_WR(reg, 0x3Du << offset[FW_DMA_STREAM & 3]);
+}
+
+int ws2812_send(const uint8_t *wire)
+{
+    int late = 0;
+    if (!ws2812_idle()) {
+        uint32_t spins = ws_spins;
+        while (!ws2812_idle() && --spins) {
+        }
+        if (!spins) { /* still running: stop it, send this frame from the start */
+            REG_CLR(DMA_SCR(FW_DMA_STREAM), DMA_SCR_EN);
+            (void)hw_wait_clear(DMA_SCR(FW_DMA_STREAM), DMA_SCR_EN, ws_spins);
+            late = -1;
+        }
+    }
+    int n = ws2812_encode(wire, LED_COUNT * 3, frame_buf);
+    clear_flags();
+    REG_WR(DMA_SPAR(FW_DMA_STREAM), SPI_DR);
+    REG_WR(DMA_SM0AR(FW_DMA_STREAM), (uint32_t)(uintptr_t)frame_buf);
+    REG_WR(DMA_SNDTR(FW_DMA_STREAM), (uint32_t)n);
+    REG_WR(DMA_SFCR(FW_DMA_STREAM), 0);
+    REG_WR(DMA_SCR(FW_DMA_STREAM), ((uint32_t)FW_DMA_CHANNEL << DMA_SCR_CHSEL_SHIFT) |
+                                       DMA_SCR_MINC | DMA_SCR_DIR_M2P | (2u << 16));
+    REG_SET(DMA_SCR(FW_DMA_STREAM), DMA_SCR_EN);
+    return late;
+}
