@@ -91,6 +91,12 @@ def cell_inv(h: float) -> float:
     return float(v)
 
 
+def _lr(v) -> str:
+    """A constant of the LED stage: the exact float64 value, in the stage's precision
+    (LED_REAL: float on the board, -DLED_REAL=double for the float64 reference)."""
+    return f"((LED_REAL){f64(v)})"
+
+
 def _define(name: str, value) -> str:
     return f"#define {name} {value}"
 
@@ -201,6 +207,9 @@ def _led_lines(cfg: Config, n: int) -> list[str]:
     out = [
         "/* LED stage: the sampled grid (LED_ROWS x LED_COLS, row 0 at the top), the LEDs on",
         "   the wire, and the tables that make the bytes match taichi-pbf's leds.npz. */",
+        "/* The stage's arithmetic: single precision, the FPU's (the float64 of the Python stage",
+        "   is software on a Cortex-M4F: 3.5 x the instructions); -DLED_REAL=double gives it. */",
+        "#ifndef LED_REAL", "#define LED_REAL float", "#endif",
         "#define LED_MODE_OCCUPANCY 0", "#define LED_MODE_COUNT 1", "#define LED_MODE_DENSITY 2",
         "#define LED_MODE_HYSTERESIS 3", "#define LED_SPLAT_KERNEL 0",
         "#define LED_SPLAT_BILINEAR 1", "#define LED_PALETTE_SOLID 0",
@@ -211,31 +220,31 @@ def _led_lines(cfg: Config, n: int) -> list[str]:
         _define("LED_ROWS", rows), _define("LED_COLS", cols),
         _define("LED_COUNT", stage.count), _define("LED_WIDTH", stage.width),
         _define("LED_HEIGHT", stage.height),
-        _define("LED_GX0", f64(gx0)), _define("LED_GY1", f64(gy1)),
-        _define("LED_CW", f64(cw)), _define("LED_CH", f64(ch)),
+        _define("LED_GX0", _lr(gx0)), _define("LED_GY1", _lr(gy1)),
+        _define("LED_CW", _lr(cw)), _define("LED_CH", _lr(ch)),
         _define("LED_CW_F", f32(cw)), _define("LED_CH_F", f32(ch)),
         _define("LED_H2", f32(h * h)), _define("LED_KX", kx), _define("LED_KY", ky),
-        _define("LED_KEEP_X0", f64(gx0 - h)), _define("LED_KEEP_X1", f64(gx0 + cols * cw + h)),
-        _define("LED_KEEP_Y1", f64(gy1 + h)), _define("LED_KEEP_Y0", f64(gy1 - rows * ch - h)),
+        _define("LED_KEEP_X0", _lr(gx0 - h)), _define("LED_KEEP_X1", _lr(gx0 + cols * cw + h)),
+        _define("LED_KEEP_Y1", _lr(gy1 + h)), _define("LED_KEEP_Y0", _lr(gy1 - rows * ch - h)),
         _define("LED_KEEP_ALL", int(gx0 - h < 0.0 and gx0 + cols * cw + h > stage.box[2]
                                     and gy1 + h > stage.box[3]
                                     and gy1 - rows * ch - h < 0.0)),
         _define("LED_DENSITY_SCALE",
                 f64(4.0 / (math.pi * h**8) * float(stage.mass) / float(stage.rest_density))),
-        _define("LED_BILINEAR_SCALE", f64(float(stage.mass) / (float(stage.rest_density)
+        _define("LED_BILINEAR_SCALE", _lr(float(stage.mass) / (float(stage.rest_density)
                                                                * cw * ch))),
-        _define("LED_COUNT_FULL", f64(float(led.count_full))),
-        _define("LED_ON_LEVEL", f64(led.on_level)), _define("LED_OFF_LEVEL", f64(led.off_level)),
-        _define("LED_SMOOTHING", f64(led.smoothing)),
+        _define("LED_COUNT_FULL", _lr(float(led.count_full))),
+        _define("LED_ON_LEVEL", _lr(led.on_level)), _define("LED_OFF_LEVEL", _lr(led.off_level)),
+        _define("LED_SMOOTHING", _lr(led.smoothing)),
         _define("LED_SMOOTHING_ON", int(led.smoothing > 0)),
         _define("LED_BRIGHTNESS", int(led.brightness)),
         _define("LED_MA_PER_CHANNEL", f64(led.ma_per_channel)),
         _define("LED_IDLE_MA", f64(led.idle_ma)), _define("LED_MAX_MA", f64(led.max_ma)),
         _define("LED_NCOLORS", len(colors)),
         "",
-        "static const double LED_COLOR[3] = {"
+        "static const LED_REAL LED_COLOR[3] = {"
         + ", ".join(f64(c) for c in led.color) + "};",
-        f"static const double LED_COLORS[{len(colors)}][3] = {{"
+        f"static const LED_REAL LED_COLORS[{len(colors)}][3] = {{"
         + ", ".join("{" + ", ".join(f64(c) for c in row) + "}" for row in colors) + "};",
         f"/* Wire byte k of an LED is channel LED_ORDER[k] (0 = R, 1 = G, 2 = B): "
         f"{led.color_order}. */",

@@ -8,14 +8,15 @@
 #include <stddef.h>
 
 #define LED_NCELL (LED_ROWS * LED_COLS)
+#define LR(x) ((LED_REAL)(x)) /* a literal in the stage's precision */
 
-static double level_prev[LED_COUNT]; /* smoothing state */
+static LED_REAL level_prev[LED_COUNT]; /* smoothing state */
 static uint8_t lit_state[LED_COUNT]; /* hysteresis state */
 static int have_prev;
-static double cell_level[LED_NCELL];
+static LED_REAL cell_level[LED_NCELL];
 #if LED_MODE == LED_MODE_DENSITY || LED_MODE == LED_MODE_HYSTERESIS
 #if LED_SPLAT == LED_SPLAT_BILINEAR
-static double cell_part[LED_NCELL];
+static LED_REAL cell_part[LED_NCELL];
 #else
 static int16_t base_col[PBF_N], base_row[PBF_N];
 static float frac_col[PBF_N], frac_row[PBF_N];
@@ -26,29 +27,29 @@ void led_reset(void)
 {
     have_prev = 0;
     for (int k = 0; k < LED_COUNT; k++) {
-        level_prev[k] = 0.0;
+        level_prev[k] = LR(0.0);
         lit_state[k] = 0;
     }
 }
 
 /* floor for the small values seen here (grid coordinates, colour channels): |v| < 2^31. */
-static double floor_d(double v)
+static LED_REAL floor_d(LED_REAL v)
 {
-    double t = (double)(int)v;
-    return t > v ? t - 1.0 : t;
+    LED_REAL t = (LED_REAL)(int)v;
+    return t > v ? t - LR(1.0) : t;
 }
 
-static double clip_d(double v, double lo, double hi)
+static LED_REAL clip_d(LED_REAL v, LED_REAL lo, LED_REAL hi)
 {
     return v < lo ? lo : (v > hi ? hi : v);
 }
 
 /* numpy.rint: round half to even, for 0 <= v <= 255. */
-static uint8_t rint_u8(double v)
+static uint8_t rint_u8(LED_REAL v)
 {
     int i = (int)v;
-    double f = v - (double)i;
-    if (f > 0.5 || (f == 0.5 && (i & 1)))
+    LED_REAL f = v - (LED_REAL)i;
+    if (f > LR(0.5) || (f == LR(0.5) && (i & 1)))
         i++;
     return (uint8_t)i;
 }
@@ -56,8 +57,8 @@ static uint8_t rint_u8(double v)
 #if LED_MODE == LED_MODE_OCCUPANCY || LED_MODE == LED_MODE_COUNT || defined(LED_DIAGNOSTICS)
 static int cell_of_position(pbf_vec2 p)
 {
-    int col = (int)floor_d(((double)p.x - LED_GX0) / LED_CW);
-    int row = (int)floor_d((LED_GY1 - (double)p.y) / LED_CH);
+    int col = (int)floor_d(((LED_REAL)p.x - LED_GX0) / LED_CW);
+    int row = (int)floor_d((LED_GY1 - (LED_REAL)p.y) / LED_CH);
     col = col < 0 ? 0 : (col > LED_COLS - 1 ? LED_COLS - 1 : col);
     row = row < 0 ? 0 : (row > LED_ROWS - 1 ? LED_ROWS - 1 : row);
     return row * LED_COLS + col;
@@ -98,19 +99,19 @@ static float stencil_d2(int base, float frac, int off, float step, int n, int *i
 static void density_cells(const pbf_vec2 *p)
 {
     for (int c = 0; c < LED_NCELL; c++)
-        cell_level[c] = 0.0;
+        cell_level[c] = LR(0.0);
     for (int i = 0; i < PBF_N; i++) {
-        double x = (double)p[i].x, y = (double)p[i].y;
+        LED_REAL x = (LED_REAL)p[i].x, y = (LED_REAL)p[i].y;
         base_col[i] = INT16_MIN; /* marks a particle too far from the grid to matter */
 #if !LED_KEEP_ALL /* else every position in the box reaches the grid */
         if (!(x > LED_KEEP_X0 && x < LED_KEEP_X1 && y < LED_KEEP_Y1 && y > LED_KEEP_Y0))
             continue;
 #endif
-        double u = (x - LED_GX0) / LED_CW - 0.5;
-        double b = floor_d(u);
+        LED_REAL u = (x - LED_GX0) / LED_CW - LR(0.5);
+        LED_REAL b = floor_d(u);
         base_col[i] = (int16_t)b;
         frac_col[i] = (float)(u - b);
-        u = (LED_GY1 - y) / LED_CH - 0.5;
+        u = (LED_GY1 - y) / LED_CH - LR(0.5);
         b = floor_d(u);
         base_row[i] = (int16_t)b;
         frac_row[i] = (float)(u - b);
@@ -127,7 +128,7 @@ static void density_cells(const pbf_vec2 *p)
                 float dx2 = stencil_d2(base_col[i], frac_col[i], b, LED_CW_F, LED_COLS, &col);
                 float w = LED_H2 - (dy2 + dx2);
                 if (w > 0.0f) /* adding 0 changes no sum */
-                    cell_level[row * LED_COLS + col] += (double)(w * (w * w));
+                    cell_level[row * LED_COLS + col] += (LED_REAL)(w * (w * w));
             }
         }
     }
@@ -145,18 +146,18 @@ static int clip_i(int v, int n)
 static void density_cells(const pbf_vec2 *p)
 {
     for (int c = 0; c < LED_NCELL; c++)
-        cell_level[c] = 0.0;
+        cell_level[c] = LR(0.0);
     for (int a = 0; a < 2; a++) {
         for (int b = 0; b < 2; b++) {
             for (int c = 0; c < LED_NCELL; c++)
-                cell_part[c] = 0.0;
+                cell_part[c] = LR(0.0);
             for (int i = 0; i < PBF_N; i++) {
-                double u = ((double)p[i].x - LED_GX0) / LED_CW - 0.5;
-                double v = (LED_GY1 - (double)p[i].y) / LED_CH - 0.5;
-                double c0 = floor_d(u), r0 = floor_d(v);
-                double fx = u - c0, fy = v - r0;
+                LED_REAL u = ((LED_REAL)p[i].x - LED_GX0) / LED_CW - LR(0.5);
+                LED_REAL v = (LED_GY1 - (LED_REAL)p[i].y) / LED_CH - LR(0.5);
+                LED_REAL c0 = floor_d(u), r0 = floor_d(v);
+                LED_REAL fx = u - c0, fy = v - r0;
                 int col = clip_i((int)c0 + b, LED_COLS), row = clip_i((int)r0 + a, LED_ROWS);
-                double wx = b ? fx : 1.0 - fx, wy = a ? fy : 1.0 - fy;
+                LED_REAL wx = b ? fx : LR(1.0) - fx, wy = a ? fy : LR(1.0) - fy;
                 cell_part[row * LED_COLS + col] += wy * wx;
             }
             for (int c = 0; c < LED_NCELL; c++)
@@ -175,45 +176,45 @@ static void levels(const pbf_vec2 *p)
 {
 #if LED_MODE == LED_MODE_OCCUPANCY || LED_MODE == LED_MODE_COUNT
     for (int c = 0; c < LED_NCELL; c++)
-        cell_level[c] = 0.0;
+        cell_level[c] = LR(0.0);
     for (int i = 0; i < PBF_N; i++)
-        cell_level[cell_of_position(p[i])] += 1.0;
+        cell_level[cell_of_position(p[i])] += LR(1.0);
     for (int c = 0; c < LED_NCELL; c++) {
 #if LED_MODE == LED_MODE_OCCUPANCY
-        cell_level[c] = cell_level[c] > 0.0 ? 1.0 : 0.0;
+        cell_level[c] = cell_level[c] > LR(0.0) ? LR(1.0) : LR(0.0);
 #else
-        cell_level[c] = clip_d(cell_level[c] / LED_COUNT_FULL, 0.0, 1.0);
+        cell_level[c] = clip_d(cell_level[c] / LED_COUNT_FULL, LR(0.0), LR(1.0));
 #endif
     }
 #else
     density_cells(p);
 #if LED_MODE == LED_MODE_DENSITY
     for (int c = 0; c < LED_NCELL; c++)
-        cell_level[c] = clip_d(cell_level[c], 0.0, 1.0);
+        cell_level[c] = clip_d(cell_level[c], LR(0.0), LR(1.0));
 #endif
 #endif
 }
 
-static void colour(double level, double rgb[3])
+static void colour(LED_REAL level, LED_REAL rgb[3])
 {
 #if LED_PALETTE == LED_PALETTE_SOLID
     for (int c = 0; c < 3; c++)
         rgb[c] = level * LED_COLOR[c];
 #else
     /* Piecewise-linear ramp through LED_COLORS. */
-    double t = clip_d(level, 0.0, 1.0);
+    LED_REAL t = clip_d(level, LR(0.0), LR(1.0));
 #if LED_NCOLORS == 1
     (void)t;
     for (int c = 0; c < 3; c++)
         rgb[c] = LED_COLORS[0][c];
 #else
-    double x = t * (LED_NCOLORS - 1);
+    LED_REAL x = t * (LED_NCOLORS - 1);
     int i0 = (int)floor_d(x);
     if (i0 > LED_NCOLORS - 2)
         i0 = LED_NCOLORS - 2;
-    double f = x - i0;
+    LED_REAL f = x - i0;
     for (int c = 0; c < 3; c++)
-        rgb[c] = LED_COLORS[i0][c] * (1.0 - f) + LED_COLORS[i0 + 1][c] * f;
+        rgb[c] = LED_COLORS[i0][c] * (LR(1.0) - f) + LED_COLORS[i0 + 1][c] * f;
 #endif
 #endif
 }
@@ -224,7 +225,7 @@ double led_frame(const pbf_vec2 *positions, uint8_t *wire)
     unsigned long channel_sum = 0;
     levels(positions);
     for (int k = 0; k < LED_COUNT; k++) {
-        double lv = cell_level[LED_WIRE_CELL[k]];
+        LED_REAL lv = cell_level[LED_WIRE_CELL[k]];
 #ifdef LED_DIAGNOSTICS
         led_diag_raw[k] = lv;
 #endif
@@ -233,17 +234,17 @@ double led_frame(const pbf_vec2 *positions, uint8_t *wire)
             lit_state[k] = 1;
         else if (lv < LED_OFF_LEVEL)
             lit_state[k] = 0;
-        lv = lit_state[k] ? 1.0 : 0.0;
+        lv = lit_state[k] ? LR(1.0) : LR(0.0);
 #endif
 #if LED_SMOOTHING_ON
         if (have_prev)
-            lv = LED_SMOOTHING * level_prev[k] + (1.0 - LED_SMOOTHING) * lv;
+            lv = LED_SMOOTHING * level_prev[k] + (LR(1.0) - LED_SMOOTHING) * lv;
         level_prev[k] = lv;
 #endif
-        double rgb[3];
+        LED_REAL rgb[3];
         colour(lv, rgb);
         for (int c = 0; c < 3; c++) {
-            uint8_t rounded = rint_u8(clip_d(rgb[c], 0.0, 255.0));
+            uint8_t rounded = rint_u8(clip_d(rgb[c], LR(0.0), LR(255.0)));
 #ifdef LED_DIAGNOSTICS
             led_diag_value[k][c] = rgb[c];
             led_diag_rounded[k][c] = rounded;
