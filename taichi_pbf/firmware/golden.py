@@ -178,6 +178,8 @@ def golden_header(cfg: Config, golden: dict) -> str:
 
 # --- board_expect.h: what `make board-test` compares the emulated board with ---------------
 
+BE_POS_STEPS, BE_POS_TOL, BE_COMPARE_TOL = 5, 5e-3, 3e-4
+
 def board_expect_vectors(cfg: Config, frames: int | None = None) -> dict:
     """A Taichi run as `taichi-pbf run` makes it (the config's scene, frames by its rule) under
     the constant gravity the board falls back to without an IMU (gravity.angle and
@@ -211,9 +213,16 @@ def board_expect_header(cfg: Config, expect: dict) -> str:
         "   config under its constant gravity, for test/board_compare.c (make board-test). */",
         "#ifndef BOARD_EXPECT_H", "#define BOARD_EXPECT_H", "", '#include "pbf.h"', "",
         _define("BE_FRAMES", len(fsteps)),
-        _define("BE_TOL_5", f64(TOL_5)), _define("BE_TOL_12", f64(TOL_12)),
-        _define("BE_WIRE_TOL", f64(WIRE_TOL)),
-        _define("BE_EDGE", f64(channel_slope(cfg) * level_lipschitz(cfg) * WIRE_TOL)),
+        "/* The config's scene is no gentle start (the patch's block is 4x compressed): float32",
+        "   rounding in another order moves the C 2.7e-5 from the Taichi run after one step,",
+        "   1e-4 after 2, 1.7e-3 after 5, 0.06 after 8 (the seed's C alike). So the positions",
+        "   are judged while the steps are at most BE_POS_STEPS, within BE_POS_TOL (a step too",
+        "   many or too few, or another gravity, is 1e-2 off at the first frame already); the",
+        "   wire bytes of the frames within BE_COMPARE_TOL, a differing byte excused where its",
+        "   channel is within BE_EDGE_PER_UNIT x the position difference of a rounding edge. */",
+        _define("BE_POS_STEPS", BE_POS_STEPS), _define("BE_POS_TOL", f64(BE_POS_TOL)),
+        _define("BE_COMPARE_TOL", f64(BE_COMPARE_TOL)),
+        _define("BE_EDGE_PER_UNIT", f64(channel_slope(cfg) * level_lipschitz(cfg))),
         _define("BE_GRAVITY_X", f32(expect["gravity"][0])),
         _define("BE_GRAVITY_Y", f32(expect["gravity"][1])),
         f"static const int BE_FRAME_STEP[BE_FRAMES] = {_int_list(fsteps)};",

@@ -76,11 +76,12 @@ build/golden_host: test/golden_test.c test/cycles_host.c $(SOLVER) $(HEADERS) go
 	$(CC) $(HOST_CFLAGS) -DLED_DIAGNOSTICS -o $@ test/golden_test.c test/cycles_host.c $(SOLVER) -lm
 
 # The drivers and the frame logic against register fakes (test/fake_regs.c).
-build/driver_test: test/driver_test.c test/fake_regs.c test/fake_regs.h app/frame.c \
-		drivers/i2c.c drivers/mpu6050.c drivers/ws2812.c $(DRIVER_HEADERS) fluid_config.h board.h
+FAKED = drivers/clock.c drivers/i2c.c drivers/mpu6050.c drivers/ws2812.c
+build/driver_test: test/driver_test.c test/fake_regs.c test/fake_regs.h app/frame.c $(FAKED) \
+		solver/pbf.c $(HEADERS) $(DRIVER_HEADERS) golden.h
 	@mkdir -p build
 	$(CC) $(HOST_CFLAGS) -DFW_FAKE_REGS -o $@ test/driver_test.c test/fake_regs.c app/frame.c \
-		drivers/i2c.c drivers/mpu6050.c drivers/ws2812.c -lm
+		$(FAKED) solver/pbf.c -lm
 
 # --- the board image in the emulator ------------------------------------------------------------
 
@@ -156,12 +157,13 @@ warnings: golden.h board_expect.h
 	@mkdir -p build/warn
 	for f in $(SOLVER) app/frame.c test/golden_test.c test/cycles_host.c test/board_compare.c; do \
 	  $(CC) $(HOST_CFLAGS) -DLED_DIAGNOSTICS -c -o build/warn/host.o $$f || exit 1; done
-	for f in drivers/i2c.c drivers/mpu6050.c drivers/ws2812.c test/driver_test.c \
-	    test/fake_regs.c; do \
+	for f in $(FAKED) test/driver_test.c test/fake_regs.c; do \
 	  $(CC) $(HOST_CFLAGS) -DFW_FAKE_REGS -c -o build/warn/host.o $$f || exit 1; done
-	for f in $(BOARD_SRC) test/golden_test.c test/bench.c test/startup_semihost.c; do \
+	for f in $(BOARD_SRC); do \
 	  $(ARM_CC) $(ARM_CFLAGS) -c -o build/warn/arm.o $$f || exit 1; \
 	  $(ARM_CC) $(ARM_CFLAGS) -DFW_BOARD_TEST -c -o build/warn/arm.o $$f || exit 1; done
+	for f in test/golden_test.c test/bench.c test/startup_semihost.c led/led.c; do \
+	  $(ARM_CC) $(ARM_CFLAGS) -DLED_DIAGNOSTICS -c -o build/warn/arm.o $$f || exit 1; done
 	@echo "warnings: every C file builds with -std=c99 -Wall -Wextra -Werror"
 
 clean:

@@ -13,9 +13,14 @@ static uint32_t round_even(double t)
     return i;
 }
 
+uint32_t fw_frame_steps_for(uint32_t frame, double fps, double dt)
+{
+    return round_even((double)frame / fps / dt);
+}
+
 uint32_t fw_frame_steps(uint32_t frame)
 {
-    return round_even((double)frame / FW_FPS_D / FW_DT_D);
+    return fw_frame_steps_for(frame, FW_FPS_D, FW_DT_D);
 }
 
 void fw_gravity_init(fw_gravity *g)

@@ -14,6 +14,8 @@
 #include <stdint.h>
 
 uint32_t fw_frame_steps(uint32_t frame);
+/* The same rule for any fps and dt (the host tests). */
+uint32_t fw_frame_steps_for(uint32_t frame, double fps, double dt);
 
 typedef struct {
     float gx, gy;        /* gravity of the frame's steps, sim units/s^2 */
