@@ -15,7 +15,7 @@ EPILOG = """commands:
   sweep SPEC        many simulations (grid/zip/random) -> summary table, plots, contact sheet
   validate [CASE]   dam break against Martin & Moyce, hydrostatic tank -> report.md
   stream CONFIG     play a run's LED frames live to a WLED matrix over DDP
-  firmware CONFIG   C solver + LED stage for a microcontroller, golden test, cost report
+  firmware CONFIG   a complete firmware for a board (--board): main loop, drivers, tests, report
   live CONFIG       the patch in real time in a browser: tilt, push, tune, record (docs/live.md)
   schema            JSON Schema of the config files (for editor completion)
   params            the parameter reference as Markdown
@@ -82,12 +82,20 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--loop", action="store_true", help="repeat until interrupted")
     _common(p)
 
-    p = sub.add_parser("firmware", help="write a C99 folder (solver, LED stage, golden test, "
-                       "Makefile, report.md) for a microcontroller")
+    from .firmware.boards import BOARD_NAMES, help_text
+
+    p = sub.add_parser("firmware", help="write a complete C99 firmware for a board (main loop, "
+                       "drivers, solver, LED stage, golden and driver tests, Makefile with "
+                       "flash targets, report.md/json)",
+                       description="Boards: " + help_text() + ".")
     p.add_argument("config")
+    p.add_argument("--board", choices=BOARD_NAMES, default=None,
+                   help="board to build for (default: the config's firmware.board, "
+                   "blackpill-f401)")
     p.add_argument("--out", required=True, help="folder to write")
     p.add_argument("--no-measure", action="store_true",
-                   help="skip make arm / make emulate and the cost table (report.md says so)")
+                   help="skip the builds, the emulator runs and the cost table (report.md says "
+                   "so)")
     _common(p)
 
     p = sub.add_parser("live", help="the patch in real time: a page to tilt, push, tune and "
@@ -189,23 +197,27 @@ def cmd_stream(args) -> int:
 
 def cmd_firmware(args) -> int:
     cfg = _load(args)
-    from .firmware import ms_range, write_folder
+    from .firmware.folder import write_folder
 
     out = Path(args.out)
+    board = args.board or cfg.firmware.board
     try:
-        figures = write_folder(cfg, out, measure=not args.no_measure)
+        figures = write_folder(cfg, out, board=board, measure=not args.no_measure)
     except RuntimeError as err:  # a build or emulator run that failed: its output says why
         print(f"taichi-pbf: firmware: {err}", file=sys.stderr)
         return 1
     if "missing" in figures:
         note = f" (not measured: {', '.join(figures['missing'])} missing)"
     elif figures:
-        lo, hi = ms_range(figures["emulate"]["frame"])
-        note = (f"; solver + LEDs: flash {figures['flash']:,} B, RAM {figures['ram']:,} B, "
-                f"{lo:.1f}-{hi:.1f} ms a frame at 84 MHz (report.md)")
+        import json
+
+        r = json.loads((out / "report.json").read_text())
+        note = (f"; {board}: flash {r['flash_bytes']:,} B, RAM {r['ram_bytes']:,} B, worst frame "
+                f"{r['worst_frame_ms']:.1f} ms, mean {r['mean_frame_ms']:.1f} ms at "
+                f"{r['clock_hz'] / 1e6:g} MHz (report.md)")
     else:
         note = ""
-    print(f"wrote {out}/: make -C {out} test{note}")
+    print(f"wrote {out}/ for {board}: make -C {out} && make -C {out} flash{note}")
     return 0
 
 

@@ -65,15 +65,16 @@ def step_instructions(cfg, n: int | None = None, iterations: int | None = None) 
     extra = 0.0
     if cfg.sim.xsph > 0 or cfg.sim.vorticity > 0:
         extra = c["per_particle_finish_pairs"] * pairs
-    return n * (it * c["per_particle_iteration"] * pairs + c["per_particle"] + extra) \
+    step = n * (it * c["per_particle_iteration"] * pairs + c["per_particle"] + extra) \
         + it * c.get("per_pass", 0.0) + c["per_step"]
+    return max(step, 0.0)
 
 
 def led_instructions(cfg, n: int | None = None) -> float:
     c = calibration()
     n = _count(cfg) if n is None else n
     leds = cfg.leds.width * cfg.leds.height
-    return c["led_base"] + c["led_per_led"] * leds + c["led_per_particle"] * n
+    return max(c["led_base"] + c["led_per_led"] * leds + c["led_per_particle"] * n, 0.0)
 
 
 def frame_steps_max(fps: float, dt: float, frames: int = 2000) -> int:

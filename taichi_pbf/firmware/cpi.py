@@ -23,8 +23,8 @@ from pathlib import Path
 _INSN = re.compile(r"^0x([0-9a-f]+):\s+((?:[0-9a-f]{4} ?){1,2})\s+(\S+)\s*(.*)$")
 _IN = re.compile(r"^IN: ?(\S*)")
 _TRACE = re.compile(r"^Trace \d+: 0x[0-9a-f]+ \[[0-9a-f]+/([0-9a-f]+)/")
-_OWN = re.compile(r"^(pbf_|led_|jacobi_pass|bin$|project|reflect|density_cells|levels|colour|stencil_d2|"
-                  r"half_plane|__aeabi_|__.*[ds]f[0-9]?$|__.*df.*|sqrtf$)")
+_OWN = re.compile(r"^(pbf_|led_|jacobi_pass|bin$|project|reflect|density_cells|levels|colour|"
+                  r"stencil_d2|half_plane|__aeabi_|__.*[ds]f[0-9]?$|__.*df.*|sqrtf$)")
 WAIT_STATES = 2  # STM32F401 flash at 84 MHz, 3.3 V
 
 

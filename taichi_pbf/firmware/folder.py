@@ -7,7 +7,8 @@ from pathlib import Path
 from ..atomic import write_text
 from ..config import Config
 from ..errors import ConfigError
-from .boards import BOARDS, board as get_board
+from .boards import BOARDS
+from .boards import board as get_board
 from .golden import board_expect_header, board_expect_vectors, golden_header, golden_vectors
 from .headers import board_header, board_makefile, check_supported, config_header
 

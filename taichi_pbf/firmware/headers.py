@@ -367,7 +367,7 @@ def board_header(cfg: Config, board) -> str:
         f"#define FW_WS_RESET_BYTES {ws['reset_bytes']}",
         f"#define FW_WS_RESET_US {f64(WS_RESET_US)}",
         "",
-        f"/* make board-test: frames the test build runs and mirrors to USART1. */",
+        "/* make board-test: frames the test build runs and mirrors to USART1. */",
         f"#define FW_BOARD_TEST_FRAMES {BOARD_TEST_FRAMES}u",
         "", "#endif", "",
     ]

@@ -122,9 +122,15 @@ def bench(cfg: Config) -> dict:
         folder = Path(tmp)
         bench_folder(cfg, folder)
         row = parse_bench(_make(folder, "bench"))
-        sizes = parse_sizes(_make(folder, "size"))
-    row.update(flash=sizes["board_flash"], ram=sizes["board_ram"], solver_flash=sizes["flash"],
-               solver_ram=sizes["ram"])
+        try:
+            sizes = parse_sizes(_make(folder, "size"))
+            row.update(flash=sizes["board_flash"], ram=sizes["board_ram"], fits=True)
+        except RuntimeError as err:  # the link refuses an image that overflows the board
+            if "overflowed" not in str(err) and "do not fit" not in str(err):
+                raise
+            row.update(flash=None, ram=None, fits=False)
+        sizes = parse_sizes(_make(folder, "objects"))
+    row.update(solver_flash=sizes["flash"], solver_ram=sizes["ram"])
     return row
 
 
@@ -144,7 +150,29 @@ def measure_folder(cfg: Config, out: Path, board=None) -> dict:
     figures["bench"] = bench(cfg)
     figures["table"] = measure_table(cfg)
     figures["board_test"] = parse_board_test(_make(out, "board-test"))
+    figures["boards"] = board_sizes(cfg, out)
     return figures
+
+
+def board_sizes(cfg: Config, out: Path) -> dict:
+    """Flash and RAM of the board image built for every board, from a copy of `out`."""
+    from .boards import BOARDS
+
+    sizes = {}
+    src = source_dir()
+    for b in BOARDS.values():
+        with tempfile.TemporaryDirectory(prefix="taichi-pbf-size-") as tmp:
+            folder = Path(tmp) / "fw"
+            shutil.copytree(out, folder, ignore=shutil.ignore_patterns("build", "board-test",
+                                                                       "fluid.*"))
+            for name in source_files(b.name):
+                if name.startswith("boards/"):
+                    (folder / name).parent.mkdir(parents=True, exist_ok=True)
+                    shutil.copy(src / name, folder / name)
+            (folder / "board.h").write_text(board_header(cfg, b))
+            (folder / "board.mk").write_text(board_makefile(b))
+            sizes[b.name] = parse_sizes(_make(folder, "size"))
+    return sizes
 
 
 # --- the cost model's constants ------------------------------------------------------------
@@ -171,9 +199,14 @@ def calibrate(cfg: Config, command: str) -> dict:
     a_pass, b_pass = _fit(ns, per_pass)
     rest = [table[n]["1"] - per_pass[k] for k, n in enumerate(ns)]
     a_rest, b_rest = _fit(ns, rest)
-    a_led, b_led = _fit(ns, [table[n]["led"] for n in ns])
     # More neighbours: the same N with h x 1.25 (1.56 x the pairs).
     n0 = len(initial_positions(cfg))
+    # The LED frame, anchored at the config's N: the stencil follows h, which the table
+    # scales with N, so the slope is taken between N and 2 N only.
+    near = min(ns, key=lambda n: abs(n - n0))
+    far = min(ns, key=lambda n: abs(n - 2 * near))
+    a_led = (table[far]["led"] - table[near]["led"]) / (far - near)
+    b_led = table[near]["led"] - a_led * near
     wide = bench(bench_config(cfg, n0).replace({"sim.h": cfg.sim.h * 1.25}))
     base = table[min(ns, key=lambda n: abs(n - n0))] if n0 not in table else table[n0]
     pass0 = (base["4"] - base["1"]) / 3.0

@@ -1,165 +1,233 @@
-"""report.md (and report.json): flash, RAM, instructions and ms per frame."""
+"""report.md and report.json: what the firmware costs on its board.
+
+report.json holds exactly: board, flash_bytes, ram_bytes, flash_limit, ram_limit,
+instructions_per_particle_step, led_frame_instructions, worst_frame_ms, mean_frame_ms,
+max_particles_60fps (iterations -> N), clock_hz. Values that need the toolchain are null when
+it was missing or `--no-measure` was given (report.md says which).
+
+Time per frame is instructions (counted in QEMU with `-icount`) times the cycles per
+instruction of the Cortex-M4 cycle model (`cpi.py`, its worst case, stored with the cost
+model's calibration) over the board's clock, plus the IMU burst's wall time on the I2C bus.
+"""
 
 from __future__ import annotations
 
+from pathlib import Path
+
+from ..atomic import write_json, write_text
 from ..config import Config
 from ..scene import initial_positions
+from . import cost
+from .boards import BOARDS, Board
 from .measure import TABLE_ITERATIONS, TABLE_N
 
-MCU_HZ = 84e6  # STM32F401 at its top clock
-FRAME_BUDGET_MS = 1000.0 / 60.0
-# Cycles per instruction assumed for a Cortex-M4F running from flash at 84 MHz. The executed
-# instruction mix of the patch's golden test, weighed by the M4's cycle tables
-# (`python -m taichi_pbf.firmware.cpi FOLDER`), gives 1.38 at best and 1.74 at worst; the top
-# leaves room for what that model cannot see (see _assumption_lines).
-CPI_RANGE = (1.4, 2.0)
+FPS_TARGET = 60.0
+REPORT_KEYS = ("board", "flash_bytes", "ram_bytes", "flash_limit", "ram_limit",
+               "instructions_per_particle_step", "led_frame_instructions", "worst_frame_ms",
+               "mean_frame_ms", "max_particles_60fps", "clock_hz")
+# Kept for the callers of the seed's report: the F401's clock and the CPI range the report
+# quotes (the cycle model's best and worst case).
+MCU_HZ = BOARDS["blackpill-f401"].clock_hz
 
 
-def ms_range(instructions: float) -> tuple[float, float]:
-    return tuple(instructions * cpi / MCU_HZ * 1e3 for cpi in CPI_RANGE)
+def cpi_range() -> tuple[float, float]:
+    c = cost.calibration()
+    return float(c.get("cpi_best", c["cpi"])), float(c["cpi"])
 
 
-def report_text(cfg: Config, figures: dict) -> str:
+CPI_RANGE = cpi_range()
+
+
+def ms_range(instructions: float, hz: float = MCU_HZ) -> tuple[float, float]:
+    return tuple(instructions * cpi / hz * 1e3 for cpi in CPI_RANGE)
+
+
+def frame_figures(cfg: Config, board: Board, row: dict) -> dict:
+    """Worst and mean frame ms at the board's clock from a measured bench row."""
+    it = str(min(max(cfg.sim.iterations, 1), 4))
+    step = row[it] if cfg.sim.iterations <= 4 else row["4"] * cfg.sim.iterations / 4
+    worst_steps = cost.frame_steps_max(cfg.render.fps, cfg.sim.dt)
+    mean_steps = 1.0 / (cfg.render.fps * cfg.sim.dt)
+    other = row["led"] + row.get("wire", 0)
+    cpi = CPI_RANGE[1]
+    imu_ms = cost.IMU_BITS / cost.I2C_HZ * 1e3
+
+    def ms(instr):
+        return instr * cpi / board.clock_hz * 1e3 + imu_ms
+
+    return {"step": step, "worst_ms": ms(worst_steps * step + other),
+            "mean_ms": ms(mean_steps * step + other), "worst_steps": worst_steps,
+            "mean_steps": mean_steps, "imu_ms": imu_ms, "cpi": cpi}
+
+
+def max_particles(cfg: Config, board: Board, table: dict | None) -> dict:
+    """Iterations 1-4 -> the largest N whose worst frame holds 60 fps on `board` (the cost
+    model at the config's neighbours), capped by what the board's RAM holds (RAM per particle
+    from the measured table, when there is one)."""
+    out = {}
+    cap = None
+    if table:
+        ns = sorted(table)
+        per = (table[ns[-1]]["solver_ram"] - table[ns[0]]["solver_ram"]) / (ns[-1] - ns[0])
+        fit = [n for n in ns if table[n].get("fits")]
+        if fit:  # the image's RAM = the solver's, growing `per` a particle, + the rest
+            base = table[fit[0]]["ram"] - per * fit[0]
+            cap = int((board.ram_bytes - base) / per)
+    for it in TABLE_ITERATIONS:
+        n = cost.max_particles(cfg, board.name, iterations=it, fps=FPS_TARGET)
+        out[str(it)] = min(n, cap) if cap is not None else n
+    return out
+
+
+def report_data(cfg: Config, board: Board, figures: dict) -> dict:
+    measured = bool(figures) and "missing" not in figures
+    data = dict.fromkeys(REPORT_KEYS)
+    data.update(board=board.name, flash_limit=board.flash_bytes, ram_limit=board.ram_bytes,
+                clock_hz=board.clock_hz,
+                max_particles_60fps=max_particles(cfg, board, figures.get("table")))
+    if measured:
+        row = figures["bench"]
+        n = len(initial_positions(cfg))
+        fr = frame_figures(cfg, board, row)
+        data.update(flash_bytes=figures["board_flash"], ram_bytes=figures["board_ram"],
+                    instructions_per_particle_step=round(fr["step"] / n, 1),
+                    led_frame_instructions=row["led"],
+                    worst_frame_ms=round(fr["worst_ms"], 3), mean_frame_ms=round(fr["mean_ms"], 3))
+    return data
+
+
+def report_text(cfg: Config, figures: dict, board: Board | None = None) -> str:
+    board = board or BOARDS[cfg.firmware.board]
     n = len(initial_positions(cfg))
     spf = 1.0 / (cfg.render.fps * cfg.sim.dt)
-    lines = [f"# Firmware report: {cfg.name}", "",
+    data = report_data(cfg, board, figures)
+    lines = [f"# Firmware report: {cfg.name} on {board.name}", "",
+             f"{board.summary}.", "",
              f"{n} particles, {cfg.sim.iterations} iterations, dt {cfg.sim.dt:g} s, "
-             f"{cfg.render.fps:g} fps ({spf:.4g} steps a frame), "
+             f"{cfg.render.fps:g} fps ({spf:.4g} steps a frame, at most "
+             f"{cost.frame_steps_max(cfg.render.fps, cfg.sim.dt)}), "
              f"{cfg.leds.width} x {cfg.leds.height} LEDs ({cfg.leds.mode}).", ""]
-    if not figures:
-        lines += ["Not measured (written with `--no-measure`): `make arm` and `make emulate` "
-                  "here give flash, RAM and the instructions per step; `taichi-pbf firmware` "
-                  "without `--no-measure` writes them here with the table over N and "
-                  "iterations.", ""]
+    if not figures or "missing" in figures:
+        why = ("written with `--no-measure`" if not figures else
+               ", ".join(figures["missing"]) + " not found (Debian: `apt-get install "
+               "gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm build-essential`)")
+        model = cost.frame_ms(cfg, board.name)
+        lines += [f"Not measured: {why}. `make`, `make size`, `make emulate` and "
+                  "`make board-test` here measure; `taichi-pbf firmware` without "
+                  "`--no-measure` writes the figures here.", "",
+                  f"The cost model (`taichi_pbf.firmware.cost`, calibrated in QEMU) gives "
+                  f"{model['worst_ms']:.2f} ms for the worst frame and {model['mean_ms']:.2f} ms "
+                  f"on average at {board.clock_hz / 1e6:g} MHz (budget "
+                  f"{model['budget_ms']:.1f} ms).", ""]
+        lines += _max_lines(data)
         return "\n".join(lines)
-    if "missing" in figures:
-        lines += ["Not measured: " + ", ".join(figures["missing"]) + " not found. On Debian: "
-                  "`apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm`, "
-                  "then `make arm` and `make emulate` here (or rerun `taichi-pbf firmware`).", ""]
-        return "\n".join(lines)
+    row = figures["bench"]
+    fr = frame_figures(cfg, board, row)
     e = figures["emulate"]
-    lo, hi = ms_range(e["frame"])
+    flash_ok = data["flash_bytes"] <= board.flash_bytes
+    ram_ok = data["ram_bytes"] <= board.ram_bytes
     lines += [
-        "## Memory (`make arm`: arm-none-eabi-gcc -O2, Cortex-M4F hard float)", "",
+        "## Memory (`make size`: arm-none-eabi-gcc -O2, Cortex-M4F hard float)", "",
         "| | flash | RAM |", "| --- | --- | --- |",
+        f"| board image `fluid.elf` (main loop, drivers, solver, LEDs; RAM with the 4 KiB stack)"
+        f" | {data['flash_bytes']:,} B of {board.flash_bytes // 1024} KiB"
+        f"{'' if flash_ok else ' (DOES NOT FIT)'} | {data['ram_bytes']:,} B of "
+        f"{board.ram_bytes // 1024} KiB{'' if ram_ok else ' (DOES NOT FIT)'} |",
         f"| solver + LED stage (pbf.o + led.o) | {figures['flash']:,} B | {figures['ram']:,} B |",
-        f"| golden test image (newlib, printf, golden.h) | {figures['image_flash']:,} B | "
+        f"| golden test image (newlib, semihosting, golden.h) | {figures['image_flash']:,} B | "
         f"{figures['image_ram']:,} B |", "",
-        "RAM is static data only (every array is sized at compile time); the stack comes on top "
-        "(the solver's frames are small: no recursion, no arrays on the stack).", "",
-        "## Cost (`make emulate`: QEMU netduinoplus2, STM32F405, `-icount shift=0`)", "",
-        f"- instructions per step: {e['step']:,}",
-        f"- instructions per LED frame: {e['led']:,}",
-        f"- instructions per frame ({spf:.4g} steps + 1 LED frame): {e['frame']:,}",
-        f"- estimated time per frame at 84 MHz: {lo:.2f} - {hi:.2f} ms "
-        f"(budget {FRAME_BUDGET_MS:.1f} ms at 60 fps)", "",
-        "Instructions were counted on the golden test's 10 steps (gentle start, the config's "
-        "gravity) by SysTick under QEMU's instruction counting (one instruction per "
-        "nanosecond of virtual time), calibrated on a loop of known length.", "",
+        "## Cost (QEMU netduinoplus2, `-icount shift=0`, SysTick calibrated on a loop of known "
+        "length)", "",
+        f"- instructions per particle per step: {data['instructions_per_particle_step']:,} "
+        f"({fr['step']:,.0f} a step; `make bench`: the config's particles at rest density on "
+        "the floor, under its down, steps 3-6)",
+        f"- LED frame: {row['led']:,} instructions (single precision); WS2812 hand-off "
+        f"(encoding, DMA start): {row.get('wire', 0):,}",
+        f"- the golden test's run (`make emulate`: pulled sideways, flowing): {e['step']:,} "
+        f"instructions a step, {e['led']:,} a LED frame",
+        f"- worst frame ({fr['worst_steps']} steps + LED frame + hand-off + IMU read): "
+        f"**{fr['worst_ms']:.2f} ms** at {board.clock_hz / 1e6:g} MHz; mean "
+        f"{fr['mean_ms']:.2f} ms; budget {1000 / cfg.render.fps:.1f} ms",
+        f"- `make board-test`: {figures['board_test']['line']}", "",
+        f"Cycles per instruction: {fr['cpi']} (the worst case of the Cortex-M4 cycle model over "
+        f"the golden test's instruction mix, `python -m taichi_pbf.firmware.cpi DIR`; its best "
+        f"case is {CPI_RANGE[0]}). The IMU read is the 6-byte burst's {fr['imu_ms']:.2f} ms on "
+        "the 400 kHz bus (the driver polls).", "",
     ]
-    lines += _table_lines(cfg, figures["table"], spf)
-    lines += _assumption_lines()
+    lines += _table_lines(cfg, figures["table"], spf, board)
+    lines += _boards_lines(cfg, figures)
+    lines += _max_lines(data)
+    lines += ["## Not measured", "",
+              "No hardware was tested: these are emulator counts and a modelled cycle count, "
+              "not timings on a board. QEMU models no RCC, GPIO, I2C or DMA: `make board-test` "
+              "runs the clock start-up's and the IMU's timeout paths for real and mirrors the "
+              "wire bytes to USART1; the DMA transfer, the SPI bit timing on the pin, the "
+              "MPU-6050 and the clock tree are checked against register fakes on the host "
+              "(`make test`) only.", ""]
     return "\n".join(lines)
 
 
-def _table_lines(cfg: Config, table: dict, spf: float) -> list[str]:
+def _table_lines(cfg: Config, table: dict, spf: float, board: Board) -> list[str]:
     n0 = len(initial_positions(cfg))
+    worst = cost.frame_steps_max(cfg.render.fps, cfg.sim.dt)
     head = "| N | " + " | ".join(f"{it} iteration{'s' if it > 1 else ''}"
-                                 for it in TABLE_ITERATIONS) + " | LED frame |"
-    lines = [
-        "## ms per frame at 84 MHz against the 16.7 ms budget of 60 fps", "",
-        f"Each cell: {spf:.4g} steps + one LED frame, as a range for "
-        f"{CPI_RANGE[0]}-{CPI_RANGE[1]} cycles per instruction; "
-        "**bold** where even the slow end fits 16.7 ms, *italic* where only the fast end does. "
-        f"Scene: the config's fluid area at rest density in the same box (N particles, mass x "
-        f"{n0}/N, h x sqrt({n0}/N): every particle keeps about the same number of neighbours); "
-        "instructions averaged over 4 steps after 2, gravity down.", "",
-        head, "| --- " * (len(TABLE_ITERATIONS) + 2) + "|",
-    ]
-    fit = {}
+                                 for it in TABLE_ITERATIONS) + " | LED frame | RAM | flash |"
+    lines = [f"## Worst frame (ms) at {board.clock_hz / 1e6:g} MHz over N and iterations", "",
+             f"{worst} steps + one LED frame + hand-off + IMU read, at {CPI_RANGE[1]} cycles per "
+             f"instruction; **bold** where it holds {FPS_TARGET:g} fps. Scene: the config's "
+             f"fluid area at rest density (N particles, mass x {n0}/N, h x sqrt({n0}/N): every "
+             "particle keeps its neighbours). RAM and flash: the board image.", "",
+             head, "| --- " * (len(TABLE_ITERATIONS) + 4) + "|"]
     for n in TABLE_N:
         row = table[n]
         cells = []
         for it in TABLE_ITERATIONS:
-            instr = row[str(it)] * spf + row["led"]
-            lo, hi = ms_range(instr)
-            text = f"{lo:.1f}-{hi:.1f}"
-            if hi <= FRAME_BUDGET_MS:
-                text = f"**{text}**"
-            elif lo <= FRAME_BUDGET_MS:
-                text = f"*{text}*"
-            cells.append(text)
-            fit[(n, it)] = (lo, hi)
-        led_lo, led_hi = ms_range(row["led"])
-        lines.append(f"| {n} | " + " | ".join(cells) + f" | {led_lo:.2f}-{led_hi:.2f} |")
-    lines += ["", "Instructions per step (iterations 1-4) and per LED frame, and the static RAM "
-              "and flash of the solver and LED stage (pbf.o + led.o) at each N:", "",
-              "| N | " + " | ".join(str(it) for it in TABLE_ITERATIONS) + " | LED | RAM | flash |",
-              "| --- " * (len(TABLE_ITERATIONS) + 4) + "|"]
+            ms = (worst * row[str(it)] + row["led"] + row.get("wire", 0)) * CPI_RANGE[1] \
+                / board.clock_hz * 1e3 + cost.IMU_BITS / cost.I2C_HZ * 1e3
+            text = f"{ms:.1f}"
+            cells.append(f"**{text}**" if ms <= 1000 / FPS_TARGET else text)
+        mem = (f"{row['ram']:,} B | {row['flash']:,} B" if row.get("fits") else
+               f"does not fit {board.ram_bytes // 1024} KiB (solver + LEDs alone: "
+               f"{row['solver_ram']:,} B) | —")
+        lines.append(f"| {n} | " + " | ".join(cells) + f" | {row['led']:,} | {mem} |")
+    lines += ["", "Instructions per step (`make bench`):", "",
+              "| N | " + " | ".join(str(it) for it in TABLE_ITERATIONS) + " |",
+              "| --- " * (len(TABLE_ITERATIONS) + 1) + "|"]
     for n in TABLE_N:
-        row = table[n]
-        lines.append(f"| {n} | " + " | ".join(f"{row[str(it)]:,}" for it in TABLE_ITERATIONS)
-                     + f" | {row['led']:,} | {row['ram']:,} B | {row['flash']:,} B |")
-    lines += ["", *_limit_lines(cfg, table, fit), ""]
-    return lines
+        lines.append(f"| {n} | " + " | ".join(f"{table[n][str(it)]:,}"
+                                              for it in TABLE_ITERATIONS) + " |")
+    return lines + [""]
 
 
-def _limit_lines(cfg: Config, table: dict, fit: dict) -> list[str]:
-    """What sets the largest N that keeps 60 fps at the config's iterations."""
-    it = min(max(cfg.sim.iterations, TABLE_ITERATIONS[0]), TABLE_ITERATIONS[-1])
-    sure = [n for n in TABLE_N if fit[(n, it)][1] <= FRAME_BUDGET_MS]
-    maybe = [n for n in TABLE_N if fit[(n, it)][0] <= FRAME_BUDGET_MS]
-    big = TABLE_N[-1]
-    per_particle = (table[big][str(it)] - table[TABLE_N[0]][str(it)]) / (big - TABLE_N[0])
-    pass_cost = table[big]["2"] - table[big]["1"]
-    rest = table[big]["1"] - pass_cost
-    ram_per_particle = (table[big]["ram"] - table[TABLE_N[0]]["ram"]) / (big - TABLE_N[0])
-    fits = (f"at most {sure[-1]} particles fit 60 fps for certain" if sure
-            else "no N of the table fits 60 fps for certain")
-    fits += (f", {maybe[-1]} at the fast end of the range" if maybe and maybe != sure
-             else "")
-    return [
-        f"**What limits N at 60 fps.** With {it} iteration{'s' if it > 1 else ''}, {fits}. "
-        "The limit is processor time, not memory: the step costs about "
-        f"{per_particle:,.0f} instructions per particle (every particle keeps its neighbours, "
-        "so the cost grows linearly in N), while the static RAM grows by about "
-        f"{ram_per_particle:,.0f} bytes per particle: {table[big]['ram'] / 1024:.1f} KiB at "
-        f"N = {big}, inside the 64-96 KiB of an STM32F401 (the pairs pool, 2 bytes per kept "
-        "pair, is the largest part; `-DPBF_NB_POOL=...` shrinks it at the cost of rescans). "
-        f"A step is almost all Jacobi passes (at N = {big}: {pass_cost:,.0f} instructions a "
-        f"pass, {max(rest, 0):,.0f} for the rest), so fewer iterations, a longer dt (fewer "
-        "steps a frame) or a lower frame rate are what buy particles.",
-    ]
+def _boards_lines(cfg: Config, figures: dict) -> list[str]:
+    row = figures["bench"]
+    lines = ["## Every board", "",
+             "| board | clock | worst frame | mean frame | flash | RAM |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for b in BOARDS.values():
+        fr = frame_figures(cfg, b, row)
+        size = figures.get("boards", {}).get(b.name)
+        mem = (f"{size['board_flash']:,} B of {b.flash_bytes // 1024} KiB | "
+               f"{size['board_ram']:,} B of {b.ram_bytes // 1024} KiB") if size else \
+            f"— of {b.flash_bytes // 1024} KiB | — of {b.ram_bytes // 1024} KiB"
+        lines.append(f"| {b.name} | {b.clock_hz / 1e6:g} MHz | {fr['worst_ms']:.2f} ms | "
+                     f"{fr['mean_ms']:.2f} ms | {mem} |")
+    return lines + [""]
 
 
-def _assumption_lines() -> list[str]:
-    lo, hi = CPI_RANGE
-    return [
-        "## Assumptions", "",
-        f"Instructions are not cycles. The estimate multiplies the counted instructions by {lo}-"
-        f"{hi} cycles per instruction, for a Cortex-M4F at 84 MHz (STM32F401) running from "
-        "flash with 2 wait states. Why that range:", "",
-        "- `python -m taichi_pbf.firmware.cpi .` (after `make arm`) replays the golden test in "
-        "QEMU, logs every executed instruction of the solver, the LED stage and the soft-float "
-        "helpers, and weighs each with the Cortex-M4 cycle tables. For the patch it gave 1.38 "
-        "cycles per instruction at best and 1.74 at worst: most instructions are single-cycle "
-        "(FPU add and multiply, integer ALU); loads take 1-2 cycles; taken branches refill the "
-        "pipeline (1-3 cycles, plus 2 wait states on an ART accelerator miss); VSQRT and VDIV "
-        "take 14 cycles each but are about 1% of the instructions;",
-        f"- {lo} is the best case rounded; {hi} adds to the worst case what the model cannot "
-        "see: literal-pool loads from flash that miss the ART data cache, bus contention with "
-        "the WS2812 DMA, and the I-cache misses of a firmware larger than this test.", "",
-        "Not counted: the MPU-6050 read over I2C and the WS2812 output (a timer with DMA: "
-        "about 30 us per LED on the wire, 1.9 ms for 64 LEDs, which overlaps the next step). "
-        "No hardware was tested: these are emulator counts and a modelled cycle range, not "
-        "timings on a board.", "",
-    ]
+def _max_lines(data: dict) -> list[str]:
+    m = data["max_particles_60fps"]
+    return ["## Largest N at 60 fps", "",
+            "The cost model (`taichi_pbf.firmware.cost`: the calibration measured in QEMU, at "
+            "the config's neighbours per particle), worst frame within 16.7 ms, capped by the "
+            "board's RAM where the table measured it:", "",
+            "| iterations | " + " | ".join(m) + " |", "| --- " * (len(m) + 1) + "|",
+            "| N | " + " | ".join(str(v) for v in m.values()) + " |", ""]
 
 
-def write_reports(cfg: Config, board, out, figures: dict) -> None:
-    """report.md and report.json in `out`."""
-    from pathlib import Path
-
-    from ..atomic import write_text
-
-    write_text(Path(out) / "report.md", report_text(cfg, figures))
+def write_reports(cfg: Config, board: Board, out, figures: dict) -> dict:
+    """report.md and report.json in `out`; returns report.json's data."""
+    data = report_data(cfg, board, figures)
+    write_text(Path(out) / "report.md", report_text(cfg, figures, board))
+    write_json(Path(out) / "report.json", data)
+    return data

@@ -48,7 +48,7 @@ BOARD_SRC = $(APP) $(DRIVERS) $(SOLVER) boards/$(BOARD)/startup.c
 BOARD_DEPS = $(BOARD_SRC) $(HEADERS) $(DRIVER_HEADERS) boards/common/startup_stm32f4.c \
 	boards/$(BOARD)/memory.ld
 
-.PHONY: all flash flash-stlink test board-test arm size emulate bench warnings clean
+.PHONY: all flash flash-stlink test board-test arm size objects emulate bench warnings clean
 
 all: fluid.elf fluid.bin
 
@@ -143,6 +143,9 @@ arm: build/golden.elf build/led/led.o
 
 size: build/solver/pbf.o build/led/led.o fluid.elf
 	@$(ARM_SIZE) -A build/solver/pbf.o build/led/led.o fluid.elf | $(SIZES)
+
+objects: build/solver/pbf.o build/led/led.o
+	@$(ARM_SIZE) -A build/solver/pbf.o build/led/led.o | $(SIZES)
 
 emulate: build/golden.elf
 	$(QEMU) $(QEMU_FLAGS) -kernel build/golden.elf | tee build/emulate.log
