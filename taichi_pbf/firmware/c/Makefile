@@ -48,7 +48,8 @@ BOARD_SRC = $(APP) $(DRIVERS) $(SOLVER) boards/$(BOARD)/startup.c
 BOARD_DEPS = $(BOARD_SRC) $(HEADERS) $(DRIVER_HEADERS) boards/common/startup_stm32f4.c \
 	boards/$(BOARD)/memory.ld
 
-.PHONY: all flash flash-stlink test board-test arm size objects emulate bench warnings clean
+.PHONY: all flash flash-stlink test board-test arm size objects emulate bench warnings example \
+	clean
 
 all: fluid.elf fluid.bin
 
@@ -58,6 +59,14 @@ fluid.elf: $(BOARD_DEPS)
 
 fluid.bin: fluid.elf
 	$(ARM_OBJCOPY) -O binary $< $@
+
+# The README's example (app/example.c) for the board.
+EXAMPLE_SRC = app/example.c app/frame.c drivers/clock.c drivers/i2c.c drivers/mpu6050.c \
+	drivers/ws2812.c $(SOLVER) boards/$(BOARD)/startup.c
+example: build/example.elf
+build/example.elf: $(EXAMPLE_SRC) $(HEADERS) $(DRIVER_HEADERS) boards/$(BOARD)/memory.ld
+	@mkdir -p build
+	$(ARM_CC) $(ARM_CFLAGS) $(BOARD_LDFLAGS) -o $@ $(EXAMPLE_SRC) -lm
 
 flash: fluid.bin
 	$(DFU_UTIL) -a 0 -s $(FLASH_ORIGIN):leave -D fluid.bin
@@ -162,7 +171,7 @@ warnings: golden.h board_expect.h
 	  $(CC) $(HOST_CFLAGS) -DLED_DIAGNOSTICS -c -o build/warn/host.o $$f || exit 1; done
 	for f in $(FAKED) test/driver_test.c test/fake_regs.c; do \
 	  $(CC) $(HOST_CFLAGS) -DFW_FAKE_REGS -c -o build/warn/host.o $$f || exit 1; done
-	for f in $(BOARD_SRC); do \
+	for f in $(BOARD_SRC) app/example.c; do \
 	  $(ARM_CC) $(ARM_CFLAGS) -c -o build/warn/arm.o $$f || exit 1; \
 	  $(ARM_CC) $(ARM_CFLAGS) -DFW_BOARD_TEST -c -o build/warn/arm.o $$f || exit 1; done
 	for f in test/golden_test.c test/bench.c test/startup_semihost.c led/led.c; do \

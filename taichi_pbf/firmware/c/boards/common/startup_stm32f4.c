@@ -8,7 +8,6 @@ extern uint32_t __data_load__, __data_start__, __data_end__, __bss_start__, __bs
 extern uint32_t __stack_top__;
 extern int main(void);
 void Reset_Handler(void);
-void SysTick_Handler(void);
 
 #define SCB_CPACR_REG (*(volatile uint32_t *)0xE000ED88u)
 #define SCB_AIRCR_REG (*(volatile uint32_t *)0xE000ED0Cu)
@@ -39,11 +38,15 @@ static void Fault_Handler(void)
     }
 }
 
-static void Default_Handler(void)
+void Default_Handler(void);
+void Default_Handler(void)
 {
     for (;;) {
     }
 }
+
+/* The main loop's SysTick handler; a program without one gets the default. */
+void SysTick_Handler(void) __attribute__((weak, alias("Default_Handler")));
 
 __attribute__((section(".isr_vector"), used)) static void (*const vectors[16 + FW_IRQ_COUNT])(
     void) = {
