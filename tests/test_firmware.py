@@ -1,9 +1,11 @@
 """`taichi-pbf firmware`: the C solver and LED stage against the Taichi run (host `make test`
-through cc), the Cortex-M4F build and the QEMU run (skipped, naming the tool, where the ARM
-toolchain or QEMU is missing), the tables, and the refusals."""
+through cc: the golden test, then the driver tests against register fakes), the board images,
+the golden image and the board image in QEMU (skipped, naming the tool, where the ARM toolchain
+or QEMU is missing), the report, and the refusals."""
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 from pathlib import Path
@@ -14,6 +16,8 @@ import pytest
 from taichi_pbf import cli, firmware
 from taichi_pbf.config import Config, load_config
 from taichi_pbf.errors import ConfigError
+from taichi_pbf.firmware.boards import BOARDS
+from taichi_pbf.firmware.folder import GENERATED
 
 ROOT = Path(__file__).resolve().parent.parent
 PATCH = ROOT / "configs" / "patch.yaml"
@@ -42,22 +46,54 @@ def patch_folder(tmp_path_factory) -> Path:
 
 
 def test_folder_is_self_contained(patch_folder):
-    names = {p.name for p in patch_folder.iterdir()}
-    assert set(firmware.SOURCES) | {"fluid_config.h", "golden.h", "report.md"} <= names
+    names = {str(p.relative_to(patch_folder)) for p in patch_folder.rglob("*") if p.is_file()}
+    assert set(firmware.SOURCES) | set(GENERATED) | {"report.md", "report.json"} <= names
+    assert "boards/blackpill-f401/memory.ld" in names and "boards/qemu-f405/memory.ld" in names
+    assert "boards/blackpill-f411/memory.ld" not in names  # only the chosen board (+ QEMU's)
     header = (patch_folder / "fluid_config.h").read_text()
     assert "#define PBF_N 128" in header and "#define LED_COUNT 64" in header
     assert "Not measured" in (patch_folder / "report.md").read_text()
+    assert "BOARD = blackpill-f401" in (patch_folder / "board.mk").read_text()
 
 
-def test_host_golden_test_passes(patch_folder):
+def test_host_golden_and_driver_tests_pass(patch_folder):
     _need("cc", "make")
     text = _make(patch_folder, "test")
-    assert "golden: PASS" in text
-    # The LED stage on the Taichi positions is byte-exact for every frame, and the solver's
-    # first frames agree closely enough to be compared byte for byte too.
+    assert "golden: PASS" in text and "drivers: PASS" in text and "FAIL" not in text
+    # The LED stage (single precision) on the Taichi positions is byte-exact for every frame,
+    # and the solver's first frames agree closely enough to be compared byte for byte too.
     assert text.count("from the Taichi positions: identical") == len(
         firmware.frame_steps(load_config(PATCH), firmware.GOLDEN_STEPS))
     assert "leds frame 3 (step 5) from the C positions: identical" in text
+    # The two coincident pairs of the golden start are in it.
+    start = firmware.golden_start(load_config(PATCH))
+    assert len({tuple(p) for p in start.tolist()}) == len(start) - 2
+
+
+@pytest.mark.parametrize("mutation, lines", [
+    ("viscous decay", [("        v.x *= PBF_DECAY;", "        (void)0;"),
+                       ("        v.y *= PBF_DECAY;", "        (void)0;")]),
+    ("coincident-pair rule", [("        slot[k].rho += LAMBDA(k) + LAMBDA(j);",
+                               "        (void)k, (void)j;"),
+                              ("            a->rho += lk + LAMBDA(j);", "            (void)j;")]),
+])
+def test_golden_test_catches_a_dropped_rule(mutation, lines, tmp_path):
+    """The golden test is tight enough to fail a solver without the viscous decay or without
+    the push of coincident pairs (the seed's passed both)."""
+    _need("cc", "make")
+    firmware.write_folder(load_config(PATCH), tmp_path, measure=False)
+    src = tmp_path / "solver" / "pbf.c"
+    text = src.read_text()
+    for old, new in lines:
+        assert text.count(old) == 1, (mutation, old)
+        text = text.replace(old, new)
+    src.write_text(text)
+    proc = subprocess.run(["make", "-s", "-C", str(tmp_path), "build/golden_host"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    run = subprocess.run([str(tmp_path / "build" / "golden_host")], capture_output=True,
+                         text=True, timeout=60)
+    assert run.returncode != 0 and "golden: FAIL" in run.stdout, mutation
 
 
 def test_pairs_pool_overflow_rescans(tmp_path):
@@ -82,19 +118,101 @@ def test_arm_build_and_emulator(patch_folder, tmp_path):
     assert 0 < cost["step"] < cost["frame"]
 
 
-def test_report_table(tmp_path):
-    _need("make", "arm-none-eabi-gcc", "arm-none-eabi-size", "qemu-system-arm")
-    cfg = load_config(PATCH)
-    table = firmware.measure_table(cfg)
-    assert sorted(table) == list(firmware.TABLE_N)
-    for n in firmware.TABLE_N:
-        steps = [table[n][str(it)] for it in firmware.TABLE_ITERATIONS]
-        assert steps == sorted(steps) and table[n]["led"] > 0  # more passes cost more
-    assert table[512]["2"] > 3 * table[128]["2"]  # about linear in N at equal neighbours
-    text = firmware.report_text(cfg, {"flash": 1, "ram": 2, "image_flash": 3, "image_ram": 4,
-                                      "emulate": {"step": 5, "led": 6, "frame": 7},
-                                      "table": table})
-    assert "| 512 |" in text and "cycles per instruction" in text
+@pytest.mark.parametrize("board", sorted(BOARDS))
+def test_board_image_builds_and_fits(board, tmp_path):
+    """`make` gives fluid.elf and fluid.bin for each board, inside its memory, with the
+    vector table at the start of its flash; every C file builds with -Werror; and the README's
+    example (app/example.c) builds for the board."""
+    _need("make", "cc", "arm-none-eabi-gcc", "arm-none-eabi-size", "arm-none-eabi-objcopy")
+    b = BOARDS[board]
+    firmware.write_folder(load_config(PATCH), tmp_path, board=board, measure=False)
+    _make(tmp_path, "all")
+    assert (tmp_path / "fluid.elf").is_file() and (tmp_path / "fluid.bin").stat().st_size > 4096
+    sizes = firmware.parse_sizes(_make(tmp_path, "size"))
+    assert 0 < sizes["board_flash"] <= b.flash_bytes and 0 < sizes["board_ram"] <= b.ram_bytes
+    words = np.frombuffer((tmp_path / "fluid.bin").read_bytes()[:8], "<u4")
+    assert words[0] == 0x20000000 + b.ram_bytes  # initial stack pointer: the top of its RAM
+    assert b.flash_origin < words[1] < b.flash_origin + sizes["board_flash"]  # reset handler
+    assert "every C file builds" in _make(tmp_path, "warnings")
+    _make(tmp_path, "example")
+    assert (tmp_path / "build" / "example.elf").is_file()
+
+
+def test_flash_targets(patch_folder):
+    _need("make")
+    dfu = subprocess.run(["make", "-n", "-C", str(patch_folder), "flash"], capture_output=True,
+                         text=True).stdout
+    assert "dfu-util -a 0 -s 0x08000000:leave -D fluid.bin" in dfu
+    st = subprocess.run(["make", "-n", "-C", str(patch_folder), "flash-stlink"],
+                        capture_output=True, text=True).stdout
+    assert "st-flash write fluid.bin 0x08000000" in st
+
+
+def test_board_test_in_the_emulator(tmp_path):
+    """The board image in QEMU: the clock falls back to HSI, the IMU times out for real, the
+    gravity stays the config's down, and the wire bytes mirrored to USART1 agree with a
+    taichi-pbf run under that gravity."""
+    _need("make", "cc", "arm-none-eabi-gcc", "qemu-system-arm")
+    firmware.write_folder(load_config(PATCH), tmp_path, measure=False)
+    text = _make(tmp_path, "board-test")
+    line = [x for x in text.splitlines() if x.startswith("board-test: ") and "frames," in x]
+    assert len(line) == 1 and line[0].endswith("PASS"), text
+    fig = firmware.parse_board_test(text)
+    assert fig["frames"] == 12
+    assert "wire bytes agree" in line[0] and "clock HSI 16 MHz, no crystal" in line[0]
+    assert "IMU faults 0" not in line[0]
+    wire = (tmp_path / "board-test" / "wire.bin").read_bytes()
+    assert wire.count(b"WIRE") >= 12 and b"DONE" in wire
+    # A wrong gravity is caught: the capture judged against the run under another gravity.
+    expect = firmware.board_expect_vectors(load_config(PATCH).replace({"gravity.angle": -80.0}))
+    (tmp_path / "board_expect.h").write_text(
+        firmware.board_expect_header(load_config(PATCH), expect))
+    proc = subprocess.run(["make", "-s", "-C", str(tmp_path), "build/board_compare"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    judged = subprocess.run([str(tmp_path / "build" / "board_compare"),
+                             str(tmp_path / "board-test" / "wire.bin")], capture_output=True,
+                            text=True)
+    assert judged.returncode != 0 and judged.stdout.strip().endswith("FAIL")
+
+
+@pytest.mark.parametrize("fps, dt", [(60.0, 0.01), (30.0, 0.01), (60.0, 1 / 60), (50.0, 0.004),
+                                     (24.0, 0.0125), (144.0, 0.005)])
+def test_frame_rule_matches_taichi_pbf(fps, dt, patch_folder):
+    """The C frame rule (app/frame.c) gives the steps `taichi-pbf run` takes before each frame
+    (taichi_pbf/run.py: round(f / fps / dt))."""
+    _need("cc", "make")
+    _make(patch_folder, "build/driver_test")
+    out = subprocess.run([str(patch_folder / "build" / "driver_test"), "--frames", repr(fps),
+                          repr(dt), "3000"], capture_output=True, text=True, timeout=60)
+    got = [int(v) for v in out.stdout.split()]
+    assert got == [int(round(f / fps / dt)) for f in range(3000)]
+
+
+def test_measured_report(tmp_path):
+    """`taichi-pbf firmware` with the tools: report.json has exactly the issue's keys, and the
+    figures meet the issue's targets on the patch: <= 1,500 instructions per particle per
+    step, <= 80 k a LED frame, a worst frame <= 10 ms at 84 MHz, inside the F401's memory."""
+    _need("make", "cc", "arm-none-eabi-gcc", "arm-none-eabi-size", "qemu-system-arm")
+    out = tmp_path / "fw"
+    assert cli.main(["firmware", str(PATCH), "--board", "blackpill-f401", "--out",
+                     str(out)]) == 0
+    r = json.loads((out / "report.json").read_text())
+    assert list(r) == list(firmware.REPORT_KEYS)
+    assert r["board"] == "blackpill-f401" and r["clock_hz"] == 84_000_000
+    assert 0 < r["flash_bytes"] <= r["flash_limit"] == 256 * 1024
+    assert 0 < r["ram_bytes"] <= r["ram_limit"] == 64 * 1024
+    assert 0 < r["instructions_per_particle_step"] <= 1500
+    assert 0 < r["led_frame_instructions"] <= 80_000
+    assert 0 < r["mean_frame_ms"] < r["worst_frame_ms"] <= 10.0
+    n = r["max_particles_60fps"]
+    assert list(n) == ["1", "2", "3", "4"] and n["1"] > n["2"] > n["3"] > n["4"] >= 128
+    text = (out / "report.md").read_text()
+    assert "board-test: 12 frames" in text and "| 512 |" in text and "qemu-f405" in text
+    table = json.loads((firmware.source_dir().parent / "calibration.json").read_text())["table"]
+    for n_, row in table.items():
+        steps = [row[str(it)] for it in firmware.TABLE_ITERATIONS]
+        assert steps == sorted(steps) and row["led"] > 0, n_  # more passes cost more
 
 
 # Each variant exercises LED modes and solver options the patch does not use; the golden test
@@ -172,11 +290,22 @@ def test_literals_are_exact():
 
 
 def test_sources_ship_with_the_package():
+    import fnmatch
+
     for name in firmware.SOURCES:
         assert (firmware.source_dir() / name).is_file(), name
+    import re
+
     pyproject = (ROOT / "pyproject.toml").read_text()
-    for pattern in ("firmware/*.c", "firmware/*.h", "firmware/*.ld", "firmware/Makefile"):
-        assert pattern in pyproject
+    data = re.search(r"\[tool\.setuptools\.package-data\]\s*taichi_pbf = \[(.*?)\]", pyproject,
+                     re.S)
+    globs = re.findall(r'"([^"]+)"', data[1])
+    root = firmware.source_dir().parent.parent  # the package
+    for path in (firmware.source_dir()).rglob("*"):
+        if path.is_file():
+            rel = str(path.relative_to(root))
+            assert any(fnmatch.fnmatch(rel, g) for g in globs), rel
+    assert (firmware.source_dir().parent / "calibration.json").is_file()
 
 
 def test_cycle_model():
