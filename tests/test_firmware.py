@@ -358,3 +358,40 @@ def test_out_must_be_a_folder(tmp_path, capsys):
     code = cli.main(["firmware", str(PATCH), "--out", str(blocker), "--no-measure"])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "--out" in err[0]
+
+
+def test_causal_trace_replay_gives_the_firmware_gravity(tmp_path):
+    """A trace replayed through `taichi-pbf run` with gravity.trace_filter: causal gives every
+    step the gravity the firmware's filter (app/frame.c, fed the same readings once a frame)
+    gives that step's frame."""
+    _need("cc", "make")
+    from taichi_pbf.gravity import gravity_source
+
+    t = np.arange(0, 2.0, 0.004)
+    acc = np.stack([0.6 * np.sin(2 * np.pi * 1.3 * t), 0.2 * np.cos(5 * t),
+                    np.cos(2 * np.pi * 0.7 * t)], axis=1)
+    trace = tmp_path / "trace.csv"
+    trace.write_text("t,ax,ay,az\n" + "".join(f"{a},{b},{c},{d}\n" for a, (b, c, d)
+                                              in zip(t, acc, strict=True)))
+    cfg = load_config(PATCH).replace({
+        "gravity.source": "trace", "gravity.trace": str(trace), "gravity.trace_filter": "causal",
+        "gravity.imu_tau": 0.08, "gravity.trace_x": "+X", "gravity.trace_y": "+Z"})
+    firmware.write_folder(cfg, tmp_path / "fw", measure=False)
+    _make(tmp_path / "fw", "build/driver_test")
+    frames = 90
+    ft = np.arange(frames) / cfg.render.fps
+    readings = np.stack([np.interp(ft, t, acc[:, k]) for k in range(3)], axis=1)
+    feed = "".join(f"{x!r} {y!r} {z!r}\n" for x, y, z in readings.astype(np.float32).tolist())
+    out = subprocess.run([str(tmp_path / "fw" / "build" / "driver_test"), "--gravity"],
+                         input=feed, capture_output=True, text=True, timeout=60).stdout
+    c_gravity = np.array([[float.fromhex(v) for v in line.split()] for line in out.splitlines()])
+    assert c_gravity.shape == (frames, 2)
+    src = gravity_source(cfg)
+    steps = int(round((frames - 1) / cfg.render.fps / cfg.sim.dt))
+    run_gravity = src.steps(0, steps, cfg.sim.dt)  # what taichi-pbf run feeds the solver
+    step_frame = [next(f for f in range(frames) if int(round(f / cfg.render.fps / cfg.sim.dt))
+                       > k) for k in range(steps)]
+    np.testing.assert_allclose(run_gravity, c_gravity[step_frame], rtol=2e-5, atol=2e-4)
+    # The filter lags: not the raw reading (which the zero-phase trace path would follow).
+    raw = -100.0 * readings[:, [0, 2]]
+    assert np.abs(c_gravity[1:] - raw[1:]).max() > 5.0

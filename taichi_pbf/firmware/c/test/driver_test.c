@@ -6,7 +6,9 @@
  * and "drivers: PASS" or "drivers: FAIL" (the exit status says the same).
  *
  *   driver_test --frames FPS DT COUNT   prints the frame rule's steps of frames 0 .. COUNT-1
- *                                       for that fps and dt (the Python tests compare them) */
+ *                                       for that fps and dt (the Python tests compare them)
+ *   driver_test --gravity < READINGS    the gravity of each frame from one IMU reading a
+ *                                       frame (the Python tests replay a trace through it) */
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -208,6 +210,21 @@ static void test_frames(void)
 
 int main(int argc, char **argv)
 {
+    if (argc == 2 && strcmp(argv[1], "--gravity") == 0) {
+        /* One IMU reading a frame on stdin ("ax ay az" in g, or "fault"): the gravity the
+         * frame's steps use, as hexadecimal floats. */
+        fw_gravity g;
+        char line[256];
+        fw_gravity_init(&g);
+        for (uint32_t f = 0; fgets(line, sizeof line, stdin); f++) {
+            float ax = 0, ay = 0, az = 0;
+            int ok = sscanf(line, "%f %f %f", &ax, &ay, &az) == 3;
+            if (fw_gravity_due(&g, f))
+                fw_gravity_reading(&g, f, ok, ax, ay, az);
+            printf("%a %a\n", (double)g.gx, (double)g.gy);
+        }
+        return 0;
+    }
     if (argc == 5 && strcmp(argv[1], "--frames") == 0) {
         double fps = strtod(argv[2], NULL), dt = strtod(argv[3], NULL);
         long count = strtol(argv[4], NULL, 10);
