@@ -395,3 +395,12 @@ def test_causal_trace_replay_gives_the_firmware_gravity(tmp_path):
     # The filter lags: not the raw reading (which the zero-phase trace path would follow).
     raw = -100.0 * readings[:, [0, 2]]
     assert np.abs(c_gravity[1:] - raw[1:]).max() > 5.0
+
+
+def test_readme_example_is_the_file_the_tests_build():
+    """The README's board example is app/example.c verbatim (test_board_image_builds_and_fits
+    builds it for every board)."""
+    readme = (ROOT / "README.md").read_text()
+    section = readme.split("## Put it on the patch", 1)[1].split("\n## ", 1)[0]
+    code = section.split("```c\n", 1)[1].split("```", 1)[0]
+    assert code == (firmware.source_dir() / "app" / "example.c").read_text()

@@ -202,6 +202,10 @@ def _table_lines(cfg: Config, table: dict, spf: float, board: Board) -> list[str
 def _boards_lines(cfg: Config, figures: dict) -> list[str]:
     row = figures["bench"]
     lines = ["## Every board", "",
+             "The instruction counts above at each board's clock and the same cycles per "
+             "instruction (the F401's 2 flash wait states; the F411's 3 and the F405's 5 cost "
+             "more on a cache miss, and the F411's WS2812 encoding at 7 SPI bits per LED bit "
+             "about twice the hand-off): flash and RAM of the image built for each.", "",
              "| board | clock | worst frame | mean frame | flash | RAM |",
              "| --- | --- | --- | --- | --- | --- |"]
     for b in BOARDS.values():
