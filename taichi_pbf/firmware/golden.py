@@ -29,6 +29,22 @@ def golden_tolerance(step: int) -> float:
     return TOL_5 if step <= 5 else TOL_12
 
 
+RULE_FRAMES = 300
+
+
+def rule_pairs(cfg: Config) -> list[tuple[float, float]]:
+    """(fps, dt) pairs whose frame rule the driver test checks: the config's and six more (40 fps
+    at dt 0.01 puts odd frames on a half step: round half to even)."""
+    return [(float(cfg.render.fps), float(cfg.sim.dt)), (30.0, 0.01), (60.0, 1.0 / 60.0),
+            (50.0, 0.004), (24.0, 0.0125), (144.0, 0.005), (40.0, 0.01)]
+
+
+def run_frame_steps(fps: float, dt: float, frames: int) -> list[int]:
+    """The steps `taichi-pbf run` has taken at frames 0 .. frames-1 (run.frames: it steps to
+    int(round(f / fps / dt)) before frame f)."""
+    return [int(round(f / fps / dt)) for f in range(frames)]
+
+
 def golden_start(cfg: Config) -> np.ndarray:
     """The gentle start with two coincident pairs (a particle moved onto its neighbour's
     position, away from the walls): the rule for pairs at distance 0 (the lower index pushed
@@ -167,6 +183,17 @@ def golden_header(cfg: Config, golden: dict) -> str:
         ",\n".join(_vec_list(p) for p in golden["positions"]),
         "};",
         f"static const int GOLDEN_FRAME_STEP[GOLDEN_FRAMES] = {_int_list(fsteps)};",
+        "/* taichi-pbf run's frame rule (taichi_pbf/run.py: frame f after round(f / fps / dt)",
+        "   steps) for the config's fps and dt and other pairs: {fps, dt}, then the steps of",
+        "   frames 0 .. GOLDEN_RULE_FRAMES - 1 of each. */",
+        _define("GOLDEN_RULE_PAIRS", len(rule_pairs(cfg))),
+        _define("GOLDEN_RULE_FRAMES", RULE_FRAMES),
+        "static const double GOLDEN_RULE_FPS_DT[GOLDEN_RULE_PAIRS][2] = {"
+        + ", ".join(f"{{{f64(fps)}, {f64(dt)}}}" for fps, dt in rule_pairs(cfg)) + "};",
+        "static const uint32_t GOLDEN_RULE_STEPS[GOLDEN_RULE_PAIRS][GOLDEN_RULE_FRAMES] = {",
+        ",\n".join(_int_list(run_frame_steps(fps, dt, RULE_FRAMES))
+                   for fps, dt in rule_pairs(cfg)),
+        "};",
         "/* Index into GOLDEN_XY of each frame's positions (-1: the start). */",
         f"static const int GOLDEN_FRAME_CHECK[GOLDEN_FRAMES] = {_int_list(frame_check)};",
         f"static const uint8_t GOLDEN_WIRE[GOLDEN_FRAMES][{count * 3}] = {{",

@@ -5,7 +5,7 @@
 #include "stm32f4.h"
 
 uint32_t i2c_spins = 1000u;
-static uint32_t i2c_pclk1 = 16000000u, i2c_timeout_us = 1000u;
+static uint32_t i2c_pclk1 = 16000000u;
 
 static void pin_af_open_drain(int port, int pin, int af)
 {
@@ -35,7 +35,6 @@ static void bus_setup(void)
 void i2c_init(uint32_t pclk1_hz, uint32_t timeout_us)
 {
     i2c_pclk1 = pclk1_hz;
-    i2c_timeout_us = timeout_us;
     /* A flag poll is a load, a test and a branch: about 4 cycles of the core, which runs at
      * least as fast as the bus clock; counting in bus cycles keeps the bound conservative. */
     i2c_spins = pclk1_hz / 1000000u * timeout_us / 4u + 1u;
@@ -130,6 +129,5 @@ int i2c_read_regs(uint8_t addr, uint8_t reg, uint8_t *buf, int n)
             REG_SET(I2C_CR1, I2C_CR1_STOP);
         }
     }
-    (void)i2c_timeout_us;
     return I2C_OK;
 }

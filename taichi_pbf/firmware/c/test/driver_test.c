@@ -206,6 +206,17 @@ static void test_frames(void)
     for (int f = 0; f < GOLDEN_FRAMES; f++)
         ok &= fw_frame_steps((uint32_t)f) == (uint32_t)GOLDEN_FRAME_STEP[f];
     check(ok, "frame rule: the frames of the Taichi run in golden.h");
+    for (int p = 0; p < GOLDEN_RULE_PAIRS; p++) {
+        double fps = GOLDEN_RULE_FPS_DT[p][0], dt = GOLDEN_RULE_FPS_DT[p][1];
+        int same = 1;
+        for (int f = 0; f < GOLDEN_RULE_FRAMES; f++)
+            same &= fw_frame_steps_for((uint32_t)f, fps, dt) == GOLDEN_RULE_STEPS[p][f];
+        if (p == 0)
+            same &= fw_frame_steps_for(7u, fps, dt) == fw_frame_steps(7u);
+        printf("frame rule at %g fps, dt %g s: %d frames as taichi-pbf run takes them: %s\n",
+               fps, dt, GOLDEN_RULE_FRAMES, same ? "ok" : "FAIL");
+        failures += !same;
+    }
 }
 
 int main(int argc, char **argv)
