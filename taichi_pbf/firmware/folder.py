@@ -44,6 +44,8 @@ def write_folder(cfg: Config, out: Path, *, board: str | None = None, measure: b
     return the measured figures (empty without `measure` or without the tools)."""
     check_supported(cfg)
     b = get_board(board or cfg.firmware.board)
+    if b.name != cfg.firmware.board:  # --board: the folder, its bench and its report are b's
+        cfg = cfg.replace({"firmware.board": b.name})
     out = Path(out)
     try:
         out.mkdir(parents=True, exist_ok=True)

@@ -149,6 +149,7 @@ def report_text(cfg: Config, figures: dict, board: Board | None = None) -> str:
         f"**{fr['worst_ms']:.2f} ms** at {board.clock_hz / 1e6:g} MHz; mean "
         f"{fr['mean_ms']:.2f} ms; budget {1000 / cfg.render.fps:.1f} ms",
         f"- `make board-test`: {figures['board_test']['line']}", "",
+        *_start_lines(figures["board_test"]["line"]),
         f"Cycles per instruction: {fr['cpi']} (the worst case of the Cortex-M4 cycle model over "
         f"the golden test's instruction mix, `python -m taichi_pbf.firmware.cpi DIR`; its best "
         f"case is {CPI_RANGE[0]}). The IMU read is the 6-byte burst's {fr['imu_ms']:.2f} ms on "
@@ -165,6 +166,21 @@ def report_text(cfg: Config, figures: dict, board: Board | None = None) -> str:
               "MPU-6050 and the clock tree are checked against register fakes on the host "
               "(`make test`) only.", ""]
     return "\n".join(lines)
+
+
+def _start_lines(line: str) -> list[str]:
+    """What the board test's worst and mean frame say about the config's start."""
+    import re
+
+    m = re.search(r"worst frame (\d+) cycles, mean (\d+)", line)
+    if not m or int(m[2]) == 0:
+        return []
+    ratio = int(m[1]) / int(m[2])
+    return [f"The board test runs the config's own scene for its first 12 frames; its worst "
+            f"frame is {ratio:.1f} x its mean (QEMU's cycles). The figures above are for a "
+            "fluid at rest density: a start denser than that (the patch's block is 4 x) has "
+            "more pairs a particle until it has spread, so its first frames cost more and may "
+            "overrun (counted, never skipped).", ""]
 
 
 def _table_lines(cfg: Config, table: dict, spf: float, board: Board) -> list[str]:

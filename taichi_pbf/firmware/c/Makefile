@@ -35,6 +35,8 @@ SEMI_LDFLAGS = $(ARM_ARCH) --specs=rdimon.specs -T boards/qemu-f405/memory.ld -W
 # The board image has its own start-up: no newlib start-up, no heap, no semihosting.
 BOARD_LDFLAGS = $(ARM_ARCH) -nostartfiles --specs=nano.specs --specs=nosys.specs \
 	-T boards/$(BOARD)/memory.ld -Wl,--gc-sections -Wl,-Map=build/$(BOARD).map
+# A run that never ends (a hang in the firmware) is stopped: the emulator exits by semihosting.
+QEMU_RUN = timeout 120 $(QEMU)
 QEMU_FLAGS = -M netduinoplus2 -nographic -semihosting-config enable=on,target=native \
 	-icount shift=0
 
@@ -105,7 +107,7 @@ build/board_compare: test/board_compare.c $(SOLVER) $(HEADERS) board_expect.h
 board-test: build/board_test.elf build/board_compare
 	@mkdir -p board-test
 	@rm -f board-test/wire.bin
-	$(QEMU) $(QEMU_FLAGS) -serial file:board-test/wire.bin -kernel build/board_test.elf \
+	$(QEMU_RUN) $(QEMU_FLAGS) -serial file:board-test/wire.bin -kernel build/board_test.elf \
 		> board-test/qemu.log
 	./build/board_compare board-test/wire.bin
 
@@ -157,11 +159,11 @@ objects: build/solver/pbf.o build/led/led.o
 	@$(ARM_SIZE) -A build/solver/pbf.o build/led/led.o | $(SIZES)
 
 emulate: build/golden.elf
-	$(QEMU) $(QEMU_FLAGS) -kernel build/golden.elf | tee build/emulate.log
+	$(QEMU_RUN) $(QEMU_FLAGS) -kernel build/golden.elf | tee build/emulate.log
 	@grep -q '^golden: PASS' build/emulate.log
 
 bench: build/bench.elf
-	$(QEMU) $(QEMU_FLAGS) -kernel build/bench.elf
+	$(QEMU_RUN) $(QEMU_FLAGS) -kernel build/bench.elf
 
 # Every C file: the portable ones for the host too (the drivers against the register fakes),
 # the board's start-up and main loop for the board only (they are the hardware).
