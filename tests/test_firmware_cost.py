@@ -66,3 +66,19 @@ def test_pins_resolve_and_refuse():
     assert resolve_pins(b, scl="pb8").scl.name == "PB8"
     with pytest.raises(ConfigError, match=r"firmware\.led_pin.*PA7, PB5"):
         resolve_pins(b, led="PC13")
+
+
+def test_cost_counts_the_finish_loops_and_the_calibration_says_how_it_was_measured():
+    cfg = load_config(PATCH)
+    base = cost.step_instructions(cfg)
+    xsph = cost.step_instructions(cfg.replace({"sim.xsph": 0.01}))
+    vort = cost.step_instructions(cfg.replace({"sim.vorticity": 0.5}))
+    assert base < xsph < vort
+    c = cost.calibration()
+    assert c["command"].startswith("python -m taichi_pbf.firmware.measure --calibrate")
+    assert c["board_measured"] == "qemu-f405" and 1.0 < c["cpi_best"] <= c["cpi"] < 3.0
+    # The model reproduces the bench it was fitted to within a few percent at the config's N.
+    row = c["table"]["128"]
+    for it in (1, 2, 3, 4):
+        assert abs(cost.step_instructions(cfg, iterations=it) / row[str(it)] - 1) < 0.05
+    assert abs(cost.led_instructions(cfg) / row["led"] - 1) < 0.02

@@ -7,8 +7,10 @@ the IMU read. The instruction counts come from a linear model whose constants
 (`calibration.json`, next to this file) were measured in QEMU with `-icount` by
 `python -m taichi_pbf.firmware.measure --calibrate` (the command and the date are in the file):
 
-    step  = N * (iterations * per_particle_iteration * pairs + per_particle)
+    step  = N * (iterations * per_particle_iteration * pairs + per_particle + finish * pairs)
             + iterations * per_pass + per_step
+
+(`finish`: the XSPH loop, or the XSPH and vorticity loops, when the config has them)
     pairs = 1 + pair_slope * (neighbours / neighbours_ref - 1)
     led   = led_base + led_per_led * LEDs + led_per_particle * N
 
@@ -62,9 +64,11 @@ def step_instructions(cfg, n: int | None = None, iterations: int | None = None) 
     n = _count(cfg) if n is None else n
     it = cfg.sim.iterations if iterations is None else iterations
     pairs = 1.0 + c["pair_slope"] * (neighbours(cfg) / c["neighbours_ref"] - 1.0)
-    extra = 0.0
-    if cfg.sim.xsph > 0 or cfg.sim.vorticity > 0:
-        extra = c["per_particle_finish_pairs"] * pairs
+    extra = 0.0  # the finish's neighbour loops (XSPH; vorticity confinement adds a second)
+    if cfg.sim.vorticity > 0:
+        extra = c.get("per_particle_vorticity", 0.0) * pairs
+    elif cfg.sim.xsph > 0:
+        extra = c.get("per_particle_xsph", 0.0) * pairs
     step = n * (it * c["per_particle_iteration"] * pairs + c["per_particle"] + extra) \
         + it * c.get("per_pass", 0.0) + c["per_step"]
     return max(step, 0.0)

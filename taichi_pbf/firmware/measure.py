@@ -216,6 +216,11 @@ def calibrate(cfg: Config, command: str) -> dict:
     big = bench(bench_config(cfg, n0).replace({"leds.width": 16, "leds.height": 16}))
     leds0 = cfg.leds.width * cfg.leds.height
     per_led = (big["led"] - base["led"]) / (256 - leds0)
+    # The finish's neighbour loops: XSPH alone, and with vorticity confinement (two loops).
+    off = {"sim.xsph": 0.0, "sim.vorticity": 0.0}
+    plain = bench(bench_config(cfg, n0).replace(off))
+    xsph = bench(bench_config(cfg, n0).replace({**off, "sim.xsph": 0.01}))
+    vort = bench(bench_config(cfg, n0).replace({**off, "sim.vorticity": 0.5}))
     cpi = measure_cpi(cfg)
     return {
         "command": command,
@@ -225,7 +230,8 @@ def calibrate(cfg: Config, command: str) -> dict:
         "per_particle": round(a_rest, 2),
         "per_pass": round(b_pass, 1),
         "per_step": round(b_rest, 1),
-        "per_particle_finish_pairs": 0.0,
+        "per_particle_xsph": round((xsph["1"] - plain["1"]) / n0, 2),
+        "per_particle_vorticity": round((vort["1"] - plain["1"]) / n0, 2),
         "pair_slope": round(slope, 4),
         "neighbours_ref": neighbours(cfg),
         "led_base": round(b_led - per_led * leds0, 1),
