@@ -217,7 +217,10 @@ def cmd_firmware(args) -> int:
                 f"{r['clock_hz'] / 1e6:g} MHz (report.md)")
     else:
         note = ""
-    print(f"wrote {out}/ for {board}: make -C {out} && make -C {out} flash{note}")
+    from .firmware.boards import BOARDS
+
+    then = "board-test" if BOARDS[board].emulated else "flash"
+    print(f"wrote {out}/ for {board}: make -C {out} && make -C {out} {then}{note}")
     return 0
 
 
