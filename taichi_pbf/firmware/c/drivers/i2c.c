@@ -44,6 +44,24 @@ void i2c_init(uint32_t pclk1_hz, uint32_t timeout_us)
     bus_setup();
 }
 
+/* A slave stopped mid-byte (a reset of the MCU during a read) can hold SDA low for ever; nine
+ * clocks on SCL, driven as a plain open-drain output, let it finish its byte and release the
+ * line; then the pin goes back to the peripheral. Bounded: nine pulses, no wait on the line. */
+static void bus_clear(void)
+{
+    const int port = FW_I2C_SCL_PORT, pin = FW_I2C_SCL_PIN;
+    uint32_t moder = REG_RD(GPIO_MODER(port));
+    REG_WR(GPIO_MODER(port), (moder & ~(3u << (2 * pin))) | (1u << (2 * pin)));
+    for (int k = 0; k < 18; k++) {
+        /* BSRR: set (release: open drain) on even k, reset (low) on odd k */
+        REG_WR(GPIO_BSRR(port), (k & 1) ? (1u << (pin + 16)) : (1u << pin));
+        for (volatile uint32_t d = 0; d < i2c_pclk1 / 800000u; d++) {
+        }
+    }
+    REG_WR(GPIO_BSRR(port), 1u << pin);
+    REG_WR(GPIO_MODER(port), moder);
+}
+
 static int fail(int err)
 {
     REG_SET(I2C_CR1, I2C_CR1_STOP);
@@ -52,6 +70,16 @@ static int fail(int err)
     else
         REG_WR(I2C_SR1, 0); /* clear AF */
     return err;
+}
+
+/* The bus idle (BUSY clear), after nine clocks and a peripheral reset if it was not. */
+static int bus_free(void)
+{
+    if (hw_wait_clear(I2C_SR2, I2C_SR2_BUSY, i2c_spins))
+        return 1;
+    bus_clear();
+    bus_setup();
+    return hw_wait_clear(I2C_SR2, I2C_SR2_BUSY, i2c_spins);
 }
 
 /* Wait for `flag` in SR1; a NACK (AF) or a bus error ends the wait early. */
@@ -88,7 +116,7 @@ static int start(uint8_t addr_byte)
 int i2c_write_reg(uint8_t addr, uint8_t reg, uint8_t value)
 {
     int err;
-    if (!hw_wait_clear(I2C_SR2, I2C_SR2_BUSY, i2c_spins))
+    if (!bus_free())
         return fail(I2C_TIMEOUT);
     if ((err = start((uint8_t)(addr << 1))) != I2C_OK)
         return fail(err);
@@ -105,7 +133,7 @@ int i2c_write_reg(uint8_t addr, uint8_t reg, uint8_t value)
 int i2c_read_regs(uint8_t addr, uint8_t reg, uint8_t *buf, int n)
 {
     int err;
-    if (!hw_wait_clear(I2C_SR2, I2C_SR2_BUSY, i2c_spins))
+    if (!bus_free())
         return fail(I2C_TIMEOUT);
     if ((err = start((uint8_t)(addr << 1))) != I2C_OK)
         return fail(err);

@@ -46,6 +46,7 @@
 #define GPIO_OTYPER(port) (GPIO_BASE(port) + 0x04u)
 #define GPIO_OSPEEDR(port) (GPIO_BASE(port) + 0x08u)
 #define GPIO_PUPDR(port) (GPIO_BASE(port) + 0x0Cu)
+#define GPIO_BSRR(port) (GPIO_BASE(port) + 0x18u)
 #define GPIO_AFRL(port) (GPIO_BASE(port) + 0x20u)
 #define GPIO_AFRH(port) (GPIO_BASE(port) + 0x24u)
 

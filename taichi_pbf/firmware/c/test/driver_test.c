@@ -85,6 +85,13 @@ static void test_faults(void)
     fake_reset();
     fake_i2c_mode(FAKE_I2C_WRONG_ID);
     check(mpu6050_init(3) == MPU_ERR_ID, "mpu6050: wrong WHO_AM_I refused");
+
+    fake_reset();
+    fake_i2c_mode(FAKE_I2C_STUCK);
+    i2c_init(42000000u, 500u);
+    check(mpu6050_init(3) == 0 && fake_writes(GPIO_BSRR(FW_I2C_SCL_PORT)) == 19u &&
+              ((fake_peek(GPIO_MODER(FW_I2C_SCL_PORT)) >> (2 * FW_I2C_SCL_PIN)) & 3u) == 2u,
+          "i2c: a bus held busy gets nine clocks on SCL, the pin back, and works");
 }
 
 static void test_clock(void)

@@ -3,6 +3,7 @@
 #include <stdio.h>
 #include <string.h>
 
+#include "board.h"
 #include "hw.h"
 #include "stm32f4.h"
 
@@ -10,7 +11,7 @@
 static uint32_t reg_addr[NREG], reg_val[NREG], reg_reads[NREG], reg_writes[NREG], reg_last[NREG];
 static int nreg;
 
-static int i2c_mode, crystal = 1, dma_stuck;
+static int i2c_mode, crystal = 1, dma_stuck, scl_pulses;
 static uint8_t mpu[128];
 static char log_buf[4096];
 /* The I2C model: after START, an address byte; writing: the first byte sets the register
@@ -42,6 +43,7 @@ void fake_reset(void)
     memset(reg_reads, 0, sizeof reg_reads);
     memset(reg_writes, 0, sizeof reg_writes);
     i2c_mode = FAKE_I2C_OK;
+    scl_pulses = 0;
     crystal = 1;
     dma_stuck = 0;
     memset(mpu, 0, sizeof mpu);
@@ -114,7 +116,8 @@ uint32_t fake_read(uint32_t addr)
             else
                 sr1 |= I2C_SR1_TXE;
         }
-        return 0; /* not busy */
+        /* FAKE_I2C_STUCK: a slave holds SDA until nine clocks on SCL free it */
+        return i2c_mode == FAKE_I2C_STUCK && scl_pulses < 9 ? I2C_SR2_BUSY : 0u;
     }
     if (addr == I2C_DR && i2c_read && i2c_phase == 2) {
         uint8_t v = mpu[i2c_ptr & 0x7Fu];
@@ -139,6 +142,8 @@ void fake_write(uint32_t addr, uint32_t v)
     int k = slot(addr);
     reg_writes[k]++;
     reg_last[k] = v;
+    if (addr == GPIO_BSRR(FW_I2C_SCL_PORT) && (v & (1u << (FW_I2C_SCL_PIN + 16))))
+        scl_pulses++; /* SCL driven low: one clock */
     if (addr == RCC_CR) {
         v &= ~(RCC_CR_HSERDY | RCC_CR_PLLRDY | RCC_CR_HSIRDY);
         if (v & RCC_CR_HSION)

@@ -8,7 +8,7 @@
 
 #include <stdint.h>
 
-enum { FAKE_I2C_OK, FAKE_I2C_NACK, FAKE_I2C_DEAD, FAKE_I2C_WRONG_ID };
+enum { FAKE_I2C_OK, FAKE_I2C_NACK, FAKE_I2C_DEAD, FAKE_I2C_WRONG_ID, FAKE_I2C_STUCK };
 
 void fake_reset(void);
 void fake_i2c_mode(int mode);
