@@ -290,7 +290,7 @@ def test_literals_are_exact():
 
 
 def test_sources_ship_with_the_package():
-    import fnmatch
+    from pathlib import PurePosixPath
 
     for name in firmware.SOURCES:
         assert (firmware.source_dir() / name).is_file(), name
@@ -304,7 +304,9 @@ def test_sources_ship_with_the_package():
     for path in (firmware.source_dir()).rglob("*"):
         if path.is_file():
             rel = str(path.relative_to(root))
-            assert any(fnmatch.fnmatch(rel, g) for g in globs), rel
+            # as setuptools globs: a * never crosses a /
+            assert any(len(PurePosixPath(rel).parts) == len(PurePosixPath(g).parts)
+                       and PurePosixPath(rel).match(g) for g in globs), rel
     assert (firmware.source_dir().parent / "calibration.json").is_file()
 
 
