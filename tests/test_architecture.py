@@ -29,10 +29,12 @@ FLOORS = [
 ]
 # Commands built on other commands' parts.
 SIDEWAYS = {("taichi_pbf.tune", "taichi_pbf.sweep"), ("taichi_pbf.tune", "taichi_pbf.firmware")}
-# The LED stage's choice lists are declared beside the code that implements them; the config
-# (one floor down) names them in its declarations. Pure numpy modules, no upward reach.
+# Choice lists declared beside the code that implements them (the LED stage's modes and
+# corners, the firmware's boards), which the config names in its declarations; none of them
+# reaches back to the config (test_no_circles).
 DECLARED_BESIDE_CODE = {("taichi_pbf.config", "taichi_pbf.leds.layout"),
-                        ("taichi_pbf.config", "taichi_pbf.leds.pipeline")}
+                        ("taichi_pbf.config", "taichi_pbf.leds.pipeline"),
+                        ("taichi_pbf.config", "taichi_pbf.firmware.boards")}
 
 
 def _modules() -> dict[str, Path]:

@@ -17,7 +17,7 @@ from taichi_pbf import cli, firmware
 from taichi_pbf.config import Config, load_config
 from taichi_pbf.errors import ConfigError
 from taichi_pbf.firmware.boards import BOARDS
-from taichi_pbf.firmware.folder import GENERATED
+from taichi_pbf.firmware.sources import GENERATED
 
 ROOT = Path(__file__).resolve().parent.parent
 PATCH = ROOT / "configs" / "patch.yaml"

@@ -30,12 +30,12 @@ _LAZY = {
     "frame_steps": "golden", "board_expect_vectors": "golden", "board_expect_header": "golden",
     "golden_vectors": "golden", "golden_header": "golden", "level_lipschitz": "golden",
     "channel_slope": "golden",
-    "SOURCES": "folder", "source_dir": "folder", "write_folder": "folder",
+    "SOURCES": "sources", "source_dir": "sources", "write_folder": "folder",
     "TABLE_N": "measure", "TABLE_ITERATIONS": "measure", "missing_tools": "measure",
     "parse_sizes": "measure", "parse_emulate": "measure", "bench_config": "measure",
     "measure_table": "measure", "measure_folder": "measure", "parse_board_test": "measure",
     "REPORT_KEYS": "report", "write_reports": "report", "report_data": "report",
-    "GENERATED": "folder", "source_files": "folder",
+    "GENERATED": "sources", "source_files": "sources",
     "ms_range": "report", "report_text": "report", "CPI_RANGE": "report", "MCU_HZ": "report",
 }
 

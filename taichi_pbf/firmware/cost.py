@@ -47,7 +47,7 @@ def calibration() -> dict:
 
 
 def _count(cfg) -> int:
-    from ..config import particle_count
+    from ..geometry import particle_count
 
     return particle_count(cfg)
 

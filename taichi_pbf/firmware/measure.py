@@ -21,9 +21,9 @@ from pathlib import Path
 
 from ..config import Config
 from ..scene import initial_positions
-from .folder import EMULATOR_BOARD, source_dir, source_files
 from .golden import gentle_start
 from .headers import board_header, board_makefile, config_header
+from .sources import EMULATOR_BOARD, source_dir, source_files, write_sources
 
 TABLE_N = (64, 128, 256, 512)
 TABLE_ITERATIONS = (1, 2, 3, 4)
@@ -247,10 +247,11 @@ def calibrate(cfg: Config, command: str) -> dict:
 def measure_cpi(cfg: Config) -> dict:
     """Cycles per instruction of the golden test's solver and LED stage (cpi.py)."""
     from . import cpi as cpi_model
-    from .folder import write_folder
+    from .boards import board
 
+    cfg = cfg.replace({"firmware.board": EMULATOR_BOARD})  # the folder's own board
     with tempfile.TemporaryDirectory(prefix="taichi-pbf-cpi-") as tmp:
-        write_folder(cfg, Path(tmp), board=EMULATOR_BOARD, measure=False)
+        write_sources(cfg, Path(tmp), board(EMULATOR_BOARD))
         _make(Path(tmp), "arm")
         count, best, worst, _mix, _pf = cpi_model.run(Path(tmp))
     return {"best": round(best / count, 3), "worst": round(worst / count, 3)}
