@@ -10,11 +10,12 @@ import platform
 
 import numpy as np
 
-from . import __version__
+from . import __version__, look
 
 SUMMARY_METRICS = ("compression_mean", "compression_max", "kinetic_energy_mean", "lit_mean",
                    "flicker", "mean_ma", "peak_ma", "mean_mw", "runtime_h", "steps_per_s",
-                   "steps", "sim_time_s", "led_count")
+                   "steps", "sim_time_s", "led_count") + look.SUMMARY  # look: docs/metrics.md
+TEXT_METRICS = look.TEXT  # summary values that are words (the regime): filter, not rank
 
 
 def frame_metrics(diag, led) -> dict:

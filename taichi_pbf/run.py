@@ -24,6 +24,7 @@ from .errors import ConfigError, SimulationError
 from .gravity import gravity_source
 from .leds import LedStage
 from .leds import export as led_export
+from .look import LookMeter
 from .metrics import SUMMARY_METRICS, flicker_of, frame_metrics, summary, summary_line, versions
 from .previews import Views, layout_picture
 from .progress import Progress
@@ -191,6 +192,7 @@ class Record:
         self.led_frames = []
         self.positions = []
         self.error: str | None = None
+        self.look = LookMeter.for_config(cfg)  # squish, surface noise, splash, regime
 
     def add(self, fr: Frame) -> None:
         if self.views and fr.index % self.cfg.render.stride == 0:
@@ -199,7 +201,8 @@ class Record:
         if self.cfg.output.particles:
             self.positions.append(fr.positions)
         self.per_frame.append({"frame": fr.index, "t": round(fr.t, 9),
-                               **frame_metrics(fr.diagnostics, fr.led)})
+                               **frame_metrics(fr.diagnostics, fr.led),
+                               **self.look.add(fr.t, fr.positions, fr.velocities, fr.gravity)})
 
     def fail(self, message: str) -> None:
         if self.error is None:
@@ -239,7 +242,7 @@ class Record:
             "status": "failed" if self.error else "done",
             "error": self.error,
             "summary": summary(self.per_frame, current_ma, self.stage, sim, clock,
-                               flicker_of(self.led_frames)),
+                               flicker_of(self.led_frames)) | self.look.summary(),
             "wall_time_s": {k: round(v, 4) for k, v in clock.items()} | {"total": round(wall, 4)},
             "batch_size": sim.nsim,
             "versions": versions(),

@@ -180,7 +180,7 @@ def write_plots(out: Path, sweep: Sweep, rows: list[dict]) -> list[str]:
             for g, members in by_group.items():
                 pts = [(r["params"][key] if numeric else pos[format_value(r["params"][key])],
                         r["metrics"].get(metric)) for r in members]
-                pts = sorted((x, y) for x, y in pts if y is not None)
+                pts = sorted((x, y) for x, y in pts if _is_number(y))  # not the regime
                 if not pts:
                     continue
                 xs, ys = zip(*pts, strict=True)

@@ -24,7 +24,7 @@ import yaml
 from ..config import SECTIONS, Config, read_yaml
 from ..errors import ConfigError
 from ..inputs import read_text, yaml_loader
-from ..metrics import SUMMARY_METRICS
+from ..metrics import SUMMARY_METRICS, TEXT_METRICS
 from ..params import (
     Param,
     Section,
@@ -55,7 +55,8 @@ RANDOM = Section("random", "Random samples: every listed key drawn n times, repr
           "{choices: [...]}", required=True),
 ))
 OBJECTIVE = Section("objective", "What ranking.md and the contact sheet rank the runs by.", (
-    Param("metric", "choice", "flicker", "Summary metric to rank by", choices=KNOWN_METRICS),
+    Param("metric", "choice", "flicker", "Summary metric to rank by",
+          choices=tuple(m for m in KNOWN_METRICS if m not in TEXT_METRICS)),
     Param("goal", "choice", "min", "min: lower is better, max: higher is better",
           choices=("min", "max")),
 ))

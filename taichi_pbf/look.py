@@ -1,0 +1,379 @@
+"""What looks like water: squish, surface noise, splash and regime, measured from the particles.
+
+The seed post judges its fluid by three qualities that the solver's own diagnostics do not name:
+a *squishy* fluid (the bottom of a column denser than the top), a *noisy surface* (surface
+particles jittering and crowding), and too little *splash* (few separated particles thrown into
+the air). `LookMeter` measures them frame by frame from the positions and velocities the run
+loop has already read back (numpy only: no kernel launch, no Taichi), and summarises them per
+run; `docs/metrics.md` gives every formula.
+
+    meter = LookMeter.for_config(cfg)
+    for each frame: row = meter.add(t, positions, velocities, gravity)
+    meter.summary()   # {"squish": ..., "surface_noise": ..., "splash_rate": ..., "regime": ...}
+
+This module imports neither the solver nor Taichi: the sweep spec checks metric names against
+`SUMMARY` without them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+# Numeric summary metrics, then the text one. Sweeps and tune may rank by the numbers and
+# filter on the regime.
+NUMERIC = ("squish", "area_ratio", "surface_noise", "surface_close", "splash_rate",
+           "splash_count", "splash_height", "sloshing_s", "density_ratio", "detached_share")
+TEXT = ("regime",)
+SUMMARY = NUMERIC + TEXT
+REGIMES = ("liquid", "spray", "clumped")
+FRAME_KEYS = ("steady", "detached", "squish", "area_ratio", "surface_vrms", "surface_close",
+              "density_ratio")
+
+
+@dataclass(frozen=True)
+class LookSettings:
+    """The thresholds of the look metrics (docs/metrics.md); lengths as fractions of h."""
+
+    settle_s: float = 0.5  # gravity constant this long -> a steady frame (squish, surface)
+    warmup_s: float = 0.5  # splash and the regime are not counted before this time
+    link: float = 1.0  # particles closer than link * h (at most 1) belong to one body
+    small: int = 4  # bodies of at most this many particles are detached drops
+    hold_frames: int = 3  # a drop counts as a splash once detached this many frames in a row
+    close: float = 0.25  # surface pairs closer than close * h count as crowded
+    surface_depth: float = 0.5  # surface particles: within this depth of their column's top
+    column: float = 0.5  # lateral width of the columns that find the top
+    moving: float = 0.05  # body RMS speed above moving * sqrt(|g| h): sloshing
+    spray_below: float = 0.85  # regime: median density ratio below this is spray
+    clumped_above: float = 1.15  # and above this, clumped
+    spray_detached: float = 0.2  # or more than this share of particles detached: spray
+
+
+DEFAULT = LookSettings()
+
+
+# --- geometry --------------------------------------------------------------------------------
+
+
+def pairs_within(pos: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """All pairs closer than `radius`, each once, by a cell list of cell size `radius`: index
+    arrays i, j and distances r. O(N) for a fluid at any density that fits memory."""
+    pos = np.asarray(pos, np.float64)
+    n = len(pos)
+    if n < 2:
+        e = np.zeros(0, np.int64)
+        return e, e, np.zeros(0)
+    cell = np.floor((pos - pos.min(axis=0)) / radius).astype(np.int64)
+    ny = int(cell[:, 1].max()) + 3
+    key = (cell[:, 0] + 1) * ny + (cell[:, 1] + 1)
+    order = np.argsort(key, kind="stable")
+    skey = key[order]
+    out_i, out_j = [], []
+    idx = np.arange(n)
+    for dx, dy in ((0, 0), (1, -1), (1, 0), (1, 1), (0, 1)):  # half stencil: each pair once
+        nk = key + dx * ny + dy
+        lo = np.searchsorted(skey, nk, "left")
+        hi = np.searchsorted(skey, nk, "right")
+        cnt = hi - lo
+        total = int(cnt.sum())
+        if total == 0:
+            continue
+        ii = np.repeat(idx, cnt)
+        start = np.repeat(lo - (np.cumsum(cnt) - cnt), cnt)
+        jj = order[start + np.arange(total)]
+        if dx == 0 and dy == 0:
+            keep = jj > ii
+            ii, jj = ii[keep], jj[keep]
+        out_i.append(ii)
+        out_j.append(jj)
+    if not out_i:
+        e = np.zeros(0, np.int64)
+        return e, e, np.zeros(0)
+    i, j = np.concatenate(out_i), np.concatenate(out_j)
+    d = pos[i] - pos[j]
+    r = np.sqrt((d * d).sum(axis=1))
+    keep = r < radius
+    return i[keep], j[keep], r[keep]
+
+
+def poly6(r, h: float):
+    """The 2D poly6 kernel 4 / (pi h^8) (h^2 - r^2)^3 for r < h."""
+    q = np.maximum(h * h - np.asarray(r, np.float64) ** 2, 0.0)
+    return 4.0 / (math.pi * h**8) * q**3
+
+
+def densities(n: int, i, j, r, h: float, mass: float) -> np.ndarray:
+    """SPH densities rho_k = sum_l m W(r_kl) (the particle itself included) from the pairs."""
+    w = mass * poly6(r, h)
+    rho = np.full(n, mass * poly6(0.0, h))
+    np.add.at(rho, i, w)
+    np.add.at(rho, j, w)
+    return rho
+
+
+def bodies(n: int, i, j) -> np.ndarray:
+    """Connected components of the pair graph: a label per particle (the smallest index of its
+    body), by min-label propagation with pointer jumping."""
+    lab = np.arange(n)
+    if len(i) == 0:
+        return lab
+    while True:
+        m = np.minimum(lab[i], lab[j])
+        new = lab.copy()
+        np.minimum.at(new, i, m)
+        np.minimum.at(new, j, m)
+        while True:  # pointer jumping: every label points at its own root
+            jumped = new[new]
+            if np.array_equal(jumped, new):
+                break
+            new = jumped
+        if np.array_equal(new, lab):
+            return lab
+        lab = new
+
+
+def field_area(pos: np.ndarray, h: float, mass: float, rest_density: float,
+               box, threshold: float = 0.5) -> float:
+    """Area of the box where the SPH density field sum_k m W(|x - x_k|) reaches threshold *
+    rest density, on a grid of pitch h / 4. The walls mirror the particles within h of them
+    (fluid resting on a wall fills the box up to the wall, as fluid beyond it would)."""
+    pitch = h / 4
+    w, hh = float(box[0]), float(box[1])
+    pos = np.asarray(pos, np.float64)
+    ghosts = [pos]
+    for axis, wall in ((0, 0.0), (0, w), (1, 0.0), (1, hh)):
+        near = np.abs(pos[:, axis] - wall) < h
+        g = pos[near].copy()
+        g[:, axis] = 2 * wall - g[:, axis]
+        ghosts.append(g)
+    pos = np.concatenate(ghosts)
+    nx, ny = max(1, int(math.ceil(w / pitch))), max(1, int(math.ceil(hh / pitch)))
+    grid = np.zeros((nx, ny))
+    reach = int(math.ceil(h / pitch))
+    offs = np.arange(-reach, reach + 1)
+    ox, oy = np.meshgrid(offs, offs, indexing="ij")
+    ox, oy = ox.ravel(), oy.ravel()
+    base = np.floor(pos / pitch).astype(np.int64)
+    cx = base[:, 0:1] + ox[None, :]
+    cy = base[:, 1:2] + oy[None, :]
+    ok = (cx >= 0) & (cx < nx) & (cy >= 0) & (cy < ny)
+    px = (cx + 0.5) * pitch - pos[:, 0:1]
+    py = (cy + 0.5) * pitch - pos[:, 1:2]
+    wgt = mass * poly6(np.sqrt(px * px + py * py), h)
+    np.add.at(grid, (cx[ok], cy[ok]), wgt[ok])
+    return float((grid >= threshold * rest_density).sum()) * pitch * pitch
+
+
+def extents(key: np.ndarray, value: np.ndarray, width: float):
+    """For each particle, the least and greatest `value` among the particles in its bin of
+    `key` (bins of `width`): the bottom and top of its column, or the ends of its row."""
+    b = np.floor(key / width).astype(np.int64)
+    b -= b.min()
+    hi = np.full(int(b.max()) + 1, -np.inf)
+    lo = np.full(int(b.max()) + 1, np.inf)
+    np.maximum.at(hi, b, value)
+    np.minimum.at(lo, b, value)
+    return lo[b], hi[b]
+
+
+def local_fluctuation(vel: np.ndarray, n: int, i, j, r, h: float) -> np.ndarray:
+    """|v_k - mean of its neighbours' velocities| (poly6-weighted, itself left out): the part
+    of a particle's motion its neighbourhood does not share (jitter, not a wave)."""
+    w = poly6(r, h)
+    wsum = np.zeros(n)
+    vsum = np.zeros((n, 2))
+    np.add.at(wsum, i, w)
+    np.add.at(wsum, j, w)
+    np.add.at(vsum, i, w[:, None] * vel[j])
+    np.add.at(vsum, j, w[:, None] * vel[i])
+    has = wsum > 0
+    mean = np.where(has[:, None], vsum / np.where(has, wsum, 1.0)[:, None], vel)
+    d = vel - mean
+    return np.sqrt((d * d).sum(axis=1))
+
+
+# --- the meter -------------------------------------------------------------------------------
+
+
+@dataclass
+class _Episode:
+    start: float
+    peak: float = 0.0
+    counted: bool = False
+
+
+@dataclass
+class LookMeter:
+    """Per-frame look metrics of one simulation, and their run summary."""
+
+    n: int
+    h: float
+    mass: float
+    rest_density: float
+    box: tuple
+    settings: LookSettings = DEFAULT
+    rows: list = field(default_factory=list)
+
+    def __post_init__(self):
+        self._g_last = None  # gravity of the previous frame
+        self._g_since = 0.0  # time since when gravity has been what it is
+        self._prev_t = None
+        self._streak = np.zeros(self.n, np.int64)
+        self._episodes: dict[int, _Episode] = {}
+        self._events: list[_Episode] = []
+        self._sloshing = 0.0
+        self._post = []  # (density_ratio, detached share) of frames after warm-up
+
+    @classmethod
+    def for_config(cls, cfg, n: int | None = None, settings: LookSettings = DEFAULT):
+        from .config import particle_count
+
+        s = cfg.sim
+        return cls(n=particle_count(cfg) if n is None else n, h=s.h, mass=s.mass,
+                   rest_density=s.rest_density, box=tuple(s.box), settings=settings)
+
+    # -- one frame --------------------------------------------------------------------------
+
+    def add(self, t: float, positions, velocities, gravity) -> dict:
+        """Measure one frame; returns its row (FRAME_KEYS; None where not measured)."""
+        st, h = self.settings, self.h
+        pos = np.asarray(positions, np.float64)
+        vel = np.asarray(velocities, np.float64)
+        g = np.asarray(gravity, np.float64).reshape(2)
+        dt_frame = 0.0 if self._prev_t is None else t - self._prev_t
+        self._prev_t = t
+        if self._g_last is None or not np.allclose(g, self._g_last, rtol=1e-6, atol=1e-9):
+            self._g_since = t
+        self._g_last = g
+        gmag = float(np.hypot(*g))
+        steady = t - self._g_since >= st.settle_s - 1e-9 and gmag > 1e-9
+
+        i, j, r = pairs_within(pos, h)
+        rho = densities(self.n, i, j, r, h, self.mass)
+        ratio = rho / self.rest_density
+        linked = r < st.link * h
+        lab = bodies(self.n, i[linked], j[linked])
+        sizes = np.bincount(lab, minlength=self.n)
+        main_label = int(np.argmax(sizes))
+        main = lab == main_label
+        detached = (~main) & (sizes[lab] <= st.small)
+
+        down = g / gmag if gmag > 1e-9 else np.array([0.0, -1.0])
+        across = np.array([-down[1], down[0]])
+        z = -(pos @ down)  # height against gravity
+        lat = pos @ across
+        z_top = float(z[main].max())
+
+        # Splash: drops detached for hold_frames frames in a row, once per episode.
+        self._streak = np.where(detached, self._streak + 1, 0)
+        above = np.maximum(z - z_top, 0.0)
+        for k in np.flatnonzero(detached):
+            ep = self._episodes.get(int(k))
+            if ep is None:
+                ep = self._episodes[int(k)] = _Episode(start=t)
+            ep.peak = max(ep.peak, float(above[k]))
+            if not ep.counted and self._streak[k] >= st.hold_frames:
+                ep.counted = True
+        for k in [k for k in self._episodes if not detached[k]]:
+            self._close(self._episodes.pop(k))
+
+        vmain = vel[main]
+        vrel = vmain - vmain.mean(axis=0)
+        body_rms = float(np.sqrt((vrel * vrel).sum(axis=1).mean())) if len(vmain) else 0.0
+        post = t >= st.warmup_s - 1e-9
+        if post:
+            moving = body_rms > st.moving * math.sqrt(max(gmag, 1e-12) * h)
+            if not steady or moving:
+                self._sloshing += dt_frame
+            self._post.append((float(np.median(ratio)), float(detached.mean())))
+
+        row = {"steady": bool(steady), "detached": int(detached.sum()), "squish": None,
+               "area_ratio": None, "surface_vrms": None, "surface_close": None,
+               "density_ratio": round(float(np.median(ratio)), 6)}
+        if steady:
+            row.update(self._steady(pos, vel, ratio, main, z, lat, i, j, r))
+        self.rows.append(row)
+        return row
+
+    def _close(self, ep: _Episode) -> None:
+        if ep.counted and ep.start >= self.settings.warmup_s - 1e-9:
+            self._events.append(ep)
+
+    def _steady(self, pos, vel, ratio, main, z, lat, i, j, r) -> dict:
+        st, h = self.settings, self.h
+        out = {}
+        bottom, top = extents(lat[main], z[main], st.column * h)
+        left, right = extents(z[main], lat[main], st.column * h)
+        depth = np.full(self.n, np.nan)
+        depth[main] = top - z[main]
+        surface = main & (depth <= st.surface_depth * h)
+        # Squish: the deepest third of the interior (at least h from every edge of the body
+        # and from the walls, so every particle has its whole kernel support) against the
+        # shallowest third.
+        w, hh = self.box
+        off_wall = ((pos[:, 0] >= h) & (pos[:, 0] <= w - h) & (pos[:, 1] >= h)
+                    & (pos[:, 1] <= hh - h))
+        inside = np.zeros(self.n, bool)
+        zm, lm = z[main], lat[main]
+        inside[main] = ((top - zm >= h) & (zm - bottom >= h) & (lm - left >= h)
+                        & (right - lm >= h))
+        inner = inside & off_wall
+        if inner.sum() >= 6:
+            d, rho = depth[inner], ratio[inner]
+            order = np.argsort(d, kind="stable")
+            third = len(order) // 3
+            shallow, deep = rho[order[:third]].mean(), rho[order[-third:]].mean()
+            out["squish"] = round(float(deep / shallow - 1.0), 6)
+        area = field_area(pos, h, self.mass, self.rest_density, self.box)
+        out["area_ratio"] = round(area / (self.n * self.mass / self.rest_density), 6)
+        if surface.sum() >= 2:
+            jitter = local_fluctuation(vel, self.n, i, j, r, h)[surface]
+            out["surface_vrms"] = round(float(np.sqrt((jitter * jitter).mean())), 6)
+            both = surface[i] & surface[j]
+            if both.any():
+                out["surface_close"] = round(float((r[both] < st.close * h).mean()), 6)
+        return out
+
+    # -- the run ----------------------------------------------------------------------------
+
+    def summary(self) -> dict:
+        """The run's look summary (SUMMARY keys; None where nothing was measured)."""
+        for k in list(self._episodes):  # drops still in the air at the end
+            self._close(self._episodes.pop(k))
+
+        def mean_of(key):
+            vals = [r[key] for r in self.rows if r[key] is not None]
+            return float(np.mean(vals)) if vals else None
+
+        events = self._events
+        post = np.array(self._post) if self._post else np.zeros((0, 2))
+        density = float(post[:, 0].mean()) if len(post) else None
+        share = float(post[:, 1].mean()) if len(post) else None
+        out = {
+            "squish": mean_of("squish"),
+            "area_ratio": mean_of("area_ratio"),
+            "surface_noise": mean_of("surface_vrms"),
+            "surface_close": mean_of("surface_close"),
+            "splash_rate": (len(events) / self._sloshing) if self._sloshing > 0 else 0.0,
+            "splash_count": len(events),
+            "splash_height": float(np.mean([e.peak for e in events])) if events else 0.0,
+            "sloshing_s": self._sloshing,
+            "density_ratio": density,
+            "detached_share": share,
+        }
+        out["regime"] = regime_of(density, share, self.settings)
+        return out
+
+
+def regime_of(density_ratio: float | None, detached_share: float | None,
+              settings: LookSettings = DEFAULT) -> str | None:
+    """liquid, spray (median density well below rest, or many drops) or clumped (well above)."""
+    if density_ratio is None:
+        return None
+    if density_ratio > settings.clumped_above:
+        return "clumped"
+    if density_ratio < settings.spray_below or (detached_share or 0.0) > settings.spray_detached:
+        return "spray"
+    return "liquid"
