@@ -13,6 +13,7 @@ from .runtime import ARCHS
 EPILOG = """commands:
   run CONFIG        one simulation -> previews, LED frames and exports, metrics (a run folder)
   sweep SPEC        many simulations (grid/zip/random) -> summary table, plots, contact sheet
+  tune SPEC         search constants with Optuna for the look (splash, surface noise, squish)
   validate [CASE]   dam break against Martin & Moyce, hydrostatic tank -> report.md
   stream CONFIG     play a run's LED frames live to a WLED matrix over DDP
   firmware CONFIG   C solver + LED stage for a microcontroller, golden test, cost report
@@ -66,6 +67,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     _max_memory(p)
 
+    _tune_parser(sub)
+
     p = sub.add_parser("validate", help="run validation cases and write report.md")
     p.add_argument("cases", nargs="*", help="cases to run (default: all)")
     p.add_argument("--resolution", type=int, help="particles across the dam-break column")
@@ -111,6 +114,27 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--update", metavar="README", help="rewrite the reference between the "
                    "<!-- params:begin --> and <!-- params:end --> markers of this file instead")
     return ap
+
+
+def _tune_parser(sub) -> None:
+    p = sub.add_parser("tune", help="search constants with Optuna (docs/tune.md)")
+    p.add_argument("spec", help="tune YAML (base config + params, objectives, constraints)")
+    p.add_argument("--out", help="tune folder (default: runs/<spec name>)")
+    p.add_argument("--trials", type=int, help="trials in the study when it ends (spec: trials)")
+    p.add_argument("--storage", metavar="URL", help="SQLAlchemy URL of the study (default: "
+                   "sqlite:///<out>/study.db)")
+    p.add_argument("--executor", choices=("local", "processes", "dask"), default="local",
+                   help="where a batch runs: this process, worker processes, or Dask")
+    p.add_argument("--workers", type=int, default=None, help="worker processes")
+    p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786")
+    p.add_argument("--quiet", action="store_true")
+    _max_memory(p)
+
+
+def cmd_tune(args) -> int:
+    from .tune import main as tune_main
+
+    return tune_main(args)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -237,3 +261,4 @@ def cmd_params(args) -> int:
 COMMANDS = {"run": cmd_run, "sweep": cmd_sweep, "validate": cmd_validate, "stream": cmd_stream,
             "firmware": cmd_firmware, "live": cmd_live, "schema": cmd_schema,
             "params": cmd_params}
+COMMANDS["tune"] = cmd_tune

@@ -1,0 +1,376 @@
+"""A tune's outputs: trials.csv, the Pareto front (pareto.png and its table in report.md), the
+front's run folders with previews and their contact sheet (the sweep's), best.yaml for the
+chosen trial and best/trial-NNNN.yaml for every trial of the front, and report.md."""
+
+from __future__ import annotations
+
+import csv
+import io
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ..atomic import write_bytes, write_json, write_text
+from ..config import Config
+from ..sweep.spec import PlannedRun, Sweep, digest_of, format_value
+from .spec import FIRMWARE_METRICS, TuneSpec
+from .study import CONSTRAINTS_KEY, METRICS_KEY, TuneResult, metric_value, trial_values
+
+PATH_KEYS = (("gravity", "trace"), ("gravity", "recorded"), ("leds", "ledmap"))
+
+
+class _FrontRun(PlannedRun):
+    """A front trial as the sweep's contact sheet reads runs: its folder is its label."""
+
+    @property
+    def run_id(self) -> str:
+        return self.label
+
+
+def _name(o: dict) -> str:
+    return o["metric"] + (f"@{o['board']}" if o["metric"] in FIRMWARE_METRICS else "")
+
+
+def feasible(t) -> bool:
+    return t.state.name == "COMPLETE" and all(v <= 0 for v in t.user_attrs.get(CONSTRAINTS_KEY,
+                                                                               []))
+
+
+def pareto(spec: TuneSpec, trials) -> list:
+    """The feasible complete trials that no other feasible trial dominates, by number."""
+    pts = [(t, np.array([(-1 if o["goal"] == "max" else 1) * v
+                         for o, v in zip(spec.objectives, t.values, strict=True)]))
+           for t in trials if feasible(t)]
+    front = []
+    for t, p in pts:
+        if not any(np.all(q <= p) and np.any(q < p) for _, q in pts):
+            front.append(t)
+    # Equal points: keep the first trial only.
+    seen, out = set(), []
+    for t in sorted(front, key=lambda t: t.number):
+        key = tuple(t.values)
+        if key not in seen:
+            seen.add(key)
+            out.append(t)
+    return out
+
+
+def choose(spec: TuneSpec, front: list):
+    """The front's trial nearest the ideal point, each objective scaled to [0, 1] over the
+    front (one objective: simply the best)."""
+    if not front:
+        return None
+    vals = np.array([[(-1 if o["goal"] == "max" else 1) * v
+                      for o, v in zip(spec.objectives, t.values, strict=True)] for t in front])
+    lo, hi = vals.min(axis=0), vals.max(axis=0)
+    scaled = (vals - lo) / np.where(hi > lo, hi - lo, 1.0)
+    dist = np.sqrt((scaled ** 2).sum(axis=1))
+    return front[int(np.argmin(dist))]
+
+
+def best_config(spec: TuneSpec, t) -> Config:
+    cfg = spec.config(trial_values(spec, t.params), name=f"trial-{t.number:04d}")
+    return cfg
+
+
+def config_yaml(cfg: Config, comment: str) -> str:
+    """A full config that `taichi-pbf run` and `taichi-pbf firmware` take as it is, from any
+    folder: file paths made absolute, output.dir emptied."""
+    raw = cfg.to_dict()
+    for section, key in PATH_KEYS:
+        if raw[section].get(key):
+            raw[section][key] = str(cfg.resolve_path(raw[section][key]).resolve())
+    raw["output"]["dir"] = ""
+    lines = "".join(f"# {line}\n" for line in comment.splitlines())
+    return lines + yaml.safe_dump(raw, sort_keys=False)
+
+
+def _num(v) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return format_value(v)
+
+
+def write_report(result: TuneResult, study) -> None:
+    spec, out = result.spec, result.out
+    trials = sorted(study.get_trials(deepcopy=False), key=lambda t: t.number)
+    front = pareto(spec, trials)
+    chosen = choose(spec, front)
+    result.front = [t.number for t in front]
+    result.chosen = chosen.number if chosen is not None else None
+    files = ["study.db"] if result.storage.startswith("sqlite:///") and \
+        Path(result.storage[len("sqlite:///"):]).parent.resolve() == out.resolve() else []
+    files += _write_trials(out, spec, trials, front)
+    files += _plot(out, spec, trials, front, chosen)
+    shown = front[:spec.front["count"]]
+    files += _write_best(out, spec, shown, chosen)
+    files += _front_runs(out, spec, shown)
+    _write_md(out, spec, result, trials, front, shown, chosen)
+    files.append("report.md")
+    result.files = files
+
+
+def _columns(spec):
+    metrics = [_name(o) for o in spec.objectives]
+    for c in spec.constraints:
+        n = _name(c)
+        if n not in metrics:
+            metrics.append(n)
+    return metrics
+
+
+def _value(t, name):
+    m = t.user_attrs.get(METRICS_KEY) or {}
+    metric, _, board = name.partition("@")
+    return metric_value(m, metric, board or None)
+
+
+def _write_trials(out: Path, spec: TuneSpec, trials, front) -> list[str]:
+    on_front = {t.number for t in front}
+    cols = _columns(spec)
+    header = ["trial", "state", "feasible", "front"] + spec.keys + cols + ["wall_s", "error"]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    rows = []
+    for t in trials:
+        values = trial_values(spec, t.params) if len(t.params) == len(spec.space) else {}
+        clock = (t.user_attrs.get(METRICS_KEY) or {}).get("clock") or {}
+        row = {"trial": t.number, "state": t.state.name, "feasible": feasible(t),
+               "front": t.number in on_front, "params": values,
+               "metrics": {c: _value(t, c) for c in cols},
+               "constraints": t.user_attrs.get(CONSTRAINTS_KEY),
+               "wall_s": clock.get("total"), "error": t.user_attrs.get("error"),
+               "worker": (t.user_attrs.get(METRICS_KEY) or {}).get("worker")}
+        rows.append(row)
+        w.writerow([t.number, t.state.name, row["feasible"], row["front"]]
+                   + [format_value(values.get(k)) if k in values else "" for k in spec.keys]
+                   + ["" if row["metrics"][c] is None else row["metrics"][c] for c in cols]
+                   + ["" if row["wall_s"] is None else round(row["wall_s"], 4),
+                      row["error"] or ""])
+    write_text(out / "trials.csv", buf.getvalue())
+    write_json(out / "trials.json", {"tune": spec.name, "objectives": spec.objectives,
+                                     "constraints": spec.constraints, "params": spec.keys,
+                                     "trials": rows})
+    return ["trials.csv", "trials.json"]
+
+
+def _plot(out, spec, trials, front, chosen) -> list[str]:
+    from matplotlib.figure import Figure
+
+    done = [t for t in trials if t.state.name == "COMPLETE"]
+    if not done:
+        return []
+    names = [_name(o) for o in spec.objectives]
+    arrows = [" (higher is better)" if o["goal"] == "max" else " (lower is better)"
+              for o in spec.objectives]
+    ok = [t for t in done if feasible(t)]
+    bad = [t for t in done if not feasible(t)]
+    fig = Figure(figsize=(6.0, 4.4), dpi=100)
+    ax = fig.add_subplot()
+    if len(names) == 1:
+        xs = [t.number for t in done]
+        ax.scatter([t.number for t in bad], [t.values[0] for t in bad], marker="x", s=14,
+                   color="0.7", label="infeasible")
+        ax.scatter([t.number for t in ok], [t.values[0] for t in ok], s=14, color="C0",
+                   label="feasible")
+        best, line = None, []
+        sign = -1 if spec.objectives[0]["goal"] == "max" else 1
+        for t in sorted(ok, key=lambda t: t.number):
+            if best is None or sign * t.values[0] < sign * best:
+                best = t.values[0]
+            line.append((t.number, best))
+        if line:
+            ax.step(*zip(*line, strict=True), where="post", color="C1", label="best so far")
+        ax.set_xlabel("trial")
+        ax.set_ylabel(names[0] + arrows[0])
+        ax.set_xlim(min(xs) - 1, max(xs) + 1)
+    else:
+        i, j = 0, 1
+        ax.scatter([t.values[i] for t in bad], [t.values[j] for t in bad], marker="x", s=14,
+                   color="0.7", label="infeasible (constraints)")
+        ax.scatter([t.values[i] for t in ok], [t.values[j] for t in ok], s=14, color="C0",
+                   alpha=0.6, label="feasible")
+        fr = sorted(front, key=lambda t: t.values[i])
+        ax.plot([t.values[i] for t in fr], [t.values[j] for t in fr], "-o", color="C3", ms=5,
+                label="Pareto front")
+        if chosen is not None:
+            ax.scatter([chosen.values[i]], [chosen.values[j]], marker="*", s=220, color="gold",
+                       edgecolors="k", zorder=5, label=f"chosen: trial {chosen.number}")
+        ax.set_xlabel(names[i] + arrows[i])
+        ax.set_ylabel(names[j] + arrows[j])
+        if len(names) > 2:
+            ax.set_title(f"first two of {len(names)} objectives", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(f"tune {spec.name}: {len(done)} complete trials", fontsize=10)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    write_bytes(out / "pareto.png", buf.getvalue())
+    return ["pareto.png"]
+
+
+def _write_best(out, spec, shown, chosen) -> list[str]:
+    files = []
+    (out / "best").mkdir(exist_ok=True)
+    for t in shown:
+        cfg = best_config(spec, t)
+        text = config_yaml(cfg, _comment(spec, t))
+        write_text(out / "best" / f"trial-{t.number:04d}.yaml", text)
+        files.append(f"best/trial-{t.number:04d}.yaml")
+        if chosen is not None and t.number == chosen.number:
+            write_text(out / "best.yaml", text)
+            files.append("best.yaml")
+    return files
+
+
+def _comment(spec, t) -> str:
+    vals = trial_values(spec, t.params)
+    objs = ", ".join(f"{_name(o)} {v:.4g}" for o, v in zip(spec.objectives, t.values,
+                                                         strict=True))
+    return (f"taichi-pbf tune {spec.name}: trial {t.number} ({objs})\n"
+            + "\n".join(f"  {k}: {format_value(v)}" for k, v in vals.items())
+            + "\nrun it: taichi-pbf run THIS.yaml; put it on the patch: taichi-pbf firmware "
+              "THIS.yaml --out fw")
+
+
+def _front_runs(out, spec, shown) -> list[str]:
+    """The front's trials run again with previews (same figures: the solver is deterministic)
+    into front/<trial>/, and their contact sheet."""
+    if not shown:
+        return []
+    from ..run import run_batch
+    from ..sweep.contact import write_contact
+
+    runs = []
+    keys = spec.keys
+    for idx, t in enumerate(shown):
+        vals = trial_values(spec, t.params)
+        cfg = best_config(spec, t).replace({"render.height": spec.front["height"]})
+        label = f"trial-{t.number:04d}"
+        runs.append(_FrontRun(idx, vals, label, digest_of(cfg.to_dict()),
+                               Config(cfg.to_dict(), name=label, base_dir=cfg.base_dir)))
+    folder = out / "front"
+    dirs = [folder / r.label for r in runs]
+    by_key: dict = {}
+    from ..run import batch_key
+
+    for r, d in zip(runs, dirs, strict=True):
+        by_key.setdefault(batch_key(r.config), []).append((r, d))
+    results = {}
+    for members in by_key.values():
+        res = run_batch([r.config for r, _ in members], [d for _, d in members],
+                        progress=False, previews=True)
+        results.update({r.label: x for (r, _), x in zip(members, res, strict=True)})
+    obj = spec.objectives[0]
+    sweep = Sweep(name=f"{spec.name} front", path=None, base=spec.base, swept=keys,
+                  runs=runs,
+                  metrics=[obj["metric"]], objective={"metric": obj["metric"],
+                                                      "goal": obj["goal"]},
+                  previews=True, contact=spec.contact, batch_size=len(runs))
+    rows = []
+    for rank, r in enumerate(runs, start=1):
+        summary = results[r.label].metrics["summary"]
+        rows.append({"run": r.run_id, "index": r.index, "label": r.label, "status":
+                     "done" if not results[r.label].error else "failed", "rank": rank,
+                     "params": {k: r.params[k] for k in keys},
+                     "metrics": {obj["metric"]: summary.get(obj["metric"])}})
+    files = [f"front/{r.label}/" for r in runs]
+    files += [f"front/{f}" for f in write_contact(folder, sweep, rows)]
+    return files
+
+
+def _write_md(out, spec, result, trials, front, shown, chosen):
+    c = result.counts()
+    names = [_name(o) for o in spec.objectives]
+    lines = [f"# Tune `{spec.name}`", ""]
+    lines.append(f"Base: `{spec.base}`. Sampler {spec.sampler_name}, seed {spec.seed}, batches "
+                 f"of {spec.batch_size} trials, each batch one batched simulation. Study: "
+                 f"`{result.storage}` (`optuna-dashboard {result.storage}` opens it).")
+    lines.append("")
+    lines.append(f"{c['total']} trials: {c['complete']} complete, {c['feasible']} feasible, "
+                 f"{c['fail']} failed" + (f", {c['running']} running" if c["running"] else "")
+                 + ".")
+    lines += ["", "## What was asked", ""]
+    lines += [f"- {'maximise' if o['goal'] == 'max' else 'minimise'} `{_name(o)}`"
+              for o in spec.objectives]
+    for x in spec.constraints:
+        if x["equals"] is not None:
+            lines.append(f"- subject to `{x['metric']}` = {x['equals']}")
+        else:
+            rng = " and ".join(t for t in (
+                f">= {x['min']:g}" if x["min"] is not None else "",
+                f"<= {x['max']:g}" if x["max"] is not None else "") if t)
+            lines.append(f"- subject to `{_name(x)}` {rng}")
+    lines.append("- searching " + ", ".join(f"`{s.key}` {_space_text(s)}" for s in spec.space))
+    lines += ["", "## The Pareto front" if len(names) > 1 else "## The best trials", ""]
+    lines.append("![Pareto front](pareto.png)" if len(names) > 1 else "![trials](pareto.png)")
+    lines.append("")
+    cols = _columns(spec)
+    head = ["trial"] + [f"`{k}`" for k in spec.keys] + [f"**{n}**" if n in names else n
+                                                       for n in cols]
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    listed = front if len(names) > 1 else sorted(
+        [t for t in trials if feasible(t)],
+        key=lambda t: (-1 if spec.objectives[0]["goal"] == "max" else 1) * t.values[0])[:10]
+    for t in listed:
+        vals = trial_values(spec, t.params)
+        star = " ★" if chosen is not None and t.number == chosen.number else ""
+        cells = ([f"{t.number}{star}"] + [_num(vals[k]) for k in spec.keys]
+                 + [_num(_value(t, n)) for n in cols])
+        lines.append("| " + " | ".join(cells) + " |")
+    if not listed:
+        lines.append("| no feasible trial | " + " | ".join("" for _ in head[1:]) + " |")
+    lines += ["", "## The choice", ""]
+    if chosen is None:
+        lines.append("No trial met every constraint: nothing was chosen. Widen the ranges or "
+                     "loosen a constraint (trials.csv shows how far each trial missed).")
+    else:
+        why = ("the best feasible trial" if len(names) == 1 else
+               "the trial of the front nearest the ideal point once each objective is scaled "
+               "to [0, 1] over the front (no objective favoured)")
+        vals = trial_values(spec, chosen.params)
+        lines.append(f"`best.yaml` is trial {chosen.number}, {why}:")
+        lines.append("")
+        lines += [f"- `{k}`: {format_value(v)}" for k, v in vals.items()]
+        lines.append("")
+        lines.append("    taichi-pbf run best.yaml          # its run folder: GIFs, LEDs, metrics")
+        lines.append("    taichi-pbf firmware best.yaml --out fw && make -C fw test")
+        lines.append("")
+        lines.append(f"Every trial of the front shown ({len(shown)}) has its config in "
+                     "`best/trial-NNNN.yaml` and its run folder with previews in "
+                     "`front/trial-NNNN/`; `front/contact.png` shows them side by side.")
+        lines += ["", "![the front's runs](front/contact.png)"]
+    t = result.timings
+    lines += ["", "## Time", ""]
+    if t.get("trials_per_s"):
+        lines.append(f"This call ran {result.ran} trials in {t.get('batches', 0)} batches: "
+                     f"{t['evaluate_s']:.1f} s evaluating ({t['trials_per_s']:.1f} trials/s), "
+                     f"{t['ask_tell_s']:.2f} s asking and telling Optuna.")
+    split = _clock_split(trials)
+    if split:
+        lines.append("Per trial (mean over trials, a batch's time shared out): "
+                     + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in split.items()) + ".")
+    lines.append("")
+    write_text(out / "report.md", "\n".join(lines))
+
+
+def _space_text(s) -> str:
+    if s.how == "choices":
+        return "in " + ", ".join(format_value(v) for v in s.values)
+    return f"{s.how} [{s.lo:g}, {s.hi:g}]"
+
+
+def _clock_split(trials) -> dict:
+    clocks = [(t.user_attrs.get(METRICS_KEY) or {}).get("clock") for t in trials]
+    clocks = [c for c in clocks if c]
+    if not clocks:
+        return {}
+    keys = ["setup", "simulate", "readback", "leds", "look", "summary", "total"]
+    return {k: float(np.mean([c.get(k, 0.0) for c in clocks])) for k in keys
+            if all(isinstance(c.get(k, 0.0), (int, float)) for c in clocks)}
+
