@@ -250,7 +250,8 @@ def _front_runs(out, spec, shown) -> list[str]:
     keys = spec.keys
     for idx, t in enumerate(shown):
         vals = trial_values(spec, t.params)
-        cfg = best_config(spec, t).replace({"render.height": spec.front["height"]})
+        cfg = best_config(spec, t).replace({"render.height": spec.front["height"],
+                                            "render.gif": True})
         label = f"trial-{t.number:04d}"
         runs.append(_FrontRun(idx, vals, label, digest_of(cfg.to_dict()),
                                Config(cfg.to_dict(), name=label, base_dir=cfg.base_dir)))

@@ -1,0 +1,163 @@
+"""`taichi-pbf tune`: a study killed and resumed asks the same trials as an unkilled one, best.yaml
+runs (and reproduces its trial's figures), the outputs, spec errors in one line, and a Dask
+LocalCluster with two workers sharing one study without running a trial twice."""
+
+import json
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+import yaml
+
+from taichi_pbf.cli import main as cli_main
+from taichi_pbf.errors import ConfigError
+from taichi_pbf.tune import load_tune_spec, run_tune
+from taichi_pbf.tune import study as study_mod
+
+ROOT = Path(__file__).resolve().parents[1]
+PATCH = ROOT / "configs" / "patch.yaml"
+
+# 45 frames (0.75 s): the look metrics have steady frames from 0.5 s on.
+SPEC = {
+    "base": str(PATCH),
+    "set": {"output.frames": 45, "render.gif": False},
+    "params": {"sim.tensile_k": {"range": [0.0, 0.05]}, "sim.iterations": {"range": [1, 3]},
+               "sim.restitution": {"range": [0.2, 0.8]}},
+    "objectives": [{"metric": "splash_rate", "goal": "max"},
+                   {"metric": "surface_noise", "goal": "min"}],
+    "constraints": [{"metric": "regime", "equals": "liquid"},
+                    {"metric": "frame_ms", "board": "blackpill-f401", "max": 30.0}],
+    "seed": 3, "trials": 12, "batch_size": 4,
+    "front": {"count": 2, "height": 32}, "contact": {"size": 32, "frames": 3},
+}
+
+
+def trials_of(result):
+    return [(t.number, t.state.name, dict(t.params), t.values) for t in
+            sorted(result.trials, key=lambda t: t.number)]
+
+
+@pytest.fixture(scope="module")
+def unkilled(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tune") / "a"
+    return run_tune(load_tune_spec(SPEC, name="t"), out, progress=False)
+
+
+def test_a_killed_tune_resumes_with_the_trials_of_an_unkilled_one(unkilled, tmp_path,
+                                                                  monkeypatch):
+    spec = load_tune_spec(SPEC, name="t")
+    real = study_mod._Local.map
+    calls = []
+
+    def dies_in_the_second_batch(self, cfgs):
+        calls.append(len(cfgs))
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # as Ctrl-C or a kill would, with batch 2 asked
+        return real(self, cfgs)
+
+    monkeypatch.setattr(study_mod._Local, "map", dies_in_the_second_batch)
+    with pytest.raises(KeyboardInterrupt):
+        run_tune(spec, tmp_path / "b", progress=False, report=False)
+    monkeypatch.setattr(study_mod._Local, "map", real)
+    resumed = run_tune(spec, tmp_path / "b", progress=False, report=False)
+    assert resumed.adopted == 4 and resumed.ran == 8  # batch 2 redone, batch 3 asked: 4 + 4
+    assert trials_of(resumed) == trials_of(unkilled)
+    assert all(t.state.name == "COMPLETE" for t in resumed.trials)
+    again = run_tune(spec, tmp_path / "b", progress=False, report=False)
+    assert again.ran == 0 and trials_of(again) == trials_of(unkilled)  # nothing redone
+
+
+def test_outputs_and_best_yaml_runs_with_its_trials_figures(unkilled, tmp_path):
+    out = unkilled.out
+    for name in ("study.db", "trials.csv", "trials.json", "pareto.png", "report.md",
+                 "best.yaml", "front/contact.png", "front/contact.gif"):
+        assert (out / name).is_file(), name
+    assert unkilled.chosen in unkilled.front
+    rows = json.loads((out / "trials.json").read_text())["trials"]
+    assert [r["trial"] for r in rows] == list(range(12))
+    assert {r["trial"] for r in rows if r["front"]} == set(unkilled.front)
+    for n in unkilled.front[:2]:
+        assert (out / "best" / f"trial-{n:04d}.yaml").is_file()
+        assert (out / "front" / f"trial-{n:04d}" / "field.gif").is_file()
+    report = (out / "report.md").read_text()
+    assert f"`best.yaml` is trial {unkilled.chosen}" in report
+    best = yaml.safe_load((out / "best.yaml").read_text())
+    chosen = next(t for t in unkilled.trials if t.number == unkilled.chosen)
+    for key, v in chosen.params.items():
+        section, name = key.split(".")
+        assert best[section][name] == v
+    run_dir = tmp_path / "run"
+    assert cli_main(["run", str(out / "best.yaml"), "--out", str(run_dir), "--quiet"]) == 0
+    summary = json.loads((run_dir / "metrics.json").read_text())["summary"]
+    assert [summary["splash_rate"], summary["surface_noise"]] == chosen.values
+    assert summary["regime"] == "liquid"
+    assert cli_main(["firmware", str(out / "best.yaml"), "--out", str(tmp_path / "fw"),
+                     "--no-measure"]) == 0
+    assert (tmp_path / "fw" / "fluid_config.h").is_file()
+
+
+BAD = [
+    ("objectivs: []\n", "spec.yaml:2: objectivs: unknown tune key (did you mean 'objectives'?)"),
+    ("params:\n  sim.tensil_k: {range: [0, 1]}\n",
+     "spec.yaml:3: params.sim.tensil_k: unknown key (did you mean 'tensile_k'?)"),
+    ("params:\n  sim.iterations: {range: [0, 3]}\n",
+     "spec.yaml:3: params.sim.iterations: 0 is out of range: allowed is an integer in [1, 100]"),
+    ("params:\n  leds.mode: {range: [0, 3]}\n",
+     "spec.yaml:3: params.leds.mode.range: leds.mode is one of"),
+    ("objectives:\n  - {metric: splash, goal: max}\n",
+     "spec.yaml:3: objectives[0].metric: 'splash' is not one of"),
+    ("constraints:\n  - {metric: regime, min: 1}\n",
+     "spec.yaml:3: constraints[0]: regime is a word: give equals: one of liquid, spray, clumped"),
+    ("constraints:\n  - {metric: frame_ms, board: blackpil-f401, max: 13}\n",
+     "spec.yaml:3: constraints[0].board: 'blackpil-f401' is not a board (did you mean "
+     "'blackpill-f401'?)"),
+    ("batch_size: 0\n", "spec.yaml:2: batch_size: 0 is out of range"),
+]
+
+
+@pytest.mark.parametrize("extra,message", BAD)
+def test_spec_errors_are_one_line_naming_file_line_and_key(tmp_path, capsys, extra, message):
+    good = {"base": str(PATCH), "params": {"sim.tensile_k": {"range": [0.0, 0.05]}},
+            "objectives": [{"metric": "splash_rate", "goal": "max"}]}
+    head = extra.split(":", 1)[0]
+    text = f"base: {PATCH}\n" + extra + "".join(
+        yaml.safe_dump({k: good[k]}, default_flow_style=None) for k in ("params", "objectives")
+        if k != head)
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(text)
+    with pytest.raises(ConfigError) as err:
+        load_tune_spec(spec)
+    assert str(err.value).startswith(message), (str(err.value), text)
+    assert "\n" not in str(err.value)
+    assert cli_main(["tune", str(spec), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0] == f"taichi-pbf: error: {err.value}"
+
+
+def test_loading_a_tune_spec_imports_neither_taichi_nor_optuna(tmp_path):
+    p = tmp_path / "spec.yaml"
+    p.write_text(yaml.safe_dump(SPEC))
+    code = textwrap.dedent(f"""
+        import sys
+        from taichi_pbf.tune import load_tune_spec
+        load_tune_spec({str(p)!r})
+        print("taichi" in sys.modules, "optuna" in sys.modules)
+    """)
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert res.stdout.split() == ["False", "False"]
+
+
+def test_dask_two_workers_share_one_study_without_duplicate_trials(tmp_path):
+    spec = load_tune_spec(dict(SPEC, trials=8, batch_size=8), name="d")
+    result = run_tune(spec, tmp_path / "d", executor="dask", workers=2, progress=False,
+                      report=False)
+    done = [t for t in result.trials if t.state.name == "COMPLETE"]
+    assert len(result.trials) == 8 == len(done)
+    assert sorted(t.number for t in done) == list(range(8))
+    params = [tuple(sorted(t.params.items())) for t in done]
+    assert len(set(params)) == len(params)  # no trial asked twice
+    workers = [t.user_attrs["metrics"]["worker"] for t in done]
+    assert len(set(workers)) == 2  # both workers ran trials, each trial once
