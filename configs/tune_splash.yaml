@@ -1,0 +1,35 @@
+# What the seed's author asked for: "a little more splashy" -- more separated particles thrown
+# into the air when the fluid moves -- while it stays a liquid with a smooth surface and still
+# runs on the patch's STM32F401 (84 MHz) at 60 fps with 20% to spare.
+#   taichi-pbf tune configs/tune_splash.yaml       # -> runs/tune_splash/ (docs/tune.md)
+# Trials run the patch's first 3 s (settle, tilt left) at the seed's own time step, 1/60 s
+# (one solver step a frame: the F401 cannot fit two steps of 128 particles in 16.7 ms).
+base: patch.yaml
+set:
+  output.frames: 180
+  sim.dt: 0.0166666667
+  render.gif: false       # trials write nothing; the front is re-run with previews
+params:
+  sim.tensile_k: {range: [0.0, 0.05]}
+  sim.tensile_dq: {range: [0.1, 0.4]}
+  sim.tensile_n: {range: [2, 6]}
+  sim.iterations: {range: [1, 3]}
+  sim.h: {range: [0.8, 1.2]}
+  sim.restitution: {range: [0.1, 0.9]}
+  sim.xsph: {range: [0.0, 0.05]}
+  sim.vorticity: {range: [0.0, 20.0]}
+  sim.reynolds: {log_range: [50, 2000]}
+objectives:
+  - {metric: splash_rate, goal: max}       # separated drops per second of sloshing
+  - {metric: surface_noise, goal: min}     # jitter of the free surface (units/s)
+constraints:
+  - {metric: regime, equals: liquid}
+  - {metric: frame_ms, board: blackpill-f401, max: 13.3}   # 16.7 ms x 0.8
+  - {metric: squish, max: 0.03}
+  - {metric: runtime_h, min: 1.0}
+sampler: nsga2
+seed: 0
+trials: 256
+batch_size: 64
+front: {count: 8, height: 96}
+contact: {size: 96, frames: 45}
