@@ -57,13 +57,16 @@ DEFAULT = LookSettings()
 # --- geometry --------------------------------------------------------------------------------
 
 
-def pairs_within(pos: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """All pairs closer than `radius`, each once, by a cell list of cell size `radius`: index
-    arrays i, j and distances r. O(N) for a fluid at any density that fits memory."""
+def pairs_within(pos: np.ndarray, radius: float, exact: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """All pairs closer than `radius`, each once (i < j, sorted by i then j, whatever the cell
+    layout), by a cell list of cell size `radius`: index arrays i, j and distances r, measured
+    on `exact` when given (positions that `pos` only shifts apart). O(N)."""
     pos = np.asarray(pos, np.float64)
+    exact = pos if exact is None else np.asarray(exact, np.float64)
     n = len(pos)
+    e = np.zeros(0, np.int64)
     if n < 2:
-        e = np.zeros(0, np.int64)
         return e, e, np.zeros(0)
     cell = np.floor((pos - pos.min(axis=0)) / radius).astype(np.int64)
     ny = int(cell[:, 1].max()) + 3
@@ -89,13 +92,71 @@ def pairs_within(pos: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray
         out_i.append(ii)
         out_j.append(jj)
     if not out_i:
-        e = np.zeros(0, np.int64)
         return e, e, np.zeros(0)
-    i, j = np.concatenate(out_i), np.concatenate(out_j)
-    d = pos[i] - pos[j]
+    a, b = np.concatenate(out_i), np.concatenate(out_j)
+    i, j = np.minimum(a, b), np.maximum(a, b)
+    d = exact[i] - exact[j]
     r = np.sqrt((d * d).sum(axis=1))
     keep = r < radius
-    return i[keep], j[keep], r[keep]
+    i, j, r = i[keep], j[keep], r[keep]
+    canon = np.argsort(i * n + j, kind="stable")  # sums over pairs add up in one order
+    return i[canon], j[canon], r[canon]
+
+
+def geometry(pos: np.ndarray, h: float, mass: float, link: float):
+    """(i, j, r, rho, labels) of one simulation: pairs within h, densities, bodies."""
+    return _geometry([np.asarray(pos, np.float64)], [h], [mass], [link], [8.0])[0]
+
+
+def geometry_batch(meters, positions) -> list[tuple]:
+    """`geometry` of several simulations at once (one cell list over all of them, shifted
+    apart), with exactly the numbers each gets alone (`geometry` is this with one)."""
+    return _geometry([np.asarray(p, np.float64) for p in positions], [m.h for m in meters],
+                     [m.mass for m in meters], [m.settings.link for m in meters],
+                     [m.box[0] for m in meters])
+
+
+def _geometry(pos, hs, masses, links, widths):
+    counts = np.array([len(p) for p in pos])
+    offs = np.concatenate([[0], np.cumsum(counts)])
+    n = int(offs[-1])
+    hmax = max(hs)
+    exact = np.concatenate(pos)
+    if len(pos) > 1:
+        shift = np.concatenate([[0.0], np.cumsum([w + 3 * hmax for w in widths])])[:-1]
+        shifted = exact + np.repeat(shift, counts)[:, None] * np.array([1.0, 0.0])
+    else:
+        shifted = exact
+    i, j, r = pairs_within(shifted, hmax, exact=exact)
+    owner = np.repeat(np.arange(len(pos)), counts)
+    sim = owner[i]
+    h = np.array(hs, np.float64)
+    keep = r < h[sim]
+    i, j, r, sim = i[keep], j[keep], r[keep], sim[keep]
+    h2 = np.array([x * x for x in hs])
+    coef = np.array([4.0 / (math.pi * x**8) for x in hs])
+    mass = np.array(masses, np.float64)
+    q = np.maximum(h2[sim] - r * r, 0.0)
+    w = mass[sim] * (coef[sim] * (q * q * q))
+    own = np.array([m * (4.0 / (math.pi * x**8)) * (x * x) ** 3 for m, x in zip(masses, hs,
+                                                                                strict=True)])
+    rho = own[owner] + np.bincount(i, w, minlength=n) + np.bincount(j, w, minlength=n)
+    linked = r < np.array(links)[sim] * h[sim]
+    lab = bodies(n, i[linked], j[linked])
+    bounds = np.searchsorted(sim, np.arange(len(pos) + 1))  # pairs are sorted by i
+    out = []
+    for b in range(len(pos)):
+        lo, hi, o = bounds[b], bounds[b + 1], offs[b]
+        out.append((i[lo:hi] - o, j[lo:hi] - o, r[lo:hi], rho[o:offs[b + 1]],
+                    lab[o:offs[b + 1]] - o))
+    return out
+
+
+def add_frames(meters, t: float, positions, velocities, gravities) -> list[dict]:
+    """`LookMeter.add` for several simulations' frames at once (the same rows)."""
+    geo = geometry_batch(meters, positions)
+    return [m.add(t, p, v, g, found=x) for m, p, v, g, x in
+            zip(meters, positions, velocities, gravities, geo, strict=True)]
 
 
 def poly6(r, h: float):
@@ -107,10 +168,7 @@ def poly6(r, h: float):
 def densities(n: int, i, j, r, h: float, mass: float) -> np.ndarray:
     """SPH densities rho_k = sum_l m W(r_kl) (the particle itself included) from the pairs."""
     w = mass * poly6(r, h)
-    rho = np.full(n, mass * poly6(0.0, h))
-    np.add.at(rho, i, w)
-    np.add.at(rho, j, w)
-    return rho
+    return mass * poly6(0.0, h) + np.bincount(i, w, minlength=n) + np.bincount(j, w, minlength=n)
 
 
 def bodies(n: int, i, j) -> np.ndarray:
@@ -162,7 +220,7 @@ def field_area(pos: np.ndarray, h: float, mass: float, rest_density: float,
     px = (cx + 0.5) * pitch - pos[:, 0:1]
     py = (cy + 0.5) * pitch - pos[:, 1:2]
     wgt = mass * poly6(np.sqrt(px * px + py * py), h)
-    np.add.at(grid, (cx[ok], cy[ok]), wgt[ok])
+    grid += np.bincount((cx[ok] * ny + cy[ok]), wgt[ok], minlength=nx * ny).reshape(nx, ny)
     return float((grid >= threshold * rest_density).sum()) * pitch * pitch
 
 
@@ -182,12 +240,9 @@ def local_fluctuation(vel: np.ndarray, n: int, i, j, r, h: float) -> np.ndarray:
     """|v_k - mean of its neighbours' velocities| (poly6-weighted, itself left out): the part
     of a particle's motion its neighbourhood does not share (jitter, not a wave)."""
     w = poly6(r, h)
-    wsum = np.zeros(n)
-    vsum = np.zeros((n, 2))
-    np.add.at(wsum, i, w)
-    np.add.at(wsum, j, w)
-    np.add.at(vsum, i, w[:, None] * vel[j])
-    np.add.at(vsum, j, w[:, None] * vel[i])
+    wsum = np.bincount(i, w, minlength=n) + np.bincount(j, w, minlength=n)
+    vsum = np.stack([np.bincount(i, w * vel[j, a], minlength=n)
+                     + np.bincount(j, w * vel[i, a], minlength=n) for a in (0, 1)], axis=1)
     has = wsum > 0
     mean = np.where(has[:, None], vsum / np.where(has, wsum, 1.0)[:, None], vel)
     d = vel - mean
@@ -236,25 +291,25 @@ class LookMeter:
 
     # -- one frame --------------------------------------------------------------------------
 
-    def add(self, t: float, positions, velocities, gravity) -> dict:
-        """Measure one frame; returns its row (FRAME_KEYS; None where not measured)."""
+    def add(self, t: float, positions, velocities, gravity, found=None) -> dict:
+        """Measure one frame; returns its row (FRAME_KEYS; None where not measured).
+        `found`: this frame's (i, j, r, rho, labels) when already found (geometry_batch)."""
         st, h = self.settings, self.h
         pos = np.asarray(positions, np.float64)
         vel = np.asarray(velocities, np.float64)
         g = np.asarray(gravity, np.float64).reshape(2)
         dt_frame = 0.0 if self._prev_t is None else t - self._prev_t
         self._prev_t = t
-        if self._g_last is None or not np.allclose(g, self._g_last, rtol=1e-6, atol=1e-9):
+        if self._g_last is None or np.abs(g - self._g_last).max() > 1e-9 + 1e-6 * np.abs(g).max():
             self._g_since = t
         self._g_last = g
         gmag = float(np.hypot(*g))
         steady = t - self._g_since >= st.settle_s - 1e-9 and gmag > 1e-9
 
-        i, j, r = pairs_within(pos, h)
-        rho = densities(self.n, i, j, r, h, self.mass)
+        if found is None:
+            found = geometry(pos, h, self.mass, st.link)
+        i, j, r, rho, lab = found
         ratio = rho / self.rest_density
-        linked = r < st.link * h
-        lab = bodies(self.n, i[linked], j[linked])
         sizes = np.bincount(lab, minlength=self.n)
         main_label = int(np.argmax(sizes))
         main = lab == main_label

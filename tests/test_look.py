@@ -17,6 +17,7 @@ from taichi_pbf.look import (
     SUMMARY,
     LookMeter,
     LookSettings,
+    add_frames,
     bodies,
     densities,
     pairs_within,
@@ -60,6 +61,23 @@ def test_pairs_densities_and_bodies_match_brute_force():
     for _ in range(12):
         reach = (reach.astype(np.int32) @ reach.astype(np.int32)) > 0
     assert np.array_equal(lab[:, None] == lab[None, :], reach)
+
+
+def test_a_batch_of_meters_gets_the_numbers_each_gets_alone():
+    rng = np.random.default_rng(1)
+    frames = [[rng.uniform(0, 6, size=(n, 2)) for n in (40, 64, 50)] for _ in range(4)]
+    hs = (1.0, 0.8, 1.2)
+    def make():
+        return [LookMeter(n=len(p), h=h, mass=0.25, rest_density=1.0, box=(8.0, 8.0),
+                          settings=LookSettings(settle_s=0.0, warmup_s=0.0))
+                for p, h in zip(frames[0], hs, strict=True)]
+    alone, together = make(), make()
+    for f, pos in enumerate(frames):
+        vel = [np.sin(p) for p in pos]
+        rows = add_frames(together, f / 60, pos, vel, [DOWN] * 3)
+        assert rows == [m.add(f / 60, p, v, DOWN) for m, p, v in
+                        zip(alone, pos, vel, strict=True)]
+    assert [m.summary() for m in together] == [m.summary() for m in alone]
 
 
 # --- constructed cases -----------------------------------------------------------------------

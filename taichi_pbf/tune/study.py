@@ -46,7 +46,7 @@ def evaluate(cfgs: list[Config]) -> list[dict]:
     error, summary, clock}. The summary is a run's metrics.json summary, look metrics
     included, so a front trial re-run with previews gives the same figures."""
     from ..leds import LedStage  # noqa: F401 - imported with the run loop below
-    from ..look import LookMeter
+    from ..look import LookMeter, add_frames
     from ..metrics import flicker_of, frame_metrics, summary
     from ..run import batch_key, frames, led_stage
     from ..solver import Simulation
@@ -74,15 +74,20 @@ def evaluate(cfgs: list[Config]) -> list[dict]:
         clock["setup"] = time.perf_counter() - t0
         for f, per in enumerate(frames(group, sim, stages, clock)):
             t = time.perf_counter()
+            alive = []
             for b, fr in enumerate(per):
                 if fr is None:
                     if errors[b] is None:
                         errors[b] = f"frame {f}: {sim.failure(b)}"
                     continue
+                alive.append(b)
                 rows[b].append({"frame": fr.index, "t": fr.t,
                                 **frame_metrics(fr.diagnostics, fr.led)})
-                meters[b].add(fr.t, fr.positions, fr.velocities, fr.gravity)
                 leds[b].append(fr.led)
+            # The look metrics of the whole batch in one pass (the numbers of a run alone).
+            add_frames([meters[b] for b in alive], per[alive[0]].t if alive else 0.0,
+                       [per[b].positions for b in alive], [per[b].velocities for b in alive],
+                       [per[b].gravity for b in alive])
             clock["look"] += time.perf_counter() - t
             if all(errors):
                 break
