@@ -4,11 +4,11 @@
 #   taichi-pbf tune configs/tune_splash.yaml       # -> runs/tune_splash/ (docs/tune.md)
 # Trials run the patch's first 3 s (settle, tilt left) at the seed's own time step, 1/60 s
 # (one solver step a frame: the F401 cannot fit two steps of 128 particles in 16.7 ms).
+# Trials write nothing; the front is run again with previews.
 base: patch.yaml
 set:
   output.frames: 180
   sim.dt: 0.0166666667
-  render.gif: false       # trials write nothing; the front is re-run with previews
 params:
   sim.tensile_k: {range: [0.0, 0.05]}
   sim.tensile_dq: {range: [0.1, 0.4]}
@@ -19,15 +19,15 @@ params:
   sim.xsph: {range: [0.0, 0.05]}
   sim.vorticity: {range: [0.0, 20.0]}
   sim.reynolds: {log_range: [50, 2000]}
-objectives:
+objectives:                                # one objective: TPE
   - {metric: splash_rate, goal: max}       # separated drops per second of sloshing
-  - {metric: surface_noise, goal: min}     # jitter of the free surface (units/s)
 constraints:
   - {metric: regime, equals: liquid}
   - {metric: frame_ms, board: blackpill-f401, max: 13.3}   # 16.7 ms x 0.8
   - {metric: squish, max: 0.03}
+  - {metric: surface_noise, max: 8.0}     # smooth: the default patch measures 6.1 here
   - {metric: runtime_h, min: 1.0}
-sampler: nsga2
+sampler: auto
 seed: 0
 trials: 256
 batch_size: 64

@@ -12,6 +12,7 @@ import pytest
 import reference_oracle as oracle
 
 from taichi_pbf.config import Config, load_config
+from taichi_pbf.errors import ConfigError
 from taichi_pbf.look import (
     FRAME_KEYS,
     SUMMARY,
@@ -153,8 +154,17 @@ def test_regime_thresholds():
     assert regime_of(None, None) is None
 
 
-def test_the_look_metrics_are_summary_metrics():
+def test_the_look_metrics_are_summary_metrics_a_sweep_collects_and_ranks_by():
+    from taichi_pbf.sweep import load_spec
+
     assert set(SUMMARY) <= set(SUMMARY_METRICS)
+    sw = load_spec({"base": str(PATCH), "grid": {"sim.tensile_k": [0.0, 0.01]},
+                    "metrics": ["splash_rate", "surface_noise", "squish", "regime"],
+                    "objective": {"metric": "surface_noise", "goal": "min"}})
+    assert sw.metrics == ["splash_rate", "surface_noise", "squish", "regime"]
+    with pytest.raises(ConfigError, match="objective.metric: 'regime' is not one of"):
+        load_spec({"base": str(PATCH), "grid": {"sim.tensile_k": [0.0]},
+                   "objective": {"metric": "regime"}})
 
 
 # --- the solver's fluid ----------------------------------------------------------------------

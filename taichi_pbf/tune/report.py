@@ -105,7 +105,7 @@ def write_report(result: TuneResult, study) -> None:
         Path(result.storage[len("sqlite:///"):]).parent.resolve() == out.resolve() else []
     files += _write_trials(out, spec, trials, front)
     files += _plot(out, spec, trials, front, chosen)
-    shown = front[:spec.front["count"]]
+    shown = _shown(spec, front, chosen)
     files += _write_best(out, spec, shown, chosen)
     files += _front_runs(out, spec, shown)
     _write_md(out, spec, result, trials, front, shown, chosen)
@@ -214,6 +214,16 @@ def _plot(out, spec, trials, front, chosen) -> list[str]:
     return ["pareto.png"]
 
 
+def _shown(spec, front, chosen) -> list:
+    """The front's trials given previews and best/*.yaml: the chosen one first, then the rest
+    by the first objective, at most front.count."""
+    sign = -1 if spec.objectives[0]["goal"] == "max" else 1
+    rest = sorted((t for t in front if chosen is None or t.number != chosen.number),
+                  key=lambda t: (sign * t.values[0], t.number))
+    return ([chosen] if chosen is not None else []) + rest[:spec.front["count"] - 1
+                                                           + (chosen is None)]
+
+
 def _write_best(out, spec, shown, chosen) -> list[str]:
     files = []
     (out / "best").mkdir(exist_ok=True)
@@ -273,8 +283,12 @@ def _front_runs(out, spec, shown) -> list[str]:
                   metrics=[obj["metric"]], objective={"metric": obj["metric"],
                                                       "goal": obj["goal"]},
                   previews=True, contact=spec.contact, batch_size=len(runs))
+    sign = -1 if obj["goal"] == "max" else 1
+    order = sorted(range(len(shown)), key=lambda k: (sign * shown[k].values[0], k))
+    rank_of = {k: n for n, k in enumerate(order, start=1)}
     rows = []
-    for rank, r in enumerate(runs, start=1):
+    for k, r in enumerate(runs):
+        rank = rank_of[k]
         summary = results[r.label].metrics["summary"]
         rows.append({"run": r.run_id, "index": r.index, "label": r.label, "status":
                      "done" if not results[r.label].error else "failed", "rank": rank,
