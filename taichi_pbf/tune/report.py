@@ -105,7 +105,13 @@ def write_report(result: TuneResult, study) -> None:
         Path(result.storage[len("sqlite:///"):]).parent.resolve() == out.resolve() else []
     files += _write_trials(out, spec, trials, front)
     files += _plot(out, spec, trials, front, chosen)
-    shown = _shown(spec, front, chosen)
+    if len(spec.objectives) == 1:  # one objective: the front is the best; show the top few
+        sign = -1 if spec.objectives[0]["goal"] == "max" else 1
+        ranked = sorted((t for t in trials if feasible(t)),
+                        key=lambda t: (sign * t.values[0], t.number))
+        shown = ranked[:spec.front["count"]]
+    else:
+        shown = _shown(spec, front, chosen)
     files += _write_best(out, spec, shown, chosen)
     files += _front_runs(out, spec, shown)
     _write_md(out, spec, result, trials, front, shown, chosen)
@@ -356,7 +362,8 @@ def _write_md(out, spec, result, trials, front, shown, chosen):
         lines.append("    taichi-pbf run best.yaml          # its run folder: GIFs, LEDs, metrics")
         lines.append("    taichi-pbf firmware best.yaml --out fw && make -C fw test")
         lines.append("")
-        lines.append(f"Every trial of the front shown ({len(shown)}) has its config in "
+        which = "the front's" if len(names) > 1 else "the best feasible"
+        lines.append(f"Each trial shown ({len(shown)}: {which}) has its config in "
                      "`best/trial-NNNN.yaml` and its run folder with previews in "
                      "`front/trial-NNNN/`; `front/contact.png` shows them side by side.")
         lines += ["", "![the front's runs](front/contact.png)"]
