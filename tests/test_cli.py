@@ -125,7 +125,7 @@ def test_python_m_entry_point_and_help():
 
 
 RUN_CONFIGS = sorted(p for p in (ROOT / "configs").glob("*.yaml")
-                     if not p.name.startswith("sweep"))
+                     if not p.name.startswith(("sweep", "tune_")))  # specs, not configs
 
 
 @pytest.mark.parametrize("path", RUN_CONFIGS, ids=[p.stem for p in RUN_CONFIGS])
