@@ -161,3 +161,50 @@ def test_dask_two_workers_share_one_study_without_duplicate_trials(tmp_path):
     assert len(set(params)) == len(params)  # no trial asked twice
     workers = [t.user_attrs["metrics"]["worker"] for t in done]
     assert len(set(workers)) == 2  # both workers ran trials, each trial once
+
+
+def test_a_tune_killed_with_sigkill_resumes_with_the_same_trials(unkilled, tmp_path):
+    """The real thing: a `taichi-pbf tune` process killed (SIGKILL) while its second batch
+    runs; the trials its dead process left RUNNING are finished by the next tune."""
+    import os
+    import signal
+    import sqlite3
+    import time
+
+    spec = tmp_path / "t.yaml"  # the study is named after the file, as the fixture's is "t"
+    spec.write_text(yaml.safe_dump(SPEC))
+    out = tmp_path / "k"
+    proc = subprocess.Popen([sys.executable, "-m", "taichi_pbf", "tune", str(spec), "--out",
+                             str(out), "--quiet"], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    db, state = out / "study.db", {}
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            if db.exists():
+                try:
+                    with sqlite3.connect(db, timeout=1) as c:
+                        state = dict(c.execute("select state, count(*) from trials "
+                                               "group by state").fetchall())
+                        asked = c.execute("select count(*) from trial_params p join trials t "
+                                          "on p.trial_id = t.trial_id where t.state = "
+                                          "'RUNNING'").fetchone()[0]
+                except sqlite3.Error:
+                    state, asked = {}, 0
+                # Batch 2 wholly asked (all its parameters stored) and running: kill it.
+                if state.get("COMPLETE") == 4 and state.get("RUNNING") == 4 and asked == 12:
+                    os.kill(proc.pid, signal.SIGKILL)
+                    break
+            time.sleep(0.01)
+    finally:
+        proc.wait(timeout=30)
+    assert proc.returncode == -signal.SIGKILL, state
+    resumed = run_tune(load_tune_spec(spec), out, progress=False, report=False)
+    assert resumed.adopted == 4
+    assert trials_of(resumed) == trials_of(unkilled)
+
+
+def test_the_shipped_tune_spec_loads():
+    spec = load_tune_spec(ROOT / "configs" / "tune_splash.yaml")
+    assert spec.sampler_name == "tpe" and spec.batch_size == 64 and len(spec.space) == 9
+    assert {c["metric"] for c in spec.constraints} >= {"regime", "frame_ms", "surface_noise"}

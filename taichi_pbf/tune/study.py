@@ -258,7 +258,7 @@ def distributions(spec: TuneSpec) -> dict:
             out[s.key] = d.IntDistribution(int(s.lo), int(s.hi), log=s.how == "log_range")
         else:
             out[s.key] = d.FloatDistribution(float(s.lo), float(s.hi), log=s.how == "log_range")
-    return out
+    return dict(sorted(out.items()))  # asked in one order, however the spec lists them
 
 
 def trial_values(spec: TuneSpec, params: dict) -> dict:
@@ -491,6 +491,13 @@ def _loop(spec, study, ex, want, token, progress, log):
             + f", {want} wanted, sampler {spec.sampler_name}, seed {spec.seed}")
     bar = Progress(want, progress, "trials", skipped=finished)
     try:
+        # A trial killed while it was being asked has only some of its parameters: it cannot
+        # be run as asked, so it fails (the rest of its batch is asked anew).
+        for t in [t for t in orphans if set(t.params) != set(dists)]:
+            study._storage.set_trial_user_attr(t._trial_id, "error", "asked when a tune "
+                                               "was stopped; not all parameters were stored")
+            study.tell(t.number, state=optuna.trial.TrialState.FAIL)
+        orphans = [t for t in orphans if set(t.params) == set(dists)]
         pending = [(t.number, trial_values(spec, t.params)) for t in orphans]
         adopted = len(pending)
         for number, _ in pending:
