@@ -1,13 +1,13 @@
-# taichi-pbf tune tune_splash: trial 38 (splash_rate 21.6)
-#   sim.tensile_k: 0.0229928
-#   sim.tensile_dq: 0.113384
-#   sim.tensile_n: 5
+# taichi-pbf tune tune_splash: trial 5 (splash_rate 11.6)
+#   sim.tensile_k: 0.0285098
+#   sim.tensile_dq: 0.209113
+#   sim.tensile_n: 4
 #   sim.iterations: 1
-#   sim.h: 1.00753
-#   sim.restitution: 0.345448
-#   sim.xsph: 0.0288771
-#   sim.vorticity: 19.1887
-#   sim.reynolds: 541.019
+#   sim.h: 1.06826
+#   sim.restitution: 0.203141
+#   sim.xsph: 0.00510224
+#   sim.vorticity: 19.7675
+#   sim.reynolds: 160.068
 # run it: taichi-pbf run THIS.yaml; put it on the patch: taichi-pbf firmware THIS.yaml --out fw
 # (copied from runs/tune_splash/best.yaml; output.frames 180 -> 420: the patch's whole script)
 sim:
@@ -15,22 +15,22 @@ sim:
   box:
   - 8.0
   - 8.0
-  h: 1.0075340595326103
+  h: 1.0682551478472637
   mass: 0.25
   rest_density: 1.0
   dt: 0.0166666667
   iterations: 1
   clamp: -0.005
   eps: 1.0e-06
-  tensile_k: 0.02299279418780037
-  tensile_n: 5
-  tensile_dq: 0.11338369037623423
-  restitution: 0.34544807963615687
-  xsph: 0.028877147441568773
-  vorticity: 19.1886668166685
+  tensile_k: 0.028509838520893983
+  tensile_n: 4
+  tensile_dq: 0.2091132312827868
+  restitution: 0.20314103812388265
+  xsph: 0.005102240537401404
+  vorticity: 19.767476761184525
   wall_density: false
   max_speed: 0.0
-  reynolds: 541.0186851332835
+  reynolds: 160.06823105040158
   skin: 0.2
 scene:
   blocks:
