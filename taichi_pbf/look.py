@@ -29,6 +29,7 @@ NUMERIC = ("squish", "area_ratio", "surface_noise", "surface_close", "splash_rat
 TEXT = ("regime",)
 SUMMARY = NUMERIC + TEXT
 REGIMES = ("liquid", "spray", "clumped")
+MAX_PARTICLES = 20_000  # above this a run skips the look metrics (they cost seconds a frame)
 FRAME_KEYS = ("steady", "detached", "squish", "area_ratio", "surface_vrms", "surface_close",
               "density_ratio")
 
@@ -154,6 +155,9 @@ def _geometry(pos, hs, masses, links, widths):
 
 def add_frames(meters, t: float, positions, velocities, gravities) -> list[dict]:
     """`LookMeter.add` for several simulations' frames at once (the same rows)."""
+    if any(m.n > MAX_PARTICLES for m in meters):
+        return [m.add(t, p, v, g) for m, p, v, g in
+                zip(meters, positions, velocities, gravities, strict=True)]
     geo = geometry_batch(meters, positions)
     return [m.add(t, p, v, g, found=x) for m, p, v, g, x in
             zip(meters, positions, velocities, gravities, geo, strict=True)]
@@ -295,6 +299,10 @@ class LookMeter:
         """Measure one frame; returns its row (FRAME_KEYS; None where not measured).
         `found`: this frame's (i, j, r, rho, labels) when already found (geometry_batch)."""
         st, h = self.settings, self.h
+        if self.n > MAX_PARTICLES:
+            row = dict.fromkeys(FRAME_KEYS)
+            self.rows.append(row)
+            return row
         pos = np.asarray(positions, np.float64)
         vel = np.asarray(velocities, np.float64)
         g = np.asarray(gravity, np.float64).reshape(2)
@@ -395,6 +403,8 @@ class LookMeter:
 
     def summary(self) -> dict:
         """The run's look summary (SUMMARY keys; None where nothing was measured)."""
+        if self.n > MAX_PARTICLES:
+            return dict.fromkeys(SUMMARY)
         for k in list(self._episodes):  # drops still in the air at the end
             self._close(self._episodes.pop(k))
 

@@ -146,6 +146,16 @@ def test_a_drop_counts_as_a_splash_after_hold_frames_with_its_height():
     assert brief.summary()["splash_count"] == 0
 
 
+def test_big_runs_skip_the_look_metrics(monkeypatch):
+    import taichi_pbf.look as look
+
+    monkeypatch.setattr(look, "MAX_PARTICLES", 100)
+    pos = lattice(16, 8)
+    m = meter(len(pos), settle_s=0.0)
+    assert set(m.add(0.0, pos, np.zeros_like(pos), DOWN).values()) == {None}
+    assert set(m.summary().values()) == {None} and set(m.summary()) == set(SUMMARY)
+
+
 def test_regime_thresholds():
     assert regime_of(1.0, 0.0) == "liquid"
     assert regime_of(0.7, 0.0) == "spray"

@@ -152,8 +152,10 @@ def test_loading_a_tune_spec_imports_neither_taichi_nor_optuna(tmp_path):
 
 def test_dask_two_workers_share_one_study_without_duplicate_trials(tmp_path):
     spec = load_tune_spec(dict(SPEC, trials=8, batch_size=8), name="d")
+    url = f"sqlite:///{tmp_path / 'shared.db'}"  # any SQLAlchemy URL: here another file
     result = run_tune(spec, tmp_path / "d", executor="dask", workers=2, progress=False,
-                      report=False)
+                      report=False, storage=url)
+    assert result.storage == url and (tmp_path / "shared.db").is_file()
     done = [t for t in result.trials if t.state.name == "COMPLETE"]
     assert len(result.trials) == 8 == len(done)
     assert sorted(t.number for t in done) == list(range(8))
