@@ -73,20 +73,21 @@ def pairs_within(pos: np.ndarray, radius: float, exact: np.ndarray | None = None
     ny = int(cell[:, 1].max()) + 3
     key = (cell[:, 0] + 1) * ny + (cell[:, 1] + 1)
     order = np.argsort(key, kind="stable")
-    skey = key[order]
+    # Counting sort's table: the particles of cell c are order[start[c]:start[c + 1]].
+    ncell = (int(cell[:, 0].max()) + 3) * ny
+    start = np.concatenate([[0], np.cumsum(np.bincount(key, minlength=ncell))])
     out_i, out_j = [], []
     idx = np.arange(n)
     for dx, dy in ((0, 0), (1, -1), (1, 0), (1, 1), (0, 1)):  # half stencil: each pair once
         nk = key + dx * ny + dy
-        lo = np.searchsorted(skey, nk, "left")
-        hi = np.searchsorted(skey, nk, "right")
-        cnt = hi - lo
+        lo = start[nk]
+        cnt = start[nk + 1] - lo
         total = int(cnt.sum())
         if total == 0:
             continue
         ii = np.repeat(idx, cnt)
-        start = np.repeat(lo - (np.cumsum(cnt) - cnt), cnt)
-        jj = order[start + np.arange(total)]
+        first = np.repeat(lo - (np.cumsum(cnt) - cnt), cnt)
+        jj = order[first + np.arange(total)]
         if dx == 0 and dy == 0:
             keep = jj > ii
             ii, jj = ii[keep], jj[keep]
@@ -346,15 +347,16 @@ class LookMeter:
         vrel = vmain - vmain.mean(axis=0)
         body_rms = float(np.sqrt((vrel * vrel).sum(axis=1).mean())) if len(vmain) else 0.0
         post = t >= st.warmup_s - 1e-9
+        median = float(np.median(ratio))
         if post:
             moving = body_rms > st.moving * math.sqrt(max(gmag, 1e-12) * h)
             if not steady or moving:
                 self._sloshing += dt_frame
-            self._post.append((float(np.median(ratio)), float(detached.mean())))
+            self._post.append((median, float(detached.mean())))
 
         row = {"steady": bool(steady), "detached": int(detached.sum()), "squish": None,
                "area_ratio": None, "surface_vrms": None, "surface_close": None,
-               "density_ratio": round(float(np.median(ratio)), 6)}
+               "density_ratio": round(median, 6)}
         if steady:
             row.update(self._steady(pos, vel, ratio, main, z, lat, i, j, r))
         self.rows.append(row)
