@@ -55,15 +55,17 @@ def main() -> int:
     warm = time.perf_counter() - t
 
     cfgs = patch_batch(args.batch)
-    t = time.perf_counter()
+    t, cpu = time.perf_counter(), time.process_time()
     outcomes = evaluate(cfgs)
-    wall = time.perf_counter() - t
+    wall, cpu = time.perf_counter() - t, time.process_time() - cpu
     keys = ["setup", "simulate", "readback", "leds", "look", "summary"]
     split = {k: float(np.mean([o["clock"][k] for o in outcomes])) for k in keys}
     failed = sum(o["status"] != "done" for o in outcomes)
     print(f"batch of {args.batch} patch trials (3 s of sloshing, 180 frames, 300 steps each): "
           f"{wall:.2f} s wall, {wall / args.batch * 1e3:.1f} ms a trial, "
-          f"{args.batch / wall:.1f} trials/s ({failed} failed)")
+          f"{args.batch / wall:.1f} trials/s ({failed} failed); CPU {cpu:.2f} s, "
+          f"{cpu / args.batch * 1e3:.1f} ms a trial (load average {os.getloadavg()[0]:.1f} "
+          f"on {os.cpu_count()} cores)")
     print("  per trial: " + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in split.items()))
 
     spec = {"base": str(ROOT / "configs" / "patch.yaml"),
@@ -88,7 +90,9 @@ def main() -> int:
           f"{tm['evaluate_s']:.1f} s, asking and telling Optuna {tm['ask_tell_s']:.1f} s "
           f"({tm['ask_tell_s'] / args.trials * 1e3:.0f} ms a trial)")
     figures = {"batch": args.batch, "warmup_s": round(warm, 3),
-               "batch_wall_s": round(wall, 3), "ms_per_trial": round(wall / args.batch * 1e3, 1),
+               "batch_wall_s": round(wall, 3), "batch_cpu_s": round(cpu, 3),
+               "load_average": round(os.getloadavg()[0], 2),
+               "ms_per_trial": round(wall / args.batch * 1e3, 1),
                "trials_per_s_evaluate": round(args.batch / wall, 2),
                "split_ms": {k: round(v * 1e3, 2) for k, v in split.items()},
                "tune_trials": args.trials, "tune_wall_s": round(tune_wall, 2),

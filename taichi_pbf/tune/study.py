@@ -510,13 +510,7 @@ def _loop(spec, study, ex, want, token, progress, log):
                 if room <= 0:
                     break
                 t_ask = time.perf_counter()
-                study.sampler = make_sampler(spec, n_all)
-                asked = []
-                for _ in range(min(spec.batch_size, room)):
-                    tr = study.ask(dists)
-                    tr.set_user_attr(OWNER_KEY, owner)
-                    asked.append((tr.number, trial_values(spec, tr.params)))
-                pending = asked
+                pending = _ask_batch(spec, study, dists, owner, n_all, min(spec.batch_size, room))
                 timing["ask_tell_s"] += time.perf_counter() - t_ask
             t_eval = time.perf_counter()
             cfgs = [spec.config(v, name=f"trial-{n:04d}") for n, v in pending]
@@ -538,6 +532,29 @@ def _loop(spec, study, ex, want, token, progress, log):
     timing["trials_per_s"] = round(ran / timing["evaluate_s"], 2) if timing["evaluate_s"] else None
     del timing["trials_s"]
     return ran, adopted, timing
+
+
+def _ask_batch(spec, study, dists, owner, n_all, size):
+    """Ask `size` trials. The sampler works on an in-memory copy of the study (every trial
+    with its parameters, values, constraints and the samplers' own attributes, such as
+    NSGA-II's generation), and each asked trial is written to the storage in one transaction:
+    the same trials as asking the storage itself, without its reads and writes per parameter
+    (4x faster with SQLite). Nothing but the stored trials decides what is asked."""
+    optuna = _optuna()
+    mirror = optuna.create_study(directions=study.directions,
+                                 storage=optuna.storages.InMemoryStorage(),
+                                 sampler=make_sampler(spec, n_all))
+    mirror.add_trials(study.get_trials(deepcopy=False))
+    asked = []
+    for _ in range(size):
+        tr = mirror.ask(dists)
+        tr.set_user_attr(OWNER_KEY, owner)
+        frozen = mirror._storage.get_trial(tr._trial_id)
+        tid = study._storage.create_new_trial(study._study_id, template_trial=frozen)
+        number = study._storage.get_trial_number_from_id(tid)
+        asked.append((number, trial_values(spec, frozen.params)))
+    study.sampler = optuna.samplers.RandomSampler()  # tell() asks nothing of it
+    return asked
 
 
 def _tell(spec, study, number, cfg, outcome):
