@@ -20,7 +20,7 @@ import numpy as np
 from ..config import SECTIONS, Config, read_yaml
 from ..errors import ConfigError
 from ..inputs import LineTable, read_yaml_lines
-from ..metrics import SUMMARY_METRICS
+from ..metrics import SUMMARY_METRICS, TEXT_METRICS
 from ..params import (
     Param,
     Section,
@@ -59,7 +59,8 @@ RANDOM = Section("random", "Random samples: every listed key drawn n times, repr
           "{choices: [...]}", required=True),
 ))
 OBJECTIVE = Section("objective", "What ranking.md and the contact sheet rank the runs by.", (
-    Param("metric", "choice", "flicker", "Summary metric to rank by", choices=KNOWN_METRICS),
+    Param("metric", "choice", "flicker", "Summary metric to rank by",
+          choices=tuple(m for m in KNOWN_METRICS if m not in TEXT_METRICS)),
     Param("goal", "choice", "min", "min: lower is better, max: higher is better",
           choices=("min", "max")),
 ))
@@ -138,10 +139,13 @@ def load_spec(spec: str | Path | dict, *, base_dir: Path | None = None,
         path = Path(spec)
         data, lines = read_yaml_lines(path, "sweep spec")
         root, stem = path.parent, path.stem
-    return _Builder(data, lines, root, stem, path).build()
+    return SpecBuilder(data, lines, root, stem, path).build()
 
 
-class _Builder:
+class SpecBuilder:
+    """Reads a spec's sections against their declarations, its base config and its set:,
+    reporting each error at its line; `build` expands a sweep. The tune spec extends it."""
+
     def __init__(self, data, lines: LineTable, root: Path, stem: str, path: Path | None):
         self.data, self.lines, self.root, self.stem, self.path = data, lines, root, stem, path
         self.seen: dict[str, tuple] = {}  # swept key -> spec path tuple where it was swept
