@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .geometry import particle_count
+
 # Numeric summary metrics, then the text one. Sweeps and tune may rank by the numbers and
 # filter on the regime.
 NUMERIC = ("squish", "area_ratio", "surface_noise", "surface_close", "splash_rate",
@@ -288,8 +290,6 @@ class LookMeter:
 
     @classmethod
     def for_config(cls, cfg, n: int | None = None, settings: LookSettings = DEFAULT):
-        from .config import particle_count
-
         s = cfg.sim
         return cls(n=particle_count(cfg) if n is None else n, h=s.h, mass=s.mass,
                    rest_density=s.rest_density, box=tuple(s.box), settings=settings)

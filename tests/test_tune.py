@@ -78,7 +78,13 @@ def test_outputs_and_best_yaml_runs_with_its_trials_figures(unkilled, tmp_path):
     rows = json.loads((out / "trials.json").read_text())["trials"]
     assert [r["trial"] for r in rows] == list(range(12))
     assert {r["trial"] for r in rows if r["front"]} == set(unkilled.front)
-    for n in unkilled.front[:2]:
+    # Shown (front.count = 2): the chosen trial, then the front's best other by the first
+    # objective.
+    trials = {t.number: t for t in unkilled.trials}
+    sign = -1 if unkilled.spec.objectives[0]["goal"] == "max" else 1
+    others = sorted((n for n in unkilled.front if n != unkilled.chosen),
+                    key=lambda n: (sign * trials[n].values[0], n))
+    for n in [unkilled.chosen, *others][:2]:
         assert (out / "best" / f"trial-{n:04d}.yaml").is_file()
         assert (out / "front" / f"trial-{n:04d}" / "field.gif").is_file()
     report = (out / "report.md").read_text()

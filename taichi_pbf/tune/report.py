@@ -15,8 +15,14 @@ from ..atomic import write_bytes, write_json, write_text
 from ..config import Config
 from ..sweep.expand import PlannedRun, digest_of, format_value
 from ..sweep.spec import Sweep
-from .spec import FIRMWARE_METRICS, TuneSpec
-from .study import CONSTRAINTS_KEY, METRICS_KEY, TuneResult, metric_value, trial_values
+from .spec import (
+    CONSTRAINTS_KEY,
+    FIRMWARE_METRICS,
+    METRICS_KEY,
+    TuneSpec,
+    metric_value,
+    trial_values,
+)
 
 PATH_KEYS = (("gravity", "trace"), ("gravity", "recorded"), ("leds", "ledmap"))
 
@@ -95,7 +101,8 @@ def _num(v) -> str:
     return format_value(v)
 
 
-def write_report(result: TuneResult, study) -> None:
+def write_report(result, study) -> None:
+    """`result`: the study's TuneResult (its front and chosen trial are filled in here)."""
     spec, out = result.spec, result.out
     trials = sorted(study.get_trials(deepcopy=False), key=lambda t: t.number)
     front = pareto(spec, trials)

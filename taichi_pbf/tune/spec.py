@@ -264,3 +264,28 @@ def check_value_of(space: Space, value):
 
 def finite(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+# --- what a trial stored means ------------------------------------------------------------------
+
+# A trial's user attributes: its measured metrics, and its constraint values (<= 0: holds).
+METRICS_KEY, CONSTRAINTS_KEY = "metrics", "constraints"
+
+
+def trial_values(spec: TuneSpec, params: dict) -> dict:
+    """Optuna's stored parameters -> config values (choices that are not scalars are stored
+    as their index)."""
+    out = {}
+    for s in spec.space:
+        v = params[s.key]
+        if s.how == "choices" and not all(x is None or isinstance(x, (bool, int, float, str))
+                                          for x in s.values):
+            v = s.values[int(v)]
+        out[s.key] = v
+    return out
+
+
+def metric_value(metrics: dict, metric: str, board: str | None = None):
+    if metric in FIRMWARE_METRICS:
+        return (metrics.get("firmware") or {}).get(board, {}).get(metric)
+    return metrics.get(metric)

@@ -28,10 +28,18 @@ from ..config import Config
 from ..errors import ConfigError
 from ..outputs import as_path, claim
 from ..progress import Progress
-from .spec import FIRMWARE_METRICS, TuneSpec, finite, load_tune_spec
+from .spec import (
+    CONSTRAINTS_KEY,
+    METRICS_KEY,
+    TuneSpec,
+    finite,
+    load_tune_spec,
+    metric_value,
+    trial_values,
+)
 
 EXECUTORS = ("local", "processes", "dask")
-OWNER_KEY, METRICS_KEY, CONSTRAINTS_KEY = "owner", "metrics", "constraints"
+OWNER_KEY = "owner"  # which tune process asked a trial (user attribute)
 SYSTEM_CONSTRAINTS = "constraints"  # Optuna's own key (optuna.study._constrained_optimization)
 _lock = threading.Lock()
 _LIVE: set[str] = set()  # tokens of the tunes running in this process
@@ -259,25 +267,6 @@ def distributions(spec: TuneSpec) -> dict:
         else:
             out[s.key] = d.FloatDistribution(float(s.lo), float(s.hi), log=s.how == "log_range")
     return dict(sorted(out.items()))  # asked in one order, however the spec lists them
-
-
-def trial_values(spec: TuneSpec, params: dict) -> dict:
-    """Optuna's stored parameters -> config values (choices that are not scalars are stored
-    as their index)."""
-    out = {}
-    for s in spec.space:
-        v = params[s.key]
-        if s.how == "choices" and not all(x is None or isinstance(x, (bool, int, float, str))
-                                          for x in s.values):
-            v = s.values[int(v)]
-        out[s.key] = v
-    return out
-
-
-def metric_value(metrics: dict, metric: str, board: str | None = None):
-    if metric in FIRMWARE_METRICS:
-        return (metrics.get("firmware") or {}).get(board, {}).get(metric)
-    return metrics.get(metric)
 
 
 def constraint_values(spec: TuneSpec, metrics: dict) -> list[float]:
