@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench import matched_config  # noqa: E402
+from bench_workers import matched_config  # noqa: E402
 
 
 def cpu_mhz() -> float | None:

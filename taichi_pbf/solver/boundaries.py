@@ -4,6 +4,9 @@ The reference firmware's rules (docs/physics.md): positions are clamped to the b
 velocity component pointing out of a wall the particle touches is reflected with the
 restitution, each axis on its own (in a corner both); obstacle faces reflect the same way within
 1e-5 of the face.
+
+The obstacle and push rows live in the parameter table `simf`, after the simulations' rows
+(simi's obstacle_first / push_first point at them).
 """
 
 import math
@@ -20,18 +23,18 @@ FACE_EPS = 1e-5  # how close to an obstacle face counts as touching it (the refe
 
 
 @ti.func
-def obstacle_box(obst: F2A, o: int, t: ti.f32):
+def obstacle_box(simf: F2A, o: int, t: ti.f32):
     """Corners and velocity of obstacle o at time t."""
-    w = 2.0 * math.pi * obst[o, OBSTACLE.frequency]
-    amp = vec2(obst[o, OBSTACLE.amp_x], obst[o, OBSTACLE.amp_y])
+    w = 2.0 * math.pi * simf[o, OBSTACLE.frequency]
+    amp = vec2(simf[o, OBSTACLE.amp_x], simf[o, OBSTACLE.amp_y])
     shift = amp * ti.sin(w * t)
-    lo = vec2(obst[o, OBSTACLE.x0], obst[o, OBSTACLE.y0]) + shift
-    hi = vec2(obst[o, OBSTACLE.x1], obst[o, OBSTACLE.y1]) + shift
+    lo = vec2(simf[o, OBSTACLE.x0], simf[o, OBSTACLE.y0]) + shift
+    hi = vec2(simf[o, OBSTACLE.x1], simf[o, OBSTACLE.y1]) + shift
     return lo, hi, amp * (w * ti.cos(w * t))
 
 
 @ti.func
-def project(p: vec2, b: int, t: ti.f32, simf: F2A, simi: I2A, obst: F2A) -> vec2:
+def project(p: vec2, b: int, t: ti.f32, simf: F2A, simi: I2A) -> vec2:
     """Clamp p into the box per axis, then move it out of any obstacle through the nearest face
     that opens into the tank (a face lying on a wall would push it out of the box)."""
     w, h = simf[b, PARAM.box_w], simf[b, PARAM.box_h]
@@ -39,7 +42,7 @@ def project(p: vec2, b: int, t: ti.f32, simf: F2A, simi: I2A, obst: F2A) -> vec2
     p.y = ti.min(ti.max(p.y, 0.0), h)
     first = simi[b, INT.obstacle_first]
     for o in range(first, first + simi[b, INT.obstacle_count]):
-        lo, hi, _vel = obstacle_box(obst, o, t)
+        lo, hi, _vel = obstacle_box(simf, o, t)
         if lo.x < p.x and p.x < hi.x and lo.y < p.y and p.y < hi.y:
             inf = 3.0e38
             dl = p.x - lo.x if lo.x > 0.0 else inf
@@ -70,7 +73,7 @@ def reflect_component(v: ti.f32, u: ti.f32, into: ti.i32, rest: ti.f32) -> ti.f3
 
 
 @ti.func
-def reflect(p: vec2, v: vec2, b: int, t: ti.f32, simf: F2A, simi: I2A, obst: F2A) -> vec2:
+def reflect(p: vec2, v: vec2, b: int, t: ti.f32, simf: F2A, simi: I2A) -> vec2:
     rest = simf[b, PARAM.restitution]
     w, h = simf[b, PARAM.box_w], simf[b, PARAM.box_h]
     if p.x <= 0.0:
@@ -83,7 +86,7 @@ def reflect(p: vec2, v: vec2, b: int, t: ti.f32, simf: F2A, simi: I2A, obst: F2A
         v.y = reflect_component(v.y, 0.0, 1, rest)
     first = simi[b, INT.obstacle_first]
     for o in range(first, first + simi[b, INT.obstacle_count]):
-        lo, hi, u = obstacle_box(obst, o, t)
+        lo, hi, u = obstacle_box(simf, o, t)
         in_y = lo.y - FACE_EPS <= p.y and p.y <= hi.y + FACE_EPS
         in_x = lo.x - FACE_EPS <= p.x and p.x <= hi.x + FACE_EPS
         if in_y and ti.abs(p.x - lo.x) <= FACE_EPS:
@@ -98,13 +101,13 @@ def reflect(p: vec2, v: vec2, b: int, t: ti.f32, simf: F2A, simi: I2A, obst: F2A
 
 
 @ti.func
-def touching(p: vec2, b: int, t: ti.f32, simf: F2A, simi: I2A, obst: F2A) -> bool:
+def touching(p: vec2, b: int, t: ti.f32, simf: F2A, simi: I2A) -> bool:
     """On a wall or an obstacle face (for the diagnostics)."""
     w, h = simf[b, PARAM.box_w], simf[b, PARAM.box_h]
     hit = p.x <= 0.0 or p.x >= w or p.y <= 0.0 or p.y >= h
     first = simi[b, INT.obstacle_first]
     for o in range(first, first + simi[b, INT.obstacle_count]):
-        lo, hi, _u = obstacle_box(obst, o, t)
+        lo, hi, _u = obstacle_box(simf, o, t)
         if (lo.x - FACE_EPS <= p.x and p.x <= hi.x + FACE_EPS and lo.y - FACE_EPS <= p.y
                 and p.y <= hi.y + FACE_EPS):
             hit = True
@@ -135,7 +138,7 @@ def half_plane(d: ti.f32, h: ti.f32):
 
 
 @ti.func
-def lent_density(p: vec2, b: int, t: ti.f32, simf: F2A, simi: I2A, obst: F2A):
+def lent_density(p: vec2, b: int, t: ti.f32, simf: F2A, simi: I2A):
     """Density (in units of rho0) that walls and obstacles lend a particle (sim.wall_density),
     and its gradient: each acts as fluid at rest density filling the half-plane beyond its face,
     so particles near it see a full kernel instead of piling onto the face. An obstacle lends
@@ -159,7 +162,7 @@ def lent_density(p: vec2, b: int, t: ti.f32, simf: F2A, simi: I2A, obst: F2A):
             elif face == 3:
                 d, nrm = h - p.y, vec2(0.0, -1.0)
             else:
-                lo, hi, _u = obstacle_box(obst, first + face - 4, t)
+                lo, hi, _u = obstacle_box(simf, first + face - 4, t)
                 if lo.y <= p.y and p.y <= hi.y:
                     if p.x <= lo.x:
                         d, nrm = lo.x - p.x, vec2(-1.0, 0.0)
@@ -178,15 +181,15 @@ def lent_density(p: vec2, b: int, t: ti.f32, simf: F2A, simi: I2A, obst: F2A):
 
 
 @ti.func
-def push_accel(p: vec2, b: int, t: ti.f32, simi: I2A, pushes: F2A) -> vec2:
+def push_accel(p: vec2, b: int, t: ti.f32, simf: F2A, simi: I2A) -> vec2:
     """Radial pushes active at t: strength * (1 - r / radius) outward, within the radius."""
     a = vec2(0.0, 0.0)
     first = simi[b, INT.push_first]
     for q in range(first, first + simi[b, INT.push_count]):
-        if pushes[q, PUSH.t0] <= t and t < pushes[q, PUSH.t1]:
-            d = p - vec2(pushes[q, PUSH.cx], pushes[q, PUSH.cy])
+        if simf[q, PUSH.t0] <= t and t < simf[q, PUSH.t1]:
+            d = p - vec2(simf[q, PUSH.cx], simf[q, PUSH.cy])
             r = d.norm()
-            radius = pushes[q, PUSH.radius]
+            radius = simf[q, PUSH.radius]
             if 0.0 < r and r < radius:
-                a += d * (pushes[q, PUSH.strength] * (1.0 - r / radius) / r)
+                a += d * (simf[q, PUSH.strength] * (1.0 - r / radius) / r)
     return a

@@ -20,23 +20,9 @@ simulation decides its own), the same sums in the same order.
 
 import taichi as ti
 
-from .phases import (
-    F2A,
-    I1A,
-    I2A,
-    V2A,
-    collect_body,
-    fill_list,
-    finish,
-    fold_neighbours,
-    jacobi_pass,
-    mark_current,
-    measure,
-    pass_rows,
-    predict,
-    rebuild,
-    span,
-)
+from .arrays import F2A, I1A, I2A, V2A, span
+from .lists import fill_list, fold_neighbours, mark_current, rebuild
+from .phases import CollectArgs, collect_body, finish, jacobi_pass, measure, pass_rows, predict
 from .tables import IDS, INT, NO_FAIL, PARAM, STATE
 
 PER_SIM_MAX = 20000
@@ -82,18 +68,17 @@ def _advance_kernel(serial: bool):
             b = task // spread
             if task % spread == 0:
                 while simi[b, INT.steps] < target:
-                    predict(simi[b, INT.steps] - base, b, b + 1, st, ids, simf, simi, simf,
-                            simf, gseq)
+                    predict(simi[b, INT.steps] - base, b, b + 1, st, ids, simf, simi, gseq)
                     iters = simi[b, INT.iterations]
                     for it in range(iters):
                         src, _dst = pass_rows(it)
                         if simi[b, INT.rebuild]:
                             rebuild(src, width, b, b + 1, st, ids, nbr, cells, simf, simi)
-                        jacobi_pass(it, width, b, b + 1, st, ids, nbr, cells, simf, simi, simf)
+                        jacobi_pass(it, width, b, b + 1, st, ids, nbr, cells, simf, simi)
                     finish(STATE.ax + 2 * (iters % 2), width, b, b + 1, st, ids, nbr, cells,
-                           simf, simi, simf)
+                           simf, simi)
                 if observe:
-                    measure(b, b + 1, st, ids, nbr, cells, simf, simi, simf, obs, obs)
+                    measure(b, b + 1, st, ids, nbr, cells, simf, simi, obs)
         return status(simi)
 
     return advance
@@ -109,7 +94,7 @@ advance_per_sim = _advance_kernel(serial=False)
 # phase before (predict, or the last pass) flagged a simulation whose list it outran.
 @ti.kernel
 def predict_parallel(st: F2A, ids: I2A, simf: F2A, simi: I2A, gseq: V2A) -> int:
-    predict(0, 0, simi.shape[0], st, ids, simf, simi, simf, simf, gseq)
+    predict(0, 0, simi.shape[0], st, ids, simf, simi, gseq)
     return any_rebuild(simi)
 
 
@@ -123,7 +108,7 @@ def rebuild_parallel(it: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1
 @ti.kernel
 def jacobi_parallel(it: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A,
                     simi: I2A) -> int:
-    jacobi_pass(it, width, 0, simi.shape[0], st, ids, nbr, cells, simf, simi, simf)
+    jacobi_pass(it, width, 0, simi.shape[0], st, ids, nbr, cells, simf, simi)
     return any_rebuild(simi)
 
 
@@ -131,14 +116,14 @@ def jacobi_parallel(it: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A
 def finish_parallel(passes: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A,
                     simf: F2A, simi: I2A) -> Status:
     finish(STATE.ax + 2 * (passes % 2), width, 0, simi.shape[0], st, ids, nbr, cells, simf,
-           simi, simf)
+           simi)
     return status(simi)
 
 
 @ti.kernel
 def observe_parallel(st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A, simi: I2A,
                      obs: F2A):
-    measure(0, simi.shape[0], st, ids, nbr, cells, simf, simi, simf, obs, obs)
+    measure(0, simi.shape[0], st, ids, nbr, cells, simf, simi, obs)
 
 
 @ti.kernel
@@ -167,7 +152,7 @@ def collect_within_h(slots: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells:
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         hk = simf[b, PARAM.h]
-        c = ti.Vector([hk * hk, ti.cast(slots, ti.f32), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+        c = CollectArgs(h2=hk * hk, slots=slots)
         got = fold_neighbours(k, ti.Vector([0]), collect_body, STATE.ax, width, st, ids, nbr,
                               cells, simf, simi, c, out)
         count[ids[IDS.id, k]] = got[0]

@@ -14,14 +14,20 @@ from ..geometry import grid_shape, list_radius
 
 class Columns:
     """Named columns of a table. `cols.name` is the column's index; `cols.row(values)` packs a
-    mapping that names every column exactly once."""
+    mapping that names every column exactly once. `shared` names a column's other uses: a row
+    that holds different quantities in different phases is named for each of them."""
 
-    def __init__(self, table: str, names: tuple[str, ...]):
-        if len(set(names)) != len(names):
+    def __init__(self, table: str, names: tuple[str, ...],
+                 shared: dict[str, tuple[str, ...]] | None = None):
+        also = [a for uses in (shared or {}).values() for a in uses]
+        if len(set(names) | set(also)) != len(names) + len(also):
             raise ValueError(f"{table}: a column is declared twice")
         self.table, self.names = table, names
         for i, n in enumerate(names):
             setattr(self, n, i)
+        for n, uses in (shared or {}).items():
+            for a in uses:
+                setattr(self, a, names.index(n))
 
     def __len__(self) -> int:
         return len(self.names)
@@ -91,8 +97,11 @@ STATE = Columns("state", (
     "px", "py",  # previous position (Verlet: x - px is the velocity times dt), by id
     "ax", "ay", "bx", "by",  # predicted positions, ping-pong between Jacobi passes
     "lx", "ly",  # positions at the last list build (skin check, build cells)
-    "lam",  # lambda within a pass; vorticity in the finish; density when measured
-))
+    "lam",  # lambda within a pass (also named omega and rho, below)
+), shared={"lam": (
+    "omega",  # the vorticity, in the finish
+    "rho",  # the density, when measured
+)})
 # Rows of the per-particle int state.
 IDS = Columns("ids", (
     "id",  # the particle's index in the batch's scene order

@@ -1,0 +1,40 @@
+"""The array types the kernels take, and the accessors every phase shares.
+
+The per-particle float state is a structure of arrays (`st[row, slot]`, tables.STATE), a 2D
+quantity occupying two consecutive rows; `get` and `put` read and write one as a vec2.
+"""
+
+import taichi as ti
+
+from .sph import vec2
+from .tables import INT, PARAM
+
+F1A = ti.types.ndarray(dtype=ti.f32, ndim=1)
+F2A = ti.types.ndarray(dtype=ti.f32, ndim=2)
+I1A = ti.types.ndarray(dtype=ti.i32, ndim=1)
+I2A = ti.types.ndarray(dtype=ti.i32, ndim=2)
+V2A = ti.types.ndarray(dtype=vec2, ndim=2)
+
+
+@ti.func
+def get(st: F2A, row: int, k: int) -> vec2:
+    return vec2(st[row, k], st[row + 1, k])
+
+
+@ti.func
+def put(st: F2A, row: int, k: int, v: vec2):
+    st[row, k] = v.x
+    st[row + 1, k] = v.y
+
+
+@ti.func
+def span(b0: int, b1: int, simi: I2A):
+    """Particles [lo, hi) of simulations b0 .. b1-1 (each simulation's particles are
+    contiguous, in scene order and in cell order alike)."""
+    last = b1 - 1
+    return simi[b0, INT.offset], simi[last, INT.offset] + simi[last, INT.n]
+
+
+@ti.func
+def time_of(b: int, simf: F2A, simi: I2A) -> ti.f32:
+    return ti.cast(simi[b, INT.steps], ti.f32) * simf[b, PARAM.dt]

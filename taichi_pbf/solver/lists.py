@@ -1,0 +1,246 @@
+"""The neighbour list: binning by counting sort, the list build, and the loops over a
+particle's neighbours.
+
+Every pass must see exactly the pairs closer than h at that pass's positions (the reference
+re-bins after every pass; a list built once per step lets particles that close in during the
+passes pass through each other and clump). The list holds the pairs within the list radius
+h (1 + skin) of the positions at its build (geometry.list_radius; skin is a fraction of h), and
+is rebuilt before a pass when a particle of that simulation has moved more than skin h / 2
+since: then no pair within h can be missing. A rebuild bins by counting sort over cells whose
+side is the list radius, sorts each cell by particle id (so the order never depends on thread
+timing), and rearranges every per-particle row into cell order. Pairs in the list beyond h
+contribute exact zeros. A particle with more list neighbours than the table's width scans its
+3 x 3 cells instead, in the same order, so nothing is ever dropped; the table is widened after
+the launch.
+
+A neighbour-loop body is `body(acc, k, j, src, st, ids, c, aux) -> acc`, where `c` is a struct
+of the values it needs, by name (phases.py declares one struct type per body).
+"""
+
+import taichi as ti
+
+from .arrays import F2A, I1A, I2A, get, put, span
+from .sph import vec2
+from .tables import IDS, INT, PARAM, STATE
+
+# Counting-sort scratch, kept in the first two slots of each particle's stretch of the
+# neighbour table (rebuilt right after the sort anyway): the table is at least 2 wide.
+SCRATCH_CELL, SCRATCH_PERM = 0, 1
+LIST_MARGIN = 1.0 + 1e-5  # list radius slack: rounding must never drop a pair at h (1 + skin)
+
+
+@ti.func
+def cell_of(p: vec2, b: int, simf: F2A, simi: I2A):
+    inv = 1.0 / simf[b, PARAM.cell]
+    cx = ti.min(ti.max(ti.cast(p.x * inv, ti.i32), 0), simi[b, INT.nx] - 1)
+    cy = ti.min(ti.max(ti.cast(p.y * inv, ti.i32), 0), simi[b, INT.ny] - 1)
+    return cx, cy
+
+
+@ti.func
+def cell_block(p: vec2, reach: int, b: int, simf: F2A, simi: I2A):
+    """The cells within `reach` of p's cell, clipped to the grid: columns [x0, x1), rows
+    [y0, y1), and the grid's row length and first cell."""
+    cx, cy = cell_of(p, b, simf, simi)
+    nx, ny = simi[b, INT.nx], simi[b, INT.ny]
+    return (ti.max(cx - reach, 0), ti.min(cx + reach + 1, nx), ti.max(cy - reach, 0),
+            ti.min(cy + reach + 1, ny), nx, simi[b, INT.cell_offset])
+
+
+# --- the neighbour list ----------------------------------------------------------------------
+
+@ti.func
+def reset_flags(it: int, b0: int, b1: int, simi: I2A):
+    """Before the positions of pass `it` are written: rebuild then only if marked stale (a
+    simulation with fewer passes never rebuilds for a pass it does not make)."""
+    for b in range(b0, b1):
+        simi[b, INT.rebuild] = simi[b, INT.stale] if it < simi[b, INT.iterations] else 0
+
+
+@ti.func
+def flag_if_outran(it: int, p: vec2, k: int, b: int, st: F2A, simf: F2A, simi: I2A):
+    """Flag simulation b for a rebuild before pass `it` if particle k, now at p, moved more
+    than skin h / 2 from where its list was built: then a pair within h could be missing."""
+    if it < simi[b, INT.iterations] and simi[b, INT.rebuild] == 0:
+        # Written once: batched simulations share cache lines of this table.
+        if (p - get(st, STATE.lx, k)).norm_sqr() > simf[b, PARAM.skin_half2]:
+            simi[b, INT.rebuild] = 1
+
+
+@ti.func
+def mark_current(moved: int, b0: int, b1: int, st: F2A, ids: I2A, simf: F2A, simi: I2A):
+    """The current positions into row a (cell order), flagging the stale lists (moved = 1:
+    also those the positions outran)."""
+    lo, hi = span(b0, b1, simi)
+    reset_flags(0, b0, b1, simi)
+    for k in range(lo, hi):
+        p = get(st, STATE.x, ids[IDS.id, k])
+        put(st, STATE.ax, k, p)
+        if moved:
+            flag_if_outran(0, p, k, ids[IDS.sim, k], st, simf, simi)
+
+
+@ti.func
+def rebuild(src: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A,
+            simf: F2A, simi: I2A):
+    """For the flagged simulations: counting sort by cell of row src, every row rearranged into
+    cell order, the build positions (lx, ly) taken, the list refilled."""
+    lo, hi = span(b0, b1, simi)
+    free = STATE.ax + STATE.bx - src  # the other ping-pong buffer holds nothing live now
+    # One int per cell: the count, then (inclusive prefix) the end of the cell's slots, then
+    # (counting down while scattering) its first slot. Each grid has a sentinel cell of its
+    # own after its last, holding its simulation's end, so no two simulations share a word.
+    for b in range(b0, b1):
+        if simi[b, INT.rebuild]:
+            first = simi[b, INT.cell_offset]
+            for cell in range(first, first + simi[b, INT.nx] * simi[b, INT.ny]):
+                cells[cell] = 0
+    for k in range(lo, hi):
+        b = ids[IDS.sim, k]
+        if simi[b, INT.rebuild]:
+            cx, cy = cell_of(get(st, src, k), b, simf, simi)
+            cell = simi[b, INT.cell_offset] + cy * simi[b, INT.nx] + cx
+            nbr[k * width + SCRATCH_CELL] = cell
+            ti.atomic_add(cells[cell], 1)
+    ti.loop_config(serialize=True)
+    for b in range(b0, b1):
+        if simi[b, INT.rebuild]:
+            first = simi[b, INT.cell_offset]
+            last = first + simi[b, INT.nx] * simi[b, INT.ny]
+            end = simi[b, INT.offset]
+            for cell in range(first, last):
+                end += cells[cell]
+                cells[cell] = end
+            cells[last] = end
+    for k in range(lo, hi):
+        if simi[ids[IDS.sim, k], INT.rebuild]:
+            cell = nbr[k * width + SCRATCH_CELL]
+            slot = ti.atomic_sub(cells[cell], 1) - 1
+            nbr[slot * width + SCRATCH_PERM] = k
+    # The scatter's order within a cell depends on thread timing: sort each cell by id (the
+    # cell's first slot sorts it).
+    for q in range(lo, hi):
+        if simi[ids[IDS.sim, q], INT.rebuild]:
+            cell = nbr[nbr[q * width + SCRATCH_PERM] * width + SCRATCH_CELL]
+            if cells[cell] == q:
+                for r in range(q + 1, cells[cell + 1]):
+                    v = nbr[r * width + SCRATCH_PERM]
+                    key = ids[IDS.id, v]
+                    j = r - 1
+                    while j >= q and ids[IDS.id, nbr[j * width + SCRATCH_PERM]] > key:
+                        nbr[(j + 1) * width + SCRATCH_PERM] = nbr[j * width + SCRATCH_PERM]
+                        j -= 1
+                    nbr[(j + 1) * width + SCRATCH_PERM] = v
+    # Gather the cell-ordered rows (src and ids; x and px stay in scene order) through the free
+    # buffer.
+    for k in range(lo, hi):
+        if simi[ids[IDS.sim, k], INT.rebuild]:
+            old = nbr[k * width + SCRATCH_PERM]
+            put(st, free, k, get(st, src, old))
+            nbr[k * width + SCRATCH_CELL] = ids[IDS.id, old]
+    for k in range(lo, hi):
+        if simi[ids[IDS.sim, k], INT.rebuild]:
+            p = get(st, free, k)
+            put(st, src, k, p)
+            put(st, STATE.lx, k, p)
+            ids[IDS.id, k] = nbr[k * width + SCRATCH_CELL]
+    fill_list(0, width, b0, b1, st, ids, nbr, cells, simf, simi)
+    for b in range(b0, b1):
+        if simi[b, INT.rebuild]:
+            simi[b, INT.stale] = 0
+            simi[b, INT.rebuilds] += 1
+
+
+@ti.func
+def fill_list(every: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A,
+              cells: I1A, simf: F2A, simi: I2A):
+    """The list of every particle of the flagged simulations (every = 1: of all of them, from
+    the last build, when the table is widened): the particles within the list radius of its build
+    position, in cell order; the count even where it exceeds the table's width."""
+    lo, hi = span(b0, b1, simi)
+    for b in range(b0, b1):
+        if every or simi[b, INT.rebuild]:
+            simi[b, INT.overflow] = 0
+    for k in range(lo, hi):
+        b = ids[IDS.sim, k]
+        if every or simi[b, INT.rebuild]:
+            p = get(st, STATE.lx, k)
+            rl = simf[b, PARAM.cell] * LIST_MARGIN
+            rl2 = rl * rl
+            x0, x1, y0, y1, nx, coff = cell_block(p, 1, b, simf, simi)
+            base = k * width
+            m = 0
+            for yy in range(y0, y1):
+                row = coff + yy * nx
+                for j in range(cells[row + x0], cells[row + x1]):
+                    if j != k and (p - get(st, STATE.lx, j)).norm_sqr() < rl2:
+                        if m < width:
+                            nbr[base + m] = j
+                        m += 1
+            ids[IDS.count, k] = m
+            if m > width:
+                ti.atomic_max(simi[b, INT.need], m)
+                ti.atomic_add(simi[b, INT.overflow], 1)
+
+
+# --- loops over the neighbours --------------------------------------------------------------
+
+@ti.func
+def scan_cells(k: int, acc, body: ti.template(), src: int, reach: int, r2max: ti.f32, st: F2A,
+               ids: I2A, cells: I1A, simf: F2A, simi: I2A, c, aux: I1A):
+    """Fold body over the particles j != k whose build positions lie within sqrt(r2max) of
+    k's, found in the (2 reach + 1)^2 cells around k's build cell; cell rows are contiguous in
+    sorted order, so each row of cells is one range of particles."""
+    b = ids[IDS.sim, k]
+    lk = get(st, STATE.lx, k)
+    x0, x1, y0, y1, nx, coff = cell_block(lk, reach, b, simf, simi)
+    for yy in range(y0, y1):
+        row = coff + yy * nx
+        for j in range(cells[row + x0], cells[row + x1]):
+            if j != k and (lk - get(st, STATE.lx, j)).norm_sqr() < r2max:
+                acc = body(acc, k, j, src, st, ids, c, aux)
+    return acc
+
+
+@ti.func
+def fold_neighbours(k: int, acc, body: ti.template(), src: int, width: int, st: F2A, ids: I2A,
+                    nbr: I1A, cells: I1A, simf: F2A, simi: I2A, c, aux: I1A):
+    """Fold body over k's list neighbours (every particle within the list radius of it at the
+    build), from the table, or, when the table was too narrow for k, from its 3 x 3 build cells
+    in the same order. One loop for both, so the body is compiled once."""
+    count = ids[IDS.count, k]
+    listed = count <= width
+    base = k * width
+    lk = vec2(0.0, 0.0)
+    rl2 = 0.0
+    starts = ti.Vector([0, 0, 0])
+    sizes = ti.Vector([0, 0, 0])
+    if not listed:
+        b = ids[IDS.sim, k]
+        lk = get(st, STATE.lx, k)
+        rl = simf[b, PARAM.cell] * LIST_MARGIN
+        rl2 = rl * rl
+        x0, x1, y0, y1, nx, coff = cell_block(lk, 1, b, simf, simi)
+        for r in ti.static(range(3)):
+            yy = y0 + r
+            if yy < y1:
+                row = coff + yy * nx
+                starts[r] = cells[row + x0]
+                sizes[r] = cells[row + x1] - cells[row + x0]
+        count = sizes[0] + sizes[1] + sizes[2]
+    for q in range(count):
+        j = 0
+        take = True
+        if listed:
+            j = nbr[base + q]
+        else:
+            if q < sizes[0]:
+                j = starts[0] + q
+            elif q < sizes[0] + sizes[1]:
+                j = starts[1] + q - sizes[0]
+            else:
+                j = starts[2] + q - sizes[0] - sizes[1]
+            take = j != k and (lk - get(st, STATE.lx, j)).norm_sqr() < rl2
+        if take:
+            acc = body(acc, k, j, src, st, ids, c, aux)
+    return acc
