@@ -5,6 +5,13 @@ from __future__ import annotations
 from .errors import ConfigError
 
 ARCHS = ("cpu", "cuda", "vulkan")
+GPU_ARCHS = ("cuda", "vulkan")
+# What to install where Taichi finds no device of the arch (it then falls back to the CPU).
+MISSING = {
+    "cuda": "Taichi found no CUDA device: it needs an NVIDIA GPU and its driver",
+    "vulkan": "Taichi found no Vulkan driver: install one (Debian/Ubuntu: apt-get install "
+              "mesa-vulkan-drivers libvulkan1, a software Vulkan device on any CPU)",
+}
 _current: str | None = None
 
 
@@ -31,7 +38,7 @@ def init(arch: str = "cpu") -> str:
     if arch != "cpu" and got != wanted:
         # Taichi falls back to the CPU silently; a user who asked for a GPU must know.
         raise ConfigError(f"sim.arch: {arch!r} is not available on this machine "
-                          "(Taichi found no such device); use arch cpu")
+                          f"({MISSING[arch]}); use arch cpu")
     _current = arch
     return arch
 

@@ -270,6 +270,7 @@ def test_vorticity_confinement_feeds_the_swirl():
 
 
 def test_an_unavailable_arch_is_a_clear_error():
+    import os
     import subprocess
     import sys
 
@@ -282,6 +283,14 @@ def test_an_unavailable_arch_is_a_clear_error():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        timeout=120)
     assert "ERR sim.arch: 'cuda' is not available on this machine" in r.stdout
+    # Vulkan with no driver to load (the loader pointed at none): one line naming the packages.
+    vk = code.replace("'cuda'", "'vulkan'")
+    env = {**os.environ, "VK_ICD_FILENAMES": "/nonexistent.json",
+           "VK_DRIVER_FILES": "/nonexistent.json"}
+    r = subprocess.run([sys.executable, "-c", vk], capture_output=True, text=True, timeout=120,
+                       env=env)
+    line = [ln for ln in r.stdout.splitlines() if ln.startswith("ERR")]
+    assert line and "mesa-vulkan-drivers libvulkan1" in line[0], r.stdout + r.stderr
     with pytest.raises(Exception, match="already runs Taichi on 'cpu'"):
         from taichi_pbf import runtime
         runtime.init("vulkan")

@@ -23,6 +23,7 @@ from ..geometry import grid_shape, particle_count, rest_neighbours
 from ..gravity import direction
 from ..scene import initial_positions
 from . import drivers
+from .sph import vec2
 from .tables import (
     DIAG,
     IDS,
@@ -75,8 +76,9 @@ class Simulation:
 
     def __init__(self, configs, *, arch: str | None = None, driver: str | None = None):
         """`driver`: "per_sim" (each simulation on one thread, many steps a launch) or
-        "parallel" (every phase parallel over all particles); default: per_sim when every
-        simulation has at most PER_SIM_MAX particles. Both give the same bits."""
+        "parallel" (every phase parallel over all particles); default: on the CPU, per_sim
+        when every simulation has at most PER_SIM_MAX particles; on a GPU (cuda, vulkan) always
+        parallel, the only driver GPUs run (docs/performance.md). Both give the same bits."""
         configs = list(configs) if isinstance(configs, (list, tuple)) else [configs]
         if not configs:
             raise ConfigError("Simulation: needs at least one config")
@@ -85,7 +87,11 @@ class Simulation:
         from .. import resources
 
         resources.check_simulation(configs)  # before anything is allocated
-        runtime.init(arch or configs[0].sim.arch)
+        self.arch = runtime.init(arch or configs[0].sim.arch)
+        gpu = self.arch in runtime.GPU_ARCHS
+        if gpu and driver == "per_sim":
+            raise ConfigError(f"driver: per_sim runs on the CPU only (arch {self.arch!r} runs the "
+                              "parallel driver; docs/performance.md says why)")
         self.configs = configs
         self.nsim = len(configs)
         starts = [initial_positions(c) for c in configs]
@@ -95,7 +101,7 @@ class Simulation:
         self._pushes = [[push_row(p.t0, p.t1, *p.center, p.radius, p.strength)
                          for p in c.interaction.pushes] for c in configs]
         self._per_sim = (driver == "per_sim" if driver
-                         else int(self.counts.max()) <= drivers.PER_SIM_MAX)
+                         else not gpu and int(self.counts.max()) <= drivers.PER_SIM_MAX)
         # Taichi runs a parallel loop of <= 512 iterations on one thread, and balances a few
         # thousand well: the per-simulation loop gets idle iterations between simulations.
         self._spread = 1 if self.nsim == 1 else -(-drivers.TASKS // self.nsim)
@@ -123,6 +129,10 @@ class Simulation:
         self._obs = np.zeros((self.nsim + self.n, max(len(DIAG), 5)), np.float32)
         self._out = self._obs[:self.nsim]
         self._part = self._obs[self.nsim:]
+        # On a GPU the kernels get Taichi ndarrays only: numpy arrays handed to a Vulkan kernel
+        # came back with stray words (docs/performance.md, Taichi traps).
+        self._device_obs = ti.ndarray(ti.f32, self._obs.shape) if gpu else None
+        self._device_gravity = ti.ndarray(vec2, (1, self.nsim)) if gpu else None
         self._gravity = np.array([c.gravity.magnitude * direction(c.gravity.angle)
                                   for c in configs], np.float32).reshape(self.nsim, 2)
         self._steps = 0
@@ -250,6 +260,9 @@ class Simulation:
 
     def _step_parallel(self, gravity: np.ndarray):
         st, ids, nbr, cells, simf, simi = self._arrays()
+        if self._device_gravity is not None:
+            self._device_gravity.from_numpy(gravity)
+            gravity = self._device_gravity
         stale = drivers.predict_parallel(st, ids, simf, simi, gravity)
         for it in range(self.max_iters):
             if stale:
@@ -315,6 +328,9 @@ class Simulation:
         if self._per_sim:
             self._advance(self._spread, self._steps, self._steps, 1, self._width,
                           *self._arrays(), np.zeros((1, self.nsim, 2), np.float32), self._obs)
+        elif self._device_obs is not None:
+            drivers.observe_parallel(*self._arrays(), self._device_obs)
+            self._obs[:] = self._device_obs.to_numpy()
         else:
             drivers.observe_parallel(*self._arrays(), self._obs)
         self._observed = True
@@ -369,8 +385,9 @@ class Simulation:
             raise ConfigError("set_state: positions and velocities must be finite")
         if (pos < 0).any() or (pos[:, 0] > w).any() or (pos[:, 1] > h).any():
             raise ConfigError(f"set_state: positions must lie in the {w:g} x {h:g} box")
-        drivers.scatter_state(self._st, np.ascontiguousarray(np.stack([pos, vel], 1)), r.start,
-                              float(self.configs[sim].sim.dt))
+        state = ti.ndarray(vec2, (n, 2))  # a Taichi array: the same on every backend
+        state.from_numpy(np.ascontiguousarray(np.stack([pos, vel], 1)))
+        drivers.scatter_state(self._st, state, r.start, float(self.configs[sim].sim.dt))
         simi = self._simi.to_numpy()
         simi[sim, INT.stale] = 1
         self._simi.from_numpy(simi)
@@ -383,11 +400,11 @@ class Simulation:
         rebuilt first if the current positions outran it)."""
         self._bin(moved=True)
         slots = int(self._ids.to_numpy()[IDS.count].max()) + 1
-        found = np.full(self.n * slots, -1, np.int32)
-        count = np.zeros(self.n, np.int32)
+        found = _upload(ti.i32, np.full(self.n * slots, -1, np.int32))
+        count = ti.ndarray(ti.i32, (self.n,))
         drivers.collect_within_h(slots, self._width, self._st, self._ids, self._nbr,
                                  self._cells, self._simf, self._simi, found, count)
-        found = found.reshape(self.n, slots)
+        found, count = found.to_numpy().reshape(self.n, slots), count.to_numpy()
         r = self._range(sim)
         return [np.sort(found[i, :count[i]]) - r.start for i in range(r.start, r.stop)]
 
