@@ -2,18 +2,28 @@
 before and after), on benchmarks/bench.py's pbf2d tank, plus cycles per neighbour interaction.
 
     python benchmarks/phase_profile.py --n 100000 --steps 20
+    python benchmarks/phase_profile.py --n 100000 --steps 20 --loops   # per loop, profiler
     PYTHONPATH=/path/to/older/checkout python benchmarks/phase_profile.py --n 100000
 
 The second form profiles an older checkout (the solver before it became a package: phases
 begin / iterate / finish), for a before-and-after table measured the same way. Syncing after
 every kernel costs a little, so the shares, not the sum, are the point; bench.py gives rates.
 Prints one JSON line (prefix PHASES_JSON) after the table.
+
+--loops: Taichi's kernel profiler instead (TI_KERNEL_PROFILER=1 is set before Taichi starts),
+steps run by `Simulation.step` as usual: the time of every offloaded loop (Taichi's task: a
+kernel's top-level loop, named kernel_cN_I_type), per step, grouped as the solver's loops (the
+lambda loop and the correction loop of a pass, the list fill, binning/sort/reorder, predict and
+finish) and "outside loops" (the wall time per step not spent in any profiled loop: launches,
+Python, thread-pool gaps). Prints LOOPS_JSON.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -46,11 +56,11 @@ def profile_package(sim, steps: int, timed) -> None:
                       cells, simf, simi)
             stale = timed("jacobi passes", drivers.jacobi_parallel, it, sim._width,
                           *sim._arrays())
-        _failed, need = timed("finish", drivers.finish_parallel, sim.max_iters, sim._width,
-                              *sim._arrays())
-        if need > sim._width:
-            sim._widen(int(need))
+        _failed, resize = timed("finish", drivers.finish_parallel, sim.max_iters, sim._width,
+                                *sim._arrays())
         sim._steps += 1
+        if resize:
+            sim._retable()
 
 
 def profile_module(sim, steps: int, timed) -> None:
@@ -70,13 +80,70 @@ def profile_module(sim, steps: int, timed) -> None:
         sim._steps += 1
 
 
+TASK = re.compile(r"^(?P<kernel>.+?)_c\d+_\d+_kernel_(?P<index>\d+)_(?P<kind>\w+)$")
+
+
+def loop_group(task: str) -> str:
+    """The solver's loop a profiled task belongs to, by its kernel and its place in it
+    (Taichi names a kernel's top-level loops kernel_cN_0_kernel_I_type, I in source order)."""
+    m = TASK.match(task)
+    if not m:
+        return "other"
+    kernel, index = m["kernel"], int(m["index"])
+    if kernel == "jacobi_parallel":
+        # 0: span; 1: the lambda loop; 2-3: reset_flags; 4: the correction loop; 5: any_rebuild
+        return {1: "lambda loop", 4: "delta loop"}.get(index, "pass, other")
+    if kernel == "rebuild_parallel":
+        # rebuild(): 1 cells zeroed, 2 counted, 3 prefix sum, 4 scatter, 5 sort by id, 6-7
+        # gathers, then fill_list: 8 status reset, 9 the fill, 10 status updates
+        return "list fill" if index == 9 else "bin/sort/reorder"
+    if kernel == "relist":
+        return "list fill"
+    if kernel in ("predict_parallel", "finish_parallel"):
+        return "predict+finish"
+    return "other"
+
+
+def profile_loops(sim, steps: int) -> dict:
+    import taichi as ti
+    from taichi.lang import impl
+
+    ti.sync()
+    ti.profiler.clear_kernel_profiler_info()
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        sim.step(1, observe=False)
+    ti.sync()
+    wall = time.perf_counter() - t0
+    prog = impl.get_runtime().prog
+    prog.sync_kernel_profiler()
+    prog.update_kernel_profiler()
+    tasks: dict[str, float] = {}
+    for rec in prog.get_kernel_profiler_records():
+        tasks[rec.name] = tasks.get(rec.name, 0.0) + rec.kernel_time * 1e-3
+    groups: dict[str, float] = {}
+    for name, t in tasks.items():
+        g = loop_group(name)
+        groups[g] = groups.get(g, 0.0) + t
+    groups["outside loops"] = wall - sum(tasks.values())
+    return {"wall_ms_per_step": wall / steps * 1e3,
+            "groups_ms_per_step": {k: v / steps * 1e3 for k, v in groups.items()},
+            "tasks_ms_per_step": {k: v / steps * 1e3 for k, v in sorted(
+                tasks.items(), key=lambda kv: -kv[1])},
+            "rebuilds_per_step": None}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=float, default=1e5)
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--warmup", type=int, default=5)
     ap.add_argument("--skin", type=float, default=None, help="sim.skin (package only)")
+    ap.add_argument("--loops", action="store_true",
+                    help="per-loop breakdown with Taichi's kernel profiler (package only)")
     opts = ap.parse_args(argv)
+    if opts.loops:
+        os.environ["TI_KERNEL_PROFILER"] = "1"  # read by ti.init (runtime.init does not set it)
     import taichi as ti
 
     from taichi_pbf.solver import Simulation
@@ -85,6 +152,21 @@ def main(argv=None) -> int:
     over = {"sim.skin": opts.skin} if opts.skin is not None else None
     sim = Simulation(matched_config(n, overrides=over), driver="parallel")
     sim.step(opts.warmup)
+    if opts.loops:
+        before = sim.list_rebuilds()
+        out = profile_loops(sim, opts.steps)
+        out["rebuilds_per_step"] = (sim.list_rebuilds() - before) / opts.steps
+        out.update({"n": n, "steps": opts.steps})
+        print(f"solver package, kernel profiler: N = {n:,}, {opts.steps} steps, "
+              f"{out['wall_ms_per_step']:.1f} ms/step wall, "
+              f"{out['rebuilds_per_step']:.2f} list rebuilds/step")
+        for name, v in sorted(out["groups_ms_per_step"].items(), key=lambda kv: -kv[1]):
+            print(f"  {name:24s} {v:9.2f} ms/step")
+        print("  per task (kernel_cN_index_type):")
+        for name, v in out["tasks_ms_per_step"].items():
+            print(f"    {name:44s} {v:8.3f} ms/step")
+        print("LOOPS_JSON " + json.dumps(out))
+        return 0
     times: dict[str, float] = {}
 
     def timed(name, fn, *args):

@@ -27,24 +27,48 @@ from .tables import IDS, INT, NO_FAIL, PARAM, STATE
 
 PER_SIM_MAX = 20000
 TASKS = 2048  # loop iterations the per-simulation driver spreads its simulations over
-OVERFLOW_SHARE = 64  # widen once more than 1/64 of a simulation's particles overflow the table
+OVERFLOW_SHARE = 64  # widen once more than 1/64 of a simulation's particles overflow its width
 
-Status = ti.types.vector(2, ti.i32)  # (simulations failed, longest list seen)
+Status = ti.types.vector(2, ti.i32)  # (simulations failed, simulations whose width should change)
 
 
 @ti.func
 def status(simi: I2A) -> Status:
     failed = 0
-    need = 0
+    resize = 0
     ti.loop_config(serialize=True)
     for b in range(simi.shape[0]):
         if simi[b, INT.fail_step] != NO_FAIL:
             failed += 1
-        # Widen the table (between launches) only once a simulation's overflow is more than
-        # a few dense spots: each byte of width costs memory on every particle.
-        if simi[b, INT.overflow] * OVERFLOW_SHARE > simi[b, INT.n]:
-            need = ti.max(need, simi[b, INT.need])
-    return Status(failed, need)
+        if new_width(simi, b) != simi[b, INT.width]:
+            resize += 1
+    return Status(failed, resize)
+
+
+@ti.func
+def new_width(simi: I2A, b: int) -> int:
+    """Simulation b's list width at the next width epoch (lists.py): wider only once its overflow
+    is more than a few dense spots (each entry of width costs memory on every particle),
+    narrower once its longest list fits in half (after a start transient)."""
+    width, longest = simi[b, INT.width], simi[b, INT.longest]
+    new = width
+    if simi[b, INT.overflow] * OVERFLOW_SHARE > simi[b, INT.n]:
+        new = longest
+    elif longest * 2 <= width:
+        new = ti.max(simi[b, INT.base_width], longest)
+    return new
+
+
+@ti.kernel
+def set_widths(simi: I2A) -> int:
+    """Apply every simulation's new width; returns the table's stride (the widest; at least 2,
+    the rebuild's scratch)."""
+    widest = 2
+    ti.loop_config(serialize=True)
+    for b in range(simi.shape[0]):
+        simi[b, INT.width] = new_width(simi, b)
+        widest = ti.max(widest, simi[b, INT.width])
+    return widest
 
 
 @ti.func
@@ -138,8 +162,8 @@ def bin_current(moved: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A,
 
 @ti.kernel
 def relist(width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A, simi: I2A):
-    """Lay every list out again at a new table width, from the same build: the same entries in
-    the same order, so widening the table never changes a result."""
+    """Lay every list out again at new widths, from the same build: the same entries in the
+    same order."""
     fill_list(1, width, 0, simi.shape[0], st, ids, nbr, cells, simf, simi)
 
 

@@ -9,9 +9,18 @@ is rebuilt before a pass when a particle of that simulation has moved more than 
 since: then no pair within h can be missing. A rebuild bins by counting sort over cells whose
 side is the list radius, sorts each cell by particle id (so the order never depends on thread
 timing), and rearranges every per-particle row into cell order. Pairs in the list beyond h
-contribute exact zeros. A particle with more list neighbours than the table's width scans its
-3 x 3 cells instead, in the same order, so nothing is ever dropped; the table is widened after
-the launch.
+contribute exact zeros.
+
+List widths. Each simulation has a list width of its own (simi's width; the table's stride is
+the widest simulation's). A particle with more list neighbours than its simulation's width
+scans its 3 x 3 build cells instead, in the same order, so nothing is ever dropped. The widths
+change only at width epochs (simulation.WIDTH_EPOCH: every 64 steps, counted from the start),
+from the simulation's own last build: wider once more than 1/64 of its particles overflow,
+narrower (not below its rest-density width) once its longest list fits in half, so that the
+table shrinks again after a start transient. Listed and scanned particles take one loop, which
+gives the same bits either way; a hot loop over the table alone, with the scan split out, was
+1.6x faster on the patch but, vectorised under fast_math, summed the same pairs to different
+bits in the two drivers' kernels (docs/performance.md), so it is not used.
 
 A neighbour-loop body is `body(acc, k, j, src, st, ids, c, aux) -> acc`, where `c` is a struct
 of the values it needs, by name (phases.py declares one struct type per body).
@@ -155,12 +164,13 @@ def rebuild(src: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A,
 def fill_list(every: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A,
               cells: I1A, simf: F2A, simi: I2A):
     """The list of every particle of the flagged simulations (every = 1: of all of them, from
-    the last build, when the table is widened): the particles within the list radius of its build
-    position, in cell order; the count even where it exceeds the table's width."""
+    the last build, when the widths change): the particles within the list radius of its
+    build position, in cell order; the count even where it exceeds the simulation's width."""
     lo, hi = span(b0, b1, simi)
     for b in range(b0, b1):
         if every or simi[b, INT.rebuild]:
             simi[b, INT.overflow] = 0
+            simi[b, INT.longest] = 0
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         if every or simi[b, INT.rebuild]:
@@ -169,17 +179,18 @@ def fill_list(every: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: 
             rl2 = rl * rl
             x0, x1, y0, y1, nx, coff = cell_block(p, 1, b, simf, simi)
             base = k * width
+            wb = simi[b, INT.width]
             m = 0
             for yy in range(y0, y1):
                 row = coff + yy * nx
                 for j in range(cells[row + x0], cells[row + x1]):
                     if j != k and (p - get(st, STATE.lx, j)).norm_sqr() < rl2:
-                        if m < width:
+                        if m < wb:
                             nbr[base + m] = j
                         m += 1
             ids[IDS.count, k] = m
-            if m > width:
-                ti.atomic_max(simi[b, INT.need], m)
+            ti.atomic_max(simi[b, INT.longest], m)
+            if m > wb:
                 ti.atomic_add(simi[b, INT.overflow], 1)
 
 
@@ -206,17 +217,18 @@ def scan_cells(k: int, acc, body: ti.template(), src: int, reach: int, r2max: ti
 def fold_neighbours(k: int, acc, body: ti.template(), src: int, width: int, st: F2A, ids: I2A,
                     nbr: I1A, cells: I1A, simf: F2A, simi: I2A, c, aux: I1A):
     """Fold body over k's list neighbours (every particle within the list radius of it at the
-    build), from the table, or, when the table was too narrow for k, from its 3 x 3 build cells
-    in the same order. One loop for both, so the body is compiled once."""
+    build), from the table, or, when its simulation's width was too narrow for k, from its 3 x 3
+    build cells in the same order. One loop for both, so that the two give the same bits (see
+    the module's notes) and the body is compiled once."""
     count = ids[IDS.count, k]
-    listed = count <= width
+    b = ids[IDS.sim, k]
+    listed = count <= simi[b, INT.width]
     base = k * width
     lk = vec2(0.0, 0.0)
     rl2 = 0.0
     starts = ti.Vector([0, 0, 0])
     sizes = ti.Vector([0, 0, 0])
     if not listed:
-        b = ids[IDS.sim, k]
         lk = get(st, STATE.lx, k)
         rl = simf[b, PARAM.cell] * LIST_MARGIN
         rl2 = rl * rl

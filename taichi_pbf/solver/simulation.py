@@ -42,6 +42,10 @@ from .tables import (
 )
 
 GRAVITY_CHUNK = 256  # steps per launch of the per-simulation driver (rows of gravity sent)
+# List widths change only every WIDTH_EPOCH steps, counted from the start (solver/lists.py): the
+# per-simulation driver's launches end there, and what a simulation computes depends neither on
+# its batch, nor on the driver, nor on how its steps are split into calls.
+WIDTH_EPOCH = 64
 
 
 @dataclass(frozen=True)
@@ -107,6 +111,9 @@ class Simulation:
         self._spread = 1 if self.nsim == 1 else -(-drivers.TASKS // self.nsim)
         self._advance = drivers.advance_alone if self.nsim == 1 else drivers.advance_per_sim
 
+        # Room for a fluid at rest density: pi (h (1 + skin))^2 rho0 / m list neighbours; denser
+        # spots scan their cells instead, and each simulation's width follows its own lists.
+        self._base_widths = [max(2, math.ceil(rest_neighbours(c.sim))) for c in configs]
         simi = self._upload_tables(np.zeros((self.nsim, len(INT)), np.int32), fresh=True)
         pos = np.concatenate(starts, axis=0).astype(np.float32)
         st = np.zeros((len(STATE), self.n), np.float32)
@@ -119,10 +126,7 @@ class Simulation:
         self._st = _upload(ti.f32, st)
         self._ids = _upload(ti.i32, ids)
         self._simi = _upload(ti.i32, simi)
-        # Room for a fluid at rest density: pi (h (1 + skin))^2 rho0 / m list neighbours.
-        # Denser spots scan their cells instead; the table widens once they are more than a few.
-        rest = max(rest_neighbours(c.sim) for c in configs)
-        self._width = max(2, math.ceil(rest))
+        self._width = max(self._base_widths)  # the table's stride: the widest simulation's
         self._nbr = ti.ndarray(ti.i32, (self.n * self._width,))
         # What a measurement reads out: a row per simulation (DIAG), then a row per particle
         # (x, y, vx, vy, rho), in one array so that a launch hands over one argument.
@@ -157,13 +161,14 @@ class Simulation:
             new[b] = int_row(c.sim, n=int(self.counts[b]), offset=int(self.offsets[b]),
                              cell_offset=cell_offset,
                              obstacles=(self.nsim + len(obst), len(c.scene.obstacles)),
-                             pushes=(push_first, len(self._pushes[b])))
+                             pushes=(push_first, len(self._pushes[b])),
+                             base_width=self._base_widths[b])
             cell_offset += nx * ny + 1  # the grid's cells and its sentinel
             push_first += len(self._pushes[b])
             obst += [obstacle_row(o) for o in c.scene.obstacles]
         if not fresh:
-            status = [INT.steps, INT.fail_step, INT.fail_kind, INT.fail_who, INT.need,
-                      INT.overflow, INT.stale, INT.rebuilds]
+            status = [INT.steps, INT.fail_step, INT.fail_kind, INT.fail_who, INT.width,
+                      INT.longest, INT.overflow, INT.stale, INT.rebuilds]
             new[:, status] = simi[:, status]
         self.ncell = cell_offset
         if getattr(self, "_cells", None) is None or self._cells.shape[0] != cell_offset:
@@ -184,6 +189,7 @@ class Simulation:
                              f"the new config {particle_count(cfg)}")
         old = self.configs[sim]
         self.configs = [*self.configs[:sim], cfg, *self.configs[sim + 1:]]
+        self._base_widths[sim] = max(2, math.ceil(rest_neighbours(cfg.sim)))
         self._pushes[sim] = [push_row(p.t0, p.t1, *p.center, p.radius, p.strength)
                              for p in cfg.interaction.pushes]
         if cfg.gravity.to_dict() != old.gravity.to_dict():
@@ -235,20 +241,20 @@ class Simulation:
         done = 0
         while done < n:
             if self._per_sim:
-                chunk = g[done:done + GRAVITY_CHUNK]
+                chunk = g[done:done + min(GRAVITY_CHUNK, WIDTH_EPOCH - self._steps % WIDTH_EPOCH)]
                 last = done + len(chunk) >= n
-                failed, need = self._advance(
+                failed, resize = self._advance(
                     self._spread, self._steps, self._steps + len(chunk), int(observe and last),
                     self._width, *self._arrays(), chunk, self._obs)
                 ran = len(chunk)
             else:
-                failed, need = self._step_parallel(g[done:done + 1])
+                failed, resize = self._step_parallel(g[done:done + 1])
                 ran = 1
             done += ran
             self._steps += ran
             self._failed = int(failed)
-            if need > self._width:
-                self._widen(int(need))
+            if resize:
+                self._retable()
         self._observed = bool(observe and self._per_sim)
         if observe and not self._per_sim:
             self._observe()
@@ -270,18 +276,25 @@ class Simulation:
             stale = drivers.jacobi_parallel(it, self._width, *self._arrays())
         return drivers.finish_parallel(self.max_iters, self._width, *self._arrays())
 
-    def _widen(self, width: int) -> None:
-        self._width = max(width, 2)
-        self._nbr = ti.ndarray(ti.i32, (self.n * self._width,))
+    def _retable(self) -> None:
+        """At a width epoch: every simulation's new list width (drivers.new_width), the table
+        reallocated when the widest changed, the lists laid out again from the same builds."""
+        if self._steps % WIDTH_EPOCH:
+            return
+        self._observed = False  # relisting reuses no read-out, but measure again to be plain
+        widest = drivers.set_widths(self._simi)
+        if widest != self._width:
+            self._width = widest
+            self._nbr = ti.ndarray(ti.i32, (self.n * self._width,))
         drivers.relist(self._width, self._st, self._ids, self._nbr, self._cells, self._simf,
                        self._simi)
 
     def _bin(self, moved: bool) -> None:
         """Rebuild the stale lists (moved: also those the current positions outran)."""
-        _failed, need = drivers.bin_current(int(moved), self._width, self._st, self._ids,
-                                            self._nbr, self._cells, self._simf, self._simi)
-        if need > self._width:
-            self._widen(int(need))
+        _failed, resize = drivers.bin_current(int(moved), self._width, self._st, self._ids,
+                                              self._nbr, self._cells, self._simf, self._simi)
+        if resize:
+            self._retable()
 
     # --- failures ----------------------------------------------------------------------------
 

@@ -65,10 +65,12 @@ INT = Columns("int", _padded((
     "iterations", "tensile_n",
     "nx", "ny", "cell_offset",  # the cell grid and where its cells start in the cell table
     "obstacle_first", "obstacle_count", "push_first", "push_count",
+    "base_width",  # list entries for a fluid at rest density: the narrowest list width
 ), 16, "param") + _padded((  # status, written by the kernels
     "steps", "fail_step", "fail_kind", "fail_who",
-    "need",  # the longest neighbour list seen
-    "overflow",  # particles whose list outgrew the table at the last build (they scan instead)
+    "width",  # this simulation's list width (the table's stride is the widest simulation's)
+    "longest",  # the longest neighbour list at the last build
+    "overflow",  # particles whose list outgrew the width at the last build (they scan instead)
     "stale",  # 1: rebuild the list before the next pass whatever the displacements
     "rebuild",  # scratch: this pass rebuilds
     "rebuilds",  # how many times the list was rebuilt (a statistic)
@@ -132,14 +134,15 @@ def param_row(s) -> list:
 
 
 def int_row(s, *, n: int, offset: int, cell_offset: int, obstacles: tuple[int, int],
-            pushes: tuple[int, int]) -> list:
+            pushes: tuple[int, int], base_width: int) -> list:
     nx, ny = grid_shape(s)
     return INT.row({
         "n": n, "offset": offset, "iterations": s.iterations, "tensile_n": s.tensile_n,
         "nx": nx, "ny": ny, "cell_offset": cell_offset,
         "obstacle_first": obstacles[0], "obstacle_count": obstacles[1],
-        "push_first": pushes[0], "push_count": pushes[1],
-        "steps": 0, "fail_step": NO_FAIL, "fail_kind": 0, "fail_who": -1, "need": 0, "overflow": 0,
+        "push_first": pushes[0], "push_count": pushes[1], "base_width": base_width,
+        "steps": 0, "fail_step": NO_FAIL, "fail_kind": 0, "fail_who": -1, "width": base_width,
+        "longest": 0, "overflow": 0,
         "stale": 1, "rebuild": 0, "rebuilds": 0,
         **{name: 0 for name in INT.names if name.startswith("_")},
     })
