@@ -347,18 +347,18 @@ def test_set_state_replaces_positions_and_velocities_of_one_simulation():
 
 def test_the_list_table_shrinks_after_the_start_and_how_steps_are_called_changes_no_bit():
     # The patch starts at four times rest density: the lists are long at first, then the
-    # table narrows again at the first width epoch (64 steps). Widths change only there, so a
+    # table narrows again at the first width epoch (256 steps). Widths change only there, so a
     # run's bits depend neither on the driver nor on how its steps are split into calls.
     whole = Simulation(Config())
     whole.step(1)
     start = whole.memory_bytes()
-    whole.step(99)
+    whole.step(299)
     assert whole.memory_bytes() < start - 20 * 4 * whole.n  # at least 20 entries a particle
     one_by_one = Simulation(Config())
-    for _ in range(100):
-        one_by_one.step(1)
+    for _ in range(30):
+        one_by_one.step(10)
     parallel = Simulation(Config(), driver="parallel")
-    parallel.step(100)
+    parallel.step(300)
     for other in (one_by_one, parallel):
         assert other.positions().tobytes() == whole.positions().tobytes()
         assert other.velocities().tobytes() == whole.velocities().tobytes()

@@ -13,14 +13,18 @@ contribute exact zeros.
 
 List widths. Each simulation has a list width of its own (simi's width; the table's stride is
 the widest simulation's). A particle with more list neighbours than its simulation's width
-scans its 3 x 3 build cells instead, in the same order, so nothing is ever dropped. The widths
-change only at width epochs (simulation.WIDTH_EPOCH: every 64 steps, counted from the start),
-from the simulation's own last build: wider once more than 1/64 of its particles overflow,
-narrower (not below its rest-density width) once its longest list fits in half, so that the
-table shrinks again after a start transient. Listed and scanned particles take one loop, which
-gives the same bits either way; a hot loop over the table alone, with the scan split out, was
-1.6x faster on the patch but, vectorised under fast_math, summed the same pairs to different
-bits in the two drivers' kernels (docs/performance.md), so it is not used.
+scans its 3 x 3 build cells instead, in the same order, so nothing is ever dropped. The two
+paths visit the same pairs in the same order, but need not give the same bits: with fast_math,
+LLVM may compile the table's path differently (vectorised, with its own order of the sums).
+Which path a particle takes must therefore depend on its own simulation's history only: the
+widths change only at width epochs (simulation.WIDTH_EPOCH: every 256 steps, counted from the
+start), from the simulation's own last build: wider once more than 1/64 of its particles
+overflow, narrower (not below its rest-density width) once its longest list fits in half, so
+that the table shrinks again after a start transient. Then a batch computes each simulation's
+bits alone, both drivers compute the same bits, and how the steps are split into calls does
+not matter. A hot loop over the table alone, with the scan split out, was 1.6x faster on the
+patch but gave the two drivers' kernels different bits for the same path
+(docs/performance.md), so both paths stay in one loop.
 
 A neighbour-loop body is `body(acc, k, j, src, st, ids, c, aux) -> acc`, where `c` is a struct
 of the values it needs, by name (phases.py declares one struct type per body).

@@ -44,8 +44,10 @@ from .tables import (
 GRAVITY_CHUNK = 256  # steps per launch of the per-simulation driver (rows of gravity sent)
 # List widths change only every WIDTH_EPOCH steps, counted from the start (solver/lists.py): the
 # per-simulation driver's launches end there, and what a simulation computes depends neither on
-# its batch, nor on the driver, nor on how its steps are split into calls.
-WIDTH_EPOCH = 64
+# its batch, nor on the driver, nor on how its steps are split into calls. As long as a launch:
+# a launch costs 20 us on a quiet machine and over a millisecond on a loaded one (64-step
+# epochs cost the patch a third of its rate here).
+WIDTH_EPOCH = GRAVITY_CHUNK
 
 
 @dataclass(frozen=True)
