@@ -73,7 +73,9 @@ FULL_SIZES = [1200, 10_000, 100_000, 1_000_000]
 def _env(cache: Path) -> dict:
     env = dict(os.environ)
     env["TI_OFFLINE_CACHE_FILE_PATH"] = str(cache)
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    # A PYTHONPATH given by the caller comes first: `PYTHONPATH=old/checkout python
+    # benchmarks/bench.py` must measure the old checkout's package, not this tree's.
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (env.get("PYTHONPATH", ""), str(ROOT)) if p)
     env.setdefault("TI_LOG_LEVEL", "warn")
     return env
 
