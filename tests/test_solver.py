@@ -270,6 +270,7 @@ def test_vorticity_confinement_feeds_the_swirl():
 
 
 def test_an_unavailable_arch_is_a_clear_error():
+    import os
     import subprocess
     import sys
 
@@ -282,6 +283,14 @@ def test_an_unavailable_arch_is_a_clear_error():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        timeout=120)
     assert "ERR sim.arch: 'cuda' is not available on this machine" in r.stdout
+    # Vulkan with no driver to load (the loader pointed at none): one line naming the packages.
+    vk = code.replace("'cuda'", "'vulkan'")
+    env = {**os.environ, "VK_ICD_FILENAMES": "/nonexistent.json",
+           "VK_DRIVER_FILES": "/nonexistent.json"}
+    r = subprocess.run([sys.executable, "-c", vk], capture_output=True, text=True, timeout=120,
+                       env=env)
+    line = [ln for ln in r.stdout.splitlines() if ln.startswith("ERR")]
+    assert line and "mesa-vulkan-drivers libvulkan1" in line[0], r.stdout + r.stderr
     with pytest.raises(Exception, match="already runs Taichi on 'cpu'"):
         from taichi_pbf import runtime
         runtime.init("vulkan")
@@ -334,3 +343,22 @@ def test_set_state_replaces_positions_and_velocities_of_one_simulation():
         sim.set_state(pos[:5], sim=0)
     with pytest.raises(ValueError, match="in the 8 x 8 box"):
         sim.set_state(pos + 8.0, sim=0)
+
+
+def test_the_list_table_shrinks_after_the_start_and_how_steps_are_called_changes_no_bit():
+    # The patch starts at four times rest density: the lists are long at first, then the
+    # table narrows again at the first width epoch (256 steps). Widths change only there, so a
+    # run's bits depend neither on the driver nor on how its steps are split into calls.
+    whole = Simulation(Config())
+    whole.step(1)
+    start = whole.memory_bytes()
+    whole.step(299)
+    assert whole.memory_bytes() < start - 20 * 4 * whole.n  # at least 20 entries a particle
+    one_by_one = Simulation(Config())
+    for _ in range(30):
+        one_by_one.step(10)
+    parallel = Simulation(Config(), driver="parallel")
+    parallel.step(300)
+    for other in (one_by_one, parallel):
+        assert other.positions().tobytes() == whole.positions().tobytes()
+        assert other.velocities().tobytes() == whole.velocities().tobytes()

@@ -20,45 +20,55 @@ simulation decides its own), the same sums in the same order.
 
 import taichi as ti
 
-from .phases import (
-    F2A,
-    I1A,
-    I2A,
-    V2A,
-    collect_body,
-    fill_list,
-    finish,
-    fold_neighbours,
-    jacobi_pass,
-    mark_current,
-    measure,
-    pass_rows,
-    predict,
-    rebuild,
-    span,
-)
+from .arrays import F2A, I1A, I2A, V2A, span
+from .lists import fill_list, fold_neighbours, mark_current, rebuild
+from .phases import CollectArgs, collect_body, finish, jacobi_pass, measure, pass_rows, predict
 from .tables import IDS, INT, NO_FAIL, PARAM, STATE
 
 PER_SIM_MAX = 20000
 TASKS = 2048  # loop iterations the per-simulation driver spreads its simulations over
-OVERFLOW_SHARE = 64  # widen once more than 1/64 of a simulation's particles overflow the table
+OVERFLOW_SHARE = 64  # widen once more than 1/64 of a simulation's particles overflow its width
 
-Status = ti.types.vector(2, ti.i32)  # (simulations failed, longest list seen)
+Status = ti.types.vector(2, ti.i32)  # (simulations failed, simulations whose width should change)
 
 
 @ti.func
 def status(simi: I2A) -> Status:
     failed = 0
-    need = 0
+    resize = 0
     ti.loop_config(serialize=True)
     for b in range(simi.shape[0]):
         if simi[b, INT.fail_step] != NO_FAIL:
             failed += 1
-        # Widen the table (between launches) only once a simulation's overflow is more than
-        # a few dense spots: each byte of width costs memory on every particle.
-        if simi[b, INT.overflow] * OVERFLOW_SHARE > simi[b, INT.n]:
-            need = ti.max(need, simi[b, INT.need])
-    return Status(failed, need)
+        if new_width(simi, b) != simi[b, INT.width]:
+            resize += 1
+    return Status(failed, resize)
+
+
+@ti.func
+def new_width(simi: I2A, b: int) -> int:
+    """Simulation b's list width at the next width epoch (lists.py): wider only once its overflow
+    is more than a few dense spots (each entry of width costs memory on every particle),
+    narrower once its longest list fits in half (after a start transient)."""
+    width, longest = simi[b, INT.width], simi[b, INT.longest]
+    new = width
+    if simi[b, INT.overflow] * OVERFLOW_SHARE > simi[b, INT.n]:
+        new = longest
+    elif longest * 2 <= width:
+        new = ti.max(simi[b, INT.base_width], longest)
+    return new
+
+
+@ti.kernel
+def set_widths(simi: I2A) -> int:
+    """Apply every simulation's new width; returns the table's stride (the widest; at least 2,
+    the rebuild's scratch)."""
+    widest = 2
+    ti.loop_config(serialize=True)
+    for b in range(simi.shape[0]):
+        simi[b, INT.width] = new_width(simi, b)
+        widest = ti.max(widest, simi[b, INT.width])
+    return widest
 
 
 @ti.func
@@ -82,18 +92,17 @@ def _advance_kernel(serial: bool):
             b = task // spread
             if task % spread == 0:
                 while simi[b, INT.steps] < target:
-                    predict(simi[b, INT.steps] - base, b, b + 1, st, ids, simf, simi, simf,
-                            simf, gseq)
+                    predict(simi[b, INT.steps] - base, b, b + 1, st, ids, simf, simi, gseq)
                     iters = simi[b, INT.iterations]
                     for it in range(iters):
                         src, _dst = pass_rows(it)
                         if simi[b, INT.rebuild]:
                             rebuild(src, width, b, b + 1, st, ids, nbr, cells, simf, simi)
-                        jacobi_pass(it, width, b, b + 1, st, ids, nbr, cells, simf, simi, simf)
+                        jacobi_pass(it, width, b, b + 1, st, ids, nbr, cells, simf, simi)
                     finish(STATE.ax + 2 * (iters % 2), width, b, b + 1, st, ids, nbr, cells,
-                           simf, simi, simf)
+                           simf, simi)
                 if observe:
-                    measure(b, b + 1, st, ids, nbr, cells, simf, simi, simf, obs, obs)
+                    measure(b, b + 1, st, ids, nbr, cells, simf, simi, obs)
         return status(simi)
 
     return advance
@@ -109,7 +118,7 @@ advance_per_sim = _advance_kernel(serial=False)
 # phase before (predict, or the last pass) flagged a simulation whose list it outran.
 @ti.kernel
 def predict_parallel(st: F2A, ids: I2A, simf: F2A, simi: I2A, gseq: V2A) -> int:
-    predict(0, 0, simi.shape[0], st, ids, simf, simi, simf, simf, gseq)
+    predict(0, 0, simi.shape[0], st, ids, simf, simi, gseq)
     return any_rebuild(simi)
 
 
@@ -123,7 +132,7 @@ def rebuild_parallel(it: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1
 @ti.kernel
 def jacobi_parallel(it: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A,
                     simi: I2A) -> int:
-    jacobi_pass(it, width, 0, simi.shape[0], st, ids, nbr, cells, simf, simi, simf)
+    jacobi_pass(it, width, 0, simi.shape[0], st, ids, nbr, cells, simf, simi)
     return any_rebuild(simi)
 
 
@@ -131,14 +140,14 @@ def jacobi_parallel(it: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A
 def finish_parallel(passes: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A,
                     simf: F2A, simi: I2A) -> Status:
     finish(STATE.ax + 2 * (passes % 2), width, 0, simi.shape[0], st, ids, nbr, cells, simf,
-           simi, simf)
+           simi)
     return status(simi)
 
 
 @ti.kernel
 def observe_parallel(st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A, simi: I2A,
                      obs: F2A):
-    measure(0, simi.shape[0], st, ids, nbr, cells, simf, simi, simf, obs, obs)
+    measure(0, simi.shape[0], st, ids, nbr, cells, simf, simi, obs)
 
 
 @ti.kernel
@@ -153,8 +162,8 @@ def bin_current(moved: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A,
 
 @ti.kernel
 def relist(width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A, simi: I2A):
-    """Lay every list out again at a new table width, from the same build: the same entries in
-    the same order, so widening the table never changes a result."""
+    """Lay every list out again at new widths, from the same build: the same entries in the
+    same order."""
     fill_list(1, width, 0, simi.shape[0], st, ids, nbr, cells, simf, simi)
 
 
@@ -167,7 +176,7 @@ def collect_within_h(slots: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells:
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         hk = simf[b, PARAM.h]
-        c = ti.Vector([hk * hk, ti.cast(slots, ti.f32), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+        c = CollectArgs(h2=hk * hk, slots=slots)
         got = fold_neighbours(k, ti.Vector([0]), collect_body, STATE.ax, width, st, ids, nbr,
                               cells, simf, simi, c, out)
         count[ids[IDS.id, k]] = got[0]

@@ -23,6 +23,7 @@ from ..geometry import grid_shape, particle_count, rest_neighbours
 from ..gravity import direction
 from ..scene import initial_positions
 from . import drivers
+from .sph import vec2
 from .tables import (
     DIAG,
     IDS,
@@ -41,6 +42,12 @@ from .tables import (
 )
 
 GRAVITY_CHUNK = 256  # steps per launch of the per-simulation driver (rows of gravity sent)
+# List widths change only every WIDTH_EPOCH steps, counted from the start (solver/lists.py): the
+# per-simulation driver's launches end there, and what a simulation computes depends neither on
+# its batch, nor on the driver, nor on how its steps are split into calls. As long as a launch:
+# a launch costs 20 us on a quiet machine and over a millisecond on a loaded one (64-step
+# epochs cost the patch a third of its rate here).
+WIDTH_EPOCH = GRAVITY_CHUNK
 
 
 @dataclass(frozen=True)
@@ -76,9 +83,11 @@ class Simulation:
     def __init__(self, configs, *, arch: str | None = None, driver: str | None = None,
                  checked: bool = False):
         """`driver`: "per_sim" (each simulation on one thread, many steps a launch) or
-        "parallel" (every phase parallel over all particles); default: per_sim when every
-        simulation has at most PER_SIM_MAX particles. Both give the same bits. `checked`: the
-        caller has already checked these configs' memory as one batch (resources.check_run)."""
+        "parallel" (every phase parallel over all particles); default: on the CPU, per_sim
+        when every simulation has at most PER_SIM_MAX particles; on a GPU (cuda, vulkan) always
+        parallel, the only driver GPUs run (docs/performance.md). Both give the same bits.
+        `checked`: the caller has already checked these configs' memory as one batch
+        (resources.check_run)."""
         configs = list(configs) if isinstance(configs, (list, tuple)) else [configs]
         if not configs:
             raise ConfigError("Simulation: needs at least one config")
@@ -88,7 +97,11 @@ class Simulation:
             from .. import resources
 
             resources.check_simulation(configs)  # before anything is allocated
-        runtime.init(arch or configs[0].sim.arch)
+        self.arch = runtime.init(arch or configs[0].sim.arch)
+        gpu = self.arch in runtime.GPU_ARCHS
+        if gpu and driver == "per_sim":
+            raise ConfigError(f"driver: per_sim runs on the CPU only (arch {self.arch!r} runs the "
+                              "parallel driver; docs/performance.md says why)")
         self.configs = configs
         self.nsim = len(configs)
         starts = [initial_positions(c) for c in configs]
@@ -98,12 +111,15 @@ class Simulation:
         self._pushes = [[push_row(p.t0, p.t1, *p.center, p.radius, p.strength)
                          for p in c.interaction.pushes] for c in configs]
         self._per_sim = (driver == "per_sim" if driver
-                         else int(self.counts.max()) <= drivers.PER_SIM_MAX)
+                         else not gpu and int(self.counts.max()) <= drivers.PER_SIM_MAX)
         # Taichi runs a parallel loop of <= 512 iterations on one thread, and balances a few
         # thousand well: the per-simulation loop gets idle iterations between simulations.
         self._spread = 1 if self.nsim == 1 else -(-drivers.TASKS // self.nsim)
         self._advance = drivers.advance_alone if self.nsim == 1 else drivers.advance_per_sim
 
+        # Room for a fluid at rest density: pi (h (1 + skin))^2 rho0 / m list neighbours; denser
+        # spots scan their cells instead, and each simulation's width follows its own lists.
+        self._base_widths = [max(2, math.ceil(rest_neighbours(c.sim))) for c in configs]
         simi = self._upload_tables(np.zeros((self.nsim, len(INT)), np.int32), fresh=True)
         pos = np.concatenate(starts, axis=0).astype(np.float32)
         st = np.zeros((len(STATE), self.n), np.float32)
@@ -116,16 +132,17 @@ class Simulation:
         self._st = _upload(ti.f32, st)
         self._ids = _upload(ti.i32, ids)
         self._simi = _upload(ti.i32, simi)
-        # Room for a fluid at rest density: pi (h (1 + skin))^2 rho0 / m list neighbours.
-        # Denser spots scan their cells instead; the table widens once they are more than a few.
-        rest = max(rest_neighbours(c.sim) for c in configs)
-        self._width = max(2, math.ceil(rest))
+        self._width = max(self._base_widths)  # the table's stride: the widest simulation's
         self._nbr = ti.ndarray(ti.i32, (self.n * self._width,))
         # What a measurement reads out: a row per simulation (DIAG), then a row per particle
         # (x, y, vx, vy, rho), in one array so that a launch hands over one argument.
         self._obs = np.zeros((self.nsim + self.n, max(len(DIAG), 5)), np.float32)
         self._out = self._obs[:self.nsim]
         self._part = self._obs[self.nsim:]
+        # On a GPU the kernels get Taichi ndarrays only: numpy arrays handed to a Vulkan kernel
+        # came back with stray words (docs/performance.md, Taichi traps).
+        self._device_obs = ti.ndarray(ti.f32, self._obs.shape) if gpu else None
+        self._device_gravity = ti.ndarray(vec2, (1, self.nsim)) if gpu else None
         self._gravity = np.array([c.gravity.magnitude * direction(c.gravity.angle)
                                   for c in configs], np.float32).reshape(self.nsim, 2)
         self._steps = 0
@@ -150,13 +167,14 @@ class Simulation:
             new[b] = int_row(c.sim, n=int(self.counts[b]), offset=int(self.offsets[b]),
                              cell_offset=cell_offset,
                              obstacles=(self.nsim + len(obst), len(c.scene.obstacles)),
-                             pushes=(push_first, len(self._pushes[b])))
+                             pushes=(push_first, len(self._pushes[b])),
+                             base_width=self._base_widths[b])
             cell_offset += nx * ny + 1  # the grid's cells and its sentinel
             push_first += len(self._pushes[b])
             obst += [obstacle_row(o) for o in c.scene.obstacles]
         if not fresh:
-            status = [INT.steps, INT.fail_step, INT.fail_kind, INT.fail_who, INT.need,
-                      INT.overflow, INT.stale, INT.rebuilds]
+            status = [INT.steps, INT.fail_step, INT.fail_kind, INT.fail_who, INT.width,
+                      INT.longest, INT.overflow, INT.stale, INT.rebuilds]
             new[:, status] = simi[:, status]
         self.ncell = cell_offset
         if getattr(self, "_cells", None) is None or self._cells.shape[0] != cell_offset:
@@ -177,6 +195,7 @@ class Simulation:
                              f"the new config {particle_count(cfg)}")
         old = self.configs[sim]
         self.configs = [*self.configs[:sim], cfg, *self.configs[sim + 1:]]
+        self._base_widths[sim] = max(2, math.ceil(rest_neighbours(cfg.sim)))
         self._pushes[sim] = [push_row(p.t0, p.t1, *p.center, p.radius, p.strength)
                              for p in cfg.interaction.pushes]
         if cfg.gravity.to_dict() != old.gravity.to_dict():
@@ -228,20 +247,20 @@ class Simulation:
         done = 0
         while done < n:
             if self._per_sim:
-                chunk = g[done:done + GRAVITY_CHUNK]
+                chunk = g[done:done + min(GRAVITY_CHUNK, WIDTH_EPOCH - self._steps % WIDTH_EPOCH)]
                 last = done + len(chunk) >= n
-                failed, need = self._advance(
+                failed, resize = self._advance(
                     self._spread, self._steps, self._steps + len(chunk), int(observe and last),
                     self._width, *self._arrays(), chunk, self._obs)
                 ran = len(chunk)
             else:
-                failed, need = self._step_parallel(g[done:done + 1])
+                failed, resize = self._step_parallel(g[done:done + 1])
                 ran = 1
             done += ran
             self._steps += ran
             self._failed = int(failed)
-            if need > self._width:
-                self._widen(int(need))
+            if resize:
+                self._retable()
         self._observed = bool(observe and self._per_sim)
         if observe and not self._per_sim:
             self._observe()
@@ -253,6 +272,9 @@ class Simulation:
 
     def _step_parallel(self, gravity: np.ndarray):
         st, ids, nbr, cells, simf, simi = self._arrays()
+        if self._device_gravity is not None:
+            self._device_gravity.from_numpy(gravity)
+            gravity = self._device_gravity
         stale = drivers.predict_parallel(st, ids, simf, simi, gravity)
         for it in range(self.max_iters):
             if stale:
@@ -260,18 +282,25 @@ class Simulation:
             stale = drivers.jacobi_parallel(it, self._width, *self._arrays())
         return drivers.finish_parallel(self.max_iters, self._width, *self._arrays())
 
-    def _widen(self, width: int) -> None:
-        self._width = max(width, 2)
-        self._nbr = ti.ndarray(ti.i32, (self.n * self._width,))
+    def _retable(self) -> None:
+        """At a width epoch: every simulation's new list width (drivers.new_width), the table
+        reallocated when the widest changed, the lists laid out again from the same builds."""
+        if self._steps % WIDTH_EPOCH:
+            return
+        self._observed = False  # relisting reuses no read-out, but measure again to be plain
+        widest = drivers.set_widths(self._simi)
+        if widest != self._width:
+            self._width = widest
+            self._nbr = ti.ndarray(ti.i32, (self.n * self._width,))
         drivers.relist(self._width, self._st, self._ids, self._nbr, self._cells, self._simf,
                        self._simi)
 
     def _bin(self, moved: bool) -> None:
         """Rebuild the stale lists (moved: also those the current positions outran)."""
-        _failed, need = drivers.bin_current(int(moved), self._width, self._st, self._ids,
-                                            self._nbr, self._cells, self._simf, self._simi)
-        if need > self._width:
-            self._widen(int(need))
+        _failed, resize = drivers.bin_current(int(moved), self._width, self._st, self._ids,
+                                              self._nbr, self._cells, self._simf, self._simi)
+        if resize:
+            self._retable()
 
     # --- failures ----------------------------------------------------------------------------
 
@@ -318,6 +347,9 @@ class Simulation:
         if self._per_sim:
             self._advance(self._spread, self._steps, self._steps, 1, self._width,
                           *self._arrays(), np.zeros((1, self.nsim, 2), np.float32), self._obs)
+        elif self._device_obs is not None:
+            drivers.observe_parallel(*self._arrays(), self._device_obs)
+            self._obs[:] = self._device_obs.to_numpy()
         else:
             drivers.observe_parallel(*self._arrays(), self._obs)
         self._observed = True
@@ -372,8 +404,9 @@ class Simulation:
             raise ConfigError("set_state: positions and velocities must be finite")
         if (pos < 0).any() or (pos[:, 0] > w).any() or (pos[:, 1] > h).any():
             raise ConfigError(f"set_state: positions must lie in the {w:g} x {h:g} box")
-        drivers.scatter_state(self._st, np.ascontiguousarray(np.stack([pos, vel], 1)), r.start,
-                              float(self.configs[sim].sim.dt))
+        state = ti.ndarray(vec2, (n, 2))  # a Taichi array: the same on every backend
+        state.from_numpy(np.ascontiguousarray(np.stack([pos, vel], 1)))
+        drivers.scatter_state(self._st, state, r.start, float(self.configs[sim].sim.dt))
         simi = self._simi.to_numpy()
         simi[sim, INT.stale] = 1
         self._simi.from_numpy(simi)
@@ -386,11 +419,11 @@ class Simulation:
         rebuilt first if the current positions outran it)."""
         self._bin(moved=True)
         slots = int(self._ids.to_numpy()[IDS.count].max()) + 1
-        found = np.full(self.n * slots, -1, np.int32)
-        count = np.zeros(self.n, np.int32)
+        found = _upload(ti.i32, np.full(self.n * slots, -1, np.int32))
+        count = ti.ndarray(ti.i32, (self.n,))
         drivers.collect_within_h(slots, self._width, self._st, self._ids, self._nbr,
                                  self._cells, self._simf, self._simi, found, count)
-        found = found.reshape(self.n, slots)
+        found, count = found.to_numpy().reshape(self.n, slots), count.to_numpy()
         r = self._range(sim)
         return [np.sort(found[i, :count[i]]) - r.start for i in range(r.start, r.stop)]
 
