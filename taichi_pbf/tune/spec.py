@@ -17,16 +17,7 @@ from ..look import REGIMES
 from ..metrics import SUMMARY_METRICS, TEXT_METRICS
 from ..params import Param, Section, check_value, did_you_mean, resolve, validate_section
 from ..resources import MAX_RUNS
-from ..sweep.spec import CONTACT, _Builder, folder_safe
-
-try:  # the one reader of spec YAML with line numbers, where it lives on newer trees
-    from ..inputs import LineTable, read_yaml_lines
-except ImportError:  # on this tree it sits in the sweep spec
-    from ..sweep.spec import _Lines as LineTable
-    from ..sweep.spec import _read_spec
-
-    def read_yaml_lines(path, what):
-        return _read_spec(path)
+from ..sweep.spec import CONTACT, _Builder, _Lines, _read_spec, folder_safe
 
 TOP_KEYS = ("name", "base", "set", "params", "objectives", "constraints", "sampler", "seed",
             "trials", "batch_size", "front", "contact")
@@ -97,7 +88,7 @@ class TuneSpec:
     batch_size: int
     front: dict
     contact: dict
-    lines: LineTable | None = None
+    lines: _Lines | None = None
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -127,11 +118,11 @@ def load_tune_spec(spec: str | Path | dict, *, base_dir: Path | None = None,
     """Read and check a tune spec (a YAML file, or a mapping). Raises ConfigError naming the
     spec line."""
     if isinstance(spec, dict):
-        data, lines = copy.deepcopy(spec), LineTable(name or "tune", {})
+        data, lines = copy.deepcopy(spec), _Lines(name or "tune", {})
         path, root, stem = None, Path(base_dir) if base_dir else Path.cwd(), name or "tune"
     else:
         path = Path(spec)
-        data, lines = read_yaml_lines(path, "tune spec")  # the sweep spec's reader
+        data, lines = _read_spec(path)  # the sweep spec's reader: lines of every key
         root, stem = path.parent, path.stem
     return _TuneBuilder(data, lines, root, stem, path).build()
 
