@@ -193,7 +193,8 @@ def fill_list(every: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: 
                             nbr[base + m] = j
                         m += 1
             ids[IDS.count, k] = m
-            ti.atomic_max(simi[b, INT.longest], m)
+            if m > simi[b, INT.longest]:  # an atomic only where the maximum may grow: every
+                ti.atomic_max(simi[b, INT.longest], m)  # thread of a build shares this word
             if m > wb:
                 ti.atomic_add(simi[b, INT.overflow], 1)
 
