@@ -30,23 +30,26 @@ REST = {"origin": [0.25, 0.25], "count": [16, 8], "spacing": 0.5}
 
 
 def batch_configs():
-    """Four different simulations from rest lattices: the patch's parameters, a tilted one with
-    more tensile correction, one with 3 iterations and XSPH, and one with a moving obstacle, a
-    push and walls that lend density (wall_density)."""
+    """Five different simulations from rest lattices: the patch's parameters, a tilted one with
+    more tensile correction, one with 3 iterations and XSPH, and two with a moving obstacle, a
+    push and vorticity: one with the firmware's plain walls, one with walls that lend density
+    (wall_density, whose half-plane integral calls asin: see test_gpu.py's bounds)."""
     from taichi_pbf.config import Config
 
     rest = {"scene.blocks": [REST]}
+    stirred = {"sim": {"iterations": 3, "wall_density": True, "vorticity": 5.0},
+               "scene": {"obstacles": [{"lower": [3.0, 5.0], "upper": [5.0, 6.0],
+                                        "amplitude": [0.5, 0.0], "frequency": 0.5}],
+                         "blocks": [{**REST, "count": [14, 9]}]},
+               "interaction": {"pushes": [{"t0": 0.0, "t1": 0.5, "center": [4.0, 2.0],
+                                           "radius": 2.0, "strength": 300.0}]}}
     return [
         Config().replace(rest),
         Config().replace({**rest, "sim.tensile_k": 0.05, "gravity.angle": -60}),
         Config().replace({**rest, "sim.iterations": 3, "sim.xsph": 0.02,
                           "gravity.angle": -120}),
-        Config({"sim": {"iterations": 3, "wall_density": True, "vorticity": 5.0},
-                "scene": {"obstacles": [{"lower": [3.0, 5.0], "upper": [5.0, 6.0],
-                                         "amplitude": [0.5, 0.0], "frequency": 0.5}],
-                          "blocks": [{**REST, "count": [14, 9]}]},
-                "interaction": {"pushes": [{"t0": 0.0, "t1": 0.5, "center": [4.0, 2.0],
-                                            "radius": 2.0, "strength": 300.0}]}}),
+        Config(stirred),
+        Config(stirred).replace({"sim.wall_density": False}),
     ]
 
 

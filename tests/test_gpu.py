@@ -7,10 +7,14 @@ under CI); CUDA where a CUDA device exists, else they skip saying so.
 
 What is claimed and checked, against the CPU:
 - positions within 1e-5 after 1 step and 1e-4 after 10 from calm starts (rest lattices) for the
-  patch's parameters and two variants (tilted, stronger tensile term; 3 iterations, XSPH);
-- looser, as measured on lavapipe with a margin: within 1e-4 / 1e-2 for the simulation with a
-  moving obstacle, a push, vorticity and wall_density (measured 1.2e-5 / 9.3e-4), and 1e-5 /
-  1e-3 for 10^4 particles in a deep block (measured 2.4e-7 / 1.7e-4);
+  patch's parameters and three variants (tilted, stronger tensile term; 3 iterations, XSPH; a
+  moving obstacle, a push and vorticity with the firmware's plain walls);
+- looser, as measured on lavapipe with a margin: within 1e-4 / 1e-2 for that stirred simulation
+  with walls that lend density (wall_density; measured 1.2e-5 / 9.3e-4, against 4.8e-7 / 2.0e-5
+  with plain walls: its half-plane integral calls asin, whose precision Vulkan leaves to the
+  driver), and 1e-5 / 1e-3 for 10^4 particles in a deep block (measured 2.4e-7 / 1.7e-4: a
+  step's rounding grows over 10 steps of a deep column; a 1e-7 shift of the start moves the CPU's
+  own result by 4e-5 there);
 - the patch's own explosive start (four times rest density), where a 1e-6 change of the start
   moves the CPU's own result by 1e-3 after one step: within 1e-4 after 1 step;
 - the reference-oracle rest lattice within the CPU test's bounds (1e-4 after 5 steps, 1e-3 after
@@ -77,7 +81,7 @@ def test_the_explosive_start_stays_within_its_own_chaos(gpu, cpu):
 
 def test_a_batch_gives_each_simulation_its_bits_alone_and_reruns_repeat(gpu):
     _arch, got = gpu
-    for b in range(4):
+    for b in range(len(gpu_cases.batch_configs())):
         assert got[f"batch_{b}_10"].tobytes() == got[f"alone_{b}_10"].tobytes()
     assert got["patch_0_10"].tobytes() == got["patch_0_10_rerun"].tobytes()
 
