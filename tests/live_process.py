@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 import re
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -121,3 +122,13 @@ class Watcher:
 
     def fps(self, t0: float, t1: float) -> float:
         return sum(t0 <= t < t1 for t in self.stamps) / (t1 - t0)
+
+
+def loopback2_available() -> bool:
+    """Whether a second loopback address can be bound (the token tests listen on 127.0.0.2)."""
+    try:
+        with socket.socket() as s:
+            s.bind(("127.0.0.2", 0))
+        return True
+    except OSError:
+        return False

@@ -7,7 +7,6 @@ import json
 import os
 import re
 import shutil
-import socket
 import subprocess
 import threading
 import time
@@ -16,7 +15,7 @@ from pathlib import Path
 import aiohttp
 import numpy as np
 import pytest
-from live_process import LiveProcess, Loop
+from live_process import LiveProcess, Loop, loopback2_available
 from playwright import sync_api
 
 from taichi_pbf.config import Config, load_config
@@ -26,15 +25,6 @@ from taichi_pbf.live.session import LiveSession
 # evil.example resolves to 127.0.0.1 in this browser: DNS rebinding without DNS.
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu",
                  "--host-resolver-rules=MAP evil.example 127.0.0.1"]
-
-
-def loopback2_available() -> bool:
-    try:
-        with socket.socket() as s:
-            s.bind(("127.0.0.2", 0))
-        return True
-    except OSError:
-        return False
 
 
 def cpu_seconds(pid: int) -> float:

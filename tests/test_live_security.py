@@ -8,7 +8,6 @@ import json
 import math
 import re
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -18,7 +17,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from live_process import LiveProcess, Loop, Watcher
+from live_process import LiveProcess, Loop, Watcher, loopback2_available
 
 from taichi_pbf import cli
 from taichi_pbf.config import Config, load_config
@@ -64,15 +63,6 @@ def upgrade(host: str, port: int, path: str = "/ws", headers: dict | None = None
          "Sec-WebSocket-Key": "dGhlIHNhbXBsZSBub25jZQ=="} | (headers or {})
     status, _, _ = get(host, port, path, h)
     return status
-
-
-def loopback2_available() -> bool:
-    try:
-        with socket.socket() as s:
-            s.bind(("127.0.0.2", 0))
-        return True
-    except OSError:
-        return False
 
 
 # --- who may connect ---------------------------------------------------------------------------

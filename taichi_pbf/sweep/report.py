@@ -98,7 +98,8 @@ def write_summary(out: Path, sweep: Sweep, rows: list[dict], extra: dict) -> Non
     write_json(out / "summary.json", doc)
 
 
-def _num(v) -> str:
+def cell_text(v) -> str:
+    """A table cell: a dash for a missing value, 4 significant digits for a float."""
     if v is None:
         return "—"
     if isinstance(v, float):
@@ -124,9 +125,9 @@ def write_ranking(out: Path, sweep: Sweep, ranked: list[dict]) -> None:
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in ranked:
         cells = ([str(r["rank"]) if r["rank"] else "—", f"[{r['run']}]({r['run']}/)"]
-                 + [_num(r["params"].get(k)) for k in sweep.swept]
-                 + [f"**{_num(r['metrics'].get(obj['metric']))}**"]
-                 + [_num(r["metrics"].get(m)) for m in others] + [r["status"]])
+                 + [cell_text(r["params"].get(k)) for k in sweep.swept]
+                 + [f"**{cell_text(r['metrics'].get(obj['metric']))}**"]
+                 + [cell_text(r["metrics"].get(m)) for m in others] + [r["status"]])
         lines.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
     failed = [r for r in ranked if r["status"] == "failed"]
     if failed:

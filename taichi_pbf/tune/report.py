@@ -14,6 +14,7 @@ import yaml
 from ..atomic import write_bytes, write_json, write_text
 from ..config import Config
 from ..sweep.expand import PlannedRun, digest_of, format_value
+from ..sweep.report import cell_text
 from ..sweep.spec import Sweep
 from .spec import (
     CONSTRAINTS_KEY,
@@ -91,14 +92,6 @@ def config_yaml(cfg: Config, comment: str) -> str:
     raw["output"]["dir"] = ""
     lines = "".join(f"# {line}\n" for line in comment.splitlines())
     return lines + yaml.safe_dump(raw, sort_keys=False)
-
-
-def _num(v) -> str:
-    if v is None:
-        return "—"
-    if isinstance(v, float):
-        return f"{v:.4g}"
-    return format_value(v)
 
 
 def write_report(result, study) -> None:
@@ -349,8 +342,8 @@ def _write_md(out, spec, result, trials, front, shown, chosen):
     for t in listed:
         vals = trial_values(spec, t.params)
         star = " ★" if chosen is not None and t.number == chosen.number else ""
-        cells = ([f"{t.number}{star}"] + [_num(vals[k]) for k in spec.keys]
-                 + [_num(_value(t, n)) for n in cols])
+        cells = ([f"{t.number}{star}"] + [cell_text(vals[k]) for k in spec.keys]
+                 + [cell_text(_value(t, n)) for n in cols])
         lines.append("| " + " | ".join(cells) + " |")
     if not listed:
         lines.append("| no feasible trial | " + " | ".join("" for _ in head[1:]) + " |")
