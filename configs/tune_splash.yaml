@@ -2,13 +2,11 @@
 # into the air when the fluid moves -- while it stays a liquid with a smooth surface and still
 # runs on the patch's STM32F401 (84 MHz) at 60 fps with 20% to spare.
 #   taichi-pbf tune configs/tune_splash.yaml       # -> runs/tune_splash/ (docs/tune.md)
-# Trials run the patch's first 3 s (settle, tilt left) at the seed's own time step, 1/60 s
-# (one solver step a frame: the F401 cannot fit two steps of 128 particles in 16.7 ms).
-# Trials write nothing; the front is run again with previews.
+# Every trial runs the patch's whole 7 s tilt script (420 frames, the base's output.frames) at
+# the patch's own time step (0.01 s: two solver steps in the worst frame), so the constraints
+# are judged on the run a maker watches. Trials write nothing; the front is run again with
+# previews.
 base: patch.yaml
-set:
-  output.frames: 180
-  sim.dt: 0.0166666667
 params:
   sim.tensile_k: {range: [0.0, 0.05]}
   sim.tensile_dq: {range: [0.1, 0.4]}
@@ -25,7 +23,7 @@ constraints:
   - {metric: regime, equals: liquid}
   - {metric: frame_ms, board: blackpill-f401, max: 13.3}   # 16.7 ms x 0.8
   - {metric: squish, max: 0.03}
-  - {metric: surface_noise, max: 8.0}     # smooth: the default patch measures 6.1 here
+  - {metric: surface_noise, max: 8.0}     # smooth: the default patch measures 5.9 here
   - {metric: runtime_h, min: 1.0}
 sampler: auto
 seed: 0

@@ -89,6 +89,16 @@ def test_outputs_and_best_yaml_runs_with_its_trials_figures(unkilled, tmp_path):
         assert (out / "front" / f"trial-{n:04d}" / "field.gif").is_file()
     report = (out / "report.md").read_text()
     assert f"`best.yaml` is trial {unkilled.chosen}" in report
+    # The check: each shown trial in 4 realisations, the trial's own figures first.
+    check = json.loads((out / "check.json").read_text())
+    assert check["replicas"] == 4 and set(check["trials"]) == {str(n) for n in
+                                                                [unkilled.chosen, *others][:2]}
+    mine = check["trials"][str(unkilled.chosen)]
+    assert mine["of"] == 4 and 0 <= mine["held"] <= 4
+    assert [o["values"][0] for o in mine["objectives"]] == trials[unkilled.chosen].values
+    noise = mine["objectives"][1]["values"]  # surface_noise: another draw, another figure
+    assert len(set(noise)) > 1, noise
+    assert "## Checked in other realisations" in report
     best = yaml.safe_load((out / "best.yaml").read_text())
     chosen = next(t for t in unkilled.trials if t.number == unkilled.chosen)
     for key, v in chosen.params.items():
@@ -212,7 +222,38 @@ def test_a_tune_killed_with_sigkill_resumes_with_the_same_trials(unkilled, tmp_p
     assert trials_of(resumed) == trials_of(unkilled)
 
 
-def test_the_shipped_tune_spec_loads():
+def test_the_samplers_see_each_trials_constraints_and_nsga2_generations_advance(unkilled):
+    """What Optuna's samplers read is what the tune stored: each complete trial's constraints
+    (FrozenTrial.constraints, which TPE and NSGA-II rank infeasible trials by) and, although a
+    fresh NSGA-II sampler is made for every batch, one generation per batch (not generation 0
+    again and again: the generation lives in the trials)."""
+    done = [t for t in unkilled.trials if t.state.name == "COMPLETE"]
+    assert len(done) == 12
+    for t in done:
+        assert list(t.constraints.values()) == t.user_attrs["constraints"]
+        assert t.user_attrs["constraints"][0] in (0.0, 1.0)  # regime: holds / does not
+    assert unkilled.spec.sampler_name == "nsga2"
+    gens = [t.system_attrs["NSGAIISampler:generation"] for t in sorted(done, key=lambda t:
+                                                                      t.number)]
+    assert gens == [n // 4 for n in range(12)]  # batches of 4: generations 0, 1, 2
+
+
+def test_the_shipped_tune_spec_judges_the_whole_script_at_the_patchs_step():
+    from taichi_pbf.config import load_config
+    from taichi_pbf.firmware.cost import frame_ms
+
     spec = load_tune_spec(ROOT / "configs" / "tune_splash.yaml")
     assert spec.sampler_name == "tpe" and spec.batch_size == 64 and len(spec.space) == 9
-    assert {c["metric"] for c in spec.constraints} >= {"regime", "frame_ms", "surface_noise"}
+    assert {c["metric"] for c in spec.constraints} >= {"regime", "frame_ms", "surface_noise",
+                                                       "squish"}
+    budget = next(c for c in spec.constraints if c["metric"] == "frame_ms")
+    assert budget["board"] == "blackpill-f401" and budget["max"] == pytest.approx(16.7 * 0.8,
+                                                                                  abs=0.05)
+    # A trial runs the patch's whole tilt script (the window the maker watches) at its dt.
+    patch = load_config(PATCH)
+    trial = spec.config({s.key: s.lo if s.how != "choices" else s.values[0]
+                         for s in spec.space})
+    assert trial.output.frames == patch.output.frames == 420
+    assert trial.sim.dt == patch.sim.dt
+    # And the default patch itself is within the budget that the spec asks for.
+    assert frame_ms(patch)["worst_ms"] <= budget["max"]

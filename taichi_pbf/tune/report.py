@@ -20,7 +20,9 @@ from .spec import (
     FIRMWARE_METRICS,
     METRICS_KEY,
     TuneSpec,
+    finite,
     metric_value,
+    realisation,
     trial_values,
 )
 
@@ -122,7 +124,14 @@ def write_report(result, study) -> None:
         shown = _shown(spec, front, chosen)
     files += _write_best(out, spec, shown, chosen)
     files += _front_runs(out, spec, shown)
-    _write_md(out, spec, result, trials, front, shown, chosen)
+    checked = check_realisations(spec, shown)
+    result.checked = checked
+    if checked:
+        write_json(out / "check.json", {"replicas": spec.check["replicas"],
+                                        "jitter": spec.check["jitter"],
+                                        "trials": {str(n): c for n, c in checked.items()}})
+        files.append("check.json")
+    _write_md(out, spec, result, trials, front, shown, chosen, checked)
     files.append("report.md")
     result.files = files
 
@@ -262,6 +271,49 @@ def _comment(spec, t) -> str:
               "THIS.yaml --out fw")
 
 
+def check_realisations(spec: TuneSpec, shown) -> dict:
+    """Each shown trial in `check.replicas` realisations (itself and replicas - 1 jittered
+    ones, `realisation`), measured as trials are: per trial, each objective's values (the
+    trial's own first), their mean and sd, and in how many realisations every constraint held.
+    {} when check.replicas is 1."""
+    reps = spec.check["replicas"]
+    if reps <= 1 or not shown:
+        return {}
+    from .. import runtime
+    from .study import constraint_values, evaluate, firmware_costs
+
+    cfgs, owner = [], []
+    for t in shown:
+        base = best_config(spec, t)
+        for r in range(1, reps):
+            cfgs.append(realisation(base, r, spec.check["jitter"]))
+            owner.append(t.number)
+    runtime.init(cfgs[0].sim.arch)
+    outcomes = evaluate(cfgs)
+    got: dict = {t.number: [(list(t.values), True, [])] for t in shown}
+    for n, cfg, o in zip(owner, cfgs, outcomes, strict=True):
+        if o["status"] != "done":
+            got[n].append(([None] * len(spec.objectives), False, ["failed: " + o["error"]]))
+            continue
+        m = dict(o["summary"]) | {"firmware": firmware_costs(spec, cfg)}
+        vals = [metric_value(m, x["metric"], x["board"]) for x in spec.objectives]
+        held = constraint_values(spec, m)
+        broke = [_name(c) for c, v in zip(spec.constraints, held, strict=True) if v > 0]
+        got[n].append(([v if finite(v) else None for v in vals], not broke, broke))
+    out = {}
+    for n, rows in got.items():
+        per = list(zip(*[v for v, _, _ in rows], strict=True))
+        stats = []
+        for vs in per:
+            xs = [v for v in vs if v is not None]
+            stats.append({"values": list(vs), "mean": float(np.mean(xs)) if xs else None,
+                          "sd": float(np.std(xs, ddof=1)) if len(xs) > 1 else None})
+        broke = sorted({b for _, _, bs in rows for b in bs})
+        out[n] = {"objectives": stats, "held": sum(ok for _, ok, _ in rows), "of": len(rows),
+                  "broken": broke}
+    return out
+
+
 def _front_runs(out, spec, shown) -> list[str]:
     """The front's trials run again with previews (same figures: the solver is deterministic)
     into front/<trial>/, and their contact sheet."""
@@ -313,7 +365,7 @@ def _front_runs(out, spec, shown) -> list[str]:
     return files
 
 
-def _write_md(out, spec, result, trials, front, shown, chosen):
+def _write_md(out, spec, result, trials, front, shown, chosen, checked=None):
     c = result.counts()
     names = [_name(o) for o in spec.objectives]
     lines = [f"# Tune `{spec.name}`", ""]
@@ -375,6 +427,8 @@ def _write_md(out, spec, result, trials, front, shown, chosen):
                      "`best/trial-NNNN.yaml` and its run folder with previews in "
                      "`front/trial-NNNN/`; `front/contact.png` shows them side by side.")
         lines += ["", "![the front's runs](front/contact.png)"]
+    if checked:
+        lines += _check_md(spec, shown, chosen, checked)
     t = result.timings
     lines += ["", "## Time", ""]
     if t.get("trials_per_s"):
@@ -387,6 +441,39 @@ def _write_md(out, spec, result, trials, front, shown, chosen):
                      + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in split.items()) + ".")
     lines.append("")
     write_text(out / "report.md", "\n".join(lines))
+
+
+def _check_md(spec, shown, chosen, checked) -> list[str]:
+    reps = spec.check["replicas"]
+    names = [_name(o) for o in spec.objectives]
+    lines = ["", "## Checked in other realisations", "",
+             f"The solver is chaotic: constants a hair apart give runs as different as two "
+             f"draws, so a trial's figures are one draw. Each shown trial was run again "
+             f"{reps - 1} times with its starting lattice jittered by "
+             f"{spec.check['jitter']:g} of its spacing (`check.json`):", "",
+             "| trial | " + " | ".join(f"{n} (trial; mean ± sd)" for n in names)
+             + " | constraints held |", "|---|" + "---|" * len(names) + "---|"]
+    for t in shown:
+        c = checked.get(t.number)
+        if not c:
+            continue
+        cells = []
+        for st in c["objectives"]:
+            own = st["values"][0]
+            sd = f" ± {st['sd']:.3g}" if st["sd"] is not None else ""
+            cells.append(f"{_num(own)}; {_num(st['mean'])}{sd}")
+        star = " ★" if chosen is not None and t.number == chosen.number else ""
+        held = f"{c['held']} of {c['of']}" + (f" (broke {', '.join(c['broken'])})"
+                                              if c["broken"] else "")
+        lines.append(f"| {t.number}{star} | " + " | ".join(cells) + f" | {held} |")
+    c = checked.get(chosen.number) if chosen is not None else None
+    if c and c["held"] < c["of"]:
+        lines += ["", f"**Flag:** the chosen trial {chosen.number} breaks "
+                      f"{', '.join(c['broken'])} in {c['of'] - c['held']} of its {c['of']} "
+                      "realisations: its constraints hold in some draws only. Prefer a "
+                      "shown trial that holds in all of them (`best/trial-NNNN.yaml`), or "
+                      "tighten the constraint."]
+    return lines
 
 
 def _space_text(s) -> str:

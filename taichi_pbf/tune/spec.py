@@ -22,7 +22,7 @@ from ..sweep.expand import folder_safe
 from ..sweep.spec import CONTACT, SpecBuilder
 
 TOP_KEYS = ("name", "base", "set", "params", "objectives", "constraints", "sampler", "seed",
-            "trials", "batch_size", "front", "contact")
+            "trials", "batch_size", "front", "contact", "check")
 # What a trial measures: a run's summary (look metrics included) and the firmware's frame cost.
 FIRMWARE_METRICS = ("frame_ms", "frame_ms_mean")  # worst / mean ms a frame on `board`
 NUMERIC_METRICS = tuple(m for m in SUMMARY_METRICS if m not in TEXT_METRICS) + FIRMWARE_METRICS
@@ -50,6 +50,14 @@ FRONT = Section("front", "What is kept of the best trials: run folders with prev
     Param("count", "int", 8, "Most trials of the front run again with previews and written "
           "as best/*.yaml", "", lo=1, hi=64),
     Param("height", "int", 96, "render.height of the front's previews", "px", lo=16, hi=1024),
+))
+CHECK = Section("check", "The shown trials run again in other realisations: the solver is "
+                "chaotic, so one run's figures are one draw of what its constants give.", (
+    Param("replicas", "int", 4, "Realisations of each shown trial, the trial itself included "
+          "(1: no check)", "", lo=1, hi=64),
+    Param("jitter", "float", 1e-4, "How far the other realisations move the starting "
+          "particles: the scene's jitter, a fraction of the lattice spacing", "", lo=0.0,
+          hi=0.5),
 ))
 SETTINGS = (
     Param("sampler", "choice", "auto", "auto: NSGA-II for several objectives, TPE for one",
@@ -90,6 +98,7 @@ class TuneSpec:
     batch_size: int
     front: dict
     contact: dict
+    check: dict = field(default_factory=lambda: {"replicas": 4, "jitter": 1e-4})
     lines: LineTable | None = None
     notes: list[str] = field(default_factory=list)
 
@@ -167,9 +176,10 @@ class _TuneBuilder(SpecBuilder):
         settings = {p.name: self.setting(p) for p in SETTINGS}
         front = self.section(FRONT, data.get("front"))
         contact = self.section(CONTACT, data.get("contact"))
+        check = self.section(CHECK, data.get("check"))
         return TuneSpec(name=name.strip(), path=self.path, base=base_path, base_raw=base_raw,
                         base_dir=base_dir, space=space, objectives=objectives,
-                        constraints=constraints, front=front, contact=contact,
+                        constraints=constraints, front=front, contact=contact, check=check,
                         lines=self.lines, **settings)
 
     def _records(self, key, section: Section, required: bool) -> list[dict]:
@@ -260,6 +270,20 @@ def check_value_of(space: Space, value):
     p = resolve(SECTIONS, space.key).param
     return check_value(p, int(round(value)) if space.kind == "int" else float(value),
                        space.key)
+
+
+def realisation(cfg: Config, r: int, jitter: float) -> Config:
+    """Realisation `r` of a trial's config: 0 is the config itself; r > 0 jitters the scene's
+    starting lattice by `jitter` of its spacing with seed scene.seed + r. The solver is chaotic:
+    a change this small gives another, equally likely run of the same constants."""
+    if r == 0:
+        return cfg
+    raw = cfg.to_dict()
+    scene = raw["scene"]
+    for part in scene.get("blocks", []) + scene.get("fills", []):
+        part["jitter"] = max(float(part.get("jitter") or 0.0), jitter)
+    scene["seed"] = int(scene.get("seed") or 0) + r
+    return Config(raw, name=f"{cfg.name}-r{r}", base_dir=cfg.base_dir)
 
 
 def finite(v) -> bool:

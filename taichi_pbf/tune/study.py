@@ -398,6 +398,7 @@ class TuneResult:
     files: list[str] = field(default_factory=list)
     front: list = field(default_factory=list)  # trial numbers on the front
     chosen: int | None = None
+    checked: dict = field(default_factory=dict)  # trial number -> its check (report.py)
 
     def line(self) -> str:
         c = self.counts()
