@@ -1,36 +1,36 @@
-# taichi-pbf tune tune_splash: trial 5 (splash_rate 11.6)
-#   sim.tensile_k: 0.0285098
-#   sim.tensile_dq: 0.209113
-#   sim.tensile_n: 4
-#   sim.iterations: 1
-#   sim.h: 1.06826
-#   sim.restitution: 0.203141
-#   sim.xsph: 0.00510224
-#   sim.vorticity: 19.7675
-#   sim.reynolds: 160.068
+# taichi-pbf tune tune_splash: trial 195 (splash_rate 18.77)
+#   sim.tensile_k: 0.0171871
+#   sim.tensile_dq: 0.296179
+#   sim.tensile_n: 6
+#   sim.iterations: 2
+#   sim.h: 0.831722
+#   sim.restitution: 0.434535
+#   sim.xsph: 0.045947
+#   sim.vorticity: 3.93975
+#   sim.reynolds: 58.6162
 # run it: taichi-pbf run THIS.yaml; put it on the patch: taichi-pbf firmware THIS.yaml --out fw
-# (copied from runs/tune_splash/best.yaml; output.frames 180 -> 420: the patch's whole script)
+# (copied from runs/tune_splash/best.yaml as it is: its trial ran the patch's whole 7 s script, 420 frames)
 sim:
   arch: cpu
   box:
   - 8.0
   - 8.0
-  h: 1.0682551478472637
+  h: 0.83172170387809
   mass: 0.25
   rest_density: 1.0
-  dt: 0.0166666667
-  iterations: 1
+  dt: 0.01
+  iterations: 2
   clamp: -0.005
   eps: 1.0e-06
-  tensile_k: 0.028509838520893983
-  tensile_n: 4
-  tensile_dq: 0.2091132312827868
-  restitution: 0.20314103812388265
-  xsph: 0.005102240537401404
-  vorticity: 19.767476761184525
+  tensile_k: 0.017187080258237716
+  tensile_n: 6
+  tensile_dq: 0.2961793966159051
+  restitution: 0.4345351386401486
+  xsph: 0.04594702053092719
+  vorticity: 3.9397450197642643
   wall_density: false
   max_speed: 0.0
-  reynolds: 160.06823105040158
+  reynolds: 58.61620212130875
   skin: 0.2
 scene:
   blocks:
@@ -87,6 +87,8 @@ gravity:
   trace_x: +X
   trace_y: +Z
   trace_lowpass: 0.0
+  imu_tau: 0.05
+  trace_filter: zero-phase
   trace_loop: true
   recorded: ''
 interaction:
@@ -151,3 +153,11 @@ output:
   dir: ''
   particles: false
   leds: true
+firmware:
+  board: blackpill-f401
+  i2c_scl: ''
+  i2c_sda: ''
+  led_pin: ''
+  imu_dlpf: 3
+  imu_timeout_us: 1000
+  imu_retry_max: 64

@@ -23,7 +23,7 @@ constraints:
   - {metric: regime, equals: liquid}
   - {metric: frame_ms, board: blackpill-f401, max: 13.3}   # 16.7 ms x 0.8
   - {metric: squish, max: 0.03}
-  - {metric: surface_noise, max: 8.0}     # smooth: the default patch measures 5.9 here
+  - {metric: surface_noise, max: 8.0}     # smooth: the default patch measures 5.2 here
   - {metric: runtime_h, min: 1.0}
 sampler: auto
 seed: 0

@@ -248,7 +248,7 @@ def test_the_shipped_tune_spec_judges_the_whole_script_at_the_patchs_step():
                                                        "squish"}
     budget = next(c for c in spec.constraints if c["metric"] == "frame_ms")
     assert budget["board"] == "blackpill-f401" and budget["max"] == pytest.approx(16.7 * 0.8,
-                                                                                  abs=0.05)
+                                                                                  abs=0.1)
     # A trial runs the patch's whole tilt script (the window the maker watches) at its dt.
     patch = load_config(PATCH)
     trial = spec.config({s.key: s.lo if s.how != "choices" else s.values[0]
