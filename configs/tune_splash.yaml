@@ -31,3 +31,4 @@ trials: 256
 batch_size: 64
 front: {count: 8, height: 96}
 contact: {size: 96, frames: 45}
+check: {replicas: 4, jitter: 1.0e-4}      # the shown trials in 3 more realisations (docs/tune.md)

@@ -130,6 +130,8 @@ BAD = [
      "spec.yaml:3: constraints[0].board: 'blackpil-f401' is not a board (did you mean "
      "'blackpill-f401'?)"),
     ("batch_size: 0\n", "spec.yaml:2: batch_size: 0 is out of range"),
+    ("check:\n  replicas: 0\n",
+     "spec.yaml:3: check.replicas: 0 is out of range: allowed is an integer in [1, 64]"),
 ]
 
 
@@ -257,3 +259,19 @@ def test_the_shipped_tune_spec_judges_the_whole_script_at_the_patchs_step():
     assert trial.sim.dt == patch.sim.dt
     # And the default patch itself is within the budget that the spec asks for.
     assert frame_ms(patch)["worst_ms"] <= budget["max"]
+
+
+def test_the_report_flags_a_choice_that_breaks_a_constraint_in_another_realisation(unkilled):
+    from taichi_pbf.tune.report import _check_md
+
+    trials = {t.number: t for t in unkilled.trials}
+    chosen = trials[unkilled.chosen]
+    mine = unkilled.checked[unkilled.chosen]
+    assert "**Flag:**" not in "\n".join(_check_md(unkilled.spec, [chosen], chosen,
+                                                  {chosen.number: dict(mine, held=4,
+                                                                       broken=[])}))
+    broke = dict(mine, held=3, broken=["surface_noise"])
+    text = "\n".join(_check_md(unkilled.spec, [chosen], chosen, {chosen.number: broke}))
+    assert f"| {chosen.number} ★ |" in text and "3 of 4 (broke surface_noise)" in text
+    assert (f"**Flag:** the chosen trial {chosen.number} breaks surface_noise in 1 of its 4 "
+            "realisations") in text
