@@ -275,3 +275,25 @@ def test_the_report_flags_a_choice_that_breaks_a_constraint_in_another_realisati
     assert f"| {chosen.number} ★ |" in text and "3 of 4 (broke surface_noise)" in text
     assert (f"**Flag:** the chosen trial {chosen.number} breaks surface_noise in 1 of its 4 "
             "realisations") in text
+
+
+def test_a_realisation_moves_only_the_starting_particles_and_by_the_jitter():
+    import numpy as np
+
+    from taichi_pbf.config import load_config
+    from taichi_pbf.scene import initial_positions
+    from taichi_pbf.tune.spec import realisation
+
+    cfg = load_config(PATCH)
+    assert realisation(cfg, 0, 1e-4) is cfg
+    a, b = realisation(cfg, 1, 1e-4), realisation(cfg, 2, 1e-4)
+    strip = ("scene",)
+    for c in (a, b):
+        assert {k: v for k, v in c.to_dict().items() if k not in strip} == \
+            {k: v for k, v in cfg.to_dict().items() if k not in strip}
+    p0, p1, p2 = (initial_positions(c) for c in (cfg, a, b))
+    spacing = cfg.scene.blocks[0].spacing
+    for p in (p1, p2):
+        moved = np.abs(p - p0).max()
+        assert 0 < moved <= 1e-4 * spacing
+    assert not np.array_equal(p1, p2)  # another seed, another realisation

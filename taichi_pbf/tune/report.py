@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import io
+import time
 from pathlib import Path
 
 import numpy as np
@@ -124,8 +125,10 @@ def write_report(result, study) -> None:
         shown = _shown(spec, front, chosen)
     files += _write_best(out, spec, shown, chosen)
     files += _front_runs(out, spec, shown)
+    t_check = time.perf_counter()
     checked = check_realisations(spec, shown)
     result.checked = checked
+    result.timings["check_s"] = round(time.perf_counter() - t_check, 3)
     if checked:
         write_json(out / "check.json", {"replicas": spec.check["replicas"],
                                         "jitter": spec.check["jitter"],
@@ -435,6 +438,9 @@ def _write_md(out, spec, result, trials, front, shown, chosen, checked=None):
         lines.append(f"This call ran {result.ran} trials in {t.get('batches', 0)} batches: "
                      f"{t['evaluate_s']:.1f} s evaluating ({t['trials_per_s']:.1f} trials/s), "
                      f"{t['ask_tell_s']:.2f} s asking and telling Optuna.")
+    if checked and t.get("check_s") is not None:
+        lines.append(f"The check ran {sum(c['of'] - 1 for c in checked.values())} more "
+                     f"realisations in {t['check_s']:.1f} s (in this process).")
     split = _clock_split(trials)
     if split:
         lines.append("Per trial (mean over trials, a batch's time shared out): "
