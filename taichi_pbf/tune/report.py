@@ -19,12 +19,11 @@ from ..sweep.report import cell_text
 from ..sweep.spec import Sweep
 from .spec import (
     CONSTRAINTS_KEY,
-    FIRMWARE_METRICS,
     METRICS_KEY,
     TuneSpec,
-    finite,
+    best_config,
     metric_value,
-    realisation,
+    objective_name,
     trial_values,
 )
 
@@ -37,10 +36,6 @@ class _FrontRun(PlannedRun):
     @property
     def run_id(self) -> str:
         return self.label
-
-
-def _name(o: dict) -> str:
-    return o["metric"] + (f"@{o['board']}" if o["metric"] in FIRMWARE_METRICS else "")
 
 
 def feasible(t) -> bool:
@@ -80,11 +75,6 @@ def choose(spec: TuneSpec, front: list):
     return front[int(np.argmin(dist))]
 
 
-def best_config(spec: TuneSpec, t) -> Config:
-    cfg = spec.config(trial_values(spec, t.params), name=f"trial-{t.number:04d}")
-    return cfg
-
-
 def config_yaml(cfg: Config, comment: str) -> str:
     """A full config that `taichi-pbf run` and `taichi-pbf firmware` take as it is, from any
     folder: file paths made absolute, output.dir emptied."""
@@ -97,8 +87,9 @@ def config_yaml(cfg: Config, comment: str) -> str:
     return lines + yaml.safe_dump(raw, sort_keys=False)
 
 
-def write_report(result, study) -> None:
-    """`result`: the study's TuneResult (its front and chosen trial are filled in here)."""
+def write_report(result, study, check) -> None:
+    """`result`: the study's TuneResult (its front and chosen trial are filled in here);
+    `check(shown)`: the shown trials measured again in jittered realisations (study.py)."""
     spec, out = result.spec, result.out
     trials = sorted(study.get_trials(deepcopy=False), key=lambda t: t.number)
     front = pareto(spec, trials)
@@ -119,7 +110,7 @@ def write_report(result, study) -> None:
     files += _write_best(out, spec, shown, chosen)
     files += _front_runs(out, spec, shown)
     t_check = time.perf_counter()
-    checked = check_realisations(spec, shown)
+    checked = check(shown)
     result.checked = checked
     result.timings["check_s"] = round(time.perf_counter() - t_check, 3)
     if checked:
@@ -133,9 +124,9 @@ def write_report(result, study) -> None:
 
 
 def _columns(spec):
-    metrics = [_name(o) for o in spec.objectives]
+    metrics = [objective_name(o) for o in spec.objectives]
     for c in spec.constraints:
-        n = _name(c)
+        n = objective_name(c)
         if n not in metrics:
             metrics.append(n)
     return metrics
@@ -183,7 +174,7 @@ def _plot(out, spec, trials, front, chosen) -> list[str]:
     done = [t for t in trials if t.state.name == "COMPLETE"]
     if not done:
         return []
-    names = [_name(o) for o in spec.objectives]
+    names = [objective_name(o) for o in spec.objectives]
     arrows = [" (higher is better)" if o["goal"] == "max" else " (lower is better)"
               for o in spec.objectives]
     ok = [t for t in done if feasible(t)]
@@ -259,55 +250,12 @@ def _write_best(out, spec, shown, chosen) -> list[str]:
 
 def _comment(spec, t) -> str:
     vals = trial_values(spec, t.params)
-    objs = ", ".join(f"{_name(o)} {v:.4g}" for o, v in zip(spec.objectives, t.values,
+    objs = ", ".join(f"{objective_name(o)} {v:.4g}" for o, v in zip(spec.objectives, t.values,
                                                          strict=True))
     return (f"taichi-pbf tune {spec.name}: trial {t.number} ({objs})\n"
             + "\n".join(f"  {k}: {format_value(v)}" for k, v in vals.items())
             + "\nrun it: taichi-pbf run THIS.yaml; put it on the patch: taichi-pbf firmware "
               "THIS.yaml --out fw")
-
-
-def check_realisations(spec: TuneSpec, shown) -> dict:
-    """Each shown trial in `check.replicas` realisations (itself and replicas - 1 jittered
-    ones, `realisation`), measured as trials are: per trial, each objective's values (the
-    trial's own first), their mean and sd, and in how many realisations every constraint held.
-    {} when check.replicas is 1."""
-    reps = spec.check["replicas"]
-    if reps <= 1 or not shown:
-        return {}
-    from .. import runtime
-    from .study import constraint_values, evaluate, firmware_costs
-
-    cfgs, owner = [], []
-    for t in shown:
-        base = best_config(spec, t)
-        for r in range(1, reps):
-            cfgs.append(realisation(base, r, spec.check["jitter"]))
-            owner.append(t.number)
-    runtime.init(cfgs[0].sim.arch)
-    outcomes = evaluate(cfgs)
-    got: dict = {t.number: [(list(t.values), True, [])] for t in shown}
-    for n, cfg, o in zip(owner, cfgs, outcomes, strict=True):
-        if o["status"] != "done":
-            got[n].append(([None] * len(spec.objectives), False, ["failed: " + o["error"]]))
-            continue
-        m = dict(o["summary"]) | {"firmware": firmware_costs(spec, cfg)}
-        vals = [metric_value(m, x["metric"], x["board"]) for x in spec.objectives]
-        held = constraint_values(spec, m)
-        broke = [_name(c) for c, v in zip(spec.constraints, held, strict=True) if v > 0]
-        got[n].append(([v if finite(v) else None for v in vals], not broke, broke))
-    out = {}
-    for n, rows in got.items():
-        per = list(zip(*[v for v, _, _ in rows], strict=True))
-        stats = []
-        for vs in per:
-            xs = [v for v in vs if v is not None]
-            stats.append({"values": list(vs), "mean": float(np.mean(xs)) if xs else None,
-                          "sd": float(np.std(xs, ddof=1)) if len(xs) > 1 else None})
-        broke = sorted({b for _, _, bs in rows for b in bs})
-        out[n] = {"objectives": stats, "held": sum(ok for _, ok, _ in rows), "of": len(rows),
-                  "broken": broke}
-    return out
 
 
 def _front_runs(out, spec, shown) -> list[str]:
@@ -363,7 +311,7 @@ def _front_runs(out, spec, shown) -> list[str]:
 
 def _write_md(out, spec, result, trials, front, shown, chosen, checked=None):
     c = result.counts()
-    names = [_name(o) for o in spec.objectives]
+    names = [objective_name(o) for o in spec.objectives]
     lines = [f"# Tune `{spec.name}`", ""]
     lines.append(f"Base: `{spec.base}`. Sampler {spec.sampler_name}, seed {spec.seed}, batches "
                  f"of {spec.batch_size} trials, each batch one batched simulation. Study: "
@@ -373,7 +321,7 @@ def _write_md(out, spec, result, trials, front, shown, chosen, checked=None):
                  f"{c['fail']} failed" + (f", {c['running']} running" if c["running"] else "")
                  + ".")
     lines += ["", "## What was asked", ""]
-    lines += [f"- {'maximise' if o['goal'] == 'max' else 'minimise'} `{_name(o)}`"
+    lines += [f"- {'maximise' if o['goal'] == 'max' else 'minimise'} `{objective_name(o)}`"
               for o in spec.objectives]
     for x in spec.constraints:
         if x["equals"] is not None:
@@ -382,7 +330,7 @@ def _write_md(out, spec, result, trials, front, shown, chosen, checked=None):
             rng = " and ".join(t for t in (
                 f">= {x['min']:g}" if x["min"] is not None else "",
                 f"<= {x['max']:g}" if x["max"] is not None else "") if t)
-            lines.append(f"- subject to `{_name(x)}` {rng}")
+            lines.append(f"- subject to `{objective_name(x)}` {rng}")
     lines.append("- searching " + ", ".join(f"`{s.key}` {_space_text(s)}" for s in spec.space))
     lines += ["", "## The Pareto front" if len(names) > 1 else "## The best trials", ""]
     lines.append("![Pareto front](pareto.png)" if len(names) > 1 else "![trials](pareto.png)")
@@ -444,7 +392,7 @@ def _write_md(out, spec, result, trials, front, shown, chosen, checked=None):
 
 def _check_md(spec, shown, chosen, checked) -> list[str]:
     reps = spec.check["replicas"]
-    names = [_name(o) for o in spec.objectives]
+    names = [objective_name(o) for o in spec.objectives]
     lines = ["", "## Checked in other realisations", "",
              f"The solver is chaotic: constants a hair apart give runs as different as two "
              f"draws, so a trial's figures are one draw. Each shown trial was run again "
@@ -460,7 +408,7 @@ def _check_md(spec, shown, chosen, checked) -> list[str]:
         for st in c["objectives"]:
             own = st["values"][0]
             sd = f" ± {st['sd']:.3g}" if st["sd"] is not None else ""
-            cells.append(f"{_num(own)}; {_num(st['mean'])}{sd}")
+            cells.append(f"{cell_text(own)}; {cell_text(st['mean'])}{sd}")
         star = " ★" if chosen is not None and t.number == chosen.number else ""
         held = f"{c['held']} of {c['of']}" + (f" (broke {', '.join(c['broken'])})"
                                               if c["broken"] else "")

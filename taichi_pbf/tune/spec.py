@@ -313,3 +313,14 @@ def metric_value(metrics: dict, metric: str, board: str | None = None):
     if metric in FIRMWARE_METRICS:
         return (metrics.get("firmware") or {}).get(board, {}).get(metric)
     return metrics.get(metric)
+
+
+def best_config(spec: TuneSpec, t) -> Config:
+    """The full config of a stored trial `t`."""
+    cfg = spec.config(trial_values(spec, t.params), name=f"trial-{t.number:04d}")
+    return cfg
+
+
+def objective_name(o: dict) -> str:
+    """An objective or constraint as the report names it: `frame_ms@blackpill-f401`."""
+    return o["metric"] + (f"@{o['board']}" if o["metric"] in FIRMWARE_METRICS else "")

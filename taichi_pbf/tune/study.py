@@ -32,9 +32,12 @@ from .spec import (
     CONSTRAINTS_KEY,
     METRICS_KEY,
     TuneSpec,
+    best_config,
     finite,
     load_tune_spec,
     metric_value,
+    objective_name,
+    realisation,
     trial_values,
 )
 
@@ -420,6 +423,46 @@ class TuneResult:
                 "feasible": feasible}
 
 
+def check_realisations(spec: TuneSpec, shown) -> dict:
+    """Each shown trial in `check.replicas` realisations (itself and replicas - 1 jittered
+    ones, `realisation`), measured as trials are: per trial, each objective's values (the
+    trial's own first), their mean and sd, and in how many realisations every constraint held.
+    {} when check.replicas is 1."""
+    reps = spec.check["replicas"]
+    if reps <= 1 or not shown:
+        return {}
+    cfgs, owner = [], []
+    for t in shown:
+        base = best_config(spec, t)
+        for r in range(1, reps):
+            cfgs.append(realisation(base, r, spec.check["jitter"]))
+            owner.append(t.number)
+    runtime.init(cfgs[0].sim.arch)
+    outcomes = evaluate(cfgs)
+    got: dict = {t.number: [(list(t.values), True, [])] for t in shown}
+    for n, cfg, o in zip(owner, cfgs, outcomes, strict=True):
+        if o["status"] != "done":
+            got[n].append(([None] * len(spec.objectives), False, ["failed: " + o["error"]]))
+            continue
+        m = dict(o["summary"]) | {"firmware": firmware_costs(spec, cfg)}
+        vals = [metric_value(m, x["metric"], x["board"]) for x in spec.objectives]
+        held = constraint_values(spec, m)
+        broke = [objective_name(c) for c, v in zip(spec.constraints, held, strict=True) if v > 0]
+        got[n].append(([v if finite(v) else None for v in vals], not broke, broke))
+    out = {}
+    for n, rows in got.items():
+        per = list(zip(*[v for v, _, _ in rows], strict=True))
+        stats = []
+        for vs in per:
+            xs = [v for v in vs if v is not None]
+            stats.append({"values": list(vs), "mean": float(np.mean(xs)) if xs else None,
+                          "sd": float(np.std(xs, ddof=1)) if len(xs) > 1 else None})
+        broke = sorted({b for _, _, bs in rows for b in bs})
+        out[n] = {"objectives": stats, "held": sum(ok for _, ok, _ in rows), "of": len(rows),
+                  "broken": broke}
+    return out
+
+
 def default_out(spec: TuneSpec) -> Path:
     return Path("runs") / spec.name
 
@@ -456,7 +499,7 @@ def run_tune(spec: TuneSpec | str | Path | dict, out: str | Path | None = None, 
         if report:
             from .report import write_report
 
-            write_report(result, study)
+            write_report(result, study, lambda shown: check_realisations(spec, shown))
         result.timings["total"] = round(time.perf_counter() - t0, 3)
         return result
 
