@@ -24,7 +24,7 @@ from .errors import ConfigError, SimulationError
 from .gravity import gravity_source
 from .leds import LedStage
 from .leds import export as led_export
-from .look import LookMeter
+from .look import LookMeter, add_frames
 from .metrics import SUMMARY_METRICS, flicker_of, frame_metrics, summary, summary_line, versions
 from .previews import Views, layout_picture
 from .progress import Progress
@@ -164,11 +164,17 @@ def _run_batch(cfgs: list[Config], out_dirs: list[Path], need: resources.Estimat
     try:
         for f, per_sim in enumerate(frames(cfgs, sim, stages, clock)):
             t = time.perf_counter()
+            alive = [b for b, fr in enumerate(per_sim) if fr is not None]
+            # The look metrics of the whole batch in one pass (each the numbers of a run alone).
+            looks = dict(zip(alive, add_frames(
+                [records[b].look for b in alive], per_sim[alive[0]].t,
+                [per_sim[b].positions for b in alive], [per_sim[b].velocities for b in alive],
+                [per_sim[b].gravity for b in alive]), strict=True)) if alive else {}
             for b, (rec, fr) in enumerate(zip(records, per_sim, strict=True)):
                 if fr is None:
                     rec.fail(f"frame {f}: {sim.failure(b)}")
                 else:
-                    rec.add(fr)
+                    rec.add(fr, looks[b])
             clock["render"] += time.perf_counter() - t
             bar.update(f + 1, f"{bar.rate(sim.steps):8.0f} steps/s  ({size})")
             if all(r.error for r in records):
@@ -194,15 +200,15 @@ class Record:
         self.error: str | None = None
         self.look = LookMeter.for_config(cfg)  # squish, surface noise, splash, regime
 
-    def add(self, fr: Frame) -> None:
+    def add(self, fr: Frame, look: dict) -> None:
+        """Take frame `fr`, with its look metrics from `self.look` (measured batch-wide)."""
         if self.views and fr.index % self.cfg.render.stride == 0:
             self.views.add(fr)
         self.led_frames.append(fr.led)
         if self.cfg.output.particles:
             self.positions.append(fr.positions)
         self.per_frame.append({"frame": fr.index, "t": round(fr.t, 9),
-                               **frame_metrics(fr.diagnostics, fr.led),
-                               **self.look.add(fr.t, fr.positions, fr.velocities, fr.gravity)})
+                               **frame_metrics(fr.diagnostics, fr.led), **look})
 
     def fail(self, message: str) -> None:
         if self.error is None:

@@ -93,8 +93,9 @@ class Take:
         rgb = np.ascontiguousarray(fr.led.rgb, np.uint8).tobytes()
         self._led_bytes.append(rgb)
         self.bytes += len(rgb)
+        look = self.record.look.add(fr.t, fr.positions, fr.velocities, fr.gravity)
         self.record.add(Frame(fr.sim_frame, fr.t, fr.positions, fr.velocities, fr.gravity,
-                              fr.diagnostics, fr.led))
+                              fr.diagnostics, fr.led), look)
         self.frames += 1
         self.simulate_s += simulate_s
         if self.clock() - self._last_flush >= FLUSH_S:
