@@ -235,6 +235,9 @@ OUTPUT = Section("output", "What a run writes.", (
     Param("dir", "path", "", "Run folder; empty = runs/<config file name>"),
     Param("particles", "bool", False, "Write particles.npz (positions per frame)"),
     Param("leds", "bool", True, "Write leds.npz, leds.h, ledmap.json, power.csv, layout.png"),
+    Param("look", "bool", True, "Measure the look metrics every frame (squish, surface noise, "
+          "splash, regime: docs/metrics.md); a sweep turns them off unless its metrics or "
+          "objective name one"),
 ))
 
 FIRMWARE = Section("firmware", "`taichi-pbf firmware`: the board and its wiring "

@@ -164,7 +164,7 @@ def _run_batch(cfgs: list[Config], out_dirs: list[Path], need: resources.Estimat
     try:
         for f, per_sim in enumerate(frames(cfgs, sim, stages, clock)):
             t = time.perf_counter()
-            alive = [b for b, fr in enumerate(per_sim) if fr is not None]
+            alive = [b for b, fr in enumerate(per_sim) if fr is not None and records[b].look]
             # The look metrics of the whole batch in one pass (each the numbers of a run alone).
             looks = dict(zip(alive, add_frames(
                 [records[b].look for b in alive], per_sim[alive[0]].t,
@@ -174,7 +174,7 @@ def _run_batch(cfgs: list[Config], out_dirs: list[Path], need: resources.Estimat
                 if fr is None:
                     rec.fail(f"frame {f}: {sim.failure(b)}")
                 else:
-                    rec.add(fr, looks[b])
+                    rec.add(fr, looks.get(b, {}))
             clock["render"] += time.perf_counter() - t
             bar.update(f + 1, f"{bar.rate(sim.steps):8.0f} steps/s  ({size})")
             if all(r.error for r in records):
@@ -198,7 +198,8 @@ class Record:
         self.led_frames = []
         self.positions = []
         self.error: str | None = None
-        self.look = LookMeter.for_config(cfg)  # squish, surface noise, splash, regime
+        # squish, surface noise, splash, regime (output.look)
+        self.look = LookMeter.for_config(cfg) if cfg.output.look else None
 
     def add(self, fr: Frame, look: dict) -> None:
         """Take frame `fr`, with its look metrics from `self.look` (measured batch-wide)."""
@@ -248,7 +249,8 @@ class Record:
             "status": "failed" if self.error else "done",
             "error": self.error,
             "summary": summary(self.per_frame, current_ma, self.stage, sim, clock,
-                               flicker_of(self.led_frames)) | self.look.summary(),
+                               flicker_of(self.led_frames))
+                       | (self.look.summary() if self.look else {}),
             "wall_time_s": {k: round(v, 4) for k, v in clock.items()} | {"total": round(wall, 4)},
             "batch_size": sim.nsim,
             "versions": versions(),

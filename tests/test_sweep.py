@@ -484,3 +484,27 @@ def test_summary_metric_names_are_the_ones_a_run_writes():
     from taichi_pbf import run as run_module
 
     assert run_module.SUMMARY_METRICS == metrics.SUMMARY_METRICS
+
+
+def test_a_sweep_measures_the_look_metrics_only_when_it_names_one(tmp_path):
+    """The look metrics cost more a frame than the LED stage: a sweep that neither collects
+    nor ranks by one runs without them; one that names one (or sets output.look) keeps them."""
+    grid = {"sim.tensile_k": [0.0, 0.01]}
+    plain = load_spec({"base": str(PATCH), "grid": grid})
+    assert all(not r.config.output.look for r in plain.runs)
+    named = load_spec({"base": str(PATCH), "grid": grid, "metrics": ["flicker", "squish"]})
+    assert all(r.config.output.look for r in named.runs)
+    ranked = load_spec({"base": str(PATCH), "grid": grid, "objective": "splash_rate"})
+    assert all(r.config.output.look for r in ranked.runs)
+    asked = load_spec({"base": str(PATCH), "grid": grid, "set": {"output.look": True}})
+    assert all(r.config.output.look for r in asked.runs)
+    short = {"output.frames": 4, "render.gif": False}
+    on = run(Config().replace(short), tmp_path / "on", progress=False)
+    off = run(Config().replace({**short, "output.look": False}), tmp_path / "off",
+              progress=False)
+    assert "squish" in on.metrics["summary"] and "squish" in on.metrics["frames"][0]
+    assert "squish" not in off.metrics["summary"] and "squish" not in off.metrics["frames"][0]
+    # Everything else a run measures is the same with or without them.
+    keep = {k: v for k, v in on.metrics["summary"].items()
+            if k in off.metrics["summary"] and k != "steps_per_s"}
+    assert keep == {k: off.metrics["summary"][k] for k in keep}

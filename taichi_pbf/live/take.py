@@ -93,7 +93,8 @@ class Take:
         rgb = np.ascontiguousarray(fr.led.rgb, np.uint8).tobytes()
         self._led_bytes.append(rgb)
         self.bytes += len(rgb)
-        look = self.record.look.add(fr.t, fr.positions, fr.velocities, fr.gravity)
+        look = (self.record.look.add(fr.t, fr.positions, fr.velocities, fr.gravity)
+                if self.record.look else {})
         self.record.add(Frame(fr.sim_frame, fr.t, fr.positions, fr.velocities, fr.gravity,
                               fr.diagnostics, fr.led), look)
         self.frames += 1

@@ -20,6 +20,7 @@ import numpy as np
 from ..config import SECTIONS, Config, read_yaml
 from ..errors import ConfigError
 from ..inputs import LineTable, read_yaml_lines
+from ..look import SUMMARY as LOOK_METRICS
 from ..metrics import SUMMARY_METRICS, TEXT_METRICS
 from ..params import (
     Param,
@@ -194,6 +195,10 @@ class SpecBuilder:
         objective = self._objective()
         if objective["metric"] not in metrics:
             metrics.append(objective["metric"])
+        out_raw = base_raw.get("output")
+        if isinstance(out_raw, dict) and "look" not in out_raw \
+                and not any(m in LOOK_METRICS for m in metrics):
+            out_raw["look"] = False  # a frame's look metrics cost more than its LED stage
         previews = self.setting(PREVIEWS)
         contact = self.section(CONTACT, data.get("contact"))
         batch_size = self.setting(BATCH_SIZE)
