@@ -187,16 +187,20 @@ def test_https_page_reads_device_orientation(browser, tmp_path):
         page.wait_for_function("() => window.live && live.received > 3", timeout=10000)
         assert page.evaluate("window.isSecureContext")
         page.click("#phone")
+
+        def held(beta: float, gamma: float):
+            """A phone sends its orientation continuously (about 60 a second): so does this,
+            each poll, until the server has it (the page passes one per 30 ms)."""
+            page.evaluate("window.dispatchEvent(new DeviceOrientationEvent('deviceorientation', "
+                          f"{{alpha: 0, beta: {beta}, gamma: {gamma}}}))")
+            page.wait_for_timeout(35)
+
         # A phone held upright: gravity straight down the screen.
-        page.evaluate("window.dispatchEvent(new DeviceOrientationEvent('deviceorientation', "
-                      "{alpha: 0, beta: 90, gamma: 0}))")
-        assert wait_until(lambda: session.tilt_source == "phone", 5)
-        assert np.allclose(session.tilt, [0.0, -1.0], atol=1e-9)
-        page.wait_for_timeout(50)  # the page sends at most one orientation per 30 ms
+        assert wait_until(lambda: held(90, 0) or session.tilt_source == "phone", 5)
+        assert wait_until(lambda: np.allclose(session.tilt, [0.0, -1.0], atol=1e-9), 2)
         # Lying flat with its right edge tipped 30 degrees down: sin 30 = 0.5 g to the right.
-        page.evaluate("window.dispatchEvent(new DeviceOrientationEvent('deviceorientation', "
-                      "{alpha: 0, beta: 0, gamma: 30}))")
-        assert wait_until(lambda: np.allclose(session.tilt, [0.5, 0.0], atol=1e-9), 5)
+        assert wait_until(lambda: held(0, 30) or np.allclose(session.tilt, [0.5, 0.0],
+                                                             atol=1e-9), 5)
         context.close()
 
 
