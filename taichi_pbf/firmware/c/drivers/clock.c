@@ -21,26 +21,20 @@ static void use_hsi(int fault)
     fw_clock.fault = (uint8_t)fault;
 }
 
-/* Bus divider codes: AHB 1/2/4/8/16... -> 0, 8, 9, 10, 11...; APB 1/2/4/8/16 -> 0, 4, 5, 6, 7. */
-static uint32_t ahb_code(uint32_t div)
+/* Bus divider codes: AHB 1/2/4/8/16... -> 0, 8, 9, 10, 11...; APB 1/2/4/8/16 -> 0, 4, 5, 6, 7:
+ * 0 for no division, else `first` for 2 and one more per further halving. */
+static uint32_t divider_code(uint32_t div, uint32_t first)
 {
     uint32_t c = 0;
     while (div > 1u) {
         div >>= 1;
-        c = c ? c + 1u : 8u;
+        c = c ? c + 1u : first;
     }
     return c;
 }
 
-static uint32_t apb_code(uint32_t div)
-{
-    uint32_t c = 0;
-    while (div > 1u) {
-        div >>= 1;
-        c = c ? c + 1u : 4u;
-    }
-    return c;
-}
+static uint32_t ahb_code(uint32_t div) { return divider_code(div, 8u); }
+static uint32_t apb_code(uint32_t div) { return divider_code(div, 4u); }
 
 int fw_clock_start(void)
 {
