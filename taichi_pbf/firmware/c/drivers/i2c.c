@@ -113,7 +113,10 @@ static int start(uint8_t addr_byte)
     return I2C_OK;
 }
 
-int i2c_write_reg(uint8_t addr, uint8_t reg, uint8_t value)
+/* A free bus, START, the device addressed for writing and its register index sent, until
+ * `sent` in SR1 (TXE: the next byte may follow; BTF: the index is on the wire). On an error the
+ * transaction is already ended (fail). */
+static int select_register(uint8_t addr, uint8_t reg, uint32_t sent)
 {
     int err;
     if (!bus_free())
@@ -121,8 +124,16 @@ int i2c_write_reg(uint8_t addr, uint8_t reg, uint8_t value)
     if ((err = start((uint8_t)(addr << 1))) != I2C_OK)
         return fail(err);
     REG_WR(I2C_DR, reg);
-    if ((err = wait_sr1(I2C_SR1_TXE)) != I2C_OK)
+    if ((err = wait_sr1(sent)) != I2C_OK)
         return fail(err);
+    return I2C_OK;
+}
+
+int i2c_write_reg(uint8_t addr, uint8_t reg, uint8_t value)
+{
+    int err;
+    if ((err = select_register(addr, reg, I2C_SR1_TXE)) != I2C_OK)
+        return err;
     REG_WR(I2C_DR, value);
     if ((err = wait_sr1(I2C_SR1_BTF)) != I2C_OK)
         return fail(err);
@@ -133,13 +144,8 @@ int i2c_write_reg(uint8_t addr, uint8_t reg, uint8_t value)
 int i2c_read_regs(uint8_t addr, uint8_t reg, uint8_t *buf, int n)
 {
     int err;
-    if (!bus_free())
-        return fail(I2C_TIMEOUT);
-    if ((err = start((uint8_t)(addr << 1))) != I2C_OK)
-        return fail(err);
-    REG_WR(I2C_DR, reg);
-    if ((err = wait_sr1(I2C_SR1_BTF)) != I2C_OK)
-        return fail(err);
+    if ((err = select_register(addr, reg, I2C_SR1_BTF)) != I2C_OK)
+        return err;
     /* Repeated START, then read: ACK every byte but the last, STOP before the last arrives. */
     REG_SET(I2C_CR1, I2C_CR1_ACK);
     if (n == 1)
