@@ -83,16 +83,27 @@ def profile_module(sim, steps: int, timed) -> None:
 TASK = re.compile(r"^(?P<kernel>.+?)_c\d+_\d+_kernel_(?P<index>\d+)_(?P<kind>\w+)$")
 
 
+def pass_loops(tasks: dict[str, float]) -> dict[str, str]:
+    """The pass kernel's two neighbour loops: its two heaviest parallel loops, the lambda loop
+    first in source order (the small loops around them differ between versions)."""
+    found = [(t, int(m["index"]), name) for name, t in tasks.items()
+             if (m := TASK.match(name)) and m["kernel"] == "jacobi_parallel"
+             and m["kind"] == "range_for"]
+    heaviest = sorted(sorted(found, reverse=True)[:2], key=lambda f: f[1])
+    return {name: group for (_t, _i, name), group in zip(heaviest, ("lambda loop", "delta loop"),
+                                                          strict=False)}
+
+
 def loop_group(task: str) -> str:
     """The solver's loop a profiled task belongs to, by its kernel and its place in it
-    (Taichi names a kernel's top-level loops kernel_cN_0_kernel_I_type, I in source order)."""
+    (Taichi names a kernel's top-level loops kernel_cN_0_kernel_I_type, I in source order;
+    the pass kernel's neighbour loops: pass_loops)."""
     m = TASK.match(task)
     if not m:
         return "other"
     kernel, index = m["kernel"], int(m["index"])
     if kernel == "jacobi_parallel":
-        # 0: span; 1: the lambda loop; 2-3: reset_flags; 4: the correction loop; 5: any_rebuild
-        return {1: "lambda loop", 4: "delta loop"}.get(index, "pass, other")
+        return "pass, other"
     if kernel == "rebuild_parallel":
         # rebuild(): 1 cells zeroed, 2 counted, 3 prefix sum, 4 scatter, 5 sort by id, 6-7
         # gathers, then fill_list: 8 status reset, 9 the fill, 10 status updates
@@ -122,8 +133,9 @@ def profile_loops(sim, steps: int) -> dict:
     for rec in prog.get_kernel_profiler_records():
         tasks[rec.name] = tasks.get(rec.name, 0.0) + rec.kernel_time * 1e-3
     groups: dict[str, float] = {}
+    named = pass_loops(tasks)
     for name, t in tasks.items():
-        g = loop_group(name)
+        g = named.get(name) or loop_group(name)
         groups[g] = groups.get(g, 0.0) + t
     groups["outside loops"] = wall - sum(tasks.values())
     return {"wall_ms_per_step": wall / steps * 1e3,

@@ -362,3 +362,26 @@ def test_the_list_table_shrinks_after_the_start_and_how_steps_are_called_changes
     for other in (one_by_one, parallel):
         assert other.positions().tobytes() == whole.positions().tobytes()
         assert other.velocities().tobytes() == whole.velocities().tobytes()
+
+
+def test_the_table_and_the_cell_scan_give_the_same_bits():
+    # The pass's neighbour sums are exact (fixed point), so a particle whose list outgrew its
+    # simulation's width and scans its cells instead gets the very bits the table gives. Here
+    # one run's width is cut to 2 entries from the start: nearly every particle scans until
+    # the width epoch at step 256.
+    from taichi_pbf.solver import drivers
+    from taichi_pbf.solver.tables import INT
+
+    cfg = Config()  # xsph and vorticity off: every neighbour sum of a step is a pass's
+    listed, scanned = Simulation(cfg), Simulation(cfg)
+    simi = scanned._simi.to_numpy()
+    simi[:, INT.width] = 2
+    scanned._simi.from_numpy(simi)
+    drivers.relist(scanned._width, *scanned._arrays())
+    for sim in (listed, scanned):
+        sim.step(200)
+    status = scanned._simi.to_numpy()[0]
+    assert status[INT.width] == 2 and status[INT.overflow] > 0.9 * scanned.n  # it did scan
+    assert listed._simi.to_numpy()[0, INT.overflow] < 0.1 * listed.n
+    assert scanned.positions().tobytes() == listed.positions().tobytes()
+    assert scanned.velocities().tobytes() == listed.velocities().tobytes()

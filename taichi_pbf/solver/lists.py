@@ -13,18 +13,20 @@ contribute exact zeros.
 
 List widths. Each simulation has a list width of its own (simi's width; the table's stride is
 the widest simulation's). A particle with more list neighbours than its simulation's width
-scans its 3 x 3 build cells instead, in the same order, so nothing is ever dropped. The two
-paths visit the same pairs in the same order, but need not give the same bits: with fast_math,
-LLVM may compile the table's path differently (vectorised, with its own order of the sums).
-Which path a particle takes must therefore depend on its own simulation's history only: the
-widths change only at width epochs (simulation.WIDTH_EPOCH: every 256 steps, counted from the
-start), from the simulation's own last build: wider once more than 1/64 of its particles
-overflow, narrower (not below its rest-density width) once its longest list fits in half, so
-that the table shrinks again after a start transient. Then a batch computes each simulation's
-bits alone, both drivers compute the same bits, and how the steps are split into calls does
-not matter. A hot loop over the table alone, with the scan split out, was 1.6x faster on the
-patch but gave the two drivers' kernels different bits for the same path
-(docs/performance.md), so both paths stay in one loop.
+scans its 3 x 3 build cells instead, in the same order, so nothing is ever dropped. The widths
+change only at width epochs (simulation.WIDTH_EPOCH: every 256 steps, counted from the start),
+from the simulation's own last build: wider once more than 1/64 of its particles overflow,
+narrower (not below its rest-density width) once its longest list fits in half, so that the
+table shrinks again after a start transient.
+
+Two folds. The Jacobi pass's (fold_pairs) is two loops: a branch-free one over the table's
+entries, which LLVM vectorises, and a cell scan for the particles that overflow. Their sums are
+fixed-point integers (phases.py), exact in any order, so the two loops, both drivers and any
+width give the same bits. The finish's velocity sums (vorticity, XSPH) and the tests' collect
+use fold_neighbours, one loop for both paths in float: it compiles to the same bits in both
+drivers, but its two paths need not round alike (with fast_math LLVM may sum the table's path
+in its own order), which is why the widths change at fixed steps only: then what a simulation
+computes depends on its own history alone, never on its batch or on how its steps are called.
 
 A neighbour-loop body is `body(acc, k, j, src, st, ids, c, aux) -> acc`, where `c` is a struct
 of the values it needs, by name (phases.py declares one struct type per body).
@@ -223,8 +225,9 @@ def fold_neighbours(k: int, acc, body: ti.template(), src: int, width: int, st: 
                     nbr: I1A, cells: I1A, simf: F2A, simi: I2A, c, aux: I1A):
     """Fold body over k's list neighbours (every particle within the list radius of it at the
     build), from the table, or, when its simulation's width was too narrow for k, from its 3 x 3
-    build cells in the same order. One loop for both, so that the two give the same bits (see
-    the module's notes) and the body is compiled once."""
+    build cells in the same order. One loop for both paths, for float sums: it compiles to the
+    same bits in both drivers' kernels (see the module's notes), and the body is compiled
+    once."""
     count = ids[IDS.count, k]
     b = ids[IDS.sim, k]
     listed = count <= simi[b, INT.width]
@@ -261,3 +264,23 @@ def fold_neighbours(k: int, acc, body: ti.template(), src: int, width: int, st: 
         if take:
             acc = body(acc, k, j, src, st, ids, c, aux)
     return acc
+
+
+@ti.func
+def fold_pairs(k: int, acc, body: ti.template(), src: int, width: int, st: F2A, ids: I2A,
+               nbr: I1A, cells: I1A, simf: F2A, simi: I2A, c, aux: I1A):
+    """Fold body over k's list neighbours: a branch-free loop over the table entries when they
+    fit its simulation's width, else a scan of its 3 x 3 build cells in the same order. The two
+    loops compile apart (the table's vectorised), so a body must sum exactly (fixed point,
+    phases.py) for them, and the drivers' kernels, to agree bit for bit."""
+    b = ids[IDS.sim, k]
+    count = ids[IDS.count, k]
+    if count <= simi[b, INT.width]:
+        base = k * width
+        for q in range(count):
+            acc = body(acc, k, nbr[base + q], src, st, ids, c, aux)
+    else:
+        rl = simf[b, PARAM.cell] * LIST_MARGIN
+        acc = scan_cells(k, acc, body, src, 1, rl * rl, st, ids, cells, simf, simi, c, aux)
+    return acc
+

@@ -18,14 +18,28 @@ import taichi as ti
 
 from .arrays import F2A, I1A, I2A, V2A, get, put, span, time_of
 from .boundaries import lent_density, project, push_accel, reflect, touching
-from .lists import LIST_MARGIN, flag_if_outran, fold_neighbours, reset_flags, scan_cells
+from .lists import LIST_MARGIN, flag_if_outran, fold_neighbours, fold_pairs, reset_flags, scan_cells
 from .sph import ipow, poly6, spiky_grad, vec2
-from .tables import DIAG, IDS, INT, KIND_ESCAPED, KIND_NONFINITE, PARAM, STATE
+from .tables import (
+    DIAG,
+    EXP_MAX,
+    EXP_MIN,
+    FIXED_BITS,
+    IDS,
+    INT,
+    KIND_ESCAPED,
+    KIND_NONFINITE,
+    PARAM,
+    STATE,
+)
 
 # What each neighbour-loop body reads, by name (lists.fold_neighbours hands it through).
 PairArgs = ti.types.struct(h=ti.f32, h2=ti.f32, poly6=ti.f32, spiky=ti.f32)
+LambdaArgs = ti.types.struct(h=ti.f32, h2=ti.f32, poly6=ti.f32, spiky=ti.f32, fixed_rho=ti.f32,
+                             fixed_grad=ti.f32, fixed_grad2=ti.f32)
 DeltaArgs = ti.types.struct(h=ti.f32, h2=ti.f32, poly6=ti.f32, spiky=ti.f32, lam_k=ti.f32,
-                            tensile_k=ti.f32, inv_w_dq=ti.f32, tensile_n=ti.i32)
+                            tensile_k=ti.f32, inv_w_dq=ti.f32, tensile_n=ti.i32,
+                            fixed_dx=ti.f32, fixed_pair=ti.f32)
 FlowArgs = ti.types.struct(h=ti.f32, h2=ti.f32, poly6=ti.f32, spiky=ti.f32, inv_dt=ti.f32,
                            v_k=vec2)
 CollectArgs = ti.types.struct(h2=ti.f32, slots=ti.i32)
@@ -79,22 +93,44 @@ def predict(s: int, b0: int, b1: int, st: F2A, ids: I2A, simf: F2A, simi: I2A, g
 
 # --- the Jacobi pass -------------------------------------------------------------------------
 
+# The Jacobi pass's neighbour sums are fixed-point int64s: each term, scaled by a power of two
+# so that it is at most 2^FIXED_BITS, is truncated to an integer, and integer sums are exact in
+# any order. With fast_math, LLVM vectorises the table loop and reassociates float sums, in
+# different ways in different kernels (docs/performance.md); exact sums make the result
+# independent of that, of the driver, and of whether a particle's neighbours come from the table
+# or from a cell scan. The resolution is 2^-FIXED_BITS of the largest possible term.
+Fixed4 = ti.types.vector(4, ti.i64)
+Fixed3 = ti.types.vector(3, ti.i64)
+
+
 @ti.func
-def lambda_body(acc: ti.types.vector(4, ti.f32), k: int, j: int, src: int, st: F2A, ids: I2A,
-                c, aux: I1A):
-    """Density, gradient sum and squared gradients (c: PairArgs, spiky times m/rho0)."""
+def fixed(v: ti.f32, scale: ti.f32) -> ti.i64:
+    return ti.cast(v * scale, ti.i64)
+
+
+@ti.func
+def pow2(e: int) -> ti.f32:
+    """2^e as a float32, exactly, from its bits."""
+    return ti.bit_cast((ti.min(ti.max(e, EXP_MIN), EXP_MAX) + 127) << 23, ti.f32)
+
+
+@ti.func
+def lambda_body(acc: Fixed4, k: int, j: int, src: int, st: F2A, ids: I2A, c, aux: I1A):
+    """Density, gradient sum and squared gradients, fixed point (c: LambdaArgs, spiky times
+    m/rho0)."""
     d = get(st, src, k) - get(st, src, j)
     r2 = d.norm_sqr()
     if r2 < c.h2:  # list entries out to h (1 + skin): most of the loop is this test
         g = spiky_grad(d, ti.sqrt(r2), c.h, c.spiky)
-        acc += ti.Vector([poly6(r2, c.h2, c.poly6), g.x, g.y, g.norm_sqr()])
+        acc += Fixed4(fixed(poly6(r2, c.h2, c.poly6), c.fixed_rho), fixed(g.x, c.fixed_grad),
+                      fixed(g.y, c.fixed_grad), fixed(g.norm_sqr(), c.fixed_grad2))
     return acc
 
 
 @ti.func
-def delta_body(acc: ti.types.vector(3, ti.f32), k: int, j: int, src: int, st: F2A, ids: I2A,
-               c, aux: I1A):
-    """Position correction (x, y) and the coincident-pair push along +x (c: DeltaArgs)."""
+def delta_body(acc: Fixed3, k: int, j: int, src: int, st: F2A, ids: I2A, c, aux: I1A):
+    """Position correction (x, y) and the coincident-pair push along +x, fixed point (c:
+    DeltaArgs)."""
     d = get(st, src, k) - get(st, src, j)
     r2 = d.norm_sqr()
     pair = c.lam_k + st[STATE.lam, j]
@@ -102,13 +138,19 @@ def delta_body(acc: ti.types.vector(3, ti.f32), k: int, j: int, src: int, st: F2
         # Exactly coincident (clamped into the same corner): the gradient is zero, so the
         # reference pushes the lower id along +x.
         if ids[IDS.id, k] < ids[IDS.id, j]:
-            acc[2] += pair
+            acc[2] += fixed(pair, c.fixed_pair)
     elif r2 < c.h2:
         scorr = -c.tensile_k * ipow(poly6(r2, c.h2, c.poly6) * c.inv_w_dq, c.tensile_n)
         g = spiky_grad(d, ti.sqrt(r2), c.h, c.spiky)
-        acc[0] += (pair + scorr) * g.x
-        acc[1] += (pair + scorr) * g.y
+        acc[0] += fixed((pair + scorr) * g.x, c.fixed_dx)
+        acc[1] += fixed((pair + scorr) * g.y, c.fixed_dx)
     return acc
+
+
+@ti.func
+def lambda_exp(b: int, simi: I2A) -> int:
+    """An exponent e with |lambda| < 2^e for every particle of simulation b this pass."""
+    return (simi[b, INT.lam_bits] >> 23) - 127 + 1
 
 
 @ti.func
@@ -118,22 +160,34 @@ def jacobi_pass(it: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I
     simulation with fewer iterations than `it` copies its positions through)."""
     src, dst = pass_rows(it)
     lo, hi = span(b0, b1, simi)
+    for b in range(b0, b1):
+        simi[b, INT.lam_bits] = 0
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         if it < simi[b, INT.iterations]:
             hk = simf[b, PARAM.h]
             m_rho0 = simf[b, PARAM.mass] / simf[b, PARAM.rest_density]
-            c = PairArgs(h=hk, h2=hk * hk, poly6=simf[b, PARAM.poly6],
-                         spiky=simf[b, PARAM.spiky] * m_rho0)
-            acc = ti.Vector([poly6(0.0, c.h2, c.poly6), 0.0, 0.0, 0.0])
-            acc = fold_neighbours(k, acc, lambda_body, src, width, st, ids, nbr, cells, simf,
-                                  simi, c, nbr)
+            c = LambdaArgs(h=hk, h2=hk * hk, poly6=simf[b, PARAM.poly6],
+                           spiky=simf[b, PARAM.spiky] * m_rho0,
+                           fixed_rho=simf[b, PARAM.fixed_rho],
+                           fixed_grad=simf[b, PARAM.fixed_grad],
+                           fixed_grad2=simf[b, PARAM.fixed_grad2])
+            acc = Fixed4(fixed(poly6(0.0, c.h2, c.poly6), c.fixed_rho), 0, 0, 0)
+            acc = fold_pairs(k, acc, lambda_body, src, width, st, ids, nbr, cells, simf, simi,
+                             c, nbr)
             t = time_of(b, simf, simi) + simf[b, PARAM.dt]
             lent_rho, lent_grad = lent_density(get(st, src, k), b, t, simf, simi)
             put(st, dst, k, lent_grad)  # for the correction below; dst is free until then
-            gsum = vec2(acc[1], acc[2]) + lent_grad
-            con = ti.max(acc[0] * m_rho0 + lent_rho - 1.0, simf[b, PARAM.clamp])
-            st[STATE.lam, k] = -con / (acc[3] + gsum.norm_sqr() + simf[b, PARAM.eps])
+            gsum = vec2(ti.cast(acc[1], ti.f32), ti.cast(acc[2], ti.f32)) / c.fixed_grad
+            gsum += lent_grad
+            rho = ti.cast(acc[0], ti.f32) / c.fixed_rho
+            grad2 = ti.cast(acc[3], ti.f32) / c.fixed_grad2
+            con = ti.max(rho * m_rho0 + lent_rho - 1.0, simf[b, PARAM.clamp])
+            lam = -con / (grad2 + gsum.norm_sqr() + simf[b, PARAM.eps])
+            st[STATE.lam, k] = lam
+            bits = ti.bit_cast(ti.abs(lam), ti.i32)
+            if bits > simi[b, INT.lam_bits]:  # an atomic only where the maximum may grow
+                ti.atomic_max(simi[b, INT.lam_bits], bits)
     reset_flags(it + 1, b0, b1, simi)
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
@@ -141,15 +195,22 @@ def jacobi_pass(it: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I
         if it < simi[b, INT.iterations]:
             hk = simf[b, PARAM.h]
             lam = st[STATE.lam, k]
+            # |pair + s_corr| <= 2 max|lambda| + max s_corr < 2^(pair_exp + 1)
+            pair_exp = lambda_exp(b, simi) + 1
+            term_exp = ti.max(pair_exp, simi[b, INT.scorr_exp]) + 1 + simi[b, INT.grad_exp]
             c = DeltaArgs(h=hk, h2=hk * hk, poly6=simf[b, PARAM.poly6], spiky=simf[b, PARAM.spiky],
                           lam_k=lam, tensile_k=simf[b, PARAM.tensile_k],
-                          inv_w_dq=simf[b, PARAM.inv_w_dq], tensile_n=simi[b, INT.tensile_n])
-            acc = fold_neighbours(k, ti.Vector([0.0, 0.0, 0.0]), delta_body, src, width, st,
-                                  ids, nbr, cells, simf, simi, c, nbr)
+                          inv_w_dq=simf[b, PARAM.inv_w_dq], tensile_n=simi[b, INT.tensile_n],
+                          fixed_dx=pow2(FIXED_BITS - term_exp),
+                          fixed_pair=pow2(FIXED_BITS - pair_exp))
+            acc = fold_pairs(k, Fixed3(0, 0, 0), delta_body, src, width, st, ids, nbr, cells,
+                             simf, simi, c, nbr)
             t = time_of(b, simf, simi) + simf[b, PARAM.dt]
             lent_grad = get(st, dst, k)
             m_rho0 = simf[b, PARAM.mass] / simf[b, PARAM.rest_density]
-            dx = vec2(acc[0] + acc[2], acc[1]) * m_rho0 + lam * lent_grad
+            corr = vec2(ti.cast(acc[0], ti.f32), ti.cast(acc[1], ti.f32)) / c.fixed_dx
+            corr.x += ti.cast(acc[2], ti.f32) / c.fixed_pair
+            dx = corr * m_rho0 + lam * lent_grad
             p += dx
             if nonfinite(p):
                 fail(simi, b, simi[b, INT.steps] + 1, KIND_NONFINITE, ids[IDS.id, k])

@@ -50,6 +50,9 @@ PARAM = Columns("param", (
     "restitution", "decay",  # velocity kept per step, clamp(1 - dt / Re, 0, 1) (1 = off)
     "xsph", "vorticity", "max_speed", "wall_density",
     "poly6", "spiky",  # kernel coefficients 4 / (pi h^8) and -30 / (pi h^5)
+    # Fixed-point scales (powers of two) of the lambda loop's sums: density, gradient, and
+    # squared gradient terms, each scaled to at most 2^FIXED_BITS (phases.py).
+    "fixed_rho", "fixed_grad", "fixed_grad2",
 ))
 
 
@@ -66,6 +69,9 @@ INT = Columns("int", _padded((
     "nx", "ny", "cell_offset",  # the cell grid and where its cells start in the cell table
     "obstacle_first", "obstacle_count", "push_first", "push_count",
     "base_width",  # list entries for a fluid at rest density: the narrowest list width
+    # Exponents bounding the correction loop's terms: |spiky gradient| <= 2^grad_exp, and
+    # |s_corr| <= 2^scorr_exp (with lambda's largest magnitude, its fixed-point scale).
+    "grad_exp", "scorr_exp",
 ), 16, "param") + _padded((  # status, written by the kernels
     "steps", "fail_step", "fail_kind", "fail_who",
     "width",  # this simulation's list width (the table's stride is the widest simulation's)
@@ -74,6 +80,7 @@ INT = Columns("int", _padded((
     "stale",  # 1: rebuild the list before the next pass whatever the displacements
     "rebuild",  # scratch: this pass rebuilds
     "rebuilds",  # how many times the list was rebuilt (a statistic)
+    "lam_bits",  # the largest |lambda| of this pass, as float bits (ordered like the floats)
 ), 16, "status"))
 
 OBSTACLE = Columns("obstacle", (
@@ -111,16 +118,44 @@ IDS = Columns("ids", (
     "count",  # neighbours within the list radius (longer than the table: scanned instead)
 ))
 
+# The neighbour sums of the Jacobi pass are fixed-point integers: exact, so their value does
+# not depend on the order the compiler sums them in (phases.py). Each term is scaled to at most
+# 2^FIXED_BITS, leaving 2^19 terms of headroom in an int64.
+FIXED_BITS = 44
+EXP_MIN, EXP_MAX = -126, 127  # exponents of normal float32 powers of two
+
+
+def bound_exp(bound: float) -> int:
+    """An exponent e with |x| < 2^e for every float32 x near `bound` or below: one above the
+    exact bound's, for rounding (a bound of 0: the smallest)."""
+    if not bound > 0.0:
+        return EXP_MIN
+    return min(max(math.frexp(bound)[1] + 1, EXP_MIN), EXP_MAX)
+
+
+def fixed_scale(bound: float) -> float:
+    """The power of two that scales every term up to `bound` to at most 2^FIXED_BITS."""
+    return 2.0 ** min(max(FIXED_BITS - bound_exp(bound), EXP_MIN), EXP_MAX)
+
+
 NO_FAIL = 2**31 - 1
 KIND_NONFINITE, KIND_ESCAPED = 1, 2
 NEVER = 3.0e38  # a build position no particle can be near: the first pass rebuilds
 
 
-def param_row(s) -> list:
-    """The PARAM row of a validated `sim` section."""
+def _kernel_bounds(s) -> tuple[float, float, float, float]:
+    """poly6's coefficient, W(dq), and the largest W and |grad W| (both at r = 0)."""
     h = s.h
     poly6 = 4.0 / (math.pi * h**8)
     w_dq = poly6 * (h * h - (s.tensile_dq * h) ** 2) ** 3
+    return poly6, w_dq, poly6 * h**6, 30.0 / (math.pi * h**3)
+
+
+def param_row(s) -> list:
+    """The PARAM row of a validated `sim` section."""
+    h = s.h
+    poly6, w_dq, w_max, grad_max = _kernel_bounds(s)
+    grad_rho = grad_max * s.mass / s.rest_density  # the lambda loop's gradient is of C
     return PARAM.row({
         "box_w": s.box[0], "box_h": s.box[1], "h": h, "cell": list_radius(s),
         "skin_half2": (0.5 * s.skin * h) ** 2, "mass": s.mass, "rest_density": s.rest_density,
@@ -130,20 +165,25 @@ def param_row(s) -> list:
         "xsph": s.xsph, "vorticity": s.vorticity, "max_speed": s.max_speed,
         "wall_density": float(s.wall_density),
         "poly6": poly6, "spiky": -30.0 / (math.pi * h**5),
+        "fixed_rho": fixed_scale(w_max), "fixed_grad": fixed_scale(grad_rho),
+        "fixed_grad2": fixed_scale(grad_rho * grad_rho),
     })
 
 
 def int_row(s, *, n: int, offset: int, cell_offset: int, obstacles: tuple[int, int],
             pushes: tuple[int, int], base_width: int) -> list:
     nx, ny = grid_shape(s)
+    _poly6, w_dq, w_max, grad_max = _kernel_bounds(s)
+    scorr_max = s.tensile_k * (w_max / w_dq) ** s.tensile_n
     return INT.row({
         "n": n, "offset": offset, "iterations": s.iterations, "tensile_n": s.tensile_n,
         "nx": nx, "ny": ny, "cell_offset": cell_offset,
         "obstacle_first": obstacles[0], "obstacle_count": obstacles[1],
         "push_first": pushes[0], "push_count": pushes[1], "base_width": base_width,
+        "grad_exp": bound_exp(grad_max), "scorr_exp": bound_exp(scorr_max),
         "steps": 0, "fail_step": NO_FAIL, "fail_kind": 0, "fail_who": -1, "width": base_width,
         "longest": 0, "overflow": 0,
-        "stale": 1, "rebuild": 0, "rebuilds": 0,
+        "stale": 1, "rebuild": 0, "rebuilds": 0, "lam_bits": 0,
         **{name: 0 for name in INT.names if name.startswith("_")},
     })
 
