@@ -267,20 +267,30 @@ def fold_neighbours(k: int, acc, body: ti.template(), src: int, width: int, st: 
 
 
 @ti.func
-def fold_pairs(k: int, acc, body: ti.template(), src: int, width: int, st: F2A, ids: I2A,
-               nbr: I1A, cells: I1A, simf: F2A, simi: I2A, c, aux: I1A):
-    """Fold body over k's list neighbours: a branch-free loop over the table entries when they
-    fit its simulation's width, else a scan of its 3 x 3 build cells in the same order. The two
-    loops compile apart (the table's vectorised), so a body must sum exactly (fixed point,
-    phases.py) for them, and the drivers' kernels, to agree bit for bit."""
+def fold_pairs(k: int, acc, zero, terms: ti.template(), src: int, width: int, st: F2A,
+               ids: I2A, nbr: I1A, cells: I1A, simf: F2A, simi: I2A, c):
+    """acc (int64s) plus the sum of terms(k, j, src, st, ids, c) over k's list neighbours: a
+    branch-free loop over the table's entries, summed in the terms' own type (`zero`: int32s
+    cannot overflow in a list of at most MAX_WIDTH, the widest a width gets), when they fit its
+    simulation's width; else a scan of its 3 x 3 build cells, summed in int64s. Integer sums
+    are exact, so the two loops, which compile apart (the table's vectorised), give the same
+    bits, as do the drivers' kernels."""
     b = ids[IDS.sim, k]
     count = ids[IDS.count, k]
     if count <= simi[b, INT.width]:
         base = k * width
+        part = zero
         for q in range(count):
-            acc = body(acc, k, nbr[base + q], src, st, ids, c, aux)
+            part += terms(k, nbr[base + q], src, st, ids, c)
+        acc += ti.cast(part, ti.i64)
     else:
         rl = simf[b, PARAM.cell] * LIST_MARGIN
-        acc = scan_cells(k, acc, body, src, 1, rl * rl, st, ids, cells, simf, simi, c, aux)
+        rl2 = rl * rl
+        lk = get(st, STATE.lx, k)
+        x0, x1, y0, y1, nx, coff = cell_block(lk, 1, b, simf, simi)
+        for yy in range(y0, y1):
+            row = coff + yy * nx
+            for j in range(cells[row + x0], cells[row + x1]):
+                if j != k and (lk - get(st, STATE.lx, j)).norm_sqr() < rl2:
+                    acc += ti.cast(terms(k, j, src, st, ids, c), ti.i64)
     return acc
-

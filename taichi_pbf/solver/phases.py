@@ -21,10 +21,10 @@ from .boundaries import lent_density, project, push_accel, reflect, touching
 from .lists import LIST_MARGIN, flag_if_outran, fold_neighbours, fold_pairs, reset_flags, scan_cells
 from .sph import ipow, poly6, spiky_grad, vec2
 from .tables import (
+    DELTA_BITS,
     DIAG,
     EXP_MAX,
     EXP_MIN,
-    FIXED_BITS,
     IDS,
     INT,
     KIND_ESCAPED,
@@ -93,18 +93,27 @@ def predict(s: int, b0: int, b1: int, st: F2A, ids: I2A, simf: F2A, simi: I2A, g
 
 # --- the Jacobi pass -------------------------------------------------------------------------
 
-# The Jacobi pass's neighbour sums are fixed-point int64s: each term, scaled by a power of two
-# so that it is at most 2^FIXED_BITS, is truncated to an integer, and integer sums are exact in
-# any order. With fast_math, LLVM vectorises the table loop and reassociates float sums, in
-# different ways in different kernels (docs/performance.md); exact sums make the result
-# independent of that, of the driver, and of whether a particle's neighbours come from the table
-# or from a cell scan. The resolution is 2^-FIXED_BITS of the largest possible term.
+# The Jacobi pass's neighbour sums are fixed-point integers: each term, scaled by a power of two
+# so that it is at most 2^LAMBDA_BITS (the lambda loop's int32s) or 2^DELTA_BITS (the correction
+# loop's int64s), is truncated to an integer, and integer sums are exact in any order. With
+# fast_math, LLVM vectorises the table loop and reassociates float sums, in different ways in
+# different kernels (docs/performance.md); exact sums make the result independent of that, of
+# the driver, and of whether a particle's neighbours come from the table or from a cell scan.
+# The lambda loop's terms have fixed bounds (W and |grad W| at r = 0), and int32s vectorise
+# twice as wide as int64s; the correction's bound follows the largest |lambda| of the pass,
+# which can be far above a typical term, hence its 44 bits.
+Terms4 = ti.types.vector(4, ti.i32)
 Fixed4 = ti.types.vector(4, ti.i64)
 Fixed3 = ti.types.vector(3, ti.i64)
 
 
 @ti.func
-def fixed(v: ti.f32, scale: ti.f32) -> ti.i64:
+def fixed32(v: ti.f32, scale: ti.f32) -> ti.i32:
+    return ti.cast(v * scale, ti.i32)
+
+
+@ti.func
+def fixed64(v: ti.f32, scale: ti.f32) -> ti.i64:
     return ti.cast(v * scale, ti.i64)
 
 
@@ -115,36 +124,39 @@ def pow2(e: int) -> ti.f32:
 
 
 @ti.func
-def lambda_body(acc: Fixed4, k: int, j: int, src: int, st: F2A, ids: I2A, c, aux: I1A):
-    """Density, gradient sum and squared gradients, fixed point (c: LambdaArgs, spiky times
-    m/rho0)."""
+def lambda_terms(k: int, j: int, src: int, st: F2A, ids: I2A, c) -> Terms4:
+    """Density, gradient and squared-gradient terms of pair (k, j), fixed point (c: LambdaArgs,
+    spiky times m/rho0)."""
     d = get(st, src, k) - get(st, src, j)
     r2 = d.norm_sqr()
+    terms = Terms4(0, 0, 0, 0)
     if r2 < c.h2:  # list entries out to h (1 + skin): most of the loop is this test
         g = spiky_grad(d, ti.sqrt(r2), c.h, c.spiky)
-        acc += Fixed4(fixed(poly6(r2, c.h2, c.poly6), c.fixed_rho), fixed(g.x, c.fixed_grad),
-                      fixed(g.y, c.fixed_grad), fixed(g.norm_sqr(), c.fixed_grad2))
-    return acc
+        terms = Terms4(fixed32(poly6(r2, c.h2, c.poly6), c.fixed_rho),
+                       fixed32(g.x, c.fixed_grad), fixed32(g.y, c.fixed_grad),
+                       fixed32(g.norm_sqr(), c.fixed_grad2))
+    return terms
 
 
 @ti.func
-def delta_body(acc: Fixed3, k: int, j: int, src: int, st: F2A, ids: I2A, c, aux: I1A):
-    """Position correction (x, y) and the coincident-pair push along +x, fixed point (c:
-    DeltaArgs)."""
+def delta_terms(k: int, j: int, src: int, st: F2A, ids: I2A, c) -> Fixed3:
+    """Position correction (x, y) of pair (k, j) and the coincident-pair push along +x, fixed
+    point (c: DeltaArgs)."""
     d = get(st, src, k) - get(st, src, j)
     r2 = d.norm_sqr()
     pair = c.lam_k + st[STATE.lam, j]
+    terms = Fixed3(0, 0, 0)
     if r2 == 0.0:
         # Exactly coincident (clamped into the same corner): the gradient is zero, so the
         # reference pushes the lower id along +x.
         if ids[IDS.id, k] < ids[IDS.id, j]:
-            acc[2] += fixed(pair, c.fixed_pair)
+            terms[2] = fixed64(pair, c.fixed_pair)
     elif r2 < c.h2:
         scorr = -c.tensile_k * ipow(poly6(r2, c.h2, c.poly6) * c.inv_w_dq, c.tensile_n)
         g = spiky_grad(d, ti.sqrt(r2), c.h, c.spiky)
-        acc[0] += fixed((pair + scorr) * g.x, c.fixed_dx)
-        acc[1] += fixed((pair + scorr) * g.y, c.fixed_dx)
-    return acc
+        terms[0] = fixed64((pair + scorr) * g.x, c.fixed_dx)
+        terms[1] = fixed64((pair + scorr) * g.y, c.fixed_dx)
+    return terms
 
 
 @ti.func
@@ -172,9 +184,9 @@ def jacobi_pass(it: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I
                            fixed_rho=simf[b, PARAM.fixed_rho],
                            fixed_grad=simf[b, PARAM.fixed_grad],
                            fixed_grad2=simf[b, PARAM.fixed_grad2])
-            acc = Fixed4(fixed(poly6(0.0, c.h2, c.poly6), c.fixed_rho), 0, 0, 0)
-            acc = fold_pairs(k, acc, lambda_body, src, width, st, ids, nbr, cells, simf, simi,
-                             c, nbr)
+            acc = Fixed4(fixed32(poly6(0.0, c.h2, c.poly6), c.fixed_rho), 0, 0, 0)
+            acc = fold_pairs(k, acc, Terms4(0, 0, 0, 0), lambda_terms, src, width, st, ids, nbr,
+                             cells, simf, simi, c)
             t = time_of(b, simf, simi) + simf[b, PARAM.dt]
             lent_rho, lent_grad = lent_density(get(st, src, k), b, t, simf, simi)
             put(st, dst, k, lent_grad)  # for the correction below; dst is free until then
@@ -201,10 +213,10 @@ def jacobi_pass(it: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I
             c = DeltaArgs(h=hk, h2=hk * hk, poly6=simf[b, PARAM.poly6], spiky=simf[b, PARAM.spiky],
                           lam_k=lam, tensile_k=simf[b, PARAM.tensile_k],
                           inv_w_dq=simf[b, PARAM.inv_w_dq], tensile_n=simi[b, INT.tensile_n],
-                          fixed_dx=pow2(FIXED_BITS - term_exp),
-                          fixed_pair=pow2(FIXED_BITS - pair_exp))
-            acc = fold_pairs(k, Fixed3(0, 0, 0), delta_body, src, width, st, ids, nbr, cells,
-                             simf, simi, c, nbr)
+                          fixed_dx=pow2(DELTA_BITS - term_exp),
+                          fixed_pair=pow2(DELTA_BITS - pair_exp))
+            acc = fold_pairs(k, Fixed3(0, 0, 0), Fixed3(0, 0, 0), delta_terms, src, width, st,
+                             ids, nbr, cells, simf, simi, c)
             t = time_of(b, simf, simi) + simf[b, PARAM.dt]
             lent_grad = get(st, dst, k)
             m_rho0 = simf[b, PARAM.mass] / simf[b, PARAM.rest_density]

@@ -29,6 +29,7 @@ from .tables import (
     IDS,
     INT,
     KIND_NONFINITE,
+    MAX_WIDTH,
     NEVER,
     NO_FAIL,
     OBSTACLE,
@@ -119,7 +120,7 @@ class Simulation:
 
         # Room for a fluid at rest density: pi (h (1 + skin))^2 rho0 / m list neighbours; denser
         # spots scan their cells instead, and each simulation's width follows its own lists.
-        self._base_widths = [max(2, math.ceil(rest_neighbours(c.sim))) for c in configs]
+        self._base_widths = [base_width(c) for c in configs]
         simi = self._upload_tables(np.zeros((self.nsim, len(INT)), np.int32), fresh=True)
         pos = np.concatenate(starts, axis=0).astype(np.float32)
         st = np.zeros((len(STATE), self.n), np.float32)
@@ -195,7 +196,7 @@ class Simulation:
                              f"the new config {particle_count(cfg)}")
         old = self.configs[sim]
         self.configs = [*self.configs[:sim], cfg, *self.configs[sim + 1:]]
-        self._base_widths[sim] = max(2, math.ceil(rest_neighbours(cfg.sim)))
+        self._base_widths[sim] = base_width(cfg)
         self._pushes[sim] = [push_row(p.t0, p.t1, *p.center, p.radius, p.strength)
                              for p in cfg.interaction.pushes]
         if cfg.gravity.to_dict() != old.gravity.to_dict():
@@ -431,6 +432,12 @@ class Simulation:
         """Bytes held by this simulation's Taichi arrays."""
         arrays = [self._st, self._ids, self._nbr, self._cells, self._simf, self._simi]
         return sum(int(np.prod(a.shape)) * 4 for a in arrays)
+
+
+def base_width(cfg) -> int:
+    """List entries for a fluid at rest density, pi (h (1 + skin))^2 rho0 / m: the narrowest
+    list width (at least 2, the rebuild's scratch; at most MAX_WIDTH)."""
+    return min(max(2, math.ceil(rest_neighbours(cfg.sim))), MAX_WIDTH)
 
 
 def _upload(dtype, array: np.ndarray):

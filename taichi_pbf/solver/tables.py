@@ -51,7 +51,7 @@ PARAM = Columns("param", (
     "xsph", "vorticity", "max_speed", "wall_density",
     "poly6", "spiky",  # kernel coefficients 4 / (pi h^8) and -30 / (pi h^5)
     # Fixed-point scales (powers of two) of the lambda loop's sums: density, gradient, and
-    # squared gradient terms, each scaled to at most 2^FIXED_BITS (phases.py).
+    # squared gradient terms, each scaled to at most 2^LAMBDA_BITS (phases.py).
     "fixed_rho", "fixed_grad", "fixed_grad2",
 ))
 
@@ -119,9 +119,12 @@ IDS = Columns("ids", (
 ))
 
 # The neighbour sums of the Jacobi pass are fixed-point integers: exact, so their value does
-# not depend on the order the compiler sums them in (phases.py). Each term is scaled to at most
-# 2^FIXED_BITS, leaving 2^19 terms of headroom in an int64.
-FIXED_BITS = 44
+# not depend on the order the compiler sums them in (phases.py). The lambda loop's terms are
+# int32s of at most 2^LAMBDA_BITS, so a list of MAX_WIDTH of them cannot overflow (longer lists
+# scan their cells, in int64); the correction loop's are int64s of at most 2^DELTA_BITS,
+# leaving 2^19 terms of headroom.
+LAMBDA_BITS, DELTA_BITS = 24, 44
+MAX_WIDTH = 2 ** (31 - LAMBDA_BITS) - 1
 EXP_MIN, EXP_MAX = -126, 127  # exponents of normal float32 powers of two
 
 
@@ -133,9 +136,9 @@ def bound_exp(bound: float) -> int:
     return min(max(math.frexp(bound)[1] + 1, EXP_MIN), EXP_MAX)
 
 
-def fixed_scale(bound: float) -> float:
-    """The power of two that scales every term up to `bound` to at most 2^FIXED_BITS."""
-    return 2.0 ** min(max(FIXED_BITS - bound_exp(bound), EXP_MIN), EXP_MAX)
+def fixed_scale(bound: float, bits: int) -> float:
+    """The power of two that scales every term up to `bound` to at most 2^bits."""
+    return 2.0 ** min(max(bits - bound_exp(bound), EXP_MIN), EXP_MAX)
 
 
 NO_FAIL = 2**31 - 1
@@ -165,8 +168,9 @@ def param_row(s) -> list:
         "xsph": s.xsph, "vorticity": s.vorticity, "max_speed": s.max_speed,
         "wall_density": float(s.wall_density),
         "poly6": poly6, "spiky": -30.0 / (math.pi * h**5),
-        "fixed_rho": fixed_scale(w_max), "fixed_grad": fixed_scale(grad_rho),
-        "fixed_grad2": fixed_scale(grad_rho * grad_rho),
+        "fixed_rho": fixed_scale(w_max, LAMBDA_BITS),
+        "fixed_grad": fixed_scale(grad_rho, LAMBDA_BITS),
+        "fixed_grad2": fixed_scale(grad_rho * grad_rho, LAMBDA_BITS),
     })
 
 
