@@ -23,7 +23,7 @@ import taichi as ti
 from .arrays import F2A, I1A, I2A, V2A, span
 from .lists import fill_list, fold_neighbours, mark_current, rebuild
 from .phases import CollectArgs, collect_body, finish, jacobi_pass, measure, pass_rows, predict
-from .tables import IDS, INT, MAX_WIDTH, NO_FAIL, PARAM, STATE
+from .tables import IDS, INT, NO_FAIL, PARAM, STATE
 
 PER_SIM_MAX = 20000
 TASKS = 2048  # loop iterations the per-simulation driver spreads its simulations over
@@ -53,7 +53,7 @@ def new_width(simi: I2A, b: int) -> int:
     width, longest = simi[b, INT.width], simi[b, INT.longest]
     new = width
     if simi[b, INT.overflow] * OVERFLOW_SHARE > simi[b, INT.n]:
-        new = ti.min(longest, MAX_WIDTH)
+        new = longest
     elif longest * 2 <= width:
         new = ti.max(simi[b, INT.base_width], longest)
     return new

@@ -36,7 +36,7 @@ import taichi as ti
 
 from .arrays import F2A, I1A, I2A, get, put, span
 from .sph import vec2
-from .tables import IDS, INT, PARAM, STATE
+from .tables import IDS, INT, INT32_TERMS, PARAM, STATE
 
 # Counting-sort scratch, kept in the first two slots of each particle's stretch of the
 # neighbour table (rebuilt right after the sort anyway): the table is at least 2 wide.
@@ -270,14 +270,14 @@ def fold_neighbours(k: int, acc, body: ti.template(), src: int, width: int, st: 
 def fold_pairs(k: int, acc, zero, terms: ti.template(), src: int, width: int, st: F2A,
                ids: I2A, nbr: I1A, cells: I1A, simf: F2A, simi: I2A, c):
     """acc (int64s) plus the sum of terms(k, j, src, st, ids, c) over k's list neighbours: a
-    branch-free loop over the table's entries, summed in the terms' own type (`zero`: int32s
-    cannot overflow in a list of at most MAX_WIDTH, the widest a width gets), when they fit its
-    simulation's width; else a scan of its 3 x 3 build cells, summed in int64s. Integer sums
-    are exact, so the two loops, which compile apart (the table's vectorised), give the same
-    bits, as do the drivers' kernels."""
+    branch-free loop over the table's entries, summed in the terms' own type (`zero`), when they
+    fit its simulation's width and are at most INT32_TERMS (so that int32 terms cannot
+    overflow); else a scan of its 3 x 3 build cells, summed in int64s. Integer sums are exact,
+    so the two loops, which compile apart (the table's vectorised), give the same bits, as do
+    the drivers' kernels."""
     b = ids[IDS.sim, k]
     count = ids[IDS.count, k]
-    if count <= simi[b, INT.width]:
+    if count <= simi[b, INT.width] and count <= INT32_TERMS:
         base = k * width
         part = zero
         for q in range(count):

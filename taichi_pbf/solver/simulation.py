@@ -29,7 +29,6 @@ from .tables import (
     IDS,
     INT,
     KIND_NONFINITE,
-    MAX_WIDTH,
     NEVER,
     NO_FAIL,
     OBSTACLE,
@@ -436,8 +435,8 @@ class Simulation:
 
 def base_width(cfg) -> int:
     """List entries for a fluid at rest density, pi (h (1 + skin))^2 rho0 / m: the narrowest
-    list width (at least 2, the rebuild's scratch; at most MAX_WIDTH)."""
-    return min(max(2, math.ceil(rest_neighbours(cfg.sim))), MAX_WIDTH)
+    list width (at least 2, the rebuild's scratch)."""
+    return max(2, math.ceil(rest_neighbours(cfg.sim)))
 
 
 def _upload(dtype, array: np.ndarray):

@@ -120,11 +120,11 @@ IDS = Columns("ids", (
 
 # The neighbour sums of the Jacobi pass are fixed-point integers: exact, so their value does
 # not depend on the order the compiler sums them in (phases.py). The lambda loop's terms are
-# int32s of at most 2^LAMBDA_BITS, so a list of MAX_WIDTH of them cannot overflow (longer lists
-# scan their cells, in int64); the correction loop's are int64s of at most 2^DELTA_BITS,
-# leaving 2^19 terms of headroom.
+# int32s of at most 2^LAMBDA_BITS, so a list of INT32_TERMS of them cannot overflow an int32
+# (longer lists are summed in int64s); the correction loop's are int64s of at most
+# 2^DELTA_BITS, leaving 2^19 terms of headroom.
 LAMBDA_BITS, DELTA_BITS = 24, 44
-MAX_WIDTH = 2 ** (31 - LAMBDA_BITS) - 1
+INT32_TERMS = 2 ** (31 - LAMBDA_BITS) - 1
 EXP_MIN, EXP_MAX = -126, 127  # exponents of normal float32 powers of two
 
 
