@@ -39,7 +39,7 @@ LambdaArgs = ti.types.struct(h=ti.f32, h2=ti.f32, poly6=ti.f32, spiky=ti.f32, fi
                              fixed_grad=ti.f32, fixed_grad2=ti.f32)
 DeltaArgs = ti.types.struct(h=ti.f32, h2=ti.f32, poly6=ti.f32, spiky=ti.f32, lam_k=ti.f32,
                             tensile_k=ti.f32, inv_w_dq=ti.f32, tensile_n=ti.i32,
-                            fixed_dx=ti.f32, fixed_pair=ti.f32)
+                            fixed_dx=ti.f32)
 FlowArgs = ti.types.struct(h=ti.f32, h2=ti.f32, poly6=ti.f32, spiky=ti.f32, inv_dt=ti.f32,
                            v_k=vec2)
 CollectArgs = ti.types.struct(h2=ti.f32, slots=ti.i32)
@@ -104,7 +104,7 @@ def predict(s: int, b0: int, b1: int, st: F2A, ids: I2A, simf: F2A, simi: I2A, g
 # which can be far above a typical term, hence its 44 bits.
 Terms4 = ti.types.vector(4, ti.i32)
 Fixed4 = ti.types.vector(4, ti.i64)
-Fixed3 = ti.types.vector(3, ti.i64)
+Fixed2 = ti.types.vector(2, ti.i64)
 
 
 @ti.func
@@ -139,18 +139,18 @@ def lambda_terms(k: int, j: int, src: int, st: F2A, ids: I2A, c) -> Terms4:
 
 
 @ti.func
-def delta_terms(k: int, j: int, src: int, st: F2A, ids: I2A, c) -> Fixed3:
+def delta_terms(k: int, j: int, src: int, st: F2A, ids: I2A, c) -> Fixed2:
     """Position correction (x, y) of pair (k, j) and the coincident-pair push along +x, fixed
     point (c: DeltaArgs)."""
     d = get(st, src, k) - get(st, src, j)
     r2 = d.norm_sqr()
     pair = c.lam_k + st[STATE.lam, j]
-    terms = Fixed3(0, 0, 0)
+    terms = Fixed2(0, 0)
     if r2 == 0.0:
         # Exactly coincident (clamped into the same corner): the gradient is zero, so the
         # reference pushes the lower id along +x.
         if ids[IDS.id, k] < ids[IDS.id, j]:
-            terms[2] = fixed64(pair, c.fixed_pair)
+            terms[0] = fixed64(pair, c.fixed_dx)
     elif r2 < c.h2:
         scorr = -c.tensile_k * ipow(poly6(r2, c.h2, c.poly6) * c.inv_w_dq, c.tensile_n)
         g = spiky_grad(d, ti.sqrt(r2), c.h, c.spiky)
@@ -207,21 +207,21 @@ def jacobi_pass(it: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I
         if it < simi[b, INT.iterations]:
             hk = simf[b, PARAM.h]
             lam = st[STATE.lam, k]
-            # |pair + s_corr| <= 2 max|lambda| + max s_corr < 2^(pair_exp + 1)
+            # |pair + s_corr| <= 2 max|lambda| + max s_corr < 2^(pair_exp + 1), and the
+            # coincident push (pair alone) shares the scale
             pair_exp = lambda_exp(b, simi) + 1
-            term_exp = ti.max(pair_exp, simi[b, INT.scorr_exp]) + 1 + simi[b, INT.grad_exp]
+            term_exp = ti.max(ti.max(pair_exp, simi[b, INT.scorr_exp]) + 1
+                              + simi[b, INT.grad_exp], pair_exp)
             c = DeltaArgs(h=hk, h2=hk * hk, poly6=simf[b, PARAM.poly6], spiky=simf[b, PARAM.spiky],
                           lam_k=lam, tensile_k=simf[b, PARAM.tensile_k],
                           inv_w_dq=simf[b, PARAM.inv_w_dq], tensile_n=simi[b, INT.tensile_n],
-                          fixed_dx=pow2(DELTA_BITS - term_exp),
-                          fixed_pair=pow2(DELTA_BITS - pair_exp))
-            acc = fold_pairs(k, Fixed3(0, 0, 0), Fixed3(0, 0, 0), delta_terms, src, width, st,
+                          fixed_dx=pow2(DELTA_BITS - term_exp))
+            acc = fold_pairs(k, Fixed2(0, 0), Fixed2(0, 0), delta_terms, src, width, st,
                              ids, nbr, cells, simf, simi, c)
             t = time_of(b, simf, simi) + simf[b, PARAM.dt]
             lent_grad = get(st, dst, k)
             m_rho0 = simf[b, PARAM.mass] / simf[b, PARAM.rest_density]
             corr = vec2(ti.cast(acc[0], ti.f32), ti.cast(acc[1], ti.f32)) / c.fixed_dx
-            corr.x += ti.cast(acc[2], ti.f32) / c.fixed_pair
             dx = corr * m_rho0 + lam * lent_grad
             p += dx
             if nonfinite(p):
