@@ -68,6 +68,7 @@ def cell_block(p: vec2, reach: int, b: int, simf: F2A, simi: I2A):
 def reset_flags(it: int, b0: int, b1: int, simi: I2A):
     """Before the positions of pass `it` are written: rebuild then only if marked stale (a
     simulation with fewer passes never rebuilds for a pass it does not make)."""
+    ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
     for b in range(b0, b1):
         simi[b, INT.rebuild] = simi[b, INT.stale] if it < simi[b, INT.iterations] else 0
 
@@ -160,6 +161,7 @@ def rebuild(src: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A,
             put(st, STATE.lx, k, p)
             ids[IDS.id, k] = nbr[k * width + SCRATCH_CELL]
     fill_list(0, width, b0, b1, st, ids, nbr, cells, simf, simi)
+    ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
     for b in range(b0, b1):
         if simi[b, INT.rebuild]:
             simi[b, INT.stale] = 0
@@ -173,6 +175,7 @@ def fill_list(every: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: 
     the last build, when the widths change): the particles within the list radius of its
     build position, in cell order; the count even where it exceeds the simulation's width."""
     lo, hi = span(b0, b1, simi)
+    ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
     for b in range(b0, b1):
         if every or simi[b, INT.rebuild]:
             simi[b, INT.overflow] = 0

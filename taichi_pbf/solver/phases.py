@@ -172,6 +172,7 @@ def jacobi_pass(it: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I
     simulation with fewer iterations than `it` copies its positions through)."""
     src, dst = pass_rows(it)
     lo, hi = span(b0, b1, simi)
+    ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
     for b in range(b0, b1):
         simi[b, INT.lam_bits] = 0
     for k in range(lo, hi):
@@ -314,6 +315,7 @@ def finish(fin: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A, 
         i = ids[IDS.id, k]
         put(st, STATE.x, i, p)
         put(st, STATE.px, i, p - get(st, spare, k) * simf[ids[IDS.sim, k], PARAM.dt])
+    ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
     for b in range(b0, b1):
         simi[b, INT.steps] += 1
 
@@ -346,6 +348,7 @@ def measure(b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A
     Changes no solver state: it scans the last build's cells far enough to cover how far the
     particles moved since."""
     lo, hi = span(b0, b1, simi)
+    ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
     for b in range(b0, b1):
         for col in ti.static(range(len(DIAG))):
             obs[b, col] = 0.0
