@@ -83,7 +83,7 @@ def main(argv=None) -> int:
     if SECTION in page:
         head, rest = page.split(SECTION, 1)
         nxt = rest.find("\n## ")
-        page = head + text + (rest[nxt + 1:] if nxt >= 0 else "")
+        page = head + text + ("\n" + rest[nxt + 1:] if nxt >= 0 else "")
     else:
         page = page.rstrip("\n") + "\n\n" + text
     opts.markdown.write_text(page)
