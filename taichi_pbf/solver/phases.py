@@ -208,8 +208,9 @@ def jacobi_pass(it: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I
         if it < simi[b, INT.iterations]:
             hk = simf[b, PARAM.h]
             lam = st[STATE.lam, k]
-            # |pair + s_corr| <= 2 max|lambda| + max s_corr < 2^(pair_exp + 1), and the
-            # coincident push (pair alone) shares the scale
+            # |pair| <= 2 max|lambda| < 2^pair_exp and |s_corr| < 2^scorr_exp, so a term
+            # (pair + s_corr) grad W is below 2^term_exp; the coincident push (pair alone)
+            # shares the scale
             pair_exp = lambda_exp(b, simi) + 1
             term_exp = ti.max(ti.max(pair_exp, simi[b, INT.scorr_exp]) + 1
                               + simi[b, INT.grad_exp], pair_exp)
