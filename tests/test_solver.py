@@ -97,6 +97,41 @@ def test_neighbour_search_equals_brute_force(n, driver):
     assert sum(len(w) for w in want) > 5 * n  # the test really exercises the search
 
 
+@pytest.mark.parametrize("driver", DRIVERS)
+def test_every_list_holds_exactly_the_pairs_within_the_list_radius(driver):
+    # The table itself, against brute force at the build positions: each particle's count, and
+    # for every list that fits its width the very entries, in slot order. At the box's rest
+    # density the lists' spread overflows the rest-density width, so the width becomes the
+    # longest list, which then fills its row exactly (lists that overflow: the next test).
+    from taichi_pbf.solver.lists import LIST_MARGIN
+    from taichi_pbf.solver.tables import IDS, INT, PARAM, STATE
+
+    rng = np.random.default_rng(5)
+    box, n = (9.0, 7.0), 2500
+    sim = scene_with(rng.uniform([0, 0], box, size=(n, 2)).astype(np.float32), box, 1.0,
+                     driver=driver, mass=0.025)
+    st, ids = sim._st.to_numpy(), sim._ids.to_numpy()
+    width, stride = int(sim._simi.to_numpy()[0, INT.width]), sim._width
+    table = sim._nbr.to_numpy().reshape(n, stride)
+    lx = np.stack([st[STATE.lx], st[STATE.ly]], axis=1).astype(np.float32)
+    rl = np.float32(sim._simf.to_numpy()[0, PARAM.cell]) * np.float32(LIST_MARGIN)
+    d = lx[:, None, :] - lx[None, :, :]
+    r2 = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]
+    near = r2 < rl * rl
+    np.fill_diagonal(near, False)
+    borderline = np.abs(r2 - rl * rl) < 1e-5 * rl * rl  # rounding may fall either way there
+    count = ids[IDS.count]
+    assert (count == width).any()
+    for k in range(n):
+        want = np.flatnonzero(near[k])
+        if borderline[k].any():
+            assert abs(count[k] - len(want)) <= borderline[k].sum()
+            continue
+        assert count[k] == len(want), f"slot {k}"
+        if count[k] <= width:
+            np.testing.assert_array_equal(table[k, :count[k]], want, err_msg=f"slot {k}")
+
+
 def test_free_cluster_conserves_momentum():
     # A compressed cluster far from every wall, no gravity: the pairwise position deltas are
     # equal and opposite, so the centre of mass stays put while particles move a lot.

@@ -193,10 +193,12 @@ def fill_list(every: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: 
             for yy in range(y0, y1):
                 row = coff + yy * nx
                 for j in range(cells[row + x0], cells[row + x1]):
-                    if j != k and (p - get(st, STATE.lx, j)).norm_sqr() < rl2:
-                        if m < wb:
-                            nbr[base + m] = j
-                        m += 1
+                    # Every candidate is written to the next free entry and kept only if it is a
+                    # neighbour: about a third of the 3 x 3 cells' candidates are, and a branch
+                    # on that mispredicts (m < wb is almost always true).
+                    if m < wb:
+                        nbr[base + m] = j
+                    m += ti.select(j != k and (p - get(st, STATE.lx, j)).norm_sqr() < rl2, 1, 0)
             ids[IDS.count, k] = m
             if m > simi[b, INT.longest]:  # an atomic only where the maximum may grow: every
                 ti.atomic_max(simi[b, INT.longest], m)  # thread of a build shares this word
