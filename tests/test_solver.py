@@ -61,10 +61,14 @@ def test_spiky_gradient_is_odd_and_sums_to_zero_on_a_symmetric_lattice():
     assert abs(np.linalg.norm(g_fine, axis=1).sum() * spacing**2 - 5.0 / h) < 5e-3
 
 
-def brute_force_neighbours(pos: np.ndarray, h: float) -> list[np.ndarray]:
+def squared_distances(pos: np.ndarray) -> np.ndarray:
     p = pos.astype(np.float32)
     d = p[:, None, :] - p[None, :, :]
-    r2 = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]
+    return d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]
+
+
+def brute_force_neighbours(pos: np.ndarray, h: float) -> list[np.ndarray]:
+    r2 = squared_distances(pos)
     near = r2 < np.float32(h) * np.float32(h)
     np.fill_diagonal(near, False)
     return [np.flatnonzero(row) for row in near]
@@ -113,17 +117,14 @@ def test_every_list_holds_exactly_the_pairs_within_the_list_radius(driver):
     st, ids = sim._st.to_numpy(), sim._ids.to_numpy()
     width, stride = int(sim._simi.to_numpy()[0, INT.width]), sim._width
     table = sim._nbr.to_numpy().reshape(n, stride)
-    lx = np.stack([st[STATE.lx], st[STATE.ly]], axis=1).astype(np.float32)
+    lx = np.stack([st[STATE.lx], st[STATE.ly]], axis=1)
     rl = np.float32(sim._simf.to_numpy()[0, PARAM.cell]) * np.float32(LIST_MARGIN)
-    d = lx[:, None, :] - lx[None, :, :]
-    r2 = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]
-    near = r2 < rl * rl
-    np.fill_diagonal(near, False)
-    borderline = np.abs(r2 - rl * rl) < 1e-5 * rl * rl  # rounding may fall either way there
+    within = brute_force_neighbours(lx, rl)
+    borderline = np.abs(squared_distances(lx) - rl * rl) < 1e-5 * rl * rl  # either way there
     count = ids[IDS.count]
     assert (count == width).any()
     for k in range(n):
-        want = np.flatnonzero(near[k])
+        want = within[k]
         if borderline[k].any():
             assert abs(count[k] - len(want)) <= borderline[k].sum()
             continue

@@ -32,6 +32,8 @@ A neighbour-loop body is `body(acc, k, j, src, st, ids, c, aux) -> acc`, where `
 of the values it needs, by name (phases.py declares one struct type per body).
 """
 
+import functools
+
 import taichi as ti
 
 from .arrays import F2A, I1A, I2A, get, put, span
@@ -290,12 +292,17 @@ def fold_pairs(k: int, acc, zero, terms: ti.template(), src: int, width: int, st
         acc += ti.cast(part, ti.i64)
     else:
         rl = simf[b, PARAM.cell] * LIST_MARGIN
-        rl2 = rl * rl
-        lk = get(st, STATE.lx, k)
-        x0, x1, y0, y1, nx, coff = cell_block(lk, 1, b, simf, simi)
-        for yy in range(y0, y1):
-            row = coff + yy * nx
-            for j in range(cells[row + x0], cells[row + x1]):
-                if j != k and (lk - get(st, STATE.lx, j)).norm_sqr() < rl2:
-                    acc += ti.cast(terms(k, j, src, st, ids, c), ti.i64)
+        acc = scan_cells(k, acc, ti.static(summing(terms)), src, 1, rl * rl, st, ids, cells,
+                         simf, simi, c, nbr)
     return acc
+
+
+@functools.cache
+def summing(terms):
+    """The neighbour-loop body that adds terms(k, j, src, st, ids, c) as int64s (one per terms
+    function, so that each kernel compiles it once)."""
+    @ti.func
+    def body(acc, k: int, j: int, src: int, st: F2A, ids: I2A, c, aux: I1A):
+        return acc + ti.cast(terms(k, j, src, st, ids, c), ti.i64)
+
+    return body
