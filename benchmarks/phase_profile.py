@@ -49,7 +49,7 @@ def profile_package(sim, steps: int, timed) -> None:
     g = np.ascontiguousarray(np.broadcast_to(sim._gravity, (1, sim.nsim, 2)), np.float32)
     for _ in range(steps):
         st, ids, nbr, cells, simf, simi = sim._arrays()
-        stale = timed("predict", drivers.predict_parallel, st, ids, simf, simi, g)
+        stale = timed("predict", drivers.predict_parallel, st, ids, cells, simf, simi, g)
         for it in range(sim.max_iters):
             if stale:
                 timed("list rebuild", drivers.rebuild_parallel, it, sim._width, st, ids, nbr,

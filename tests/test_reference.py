@@ -8,7 +8,7 @@ import reference_oracle as oracle
 from taichi_pbf.config import Config
 from taichi_pbf.solver import Simulation
 
-DRIVERS = ("per_sim", "parallel")
+DRIVERS = ("per_sim", "team", "parallel")
 DOWN = np.array([0.0, -100.0], np.float32)
 
 

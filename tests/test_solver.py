@@ -10,7 +10,7 @@ from taichi_pbf.config import Config
 from taichi_pbf.errors import SimulationError
 from taichi_pbf.solver import Simulation, sph
 
-DRIVERS = ("per_sim", "parallel")
+DRIVERS = ("per_sim", "team", "parallel")
 
 
 def evaluate(offsets: np.ndarray, h: float):
@@ -83,7 +83,8 @@ def scene_with(positions: np.ndarray, box, h: float, driver=None, **sim) -> Simu
     return s
 
 
-@pytest.mark.parametrize("n, driver", [(300, "per_sim"), (2500, "per_sim"), (2500, "parallel")])
+@pytest.mark.parametrize("n, driver", [(300, "per_sim"), (2500, "per_sim"), (2500, "team"),
+                                       (2500, "parallel")])
 def test_neighbour_search_equals_brute_force(n, driver):
     rng = np.random.default_rng(n)
     box, h = (9.0, 7.0), 1.0
@@ -349,15 +350,16 @@ def test_walls_with_density_hold_the_nominal_depth():
     assert abs(found[True][0] - 6.0) < 0.1 < abs(found[False][0] - 6.0)
 
 
-def test_both_drivers_compute_the_same_steps():
+def test_every_driver_computes_the_same_steps():
     cfgs = [Config().replace({"sim.tensile_k": k}) for k in (0.0, 0.01, 0.05)]
-    per_sim, parallel = Simulation(cfgs, driver="per_sim"), Simulation(cfgs, driver="parallel")
-    for s in (per_sim, parallel):
+    per_sim, *others = (Simulation(cfgs, driver=d) for d in DRIVERS)
+    for s in (per_sim, *others):
         s.step(40)
-    for b in range(3):  # same operations in the same order: the same bits
-        assert per_sim.positions(b).tobytes() == parallel.positions(b).tobytes()
-        assert per_sim.velocities(b).tobytes() == parallel.velocities(b).tobytes()
-    assert per_sim.steps == parallel.steps == 40
+    for other in others:
+        for b in range(3):  # same operations in the same order: the same bits
+            assert per_sim.positions(b).tobytes() == other.positions(b).tobytes()
+            assert per_sim.velocities(b).tobytes() == other.velocities(b).tobytes()
+        assert other.steps == 40
 
 
 def test_set_state_replaces_positions_and_velocities_of_one_simulation():
@@ -393,9 +395,12 @@ def test_the_list_table_shrinks_after_the_start_and_how_steps_are_called_changes
     one_by_one = Simulation(Config())
     for _ in range(30):
         one_by_one.step(10)
+    team = Simulation(Config(), driver="team")
+    for _ in range(3):
+        team.step(100)
     parallel = Simulation(Config(), driver="parallel")
     parallel.step(300)
-    for other in (one_by_one, parallel):
+    for other in (one_by_one, team, parallel):
         assert other.positions().tobytes() == whole.positions().tobytes()
         assert other.velocities().tobytes() == whole.velocities().tobytes()
 
@@ -421,3 +426,23 @@ def test_the_table_and_the_cell_scan_give_the_same_bits():
     assert listed._simi.to_numpy()[0, INT.overflow] < 0.1 * listed.n
     assert scanned.positions().tobytes() == listed.positions().tobytes()
     assert scanned.velocities().tobytes() == listed.velocities().tobytes()
+
+
+def test_the_driver_follows_the_size_and_a_team_that_cannot_meet_stalls_instead_of_hanging():
+    import taichi as ti
+
+    from taichi_pbf.solver import drivers
+    from taichi_pbf.solver.team import TEAM_WORDS
+
+    assert Simulation(Config()).driver == "per_sim"  # 128 particles: one thread
+    pos = np.stack(np.meshgrid(np.arange(40) * 0.5 + 0.5, np.arange(30) * 0.5 + 0.5), -1)
+    big = scene_with(pos.reshape(-1, 2).astype(np.float32), (24.0, 24.0), 1.0)
+    threads = int(ti.lang.impl.current_cfg().cpu_max_num_threads)
+    if threads < 2:
+        pytest.skip("a one-thread Taichi pool runs no team")
+    assert big.n == 1200 and big.driver == "team"
+    cells = ti.ndarray(ti.i32, (TEAM_WORDS,))
+    assert drivers.team_probe(threads, cells) == 0
+    # One member more than the pool has threads: the last cannot start while the others wait
+    # for it, so their barrier times out (in about 50 ms) and says so.
+    assert drivers.team_probe(threads + 1, cells) == 1

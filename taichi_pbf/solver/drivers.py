@@ -1,30 +1,43 @@
-"""The kernels: two drivers over the same phases, and the small kernels around them.
+"""The kernels: three drivers over the same phases, and the small kernels around them.
 
 Arguments are few, because each costs microseconds of marshalling per launch: the parameter,
 obstacle and push tables are one table (`simf`, whose obstacle and push rows follow the
 simulations' rows), and the measured diagnostics and particles come back in one array (`obs`:
 a row per simulation, then a row per particle).
 
-Per-simulation driver (simulations up to PER_SIM_MAX particles): one launch advances every
+Per-simulation driver (CPU; simulations up to TEAM_MIN particles): one launch advances every
 simulation by many steps, one simulation per thread, its phases serial with its particles in
 cache and no barrier between them (thread-pool start-up costs more than a 128-particle phase).
 The launch ends by measuring and reading out the state when asked, so a frame of the main job is
 one launch.
 
-Parallel driver (large simulations): one launch per phase group, each loop parallel over all
-particles, because Taichi parallelises only a kernel's outermost loops.
+Team driver (CPU; larger simulations): one launch advances every simulation by many steps, and
+every loop of every phase is shared by a team of threads, one block of its range each, that
+meet at a spin barrier between loops (team.py). A parallel loop of Taichi's costs a thread-pool
+dispatch of 55-140 us, and a step of the parallel driver has about 30 of them plus its launches;
+a barrier costs about 2 us. The rebuild's loops run only when a simulation's flag asks for one,
+decided inside the launch.
 
-Both compute the same bits: the same phases in the same order, the same list rebuilds (each
-simulation decides its own), the same sums in the same order.
+Parallel driver (GPUs, and the CPU without a team): one launch per phase group, each loop
+parallel over all particles, because Taichi parallelises only a kernel's outermost loops.
+
+All three compute the same bits: the same phases in the same order, the same list rebuilds
+(each simulation decides its own), the same sums (fixed point, exact in any order).
 """
-
 import taichi as ti
 
 from .arrays import F2A, I1A, I2A, V2A, span
 from .lists import fill_list, fold_neighbours, mark_current, rebuild
 from .phases import CollectArgs, collect_body, finish, jacobi_pass, measure, pass_rows, predict
 from .tables import IDS, INT, NO_FAIL, PARAM, STATE
+from .team import LOT, PATIENCE_PROBE, PATIENCE_RUN, TEAM_WORDS, Crew, lone, meet, stalled, start
 
+DRIVERS = ("per_sim", "team", "parallel")
+# On the CPU a simulation of more than TEAM_MIN particles is shared by a team; up to it each
+# simulation runs on one thread (the patch, 128 particles, ran 20-37 k steps/s on a team of 2,
+# 33-34 k alone; 1,200 particles 2.2-2.5 M particle-steps/s on a team, 1.6 M alone).
+TEAM_MIN = 1000
+# Without a team (a one-thread pool): one thread per simulation up to PER_SIM_MAX particles.
 PER_SIM_MAX = 20000
 TASKS = 2048  # loop iterations the per-simulation driver spreads its simulations over
 OVERFLOW_SHARE = 64  # widen once more than 1/64 of a simulation's particles overflow its width
@@ -92,15 +105,17 @@ def _advance_kernel(serial: bool):
             b = task // spread
             if task % spread == 0:
                 while simi[b, INT.steps] < target:
-                    predict(simi[b, INT.steps] - base, b, b + 1, st, ids, simf, simi, gseq)
+                    predict(simi[b, INT.steps] - base, b, b + 1, lone(), st, ids, cells, simf,
+                            simi, gseq)
                     iters = simi[b, INT.iterations]
                     for it in range(iters):
                         src, _dst = pass_rows(it)
                         if simi[b, INT.rebuild]:
-                            rebuild(src, width, b, b + 1, st, ids, nbr, cells, simf, simi)
-                        jacobi_pass(it, width, b, b + 1, st, ids, nbr, cells, simf, simi)
-                    finish(STATE.ax + 2 * (iters % 2), width, b, b + 1, st, ids, nbr, cells,
-                           simf, simi)
+                            rebuild(src, width, b, b + 1, lone(), st, ids, nbr, cells, simf,
+                                    simi)
+                        jacobi_pass(it, width, b, b + 1, lone(), st, ids, nbr, cells, simf, simi)
+                    finish(STATE.ax + 2 * (iters % 2), width, b, b + 1, lone(), st, ids, nbr,
+                           cells, simf, simi)
                 if observe:
                     measure(b, b + 1, st, ids, nbr, cells, simf, simi, obs)
         return status(simi)
@@ -114,11 +129,52 @@ advance_alone = _advance_kernel(serial=True)
 advance_per_sim = _advance_kernel(serial=False)
 
 
+TeamStatus = ti.types.vector(3, ti.i32)  # Status, then whether the team's barrier stalled
+
+
+@ti.kernel
+def advance_team(size: int, passes: int, base: int, target: int, width: int, st: F2A, ids: I2A,
+                 nbr: I1A, cells: I1A, simf: F2A, simi: I2A, gseq: V2A) -> TeamStatus:
+    """Step every simulation up to `target` steps (gravity row = step - base), all together,
+    each loop shared by a team of `size` threads (team.py)."""
+    start(cells, PATIENCE_RUN)
+    ti.loop_config(block_dim=1)
+    for task in range(size * LOT):
+        if task % LOT == 0:
+            me = Crew(t=task // LOT, size=size)
+            nsim = simi.shape[0]
+            while simi[0, INT.steps] < target:
+                predict(simi[0, INT.steps] - base, 0, nsim, me, st, ids, cells, simf, simi,
+                        gseq)
+                for it in range(passes):
+                    src, _dst = pass_rows(it)
+                    if any_rebuild(simi):
+                        rebuild(src, width, 0, nsim, me, st, ids, nbr, cells, simf, simi)
+                    jacobi_pass(it, width, 0, nsim, me, st, ids, nbr, cells, simf, simi)
+                finish(STATE.ax + 2 * (passes % 2), width, 0, nsim, me, st, ids, nbr, cells,
+                       simf, simi)
+    got = status(simi)
+    return TeamStatus(got[0], got[1], stalled(cells))
+
+
+@ti.kernel
+def team_probe(size: int, cells: I1A) -> int:
+    """Whether a team of `size` gets a thread per member (0) or stalls (1)."""
+    start(cells, PATIENCE_PROBE)
+    ti.loop_config(block_dim=1)
+    for task in range(size * LOT):
+        if task % LOT == 0:
+            me = Crew(t=task // LOT, size=size)
+            for _ in range(3):
+                meet(me, cells)
+    return stalled(cells)
+
+
 # A pass of the parallel driver is one launch, plus a rebuild launch before it only when the
 # phase before (predict, or the last pass) flagged a simulation whose list it outran.
 @ti.kernel
-def predict_parallel(st: F2A, ids: I2A, simf: F2A, simi: I2A, gseq: V2A) -> int:
-    predict(0, 0, simi.shape[0], st, ids, simf, simi, gseq)
+def predict_parallel(st: F2A, ids: I2A, cells: I1A, simf: F2A, simi: I2A, gseq: V2A) -> int:
+    predict(0, 0, simi.shape[0], lone(), st, ids, cells, simf, simi, gseq)
     return any_rebuild(simi)
 
 
@@ -126,21 +182,21 @@ def predict_parallel(st: F2A, ids: I2A, simf: F2A, simi: I2A, gseq: V2A) -> int:
 def rebuild_parallel(it: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A,
                      simi: I2A):
     src, _dst = pass_rows(it)
-    rebuild(src, width, 0, simi.shape[0], st, ids, nbr, cells, simf, simi)
+    rebuild(src, width, 0, simi.shape[0], lone(), st, ids, nbr, cells, simf, simi)
 
 
 @ti.kernel
 def jacobi_parallel(it: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A,
                     simi: I2A) -> int:
-    jacobi_pass(it, width, 0, simi.shape[0], st, ids, nbr, cells, simf, simi)
+    jacobi_pass(it, width, 0, simi.shape[0], lone(), st, ids, nbr, cells, simf, simi)
     return any_rebuild(simi)
 
 
 @ti.kernel
 def finish_parallel(passes: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A,
                     simf: F2A, simi: I2A) -> Status:
-    finish(STATE.ax + 2 * (passes % 2), width, 0, simi.shape[0], st, ids, nbr, cells, simf,
-           simi)
+    finish(STATE.ax + 2 * (passes % 2), width, 0, simi.shape[0], lone(), st, ids, nbr, cells,
+           simf, simi)
     return status(simi)
 
 
@@ -156,7 +212,7 @@ def bin_current(moved: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A,
     """Refresh the list of the current positions where it may be stale (a new simulation, new
     state, a new grid), exactly as a pass would; nothing else changes."""
     mark_current(moved, 0, simi.shape[0], st, ids, simf, simi)
-    rebuild(STATE.ax, width, 0, simi.shape[0], st, ids, nbr, cells, simf, simi)
+    rebuild(STATE.ax, width, 0, simi.shape[0], lone(), st, ids, nbr, cells, simf, simi)
     return status(simi)
 
 
@@ -164,7 +220,7 @@ def bin_current(moved: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A,
 def relist(width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A, simi: I2A):
     """Lay every list out again at new widths, from the same build: the same entries in the
     same order."""
-    fill_list(1, width, 0, simi.shape[0], st, ids, nbr, cells, simf, simi)
+    fill_list(1, width, 0, simi.shape[0], lone(), st, ids, nbr, cells, simf, simi)
 
 
 @ti.kernel
@@ -191,3 +247,17 @@ def scatter_state(st: F2A, x: V2A, offset: int, dt: ti.f32):
         q = p - v * dt
         st[STATE.x, offset + i], st[STATE.x + 1, offset + i] = p.x, p.y
         st[STATE.px, offset + i], st[STATE.px + 1, offset + i] = q.x, q.y
+
+
+_team_size: int | None = None
+
+
+def team_size() -> int:
+    """The team driver's size on this machine: Taichi's CPU thread count, once a probe showed
+    that every member gets a thread of its own (else 1: no team)."""
+    global _team_size
+    if _team_size is None:
+        size = int(ti.lang.impl.current_cfg().cpu_max_num_threads)
+        works = size > 1 and team_probe(size, ti.ndarray(ti.i32, (TEAM_WORDS,))) == 0
+        _team_size = size if works else 1
+    return _team_size

@@ -39,6 +39,7 @@ import taichi as ti
 from .arrays import F2A, I1A, I2A, get, put, span
 from .sph import vec2
 from .tables import IDS, INT, INT32_TERMS, PARAM, STATE
+from .team import Crew, block, meet, solo
 
 # Counting-sort scratch, kept in the first two slots of each particle's stretch of the
 # neighbour table (rebuilt right after the sort anyway): the table is at least 2 wide.
@@ -99,20 +100,23 @@ def mark_current(moved: int, b0: int, b1: int, st: F2A, ids: I2A, simf: F2A, sim
 
 
 @ti.func
-def rebuild(src: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A,
-            simf: F2A, simi: I2A):
+def rebuild(src: int, width: int, b0: int, b1: int, me: Crew, st: F2A, ids: I2A, nbr: I1A,
+            cells: I1A, simf: F2A, simi: I2A):
     """For the flagged simulations: counting sort by cell of row src, every row rearranged into
-    cell order, the build positions (lx, ly) taken, the list refilled."""
+    cell order, the build positions (lx, ly) taken, the list refilled (me: team.py)."""
     lo, hi = span(b0, b1, simi)
+    lo, hi = block(lo, hi, me)
+    s0, s1 = block(b0, b1, me)
     free = STATE.ax + STATE.bx - src  # the other ping-pong buffer holds nothing live now
     # One int per cell: the count, then (inclusive prefix) the end of the cell's slots, then
     # (counting down while scattering) its first slot. Each grid has a sentinel cell of its
     # own after its last, holding its simulation's end, so no two simulations share a word.
-    for b in range(b0, b1):
+    for b in range(s0, s1):
         if simi[b, INT.rebuild]:
             first = simi[b, INT.cell_offset]
             for cell in range(first, first + simi[b, INT.nx] * simi[b, INT.ny]):
                 cells[cell] = 0
+    meet(me, cells)
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         if simi[b, INT.rebuild]:
@@ -120,21 +124,25 @@ def rebuild(src: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A,
             cell = simi[b, INT.cell_offset] + cy * simi[b, INT.nx] + cx
             nbr[k * width + SCRATCH_CELL] = cell
             ti.atomic_add(cells[cell], 1)
-    ti.loop_config(serialize=True)
-    for b in range(b0, b1):
-        if simi[b, INT.rebuild]:
-            first = simi[b, INT.cell_offset]
-            last = first + simi[b, INT.nx] * simi[b, INT.ny]
-            end = simi[b, INT.offset]
-            for cell in range(first, last):
-                end += cells[cell]
-                cells[cell] = end
-            cells[last] = end
+    meet(me, cells)
+    if solo(me):
+        ti.loop_config(serialize=True)
+        for b in range(b0, b1):
+            if simi[b, INT.rebuild]:
+                first = simi[b, INT.cell_offset]
+                last = first + simi[b, INT.nx] * simi[b, INT.ny]
+                end = simi[b, INT.offset]
+                for cell in range(first, last):
+                    end += cells[cell]
+                    cells[cell] = end
+                cells[last] = end
+    meet(me, cells)
     for k in range(lo, hi):
         if simi[ids[IDS.sim, k], INT.rebuild]:
             cell = nbr[k * width + SCRATCH_CELL]
             slot = ti.atomic_sub(cells[cell], 1) - 1
             nbr[slot * width + SCRATCH_PERM] = k
+    meet(me, cells)
     # The scatter's order within a cell depends on thread timing: sort each cell by id (the
     # cell's first slot sorts it).
     for q in range(lo, hi):
@@ -149,6 +157,7 @@ def rebuild(src: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A,
                         nbr[(j + 1) * width + SCRATCH_PERM] = nbr[j * width + SCRATCH_PERM]
                         j -= 1
                     nbr[(j + 1) * width + SCRATCH_PERM] = v
+    meet(me, cells)
     # Gather the cell-ordered rows (src and ids; x and px stay in scene order) through the free
     # buffer.
     for k in range(lo, hi):
@@ -156,32 +165,39 @@ def rebuild(src: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A,
             old = nbr[k * width + SCRATCH_PERM]
             put(st, free, k, get(st, src, old))
             nbr[k * width + SCRATCH_CELL] = ids[IDS.id, old]
+    meet(me, cells)
     for k in range(lo, hi):
         if simi[ids[IDS.sim, k], INT.rebuild]:
             p = get(st, free, k)
             put(st, src, k, p)
             put(st, STATE.lx, k, p)
             ids[IDS.id, k] = nbr[k * width + SCRATCH_CELL]
-    fill_list(0, width, b0, b1, st, ids, nbr, cells, simf, simi)
-    ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
-    for b in range(b0, b1):
-        if simi[b, INT.rebuild]:
-            simi[b, INT.stale] = 0
-            simi[b, INT.rebuilds] += 1
+    meet(me, cells)
+    fill_list(0, width, b0, b1, me, st, ids, nbr, cells, simf, simi)
+    if solo(me):
+        ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
+        for b in range(b0, b1):
+            if simi[b, INT.rebuild]:
+                simi[b, INT.stale] = 0
+                simi[b, INT.rebuilds] += 1
+    meet(me, cells)
 
 
 @ti.func
-def fill_list(every: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A,
-              cells: I1A, simf: F2A, simi: I2A):
+def fill_list(every: int, width: int, b0: int, b1: int, me: Crew, st: F2A, ids: I2A,
+              nbr: I1A, cells: I1A, simf: F2A, simi: I2A):
     """The list of every particle of the flagged simulations (every = 1: of all of them, from
     the last build, when the widths change): the particles within the list radius of its
     build position, in cell order; the count even where it exceeds the simulation's width."""
     lo, hi = span(b0, b1, simi)
-    ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
-    for b in range(b0, b1):
-        if every or simi[b, INT.rebuild]:
-            simi[b, INT.overflow] = 0
-            simi[b, INT.longest] = 0
+    lo, hi = block(lo, hi, me)
+    if solo(me):
+        ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
+        for b in range(b0, b1):
+            if every or simi[b, INT.rebuild]:
+                simi[b, INT.overflow] = 0
+                simi[b, INT.longest] = 0
+    meet(me, cells)
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         if every or simi[b, INT.rebuild]:
@@ -206,6 +222,7 @@ def fill_list(every: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: 
                 ti.atomic_max(simi[b, INT.longest], m)  # thread of a build shares this word
             if m > wb:
                 ti.atomic_add(simi[b, INT.overflow], 1)
+    meet(me, cells)
 
 
 # --- loops over the neighbours --------------------------------------------------------------

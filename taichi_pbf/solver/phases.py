@@ -32,6 +32,7 @@ from .tables import (
     PARAM,
     STATE,
 )
+from .team import Crew, block, meet, solo
 
 # What each neighbour-loop body reads, by name (lists.fold_neighbours hands it through).
 PairArgs = ti.types.struct(h=ti.f32, h2=ti.f32, poly6=ti.f32, spiky=ti.f32)
@@ -71,10 +72,15 @@ def fail(simi: I2A, b: int, step: int, kind: int, who: int):
 # --- predict ---------------------------------------------------------------------------------
 
 @ti.func
-def predict(s: int, b0: int, b1: int, st: F2A, ids: I2A, simf: F2A, simi: I2A, gseq: V2A):
-    """x* into row a (gravity of this step: gseq[s, b]), flagging the lists it outran."""
+def predict(s: int, b0: int, b1: int, me: Crew, st: F2A, ids: I2A, cells: I1A, simf: F2A,
+            simi: I2A, gseq: V2A):
+    """x* into row a (gravity of this step: gseq[s, b]), flagging the lists it outran (me:
+    team.py)."""
     lo, hi = span(b0, b1, simi)
-    reset_flags(0, b0, b1, simi)
+    lo, hi = block(lo, hi, me)
+    if solo(me):
+        reset_flags(0, b0, b1, simi)
+    meet(me, cells)
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         dt = simf[b, PARAM.dt]
@@ -89,6 +95,7 @@ def predict(s: int, b0: int, b1: int, st: F2A, ids: I2A, simf: F2A, simi: I2A, g
         p = project(x + disp + acc * (dt * dt), b, t + dt, simf, simi)
         put(st, STATE.ax, k, p)
         flag_if_outran(0, p, k, b, st, simf, simi)
+    meet(me, cells)
 
 
 # --- the Jacobi pass -------------------------------------------------------------------------
@@ -166,15 +173,18 @@ def lambda_exp(b: int, simi: I2A) -> int:
 
 
 @ti.func
-def jacobi_pass(it: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A,
+def jacobi_pass(it: int, width: int, b0: int, b1: int, me: Crew, st: F2A, ids: I2A, nbr: I1A,
                 cells: I1A, simf: F2A, simi: I2A):
     """Lambda for every particle, then every correction, from row src into row dst (a
-    simulation with fewer iterations than `it` copies its positions through)."""
+    simulation with fewer iterations than `it` copies its positions through; me: team.py)."""
     src, dst = pass_rows(it)
     lo, hi = span(b0, b1, simi)
-    ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
-    for b in range(b0, b1):
-        simi[b, INT.lam_bits] = 0
+    lo, hi = block(lo, hi, me)
+    if solo(me):
+        ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
+        for b in range(b0, b1):
+            simi[b, INT.lam_bits] = 0
+    meet(me, cells)
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         if it < simi[b, INT.iterations]:
@@ -201,7 +211,10 @@ def jacobi_pass(it: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I
             bits = ti.bit_cast(ti.abs(lam), ti.i32)
             if bits > simi[b, INT.lam_bits]:  # an atomic only where the maximum may grow
                 ti.atomic_max(simi[b, INT.lam_bits], bits)
-    reset_flags(it + 1, b0, b1, simi)
+    meet(me, cells)
+    if solo(me):
+        reset_flags(it + 1, b0, b1, simi)
+    meet(me, cells)
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         p = get(st, src, k)
@@ -231,6 +244,7 @@ def jacobi_pass(it: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I
             p = project(p, b, t, simf, simi)
             flag_if_outran(it + 1, p, k, b, st, simf, simi)
         put(st, dst, k, p)
+    meet(me, cells)
 
 
 # --- finish ----------------------------------------------------------------------------------
@@ -263,11 +277,12 @@ def viscosity_body(acc: ti.types.vector(4, ti.f32), k: int, j: int, src: int, st
 
 
 @ti.func
-def finish(fin: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A,
-           simf: F2A, simi: I2A):
+def finish(fin: int, width: int, b0: int, b1: int, me: Crew, st: F2A, ids: I2A, nbr: I1A,
+           cells: I1A, simf: F2A, simi: I2A):
     """Velocities from row fin (vorticity needs every omega first), XSPH, wall reflection and
-    viscous decay; commit x and x_prev and count the step."""
+    viscous decay; commit x and x_prev and count the step (me: team.py)."""
     lo, hi = span(b0, b1, simi)
+    lo, hi = block(lo, hi, me)
     spare = STATE.ax + STATE.bx - fin  # the other ping-pong buffer: the new velocities
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
@@ -280,6 +295,7 @@ def finish(fin: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A, 
             w = fold_neighbours(k, ti.Vector([0.0]), vorticity_body, fin, width, st, ids, nbr,
                                 cells, simf, simi, c, nbr)
             st[STATE.omega, k] = w[0] * simf[b, PARAM.mass] / simf[b, PARAM.rest_density]
+    meet(me, cells)
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         dt = simf[b, PARAM.dt]
@@ -311,14 +327,18 @@ def finish(fin: int, width: int, b0: int, b1: int, st: F2A, ids: I2A, nbr: I1A, 
             fail(simi, b, simi[b, INT.steps] + 1, KIND_ESCAPED, ids[IDS.id, k])
         put(st, spare, k, v)
     # Commit only once every velocity is known: the loop above reads its neighbours' x.
+    meet(me, cells)
     for k in range(lo, hi):
         p = get(st, fin, k)
         i = ids[IDS.id, k]
         put(st, STATE.x, i, p)
         put(st, STATE.px, i, p - get(st, spare, k) * simf[ids[IDS.sim, k], PARAM.dt])
-    ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
-    for b in range(b0, b1):
-        simi[b, INT.steps] += 1
+    meet(me, cells)
+    if solo(me):
+        ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
+        for b in range(b0, b1):
+            simi[b, INT.steps] += 1
+    meet(me, cells)
 
 
 # --- measuring and reading out ---------------------------------------------------------------

@@ -40,11 +40,13 @@ from .tables import (
     param_row,
     push_row,
 )
+from .team import TEAM_WORDS
 
-GRAVITY_CHUNK = 256  # steps per launch of the per-simulation driver (rows of gravity sent)
+GRAVITY_CHUNK = 256  # steps per launch of the per-simulation and team drivers (gravity rows sent)
 # List widths change only every WIDTH_EPOCH steps, counted from the start (solver/lists.py): the
-# per-simulation driver's launches end there, and what a simulation computes depends neither on
-# its batch, nor on the driver, nor on how its steps are split into calls. As long as a launch:
+# per-simulation and team drivers' launches end there, and what a simulation computes depends
+# neither on its batch, nor on the driver, nor on how its steps are split into calls. As long as
+# a launch:
 # a launch costs 20 us on a quiet machine and over a millisecond on a loaded one (64-step
 # epochs cost the patch a third of its rate here).
 WIDTH_EPOCH = GRAVITY_CHUNK
@@ -82,26 +84,29 @@ class Simulation:
 
     def __init__(self, configs, *, arch: str | None = None, driver: str | None = None,
                  checked: bool = False):
-        """`driver`: "per_sim" (each simulation on one thread, many steps a launch) or
-        "parallel" (every phase parallel over all particles); default: on the CPU, per_sim
-        when every simulation has at most PER_SIM_MAX particles; on a GPU (cuda, vulkan) always
-        parallel, the only driver GPUs run (docs/performance.md). Both give the same bits.
+        """`driver`: "per_sim" (each simulation on one thread, many steps a launch), "team"
+        (every loop shared by a team of threads, many steps a launch) or "parallel" (every
+        phase a parallel loop over all particles, launches per step); default: on the CPU,
+        per_sim when every simulation has at most TEAM_MIN particles, else team where this
+        machine runs one (drivers.team_size; else per_sim up to PER_SIM_MAX, then parallel);
+        on a GPU (cuda, vulkan) always parallel, the only driver GPUs run
+        (docs/performance.md). All three give the same bits.
         `checked`: the caller has already checked these configs' memory as one batch
         (resources.check_run)."""
         configs = list(configs) if isinstance(configs, (list, tuple)) else [configs]
         if not configs:
             raise ConfigError("Simulation: needs at least one config")
-        if driver not in (None, "per_sim", "parallel"):
-            raise ConfigError(f"driver: {driver!r} is not one of per_sim, parallel")
+        if driver not in (None, *drivers.DRIVERS):
+            raise ConfigError(f"driver: {driver!r} is not one of {', '.join(drivers.DRIVERS)}")
         if not checked:
             from .. import resources
 
             resources.check_simulation(configs)  # before anything is allocated
         self.arch = runtime.init(arch or configs[0].sim.arch)
         gpu = self.arch in runtime.GPU_ARCHS
-        if gpu and driver == "per_sim":
-            raise ConfigError(f"driver: per_sim runs on the CPU only (arch {self.arch!r} runs the "
-                              "parallel driver; docs/performance.md says why)")
+        if gpu and driver in ("per_sim", "team"):
+            raise ConfigError(f"driver: {driver} runs on the CPU only (arch {self.arch!r} runs "
+                              "the parallel driver; docs/performance.md says why)")
         self.configs = configs
         self.nsim = len(configs)
         starts = [initial_positions(c) for c in configs]
@@ -110,8 +115,17 @@ class Simulation:
         self.n = int(self.offsets[-1])
         self._pushes = [[push_row(p.t0, p.t1, *p.center, p.radius, p.strength)
                          for p in c.interaction.pushes] for c in configs]
-        self._per_sim = (driver == "per_sim" if driver
-                         else not gpu and int(self.counts.max()) <= drivers.PER_SIM_MAX)
+        if driver is None:
+            largest = int(self.counts.max())
+            driver = ("parallel" if gpu else "per_sim" if largest <= drivers.TEAM_MIN
+                      else "team" if drivers.team_size() > 1
+                      else "per_sim" if largest <= drivers.PER_SIM_MAX else "parallel")
+        self.driver = driver
+        self._per_sim = driver == "per_sim"
+        self._team = drivers.team_size() if driver == "team" else 0
+        if driver == "team" and self._team < 2:
+            raise ConfigError("driver: team needs a thread pool of at least 2 threads that "
+                              "runs every member at once (drivers.team_size found none)")
         # Taichi runs a parallel loop of <= 512 iterations on one thread, and balances a few
         # thousand well: the per-simulation loop gets idle iterations between simulations.
         self._spread = 1 if self.nsim == 1 else -(-drivers.TASKS // self.nsim)
@@ -177,8 +191,10 @@ class Simulation:
                       INT.longest, INT.overflow, INT.stale, INT.rebuilds]
             new[:, status] = simi[:, status]
         self.ncell = cell_offset
-        if getattr(self, "_cells", None) is None or self._cells.shape[0] != cell_offset:
-            self._cells = _upload(ti.i32, np.zeros(cell_offset, np.int32))
+        if (getattr(self, "_cells", None) is None
+                or self._cells.shape[0] != cell_offset + TEAM_WORDS):
+            # Then the team driver's barrier words (team.py).
+            self._cells = _upload(ti.i32, np.zeros(cell_offset + TEAM_WORDS, np.int32))
         rows = [*simf, *obst, *sum(self._pushes, [])]
         wide = max(len(PARAM), len(OBSTACLE), len(PUSH))
         self._simf = _upload(ti.f32, np.array([r + [0.0] * (wide - len(r)) for r in rows],
@@ -246,7 +262,16 @@ class Simulation:
         observe = self._per_sim if observe is None else observe
         done = 0
         while done < n:
-            if self._per_sim:
+            if self._team:
+                chunk = g[done:done + min(GRAVITY_CHUNK, WIDTH_EPOCH - self._steps % WIDTH_EPOCH)]
+                failed, resize, stall = drivers.advance_team(
+                    self._team, self.max_iters, self._steps, self._steps + len(chunk),
+                    self._width, *self._arrays(), chunk)
+                if stall:
+                    raise RuntimeError("the team driver's threads did not all run at once "
+                                       "(a barrier timed out): use driver='parallel'")
+                ran = len(chunk)
+            elif self._per_sim:
                 chunk = g[done:done + min(GRAVITY_CHUNK, WIDTH_EPOCH - self._steps % WIDTH_EPOCH)]
                 last = done + len(chunk) >= n
                 failed, resize = self._advance(
@@ -275,7 +300,7 @@ class Simulation:
         if self._device_gravity is not None:
             self._device_gravity.from_numpy(gravity)
             gravity = self._device_gravity
-        stale = drivers.predict_parallel(st, ids, simf, simi, gravity)
+        stale = drivers.predict_parallel(st, ids, cells, simf, simi, gravity)
         for it in range(self.max_iters):
             if stale:
                 drivers.rebuild_parallel(it, self._width, st, ids, nbr, cells, simf, simi)
