@@ -45,10 +45,9 @@ from .team import TEAM_WORDS
 GRAVITY_CHUNK = 256  # steps per launch of the per-simulation and team drivers (gravity rows sent)
 # List widths change only every WIDTH_EPOCH steps, counted from the start (solver/lists.py): the
 # per-simulation and team drivers' launches end there, and what a simulation computes depends
-# neither on its batch, nor on the driver, nor on how its steps are split into calls. As long as
-# a launch:
-# a launch costs 20 us on a quiet machine and over a millisecond on a loaded one (64-step
-# epochs cost the patch a third of its rate here).
+# neither on its batch, nor on the driver, nor on how its steps are split into calls. As long
+# as a launch may run: a launch costs 20 us on a quiet machine and over a millisecond on a
+# loaded one (64-step epochs cost the patch a third of its rate here).
 WIDTH_EPOCH = GRAVITY_CHUNK
 
 
