@@ -28,7 +28,16 @@ import taichi as ti
 
 from .arrays import F2A, I1A, I2A, V2A, span
 from .lists import fill_list, fold_neighbours, mark_current, rebuild
-from .phases import CollectArgs, collect_body, finish, jacobi_pass, measure, pass_rows, predict
+from .phases import (
+    CollectArgs,
+    collect_body,
+    finish,
+    jacobi_pass,
+    measure,
+    pass_rows,
+    predict,
+    reset_pass,
+)
 from .tables import IDS, INT, NO_FAIL, PARAM, STATE
 from .team import LOT, PATIENCE_PROBE, PATIENCE_RUN, TEAM_WORDS, Crew, lone, meet, stalled, start
 
@@ -138,6 +147,7 @@ def advance_team(size: int, passes: int, base: int, target: int, width: int, st:
     """Step every simulation up to `target` steps (gravity row = step - base), all together,
     each loop shared by a team of `size` threads (team.py)."""
     start(cells, PATIENCE_RUN)
+    reset_pass(0, 0, simi.shape[0], simi)  # then each finish resets it for the next step
     ti.loop_config(block_dim=1)
     for task in range(size * LOT):
         if task % LOT == 0:

@@ -78,9 +78,8 @@ def predict(s: int, b0: int, b1: int, me: Crew, st: F2A, ids: I2A, cells: I1A, s
     team.py)."""
     lo, hi = span(b0, b1, simi)
     lo, hi = block(lo, hi, me)
-    if solo(me):
-        reset_flags(0, b0, b1, simi)
-    meet(me, cells)
+    if me.size == 1:  # a team's were reset by the last finish, or at its launch
+        reset_pass(0, b0, b1, simi)
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         dt = simf[b, PARAM.dt]
@@ -167,9 +166,19 @@ def delta_terms(k: int, j: int, src: int, st: F2A, ids: I2A, c) -> Fixed2:
 
 
 @ti.func
-def lambda_exp(b: int, simi: I2A) -> int:
-    """An exponent e with |lambda| < 2^e for every particle of simulation b this pass."""
-    return (simi[b, INT.lam_bits] >> 23) - 127 + 1
+def lambda_exp(bits: int) -> int:
+    """An exponent e with |lambda| < 2^e for every lambda up to the float with these bits."""
+    return (bits >> 23) - 127 + 1
+
+
+@ti.func
+def reset_pass(it: int, b0: int, b1: int, simi: I2A):
+    """Before pass `it` starts (one thread): its rebuild flags (lists.reset_flags) and its
+    largest |lambda|."""
+    reset_flags(it, b0, b1, simi)
+    ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
+    for b in range(b0, b1):
+        simi[b, INT.lam_bits + it % 2] = 0
 
 
 @ti.func
@@ -180,11 +189,7 @@ def jacobi_pass(it: int, width: int, b0: int, b1: int, me: Crew, st: F2A, ids: I
     src, dst = pass_rows(it)
     lo, hi = span(b0, b1, simi)
     lo, hi = block(lo, hi, me)
-    if solo(me):
-        ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
-        for b in range(b0, b1):
-            simi[b, INT.lam_bits] = 0
-    meet(me, cells)
+    lam_bits = INT.lam_bits + it % 2
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         if it < simi[b, INT.iterations]:
@@ -209,11 +214,11 @@ def jacobi_pass(it: int, width: int, b0: int, b1: int, me: Crew, st: F2A, ids: I
             lam = -con / (grad2 + gsum.norm_sqr() + simf[b, PARAM.eps])
             st[STATE.lam, k] = lam
             bits = ti.bit_cast(ti.abs(lam), ti.i32)
-            if bits > simi[b, INT.lam_bits]:  # an atomic only where the maximum may grow
-                ti.atomic_max(simi[b, INT.lam_bits], bits)
+            if bits > simi[b, lam_bits]:  # an atomic only where the maximum may grow
+                ti.atomic_max(simi[b, lam_bits], bits)
     meet(me, cells)
-    if solo(me):
-        reset_flags(it + 1, b0, b1, simi)
+    if solo(me):  # every member has decided this pass's rebuild and left the next pass's max
+        reset_pass(it + 1, b0, b1, simi)
     meet(me, cells)
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
@@ -224,7 +229,7 @@ def jacobi_pass(it: int, width: int, b0: int, b1: int, me: Crew, st: F2A, ids: I
             # |pair| <= 2 max|lambda| < 2^pair_exp and |s_corr| < 2^scorr_exp, so a term
             # (pair + s_corr) grad W is below 2^term_exp; the coincident push (pair alone)
             # shares the scale
-            pair_exp = lambda_exp(b, simi) + 1
+            pair_exp = lambda_exp(simi[b, lam_bits]) + 1
             term_exp = ti.max(ti.max(pair_exp, simi[b, INT.scorr_exp]) + 1
                               + simi[b, INT.grad_exp], pair_exp)
             c = DeltaArgs(h=hk, h2=hk * hk, poly6=simf[b, PARAM.poly6], spiky=simf[b, PARAM.spiky],
@@ -277,6 +282,21 @@ def viscosity_body(acc: ti.types.vector(4, ti.f32), k: int, j: int, src: int, st
 
 
 @ti.func
+def neighbour_flows(b0: int, b1: int, simf: F2A):
+    """Whether any of the simulations has vorticity, and whether any has XSPH or vorticity
+    (the finish's loops that read the neighbours)."""
+    vortices = 0
+    flows = 0
+    ti.loop_config(serialize=True)
+    for b in range(b0, b1):
+        if simf[b, PARAM.vorticity] > 0.0:
+            vortices = 1
+        if simf[b, PARAM.xsph] > 0.0 or simf[b, PARAM.vorticity] > 0.0:
+            flows = 1
+    return vortices, flows
+
+
+@ti.func
 def finish(fin: int, width: int, b0: int, b1: int, me: Crew, st: F2A, ids: I2A, nbr: I1A,
            cells: I1A, simf: F2A, simi: I2A):
     """Velocities from row fin (vorticity needs every omega first), XSPH, wall reflection and
@@ -284,6 +304,7 @@ def finish(fin: int, width: int, b0: int, b1: int, me: Crew, st: F2A, ids: I2A, 
     lo, hi = span(b0, b1, simi)
     lo, hi = block(lo, hi, me)
     spare = STATE.ax + STATE.bx - fin  # the other ping-pong buffer: the new velocities
+    vortices, flows = neighbour_flows(b0, b1, simf)
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         st[STATE.omega, k] = 0.0
@@ -295,7 +316,8 @@ def finish(fin: int, width: int, b0: int, b1: int, me: Crew, st: F2A, ids: I2A, 
             w = fold_neighbours(k, ti.Vector([0.0]), vorticity_body, fin, width, st, ids, nbr,
                                 cells, simf, simi, c, nbr)
             st[STATE.omega, k] = w[0] * simf[b, PARAM.mass] / simf[b, PARAM.rest_density]
-    meet(me, cells)
+    if vortices:  # the loop below reads the neighbours' omega
+        meet(me, cells)
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         dt = simf[b, PARAM.dt]
@@ -326,18 +348,20 @@ def finish(fin: int, width: int, b0: int, b1: int, me: Crew, st: F2A, ids: I2A, 
               or p.y > simf[b, PARAM.box_h]):
             fail(simi, b, simi[b, INT.steps] + 1, KIND_ESCAPED, ids[IDS.id, k])
         put(st, spare, k, v)
-    # Commit only once every velocity is known: the loop above reads its neighbours' x.
-    meet(me, cells)
+    # Commit only once every velocity is known: with XSPH or vorticity the loop above reads
+    # its neighbours' x.
+    if flows:
+        meet(me, cells)
     for k in range(lo, hi):
         p = get(st, fin, k)
         i = ids[IDS.id, k]
         put(st, STATE.x, i, p)
         put(st, STATE.px, i, p - get(st, spare, k) * simf[ids[IDS.sim, k], PARAM.dt])
-    meet(me, cells)
     if solo(me):
         ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
         for b in range(b0, b1):
             simi[b, INT.steps] += 1
+        reset_pass(0, b0, b1, simi)  # for the next step (a team's resets nowhere else)
     meet(me, cells)
 
 

@@ -80,7 +80,9 @@ INT = Columns("int", _padded((
     "stale",  # 1: rebuild the list before the next pass whatever the displacements
     "rebuild",  # scratch: this pass rebuilds
     "rebuilds",  # how many times the list was rebuilt (a statistic)
-    "lam_bits",  # the largest |lambda| of this pass, as float bits (ordered like the floats)
+    # The largest |lambda| of a pass, as float bits (ordered like the floats), of the even and
+    # the odd passes (so that the next pass's is cleared while this pass's is still read).
+    "lam_bits", "lam_bits_odd",
 ), 16, "status"))
 
 OBSTACLE = Columns("obstacle", (
@@ -187,7 +189,7 @@ def int_row(s, *, n: int, offset: int, cell_offset: int, obstacles: tuple[int, i
         "grad_exp": bound_exp(grad_max), "scorr_exp": bound_exp(scorr_max),
         "steps": 0, "fail_step": NO_FAIL, "fail_kind": 0, "fail_who": -1, "width": base_width,
         "longest": 0, "overflow": 0,
-        "stale": 1, "rebuild": 0, "rebuilds": 0, "lam_bits": 0,
+        "stale": 1, "rebuild": 0, "rebuilds": 0, "lam_bits": 0, "lam_bits_odd": 0,
         **{name: 0 for name in INT.names if name.startswith("_")},
     })
 
