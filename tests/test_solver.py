@@ -446,3 +446,24 @@ def test_the_driver_follows_the_size_and_a_team_that_cannot_meet_stalls_instead_
     # One member more than the pool has threads: the last cannot start while the others wait
     # for it, so their barrier times out (in about 50 ms) and says so.
     assert drivers.team_probe(threads + 1, cells) == 1
+
+
+def test_switching_drivers_between_launches_changes_no_bit(monkeypatch):
+    # Every driver computes the same bits, so the default choice may switch between launches
+    # (simulation.DriverChoice): here it tries the other driver from the start and often.
+    from taichi_pbf.solver import simulation
+
+    monkeypatch.setattr(simulation.DriverChoice, "TRY_AFTER", 0.0)
+    monkeypatch.setattr(simulation.DriverChoice, "RETRY", 2)
+    pos = np.stack(np.meshgrid(np.arange(40) * 0.5 + 4.0, np.arange(30) * 0.5 + 0.5), -1)
+    pos = pos.reshape(-1, 2).astype(np.float32)
+    mixed = scene_with(pos, (30.0, 30.0), 1.0)
+    if mixed.drivers != ("team", "per_sim"):
+        pytest.skip("no team on this machine: one driver to choose from")
+    alone = scene_with(pos, (30.0, 30.0), 1.0, driver="per_sim")
+    for _ in range(12):
+        for sim in (mixed, alone):
+            sim.step(20)
+    assert min(mixed._choice._launches.values()) >= 3  # both drivers ran several launches
+    assert mixed.positions().tobytes() == alone.positions().tobytes()
+    assert mixed.velocities().tobytes() == alone.velocities().tobytes()

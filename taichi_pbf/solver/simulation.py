@@ -12,6 +12,7 @@ recompile or, worse, freeze values; docs/performance.md).
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,6 +50,51 @@ GRAVITY_CHUNK = 256  # steps per launch of the per-simulation and team drivers (
 # as a launch may run: a launch costs 20 us on a quiet machine and over a millisecond on a
 # loaded one (64-step epochs cost the patch a third of its rate here).
 WIDTH_EPOCH = GRAVITY_CHUNK
+
+
+class DriverChoice:
+    """Which driver runs each launch. Every driver computes the same bits, so a simulation may
+    switch between launches: with several to choose from (the CPU's default for simulations of
+    more than TEAM_MIN particles: the team, then per_sim or parallel) it starts with the first,
+    and once it has stepped for TRY_AFTER seconds it times the others over a few launches and
+    then runs the fastest, trying the others again every RETRY-th launch. A team of spinning
+    threads is the fastest on an idle machine and the slowest where another process takes one
+    of its cores (docs/performance.md), and which it is can change during a run; short runs
+    never pay for compiling a second driver's kernel."""
+
+    TRY_AFTER = 0.5  # seconds of stepping before trying the other drivers
+    RETRY = 16
+    TIMED = 2  # launches timed per driver (after the first, which may compile)
+
+    def __init__(self, choices: tuple[str, ...]):
+        self.choices = choices
+        self.current = choices[0]
+        self._stepped = 0.0
+        self._launches = {c: 0 for c in choices}
+        self._cost = {}  # seconds per particle-step, a moving average of the timed launches
+        self._picks = 0
+
+    def pick(self) -> str:
+        if len(self.choices) > 1 and self._stepped >= self.TRY_AFTER:
+            self._picks += 1
+            untimed = [c for c in self.choices if self._launches[c] <= self.TIMED]
+            if untimed:
+                self.current = untimed[0]
+            else:
+                best = min(self._cost, key=self._cost.get)
+                others = [c for c in self.choices if c != best]
+                turn = self._picks // self.RETRY
+                self.current = (others[turn % len(others)] if self._picks % self.RETRY == 0
+                                else best)
+        return self.current
+
+    def took(self, driver: str, seconds: float, particle_steps: int) -> None:
+        self._stepped += seconds
+        self._launches[driver] += 1
+        if self._launches[driver] > 1:  # the first may have compiled the kernel
+            cost = seconds / max(particle_steps, 1)
+            old = self._cost.get(driver)
+            self._cost[driver] = cost if old is None else 0.7 * old + 0.3 * cost
 
 
 @dataclass(frozen=True)
@@ -114,17 +160,21 @@ class Simulation:
         self.n = int(self.offsets[-1])
         self._pushes = [[push_row(p.t0, p.t1, *p.center, p.radius, p.strength)
                          for p in c.interaction.pushes] for c in configs]
-        if driver is None:
-            largest = int(self.counts.max())
-            driver = ("parallel" if gpu else "per_sim" if largest <= drivers.TEAM_MIN
-                      else "team" if drivers.team_size() > 1
-                      else "per_sim" if largest <= drivers.PER_SIM_MAX else "parallel")
-        self.driver = driver
-        self._per_sim = driver == "per_sim"
-        self._team = drivers.team_size() if driver == "team" else 0
-        if driver == "team" and self._team < 2:
+        largest = int(self.counts.max())
+        if driver is not None:
+            choices = (driver,)
+        elif gpu:
+            choices = ("parallel",)
+        else:
+            alone = "per_sim" if largest <= drivers.PER_SIM_MAX else "parallel"
+            team = largest > drivers.TEAM_MIN and drivers.team_size() > 1
+            choices = ("team", alone) if team else (alone,)
+        self._team = drivers.team_size() if "team" in choices else 0
+        if "team" in choices and self._team < 2:
             raise ConfigError("driver: team needs a thread pool of at least 2 threads that "
                               "runs every member at once (drivers.team_size found none)")
+        self._choice = DriverChoice(choices)
+        self._per_sim = "per_sim" in choices  # then observing is nearly free (in its launch)
         # Taichi runs a parallel loop of <= 512 iterations on one thread, and balances a few
         # thousand well: the per-simulation loop gets idle iterations between simulations.
         self._spread = 1 if self.nsim == 1 else -(-drivers.TASKS // self.nsim)
@@ -260,17 +310,21 @@ class Simulation:
         g = np.ascontiguousarray(g, np.float32)  # handed to the kernels without a copy
         observe = self._per_sim if observe is None else observe
         done = 0
+        observed = False
         while done < n:
-            if self._team:
+            driver = self._choice.pick()
+            began = time.perf_counter()
+            if driver == "team":
                 chunk = g[done:done + min(GRAVITY_CHUNK, WIDTH_EPOCH - self._steps % WIDTH_EPOCH)]
                 failed, resize, stall = drivers.advance_team(
                     self._team, self.max_iters, self._steps, self._steps + len(chunk),
                     self._width, *self._arrays(), chunk)
                 if stall:
                     raise RuntimeError("the team driver's threads did not all run at once "
-                                       "(a barrier timed out): use driver='parallel'")
+                                       "(a barrier timed out): use driver='per_sim' or "
+                                       "'parallel'")
                 ran = len(chunk)
-            elif self._per_sim:
+            elif driver == "per_sim":
                 chunk = g[done:done + min(GRAVITY_CHUNK, WIDTH_EPOCH - self._steps % WIDTH_EPOCH)]
                 last = done + len(chunk) >= n
                 failed, resize = self._advance(
@@ -280,13 +334,16 @@ class Simulation:
             else:
                 failed, resize = self._step_parallel(g[done:done + 1])
                 ran = 1
+            self._choice.took(driver, time.perf_counter() - began, ran * self.n)
+            observed = driver == "per_sim" and observe
             done += ran
             self._steps += ran
             self._failed = int(failed)
             if resize:
                 self._retable()
-        self._observed = bool(observe and self._per_sim)
-        if observe and not self._per_sim:
+                observed = False
+        self._observed = bool(observed)
+        if observe:
             self._observe()
         if self._failed and self.nsim == 1:
             raise SimulationError(self.failure(0), step=self._fail_step(0))
@@ -364,6 +421,16 @@ class Simulation:
 
     def _range(self, sim: int) -> slice:
         return slice(int(self.offsets[sim]), int(self.offsets[sim + 1]))
+
+    @property
+    def driver(self) -> str:
+        """The driver that ran the last launch (or will run the next): see DriverChoice."""
+        return self._choice.current
+
+    @property
+    def drivers(self) -> tuple[str, ...]:
+        """The drivers this simulation may run (DriverChoice), the first its first choice."""
+        return self._choice.choices
 
     def _observe(self) -> None:
         if self._observed:
