@@ -454,6 +454,7 @@ def test_switching_drivers_between_launches_changes_no_bit(monkeypatch):
     from taichi_pbf.solver import simulation
 
     monkeypatch.setattr(simulation.DriverChoice, "TRY_AFTER", 0.0)
+    monkeypatch.setattr(simulation.DriverChoice, "TRY_STEPS", 1)
     monkeypatch.setattr(simulation.DriverChoice, "RETRY", 2)
     pos = np.stack(np.meshgrid(np.arange(40) * 0.5 + 4.0, np.arange(30) * 0.5 + 0.5), -1)
     pos = pos.reshape(-1, 2).astype(np.float32)

@@ -54,15 +54,19 @@ WIDTH_EPOCH = GRAVITY_CHUNK
 
 class DriverChoice:
     """Which driver runs each launch. Every driver computes the same bits, so a simulation may
-    switch between launches: with several to choose from (the CPU's default for simulations of
-    more than TEAM_MIN particles: the team, then per_sim or parallel) it starts with the first,
-    and once it has stepped for TRY_AFTER seconds it times the others over a few launches and
-    then runs the fastest, trying the others again every RETRY-th launch. A team of spinning
-    threads is the fastest on an idle machine and the slowest where another process takes one
-    of its cores (docs/performance.md), and which it is can change during a run; short runs
-    never pay for compiling a second driver's kernel."""
+    switch between launches. With several to choose from (the CPU's default where the machine
+    runs a team: the team first for simulations of more than TEAM_MIN particles, else
+    per_sim or parallel first, the team second) it starts with the first; once it has
+    stepped for TRY_AFTER seconds, within a call of `step` of at least TRY_STEPS steps, it
+    times the others over a few launches, then runs the fastest and tries the others again
+    every RETRY-th launch of such calls. A team of spinning threads is the fastest on an idle
+    machine and the slowest where another process takes one of its cores
+    (docs/performance.md), and which it is can change during a run. A caller stepping a frame
+    at a time (the main job, live mode) wants steady frames, not the pause of compiling a
+    second driver's kernel (about a second), and never gets it; short runs neither."""
 
     TRY_AFTER = 0.5  # seconds of stepping before trying the other drivers
+    TRY_STEPS = 256  # steps a call of `step` asks for before its launches may try them
     RETRY = 16
     TIMED = 2  # launches timed per driver (after the first, which may compile)
 
@@ -74,8 +78,10 @@ class DriverChoice:
         self._cost = {}  # seconds per particle-step, a moving average of the timed launches
         self._picks = 0
 
-    def pick(self) -> str:
-        if len(self.choices) > 1 and self._stepped >= self.TRY_AFTER:
+    def pick(self, steps: int) -> str:
+        """The driver for the next launch of a call of `step` for `steps` steps."""
+        if (len(self.choices) > 1 and self._stepped >= self.TRY_AFTER
+                and steps >= self.TRY_STEPS):
             self._picks += 1
             untimed = [c for c in self.choices if self._launches[c] <= self.TIMED]
             if untimed:
@@ -167,8 +173,12 @@ class Simulation:
             choices = ("parallel",)
         else:
             alone = "per_sim" if largest <= drivers.PER_SIM_MAX else "parallel"
-            team = largest > drivers.TEAM_MIN and drivers.team_size() > 1
-            choices = ("team", alone) if team else (alone,)
+            if drivers.team_size() < 2:
+                choices = (alone,)
+            elif largest > drivers.TEAM_MIN:
+                choices = ("team", alone)
+            else:
+                choices = (alone, "team")
         self._team = drivers.team_size() if "team" in choices else 0
         if "team" in choices and self._team < 2:
             raise ConfigError("driver: team needs a thread pool of at least 2 threads that "
@@ -312,7 +322,7 @@ class Simulation:
         done = 0
         observed = False
         while done < n:
-            driver = self._choice.pick()
+            driver = self._choice.pick(n)
             began = time.perf_counter()
             if driver == "team":
                 chunk = g[done:done + min(GRAVITY_CHUNK, WIDTH_EPOCH - self._steps % WIDTH_EPOCH)]
