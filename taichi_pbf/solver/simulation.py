@@ -55,8 +55,8 @@ WIDTH_EPOCH = GRAVITY_CHUNK
 class DriverChoice:
     """Which driver runs each launch. Every driver computes the same bits, so a simulation may
     switch between launches. With several to choose from (the CPU's default where the machine
-    runs a team: the team first for simulations of more than TEAM_MIN particles, else
-    per_sim or parallel first, the team second) it starts with the first; once it has
+    runs a team: the team first for simulations of more than TEAM_MIN particles, per_sim
+    first and the team second for a single smaller one) it starts with the first; once it has
     stepped for TRY_AFTER seconds, within a call of `step` of at least TRY_STEPS steps, it
     times the others over a few launches, then runs the fastest and tries the others again
     every RETRY-th launch of such calls. A team of spinning threads is the fastest on an idle
@@ -177,8 +177,10 @@ class Simulation:
                 choices = (alone,)
             elif largest > drivers.TEAM_MIN:
                 choices = ("team", alone)
-            else:
+            elif self.nsim == 1:
                 choices = (alone, "team")
+            else:  # small simulations on a thread each: parallel already, and no barriers
+                choices = (alone,)
         self._team = drivers.team_size() if "team" in choices else 0
         if "team" in choices and self._team < 2:
             raise ConfigError("driver: team needs a thread pool of at least 2 threads that "
