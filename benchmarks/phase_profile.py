@@ -3,6 +3,7 @@ before and after), on benchmarks/bench.py's pbf2d tank, plus cycles per neighbou
 
     python benchmarks/phase_profile.py --n 100000 --steps 20
     python benchmarks/phase_profile.py --n 100000 --steps 20 --loops   # per loop, profiler
+    python benchmarks/phase_profile.py --n 100000 --steps 20 --loops --driver team
     PYTHONPATH=/path/to/older/checkout python benchmarks/phase_profile.py --n 100000
 
 The second form profiles an older checkout (the solver before it became a package: phases
@@ -15,7 +16,9 @@ steps run by `Simulation.step` as usual: the time of every offloaded loop (Taich
 kernel's top-level loop, named kernel_cN_I_type), per step, grouped as the solver's loops (the
 lambda loop and the correction loop of a pass, the list fill, binning/sort/reorder, predict and
 finish) and "outside loops" (the wall time per step not spent in any profiled loop: launches,
-Python, thread-pool gaps). Prints LOOPS_JSON.
+Python, thread-pool gaps). Prints LOOPS_JSON. --driver team (or per_sim) profiles that driver
+instead: its launch is one task holding every loop, so only its total and "outside loops" are
+comparable with the parallel driver's rows.
 """
 
 from __future__ import annotations
@@ -85,13 +88,22 @@ TASK = re.compile(r"^(?P<kernel>.+?)_c\d+_\d+_kernel_(?P<index>\d+)_(?P<kind>\w+
 
 def pass_loops(tasks: dict[str, float]) -> dict[str, str]:
     """The pass kernel's two neighbour loops: its two heaviest parallel loops, the lambda loop
-    first in source order (the small loops around them differ between versions)."""
+    first in source order (the small loops around them differ between versions); and the
+    list fill."""
     found = [(t, int(m["index"]), name) for name, t in tasks.items()
              if (m := TASK.match(name)) and m["kernel"] == "jacobi_parallel"
              and m["kind"] == "range_for"]
     heaviest = sorted(sorted(found, reverse=True)[:2], key=lambda f: f[1])
-    return {name: group for (_t, _i, name), group in zip(heaviest, ("lambda loop", "delta loop"),
-                                                          strict=False)}
+    named = {name: group for (_t, _i, name), group in zip(heaviest, ("lambda loop", "delta loop"),
+                                                           strict=False)}
+    # The list fill: the rebuild kernel's last parallel loop (its serial parts differ between
+    # versions, and with them the loops' numbers).
+    rebuild = [(int(m["index"]), name) for name in tasks
+               if (m := TASK.match(name)) and m["kernel"] == "rebuild_parallel"
+               and m["kind"] == "range_for"]
+    if rebuild:
+        named[max(rebuild)[1]] = "list fill"
+    return named
 
 
 def loop_group(task: str) -> str:
@@ -101,17 +113,19 @@ def loop_group(task: str) -> str:
     m = TASK.match(task)
     if not m:
         return "other"
-    kernel, index = m["kernel"], int(m["index"])
+    kernel = m["kernel"]
     if kernel == "jacobi_parallel":
         return "pass, other"
     if kernel == "rebuild_parallel":
-        # rebuild(): 1 cells zeroed, 2 counted, 3 prefix sum, 4 scatter, 5 sort by id, 6-7
-        # gathers, then fill_list: 8 status reset, 9 the fill, 10 status updates
-        return "list fill" if index == 9 else "bin/sort/reorder"
+        # rebuild(): cells zeroed, counted, prefix sum, scatter, sort by id, two gathers, then
+        # fill_list (pass_loops names the fill)
+        return "bin/sort/reorder"
     if kernel == "relist":
         return "list fill"
     if kernel in ("predict_parallel", "finish_parallel"):
         return "predict+finish"
+    if kernel == "advance_team":
+        return "team launch (all loops)"
     return "other"
 
 
@@ -122,8 +136,7 @@ def profile_loops(sim, steps: int) -> dict:
     ti.sync()
     ti.profiler.clear_kernel_profiler_info()
     t0 = time.perf_counter()
-    for _ in range(steps):
-        sim.step(1, observe=False)
+    sim.step(steps, observe=False)  # (fewer than 256 steps: the driver never changes)
     ti.sync()
     wall = time.perf_counter() - t0
     prog = impl.get_runtime().prog
@@ -153,6 +166,9 @@ def main(argv=None) -> int:
     ap.add_argument("--skin", type=float, default=None, help="sim.skin (package only)")
     ap.add_argument("--loops", action="store_true",
                     help="per-loop breakdown with Taichi's kernel profiler (package only)")
+    ap.add_argument("--driver", default="parallel", choices=("parallel", "team", "per_sim"),
+                    help="with --loops: the driver (team and per_sim run every loop of a "
+                         "launch as one profiled task)")
     opts = ap.parse_args(argv)
     if opts.loops:
         os.environ["TI_KERNEL_PROFILER"] = "1"  # read by ti.init (runtime.init does not set it)
@@ -162,7 +178,8 @@ def main(argv=None) -> int:
 
     n = int(opts.n)
     over = {"sim.skin": opts.skin} if opts.skin is not None else None
-    sim = Simulation(matched_config(n, overrides=over), driver="parallel")
+    sim = Simulation(matched_config(n, overrides=over),
+                     driver=opts.driver if opts.loops else "parallel")
     sim.step(opts.warmup)
     if opts.loops:
         before = sim.list_rebuilds()
