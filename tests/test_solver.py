@@ -352,11 +352,12 @@ def test_walls_with_density_hold_the_nominal_depth():
 
 def test_every_driver_computes_the_same_steps():
     cfgs = [Config().replace({"sim.tensile_k": k}) for k in (0.0, 0.01, 0.05)]
+    cfgs.append(Config().replace({"sim.xsph": 0.05, "sim.vorticity": 0.05}))  # float sums
     per_sim, *others = (Simulation(cfgs, driver=d) for d in DRIVERS)
     for s in (per_sim, *others):
         s.step(40)
     for other in others:
-        for b in range(3):  # same operations in the same order: the same bits
+        for b in range(len(cfgs)):  # same operations in the same order: the same bits
             assert per_sim.positions(b).tobytes() == other.positions(b).tobytes()
             assert per_sim.velocities(b).tobytes() == other.velocities(b).tobytes()
         assert other.steps == 40

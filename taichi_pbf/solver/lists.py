@@ -21,10 +21,10 @@ table shrinks again after a start transient.
 
 Two folds. The Jacobi pass's (fold_pairs) is two loops: a branch-free one over the table's
 entries, which LLVM vectorises, and a cell scan for the particles that overflow. Their sums are
-fixed-point integers (phases.py), exact in any order, so the two loops, both drivers and any
+fixed-point integers (phases.py), exact in any order, so the two loops, every driver and any
 width give the same bits. The finish's velocity sums (vorticity, XSPH) and the tests' collect
-use fold_neighbours, one loop for both paths in float: it compiles to the same bits in both
-drivers, but its two paths need not round alike (with fast_math LLVM may sum the table's path
+use fold_neighbours, one loop for both paths in float: it compiles to the same bits in every
+driver, but its two paths need not round alike (with fast_math LLVM may sum the table's path
 in its own order), which is why the widths change at fixed steps only: then what a simulation
 computes depends on its own history alone, never on its batch or on how its steps are called.
 
@@ -250,7 +250,7 @@ def fold_neighbours(k: int, acc, body: ti.template(), src: int, width: int, st: 
     """Fold body over k's list neighbours (every particle within the list radius of it at the
     build), from the table, or, when its simulation's width was too narrow for k, from its 3 x 3
     build cells in the same order. One loop for both paths, for float sums: it compiles to the
-    same bits in both drivers' kernels (see the module's notes), and the body is compiled
+    same bits in every driver's kernel (see the module's notes), and the body is compiled
     once."""
     count = ids[IDS.count, k]
     b = ids[IDS.sim, k]
