@@ -39,7 +39,7 @@ from .phases import (
     reset_pass,
 )
 from .tables import IDS, INT, NO_FAIL, PARAM, STATE
-from .team import LOT, PATIENCE_PROBE, PATIENCE_RUN, TEAM_WORDS, Crew, lone, meet, stalled, start
+from .team import LONE, LOT, PATIENCE_PROBE, PATIENCE_RUN, TEAM_WORDS, Crew, meet, stalled, start
 
 DRIVERS = ("per_sim", "team", "parallel")
 # On the CPU a simulation of more than TEAM_MIN particles is shared by a team; up to it each
@@ -114,16 +114,16 @@ def _advance_kernel(serial: bool):
             b = task // spread
             if task % spread == 0:
                 while simi[b, INT.steps] < target:
-                    predict(simi[b, INT.steps] - base, b, b + 1, lone(), st, ids, cells, simf,
+                    predict(simi[b, INT.steps] - base, b, b + 1, LONE, st, ids, cells, simf,
                             simi, gseq)
                     iters = simi[b, INT.iterations]
                     for it in range(iters):
                         src, _dst = pass_rows(it)
                         if simi[b, INT.rebuild]:
-                            rebuild(src, width, b, b + 1, lone(), st, ids, nbr, cells, simf,
+                            rebuild(src, width, b, b + 1, LONE, st, ids, nbr, cells, simf,
                                     simi)
-                        jacobi_pass(it, width, b, b + 1, lone(), st, ids, nbr, cells, simf, simi)
-                    finish(STATE.ax + 2 * (iters % 2), width, b, b + 1, lone(), st, ids, nbr,
+                        jacobi_pass(it, width, b, b + 1, LONE, st, ids, nbr, cells, simf, simi)
+                    finish(STATE.ax + 2 * (iters % 2), width, b, b + 1, LONE, st, ids, nbr,
                            cells, simf, simi)
                 if observe:
                     measure(b, b + 1, st, ids, nbr, cells, simf, simi, obs)
@@ -184,7 +184,7 @@ def team_probe(size: int, cells: I1A) -> int:
 # phase before (predict, or the last pass) flagged a simulation whose list it outran.
 @ti.kernel
 def predict_parallel(st: F2A, ids: I2A, cells: I1A, simf: F2A, simi: I2A, gseq: V2A) -> int:
-    predict(0, 0, simi.shape[0], lone(), st, ids, cells, simf, simi, gseq)
+    predict(0, 0, simi.shape[0], LONE, st, ids, cells, simf, simi, gseq)
     return any_rebuild(simi)
 
 
@@ -192,20 +192,20 @@ def predict_parallel(st: F2A, ids: I2A, cells: I1A, simf: F2A, simi: I2A, gseq: 
 def rebuild_parallel(it: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A,
                      simi: I2A):
     src, _dst = pass_rows(it)
-    rebuild(src, width, 0, simi.shape[0], lone(), st, ids, nbr, cells, simf, simi)
+    rebuild(src, width, 0, simi.shape[0], LONE, st, ids, nbr, cells, simf, simi)
 
 
 @ti.kernel
 def jacobi_parallel(it: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A,
                     simi: I2A) -> int:
-    jacobi_pass(it, width, 0, simi.shape[0], lone(), st, ids, nbr, cells, simf, simi)
+    jacobi_pass(it, width, 0, simi.shape[0], LONE, st, ids, nbr, cells, simf, simi)
     return any_rebuild(simi)
 
 
 @ti.kernel
 def finish_parallel(passes: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A,
                     simf: F2A, simi: I2A) -> Status:
-    finish(STATE.ax + 2 * (passes % 2), width, 0, simi.shape[0], lone(), st, ids, nbr, cells,
+    finish(STATE.ax + 2 * (passes % 2), width, 0, simi.shape[0], LONE, st, ids, nbr, cells,
            simf, simi)
     return status(simi)
 
@@ -222,7 +222,7 @@ def bin_current(moved: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A,
     """Refresh the list of the current positions where it may be stale (a new simulation, new
     state, a new grid), exactly as a pass would; nothing else changes."""
     mark_current(moved, 0, simi.shape[0], st, ids, simf, simi)
-    rebuild(STATE.ax, width, 0, simi.shape[0], lone(), st, ids, nbr, cells, simf, simi)
+    rebuild(STATE.ax, width, 0, simi.shape[0], LONE, st, ids, nbr, cells, simf, simi)
     return status(simi)
 
 
@@ -230,7 +230,7 @@ def bin_current(moved: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A,
 def relist(width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A, simi: I2A):
     """Lay every list out again at new widths, from the same build: the same entries in the
     same order."""
-    fill_list(1, width, 0, simi.shape[0], lone(), st, ids, nbr, cells, simf, simi)
+    fill_list(1, width, 0, simi.shape[0], LONE, st, ids, nbr, cells, simf, simi)
 
 
 @ti.kernel

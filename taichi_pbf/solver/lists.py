@@ -39,7 +39,7 @@ import taichi as ti
 from .arrays import F2A, I1A, I2A, get, put, span
 from .sph import vec2
 from .tables import IDS, INT, INT32_TERMS, PARAM, STATE
-from .team import Crew, block, meet, solo
+from .team import block, meet, not_teamed, solo
 
 # Counting-sort scratch, kept in the first two slots of each particle's stretch of the
 # neighbour table (rebuilt right after the sort anyway): the table is at least 2 wide.
@@ -100,8 +100,8 @@ def mark_current(moved: int, b0: int, b1: int, st: F2A, ids: I2A, simf: F2A, sim
 
 
 @ti.func
-def rebuild(src: int, width: int, b0: int, b1: int, me: Crew, st: F2A, ids: I2A, nbr: I1A,
-            cells: I1A, simf: F2A, simi: I2A):
+def rebuild(src: int, width: int, b0: int, b1: int, me: ti.template(), st: F2A, ids: I2A,
+            nbr: I1A, cells: I1A, simf: F2A, simi: I2A):
     """For the flagged simulations: counting sort by cell of row src, every row rearranged into
     cell order, the build positions (lx, ly) taken, the list refilled (me: team.py)."""
     lo, hi = span(b0, b1, simi)
@@ -125,17 +125,11 @@ def rebuild(src: int, width: int, b0: int, b1: int, me: Crew, st: F2A, ids: I2A,
             nbr[k * width + SCRATCH_CELL] = cell
             ti.atomic_add(cells[cell], 1)
     meet(me, cells)
-    if solo(me):
-        ti.loop_config(serialize=True)
-        for b in range(b0, b1):
-            if simi[b, INT.rebuild]:
-                first = simi[b, INT.cell_offset]
-                last = first + simi[b, INT.nx] * simi[b, INT.ny]
-                end = simi[b, INT.offset]
-                for cell in range(first, last):
-                    end += cells[cell]
-                    cells[cell] = end
-                cells[last] = end
+    if ti.static(not_teamed(me)):
+        cell_ends(b0, b1, cells, simi)
+    else:
+        if solo(me):
+            cell_ends(b0, b1, cells, simi)
     meet(me, cells)
     for k in range(lo, hi):
         if simi[ids[IDS.sim, k], INT.rebuild]:
@@ -174,29 +168,61 @@ def rebuild(src: int, width: int, b0: int, b1: int, me: Crew, st: F2A, ids: I2A,
             ids[IDS.id, k] = nbr[k * width + SCRATCH_CELL]
     meet(me, cells)
     fill_list(0, width, b0, b1, me, st, ids, nbr, cells, simf, simi)
-    if solo(me):
-        ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
-        for b in range(b0, b1):
-            if simi[b, INT.rebuild]:
-                simi[b, INT.stale] = 0
-                simi[b, INT.rebuilds] += 1
+    if ti.static(not_teamed(me)):
+        count_rebuild(b0, b1, simi)
+    else:
+        if solo(me):
+            count_rebuild(b0, b1, simi)
     meet(me, cells)
 
 
 @ti.func
-def fill_list(every: int, width: int, b0: int, b1: int, me: Crew, st: F2A, ids: I2A,
-              nbr: I1A, cells: I1A, simf: F2A, simi: I2A):
+def cell_ends(b0: int, b1: int, cells: I1A, simi: I2A):
+    """For the flagged simulations, each cell's count becomes the end of its slots (an
+    inclusive prefix sum from the simulation's first slot; one thread)."""
+    ti.loop_config(serialize=True)
+    for b in range(b0, b1):
+        if simi[b, INT.rebuild]:
+            first = simi[b, INT.cell_offset]
+            last = first + simi[b, INT.nx] * simi[b, INT.ny]
+            end = simi[b, INT.offset]
+            for cell in range(first, last):
+                end += cells[cell]
+                cells[cell] = end
+            cells[last] = end
+
+
+@ti.func
+def count_rebuild(b0: int, b1: int, simi: I2A):
+    ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
+    for b in range(b0, b1):
+        if simi[b, INT.rebuild]:
+            simi[b, INT.stale] = 0
+            simi[b, INT.rebuilds] += 1
+
+
+@ti.func
+def clear_list_status(every: int, b0: int, b1: int, simi: I2A):
+    ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
+    for b in range(b0, b1):
+        if every or simi[b, INT.rebuild]:
+            simi[b, INT.overflow] = 0
+            simi[b, INT.longest] = 0
+
+
+@ti.func
+def fill_list(every: int, width: int, b0: int, b1: int, me: ti.template(), st: F2A,
+              ids: I2A, nbr: I1A, cells: I1A, simf: F2A, simi: I2A):
     """The list of every particle of the flagged simulations (every = 1: of all of them, from
     the last build, when the widths change): the particles within the list radius of its
     build position, in cell order; the count even where it exceeds the simulation's width."""
     lo, hi = span(b0, b1, simi)
     lo, hi = block(lo, hi, me)
-    if solo(me):
-        ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
-        for b in range(b0, b1):
-            if every or simi[b, INT.rebuild]:
-                simi[b, INT.overflow] = 0
-                simi[b, INT.longest] = 0
+    if ti.static(not_teamed(me)):
+        clear_list_status(every, b0, b1, simi)
+    else:
+        if solo(me):
+            clear_list_status(every, b0, b1, simi)
     meet(me, cells)
     for k in range(lo, hi):
         b = ids[IDS.sim, k]

@@ -32,7 +32,7 @@ from .tables import (
     PARAM,
     STATE,
 )
-from .team import Crew, block, meet, solo
+from .team import block, meet, not_teamed, solo
 
 # What each neighbour-loop body reads, by name (lists.fold_neighbours hands it through).
 PairArgs = ti.types.struct(h=ti.f32, h2=ti.f32, poly6=ti.f32, spiky=ti.f32)
@@ -72,13 +72,13 @@ def fail(simi: I2A, b: int, step: int, kind: int, who: int):
 # --- predict ---------------------------------------------------------------------------------
 
 @ti.func
-def predict(s: int, b0: int, b1: int, me: Crew, st: F2A, ids: I2A, cells: I1A, simf: F2A,
-            simi: I2A, gseq: V2A):
+def predict(s: int, b0: int, b1: int, me: ti.template(), st: F2A, ids: I2A, cells: I1A,
+            simf: F2A, simi: I2A, gseq: V2A):
     """x* into row a (gravity of this step: gseq[s, b]), flagging the lists it outran (me:
     team.py)."""
     lo, hi = span(b0, b1, simi)
     lo, hi = block(lo, hi, me)
-    if me.size == 1:  # a team's were reset by the last finish, or at its launch
+    if ti.static(not_teamed(me)):  # a team's were reset by the last finish, or at its launch
         reset_pass(0, b0, b1, simi)
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
@@ -182,8 +182,8 @@ def reset_pass(it: int, b0: int, b1: int, simi: I2A):
 
 
 @ti.func
-def jacobi_pass(it: int, width: int, b0: int, b1: int, me: Crew, st: F2A, ids: I2A, nbr: I1A,
-                cells: I1A, simf: F2A, simi: I2A):
+def jacobi_pass(it: int, width: int, b0: int, b1: int, me: ti.template(), st: F2A, ids: I2A,
+                nbr: I1A, cells: I1A, simf: F2A, simi: I2A):
     """Lambda for every particle, then every correction, from row src into row dst (a
     simulation with fewer iterations than `it` copies its positions through; me: team.py)."""
     src, dst = pass_rows(it)
@@ -217,8 +217,12 @@ def jacobi_pass(it: int, width: int, b0: int, b1: int, me: Crew, st: F2A, ids: I
             if bits > simi[b, lam_bits]:  # an atomic only where the maximum may grow
                 ti.atomic_max(simi[b, lam_bits], bits)
     meet(me, cells)
-    if solo(me):  # every member has decided this pass's rebuild and left the next pass's max
+    # Every member has decided this pass's rebuild and left the next pass's max.
+    if ti.static(not_teamed(me)):
         reset_pass(it + 1, b0, b1, simi)
+    else:
+        if solo(me):
+            reset_pass(it + 1, b0, b1, simi)
     meet(me, cells)
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
@@ -297,8 +301,8 @@ def neighbour_flows(b0: int, b1: int, simf: F2A):
 
 
 @ti.func
-def finish(fin: int, width: int, b0: int, b1: int, me: Crew, st: F2A, ids: I2A, nbr: I1A,
-           cells: I1A, simf: F2A, simi: I2A):
+def finish(fin: int, width: int, b0: int, b1: int, me: ti.template(), st: F2A, ids: I2A,
+           nbr: I1A, cells: I1A, simf: F2A, simi: I2A):
     """Velocities from row fin (vorticity needs every omega first), XSPH, wall reflection and
     viscous decay; commit x and x_prev and count the step (me: team.py)."""
     lo, hi = span(b0, b1, simi)
@@ -357,12 +361,21 @@ def finish(fin: int, width: int, b0: int, b1: int, me: Crew, st: F2A, ids: I2A, 
         i = ids[IDS.id, k]
         put(st, STATE.x, i, p)
         put(st, STATE.px, i, p - get(st, spare, k) * simf[ids[IDS.sim, k], PARAM.dt])
-    if solo(me):
-        ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
-        for b in range(b0, b1):
-            simi[b, INT.steps] += 1
-        reset_pass(0, b0, b1, simi)  # for the next step (a team's resets nowhere else)
+    if ti.static(not_teamed(me)):
+        end_step(b0, b1, simi)
+    else:
+        if solo(me):
+            end_step(b0, b1, simi)
     meet(me, cells)
+
+
+@ti.func
+def end_step(b0: int, b1: int, simi: I2A):
+    """Count the step, and reset the next step's first pass (a team resets nowhere else)."""
+    ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
+    for b in range(b0, b1):
+        simi[b, INT.steps] += 1
+    reset_pass(0, b0, b1, simi)
 
 
 # --- measuring and reading out ---------------------------------------------------------------

@@ -7,8 +7,9 @@ instead one task per thread for many steps: each member takes its own block of e
 range, and the members meet at a barrier between loops, a counter they spin on (about 2 us).
 
 A member is a `Crew` (t, size): member t of a team of `size`. The other drivers run the same
-phases as a lone member, Crew(0, 1): every loop is whole, nothing waits, and loops at a
-kernel's top level stay parallel loops.
+phases with LONE (None) for the member: the team's code is compiled out (`ti.static`), every
+loop is whole, nothing waits, and loops at a kernel's top level stay parallel loops (Vulkan's
+compiler fails on a top-level loop whose range a team would have computed).
 
 The barrier's words are the cell array's last TEAM_WORDS (simulation.py allocates them): the
 arrivals counter in a cache line of its own, a zero the spin reads its address through (so
@@ -35,31 +36,43 @@ LOT = 512
 PATIENCE_RUN, PATIENCE_PROBE = 36, 26
 
 
-@ti.func
-def lone() -> Crew:
-    return Crew(t=0, size=1)
+LONE = None
+
+
+def teamed(me) -> bool:
+    """Whether a phase runs as a team's member (Python, for `ti.static`: Taichi parses no
+    `is` in a kernel)."""
+    return me is not LONE
+
+
+def not_teamed(me) -> bool:
+    return me is LONE
 
 
 @ti.func
-def solo(me: Crew) -> bool:
-    """Whether member me does the work that one thread does for the team."""
+def solo(me: ti.template()) -> bool:
+    """Whether team member me does the work that one thread does for the team (a phase's
+    code: `if ti.static(not_teamed(me)): work` else `if solo(me): work`)."""
     return me.t == 0
 
 
 @ti.func
-def block(lo: int, hi: int, me: Crew):
+def block(lo: int, hi: int, me: ti.template()):
     """Member me's part of the range [lo, hi): contiguous, so that members write apart."""
-    size = (hi - lo + me.size - 1) // me.size
-    a = ti.min(lo + me.t * size, hi)
-    return a, ti.min(a + size, hi)
+    a, z = lo, hi
+    if ti.static(teamed(me)):
+        size = (hi - lo + me.size - 1) // me.size
+        a = ti.min(lo + me.t * size, hi)
+        z = ti.min(a + size, hi)
+    return a, z
 
 
 @ti.func
-def meet(me: Crew, cells: I1A):
+def meet(me: ti.template(), cells: I1A):
     """Wait until every member of me's team has arrived here. The counter's atomic add (a full
     fence on arrival) and the atomic read at the end order every write before the barrier
     before every read after it."""
-    if me.size > 1:
+    if ti.static(teamed(me)):
         base = cells.shape[0] - TEAM_WORDS
         arrived = ti.atomic_add(cells[base + ARRIVED], 1)
         goal = (arrived // me.size + 1) * me.size  # members arrive team by team
