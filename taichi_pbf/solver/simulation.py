@@ -54,16 +54,16 @@ WIDTH_EPOCH = GRAVITY_CHUNK
 
 class DriverChoice:
     """Which driver runs each launch. Every driver computes the same bits, so a simulation may
-    switch between launches. With several to choose from (the CPU's default where the machine
-    runs a team: the team first for simulations of more than TEAM_MIN particles, per_sim
-    first and the team second for a single smaller one) it starts with the first; once it has
-    stepped for TRY_AFTER seconds, within a call of `step` of at least TRY_STEPS steps, it
-    times the others over a few launches, then runs the fastest and tries the others again
-    every RETRY-th launch of such calls. A team of spinning threads is the fastest on an idle
-    machine and the slowest where another process takes one of its cores
-    (docs/performance.md), and which it is can change during a run. A caller stepping a frame
-    at a time (the main job, live mode) wants steady frames, not the pause of compiling a
-    second driver's kernel (about a second), and never gets it; short runs neither."""
+    switch between launches. With several to choose from (the CPU's default for simulations of
+    more than TEAM_MIN particles where the machine runs a team: the team, then per_sim or
+    parallel) it starts with the first; once it has stepped for TRY_AFTER seconds, within a
+    call of `step` of at least TRY_STEPS steps, it times the others over a few launches, then
+    runs the fastest and tries the others again every RETRY-th launch of such calls. A team of
+    spinning threads is the fastest on an idle machine and the slowest where another process
+    takes one of its cores (docs/performance.md), and which it is can change during a run. A
+    caller stepping a frame at a time (the main job, live mode) wants steady frames, not the
+    pause of compiling a second driver's kernel (about a second), and never gets it; short
+    runs neither."""
 
     TRY_AFTER = 0.5  # seconds of stepping before trying the other drivers
     TRY_STEPS = 256  # steps a call of `step` asks for before its launches may try them
@@ -173,13 +173,13 @@ class Simulation:
             choices = ("parallel",)
         else:
             alone = "per_sim" if largest <= drivers.PER_SIM_MAX else "parallel"
-            if drivers.team_size() < 2:
-                choices = (alone,)
-            elif largest > drivers.TEAM_MIN:
+            if largest > drivers.TEAM_MIN and drivers.team_size() > 1:
                 choices = ("team", alone)
-            elif self.nsim == 1:
-                choices = (alone, "team")
-            else:  # small simulations on a thread each: parallel already, and no barriers
+            else:
+                # Up to TEAM_MIN particles a simulation keeps a thread: a batch is parallel
+                # over its simulations already, and a team's 8 barriers a step weigh on a
+                # 128-particle patch (docs/performance.md: 39-45 k steps/s in one sitting,
+                # 25-39 k in another, 14-22 k with a core taken, against 30-35 k alone).
                 choices = (alone,)
         self._team = drivers.team_size() if "team" in choices else 0
         if "team" in choices and self._team < 2:
