@@ -147,7 +147,7 @@ def advance_team(size: int, passes: int, base: int, target: int, width: int, st:
     """Step every simulation up to `target` steps (gravity row = step - base), all together,
     each loop shared by a team of `size` threads (team.py)."""
     start(cells, PATIENCE_RUN)
-    reset_pass(0, 0, simi.shape[0], simi)  # then each finish resets it for the next step
+    reset_pass(0, 0, simi.shape[0], cells, simi)  # then each finish resets it for the next step
     ti.loop_config(block_dim=1)
     for task in range(size * LOT):
         if task % LOT == 0:

@@ -39,7 +39,7 @@ import taichi as ti
 from .arrays import F2A, I1A, I2A, get, put, span
 from .sph import vec2
 from .tables import IDS, INT, INT32_TERMS, PARAM, STATE
-from .team import block, meet, not_teamed, solo
+from .team import block, by_one, meet
 
 # Counting-sort scratch, kept in the first two slots of each particle's stretch of the
 # neighbour table (rebuilt right after the sort anyway): the table is at least 2 wide.
@@ -125,12 +125,7 @@ def rebuild(src: int, width: int, b0: int, b1: int, me: ti.template(), st: F2A, 
             nbr[k * width + SCRATCH_CELL] = cell
             ti.atomic_add(cells[cell], 1)
     meet(me, cells)
-    if ti.static(not_teamed(me)):
-        cell_ends(b0, b1, cells, simi)
-    else:
-        if solo(me):
-            cell_ends(b0, b1, cells, simi)
-    meet(me, cells)
+    by_one(me, cell_ends, 0, b0, b1, cells, simi)
     for k in range(lo, hi):
         if simi[ids[IDS.sim, k], INT.rebuild]:
             cell = nbr[k * width + SCRATCH_CELL]
@@ -168,16 +163,11 @@ def rebuild(src: int, width: int, b0: int, b1: int, me: ti.template(), st: F2A, 
             ids[IDS.id, k] = nbr[k * width + SCRATCH_CELL]
     meet(me, cells)
     fill_list(0, width, b0, b1, me, st, ids, nbr, cells, simf, simi)
-    if ti.static(not_teamed(me)):
-        count_rebuild(b0, b1, simi)
-    else:
-        if solo(me):
-            count_rebuild(b0, b1, simi)
-    meet(me, cells)
+    by_one(me, count_rebuild, 0, b0, b1, cells, simi)
 
 
 @ti.func
-def cell_ends(b0: int, b1: int, cells: I1A, simi: I2A):
+def cell_ends(_: int, b0: int, b1: int, cells: I1A, simi: I2A):
     """For the flagged simulations, each cell's count becomes the end of its slots (an
     inclusive prefix sum from the simulation's first slot; one thread)."""
     ti.loop_config(serialize=True)
@@ -193,7 +183,7 @@ def cell_ends(b0: int, b1: int, cells: I1A, simi: I2A):
 
 
 @ti.func
-def count_rebuild(b0: int, b1: int, simi: I2A):
+def count_rebuild(_: int, b0: int, b1: int, cells: I1A, simi: I2A):
     ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
     for b in range(b0, b1):
         if simi[b, INT.rebuild]:
@@ -202,7 +192,7 @@ def count_rebuild(b0: int, b1: int, simi: I2A):
 
 
 @ti.func
-def clear_list_status(every: int, b0: int, b1: int, simi: I2A):
+def clear_list_status(every: int, b0: int, b1: int, cells: I1A, simi: I2A):
     ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
     for b in range(b0, b1):
         if every or simi[b, INT.rebuild]:
@@ -218,12 +208,7 @@ def fill_list(every: int, width: int, b0: int, b1: int, me: ti.template(), st: F
     build position, in cell order; the count even where it exceeds the simulation's width."""
     lo, hi = span(b0, b1, simi)
     lo, hi = block(lo, hi, me)
-    if ti.static(not_teamed(me)):
-        clear_list_status(every, b0, b1, simi)
-    else:
-        if solo(me):
-            clear_list_status(every, b0, b1, simi)
-    meet(me, cells)
+    by_one(me, clear_list_status, every, b0, b1, cells, simi)
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         if every or simi[b, INT.rebuild]:

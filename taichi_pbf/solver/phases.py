@@ -32,7 +32,7 @@ from .tables import (
     PARAM,
     STATE,
 )
-from .team import block, meet, not_teamed, solo
+from .team import block, by_one, meet, not_teamed
 
 # What each neighbour-loop body reads, by name (lists.fold_neighbours hands it through).
 PairArgs = ti.types.struct(h=ti.f32, h2=ti.f32, poly6=ti.f32, spiky=ti.f32)
@@ -79,7 +79,7 @@ def predict(s: int, b0: int, b1: int, me: ti.template(), st: F2A, ids: I2A, cell
     lo, hi = span(b0, b1, simi)
     lo, hi = block(lo, hi, me)
     if ti.static(not_teamed(me)):  # a team's were reset by the last finish, or at its launch
-        reset_pass(0, b0, b1, simi)
+        reset_pass(0, b0, b1, cells, simi)
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         dt = simf[b, PARAM.dt]
@@ -172,7 +172,7 @@ def lambda_exp(bits: int) -> int:
 
 
 @ti.func
-def reset_pass(it: int, b0: int, b1: int, simi: I2A):
+def reset_pass(it: int, b0: int, b1: int, cells: I1A, simi: I2A):
     """Before pass `it` starts (one thread): its rebuild flags (lists.reset_flags) and its
     largest |lambda|."""
     reset_flags(it, b0, b1, simi)
@@ -218,12 +218,7 @@ def jacobi_pass(it: int, width: int, b0: int, b1: int, me: ti.template(), st: F2
                 ti.atomic_max(simi[b, lam_bits], bits)
     meet(me, cells)
     # Every member has decided this pass's rebuild and left the next pass's max.
-    if ti.static(not_teamed(me)):
-        reset_pass(it + 1, b0, b1, simi)
-    else:
-        if solo(me):
-            reset_pass(it + 1, b0, b1, simi)
-    meet(me, cells)
+    by_one(me, reset_pass, it + 1, b0, b1, cells, simi)
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         p = get(st, src, k)
@@ -361,21 +356,16 @@ def finish(fin: int, width: int, b0: int, b1: int, me: ti.template(), st: F2A, i
         i = ids[IDS.id, k]
         put(st, STATE.x, i, p)
         put(st, STATE.px, i, p - get(st, spare, k) * simf[ids[IDS.sim, k], PARAM.dt])
-    if ti.static(not_teamed(me)):
-        end_step(b0, b1, simi)
-    else:
-        if solo(me):
-            end_step(b0, b1, simi)
-    meet(me, cells)
+    by_one(me, end_step, 0, b0, b1, cells, simi)
 
 
 @ti.func
-def end_step(b0: int, b1: int, simi: I2A):
+def end_step(_: int, b0: int, b1: int, cells: I1A, simi: I2A):
     """Count the step, and reset the next step's first pass (a team resets nowhere else)."""
     ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
     for b in range(b0, b1):
         simi[b, INT.steps] += 1
-    reset_pass(0, b0, b1, simi)
+    reset_pass(0, b0, b1, cells, simi)
 
 
 # --- measuring and reading out ---------------------------------------------------------------

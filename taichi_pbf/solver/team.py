@@ -18,7 +18,7 @@ that the compiler cannot hoist the load out of the loop), and the stall flag.
 
 import taichi as ti
 
-from .arrays import I1A
+from .arrays import I1A, I2A
 
 Crew = ti.types.struct(t=ti.i32, size=ti.i32)
 
@@ -50,10 +50,16 @@ def not_teamed(me) -> bool:
 
 
 @ti.func
-def solo(me: ti.template()) -> bool:
-    """Whether team member me does the work that one thread does for the team (a phase's
-    code: `if ti.static(not_teamed(me)): work` else `if solo(me): work`)."""
-    return me.t == 0
+def by_one(me: ti.template(), work: ti.template(), arg: int, b0: int, b1: int, cells: I1A,
+           simi: I2A):
+    """work(arg, b0, b1, cells, simi), the part of a phase that one thread does for the team
+    (member 0), then a barrier; a lone member just does it."""
+    if ti.static(not_teamed(me)):
+        work(arg, b0, b1, cells, simi)
+    else:
+        if me.t == 0:
+            work(arg, b0, b1, cells, simi)
+    meet(me, cells)
 
 
 @ti.func
