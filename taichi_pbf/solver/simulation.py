@@ -186,7 +186,8 @@ class Simulation:
             raise ConfigError("driver: team needs a thread pool of at least 2 threads that "
                               "runs every member at once (drivers.team_size found none)")
         self._choice = DriverChoice(choices)
-        self._per_sim = "per_sim" in choices  # then observing is nearly free (in its launch)
+        # Observing is nearly free in a per-simulation launch: the default where it comes first.
+        self._per_sim = choices[0] == "per_sim"
         # Taichi runs a parallel loop of <= 512 iterations on one thread, and balances a few
         # thousand well: the per-simulation loop gets idle iterations between simulations.
         self._spread = 1 if self.nsim == 1 else -(-drivers.TASKS // self.nsim)
