@@ -94,12 +94,27 @@ def set_widths(simi: I2A) -> int:
 
 
 @ti.func
-def any_rebuild(simi: I2A) -> int:
+def any_rebuild(b0: int, b1: int, simi: I2A) -> int:
     found = 0
     ti.loop_config(serialize=True)
-    for b in range(simi.shape[0]):
+    for b in range(b0, b1):
         found = ti.max(found, simi[b, INT.rebuild])
     return found
+
+
+@ti.func
+def one_step(s: int, passes: int, width: int, b0: int, b1: int, me: ti.template(), st: F2A,
+             ids: I2A, nbr: I1A, cells: I1A, simf: F2A, simi: I2A, gseq: V2A):
+    """A step of simulations b0 .. b1-1 with gravity row s, inside a launch: `passes` passes
+    (their most; one with fewer copies its positions through), each after a rebuild when
+    flagged (me: team.py)."""
+    predict(s, b0, b1, me, st, ids, cells, simf, simi, gseq)
+    for it in range(passes):
+        src, _dst = pass_rows(it)
+        if any_rebuild(b0, b1, simi):
+            rebuild(src, width, b0, b1, me, st, ids, nbr, cells, simf, simi)
+        jacobi_pass(it, width, b0, b1, me, st, ids, nbr, cells, simf, simi)
+    finish(STATE.ax + 2 * (passes % 2), width, b0, b1, me, st, ids, nbr, cells, simf, simi)
 
 
 def _advance_kernel(serial: bool):
@@ -114,17 +129,8 @@ def _advance_kernel(serial: bool):
             b = task // spread
             if task % spread == 0:
                 while simi[b, INT.steps] < target:
-                    predict(simi[b, INT.steps] - base, b, b + 1, LONE, st, ids, cells, simf,
-                            simi, gseq)
-                    iters = simi[b, INT.iterations]
-                    for it in range(iters):
-                        src, _dst = pass_rows(it)
-                        if simi[b, INT.rebuild]:
-                            rebuild(src, width, b, b + 1, LONE, st, ids, nbr, cells, simf,
-                                    simi)
-                        jacobi_pass(it, width, b, b + 1, LONE, st, ids, nbr, cells, simf, simi)
-                    finish(STATE.ax + 2 * (iters % 2), width, b, b + 1, LONE, st, ids, nbr,
-                           cells, simf, simi)
+                    one_step(simi[b, INT.steps] - base, simi[b, INT.iterations], width, b,
+                             b + 1, LONE, st, ids, nbr, cells, simf, simi, gseq)
                 if observe:
                     measure(b, b + 1, st, ids, nbr, cells, simf, simi, obs)
         return status(simi)
@@ -152,17 +158,9 @@ def advance_team(size: int, passes: int, base: int, target: int, width: int, st:
     for task in range(size * LOT):
         if task % LOT == 0:
             me = Crew(t=task // LOT, size=size)
-            nsim = simi.shape[0]
             while simi[0, INT.steps] < target:
-                predict(simi[0, INT.steps] - base, 0, nsim, me, st, ids, cells, simf, simi,
-                        gseq)
-                for it in range(passes):
-                    src, _dst = pass_rows(it)
-                    if any_rebuild(simi):
-                        rebuild(src, width, 0, nsim, me, st, ids, nbr, cells, simf, simi)
-                    jacobi_pass(it, width, 0, nsim, me, st, ids, nbr, cells, simf, simi)
-                finish(STATE.ax + 2 * (passes % 2), width, 0, nsim, me, st, ids, nbr, cells,
-                       simf, simi)
+                one_step(simi[0, INT.steps] - base, passes, width, 0, simi.shape[0], me, st,
+                         ids, nbr, cells, simf, simi, gseq)
     got = status(simi)
     return TeamStatus(got[0], got[1], stalled(cells))
 
@@ -185,7 +183,7 @@ def team_probe(size: int, cells: I1A) -> int:
 @ti.kernel
 def predict_parallel(st: F2A, ids: I2A, cells: I1A, simf: F2A, simi: I2A, gseq: V2A) -> int:
     predict(0, 0, simi.shape[0], LONE, st, ids, cells, simf, simi, gseq)
-    return any_rebuild(simi)
+    return any_rebuild(0, simi.shape[0], simi)
 
 
 @ti.kernel
@@ -199,7 +197,7 @@ def rebuild_parallel(it: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1
 def jacobi_parallel(it: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A,
                     simi: I2A) -> int:
     jacobi_pass(it, width, 0, simi.shape[0], LONE, st, ids, nbr, cells, simf, simi)
-    return any_rebuild(simi)
+    return any_rebuild(0, simi.shape[0], simi)
 
 
 @ti.kernel
