@@ -57,7 +57,8 @@ def profile_package(sim, steps: int, timed) -> None:
             if stale:
                 timed("list rebuild", drivers.rebuild_parallel, it, sim._width, st, ids, nbr,
                       cells, simf, simi)
-            stale = timed("jacobi passes", drivers.jacobi_parallel, it, sim._width,
+            known = (sim._known,) if hasattr(sim, "_known") else ()  # older: no constants
+            stale = timed("jacobi passes", drivers.jacobi_parallel, it, sim._width, *known,
                           *sim._arrays())
         _failed, resize = timed("finish", drivers.finish_parallel, sim.max_iters, sim._width,
                                 *sim._arrays())

@@ -131,10 +131,11 @@ def run(cfg: Config, out_dir: Path | None = None, *, progress: bool = True) -> R
 
 
 def run_batch(cfgs: list[Config], out_dirs: list[Path], *, progress: bool = True,
-              previews: bool = True) -> list[RunResult]:
+              previews: bool = True, varying: tuple[str, ...] = ()) -> list[RunResult]:
     """Run compatible configs together, one run folder each. A simulation that fails is
     recorded (error.txt, RunResult.error naming the frame) and does not stop the others.
-    Memory, disk and the folders are checked first, and the folders held while it runs."""
+    Memory, disk and the folders are checked first, and the folders held while it runs.
+    `varying`: keys kept out of the kernels' constants (Simulation)."""
     for c in cfgs:
         if not isinstance(c, Config):
             raise ConfigError(f"run: expected a Config, got {type(c).__name__} (build one with "
@@ -142,11 +143,13 @@ def run_batch(cfgs: list[Config], out_dirs: list[Path], *, progress: bool = True
     out_dirs = [outputs.as_path(o) for o in out_dirs]
     with outputs.claim(out_dirs):
         need = resources.check_run(cfgs, out_dirs, previews=previews)
-        return _run_batch(cfgs, out_dirs, need, progress=progress, previews=previews)
+        return _run_batch(cfgs, out_dirs, need, progress=progress, previews=previews,
+                          varying=varying)
 
 
 def _run_batch(cfgs: list[Config], out_dirs: list[Path], need: resources.Estimate, *,
-               progress: bool, previews: bool) -> list[RunResult]:
+               progress: bool, previews: bool, varying: tuple[str, ...] = ()
+               ) -> list[RunResult]:
     if len({batch_key(c) for c in cfgs}) != 1:
         raise ConfigError("run_batch: configs differ in sim.arch, sim.dt, render.fps or "
                           "output.frames and cannot share one batched simulation")
@@ -154,7 +157,7 @@ def _run_batch(cfgs: list[Config], out_dirs: list[Path], need: resources.Estimat
     clock = {"setup": 0.0, "simulate": 0.0, "readback": 0.0, "leds": 0.0, "render": 0.0,
              "write": 0.0}
     outs = [Path(o) for o in out_dirs]
-    sim = Simulation(cfgs, checked=True)
+    sim = Simulation(cfgs, checked=True, varying=varying)
     stages = [led_stage(c) for c in cfgs]
     records = [Record(c, s, o, previews) for c, s, o in zip(cfgs, stages, outs, strict=True)]
     clock["setup"] = time.perf_counter() - t0

@@ -141,6 +141,23 @@ def test_tuning_keeps_the_state_and_reaches_the_solver():
     assert "not tunable live" in s.tune("sim.box", [4, 4])
 
 
+def test_no_slider_recompiles_the_solver():
+    # Live mode keeps its tunable keys out of the kernels' constants (solver/tables.py
+    # COMPILED_IN), so a slider never stalls a frame on a compile.
+    from taichi_pbf.solver import drivers
+
+    s = LiveSession(patch())
+    s.next_frame()
+    kernel = drivers.advance_alone._primal.compiled_kernels
+    seen = len(kernel)
+    assert "tensile_k" not in s.sim.constants and "scorr_exp" not in s.sim.constants
+    for key, value in (("sim.tensile_k", 0.05), ("sim.tensile_n", 2), ("sim.tensile_dq", 0.5),
+                       ("sim.clamp", -0.02), ("sim.iterations", 3)):
+        assert s.tune(key, value) is None
+        s.next_frame()
+    assert len(kernel) == seen
+
+
 def test_a_click_pushes_the_fluid_away_from_that_point():
     pushed, calm = LiveSession(patch()), LiveSession(patch())
     for s in (pushed, calm):

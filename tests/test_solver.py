@@ -8,7 +8,7 @@ import taichi as ti
 
 from taichi_pbf.config import Config
 from taichi_pbf.errors import SimulationError
-from taichi_pbf.solver import Simulation, sph
+from taichi_pbf.solver import Simulation, drivers, sph, tables
 
 DRIVERS = ("per_sim", "team", "parallel")
 
@@ -469,3 +469,94 @@ def test_switching_drivers_between_launches_changes_no_bit(monkeypatch):
     assert min(mixed._choice._launches.values()) >= 3  # both drivers ran several launches
     assert mixed.positions().tobytes() == alone.positions().tobytes()
     assert mixed.velocities().tobytes() == alone.velocities().tobytes()
+
+
+# --- the batch's constants (solver/tables.py: COMPILED_IN) --------------------------------------
+
+ALL_COMPILED_KEYS = tuple(sorted({f"sim.{k}" for keys in (*tables.COMPILED_IN.values(),
+                                                          *tables.COMPILED_IN_INT.values())
+                                  for k in keys}))
+
+
+def compiled(kernel) -> int:
+    """How many instances of a kernel this process compiled (or loaded) so far."""
+    return len(kernel._primal.compiled_kernels)
+
+
+@pytest.mark.parametrize("key, value", [
+    ("sim.h", 1.2), ("sim.mass", 0.3), ("sim.rest_density", 1.1), ("sim.tensile_k", 0.02),
+    ("sim.tensile_n", 3), ("sim.tensile_dq", 0.2), ("sim.dt", 0.005), ("sim.eps", 1e-5),
+    ("sim.clamp", -0.01), ("sim.restitution", 0.7)])
+def test_each_compiled_column_derives_from_the_keys_it_declares(key, value):
+    # A key outside a column's declared sources must not change it: else a batch that varies
+    # that key alone, or a caller that marks it varying, would keep a stale constant.
+    base, other = Config(), Config().replace({key: value})
+    rows = lambda c: (tables.param_row(c.sim), tables.int_row(  # noqa: E731
+        c.sim, n=1, offset=0, cell_offset=0, obstacles=(0, 0), pushes=(0, 0), base_width=2))
+    (f0, i0), (f1, i1) = rows(base), rows(other)
+    name = key.removeprefix("sim.")
+    for cols, declared, a, b in ((tables.PARAM, tables.COMPILED_IN, f0, f1),
+                                 (tables.INT, tables.COMPILED_IN_INT, i0, i1)):
+        for col, keys in declared.items():
+            i = cols.names.index(col)
+            if name not in keys:
+                assert a[i] == b[i], f"{col} changed with {key} but does not declare it"
+    # Marking the key varying keeps exactly the columns derived from it out.
+    together = tables.constants([f0, f1], [i0, i1])
+    apart = tables.constants([f0], [i0], varying=(name,))
+    for t, cols, declared in ((0, tables.PARAM, tables.COMPILED_IN),
+                              (1, tables.INT, tables.COMPILED_IN_INT)):
+        for col, keys in declared.items():
+            i = cols.names.index(col)
+            assert apart[t][i] == (None if name in keys else together[t][i])
+
+
+def test_constants_are_what_a_batch_shares_and_change_no_bit():
+    # The patch alone has every COMPILED_IN column as a constant; the same runs with none of
+    # them (every key varying) and in a batch that varies tensile_k give the same bits, on
+    # every driver, with and without XSPH, vorticity, obstacles and walls with density.
+    cfgs = [Config(), Config().replace({
+        "sim.h": 0.8, "sim.mass": 0.16, "sim.rest_density": 1.3, "sim.tensile_dq": 0.2,
+        "sim.tensile_k": 0.03, "sim.tensile_n": 3, "sim.xsph": 0.05, "sim.vorticity": 0.05,
+        "sim.wall_density": True, "scene.obstacles": [{"lower": [3.0, 0.0], "upper": [4.0, 2.0]}]})]
+    alone = Simulation(cfgs[0])
+    assert set(alone.constants) == set(tables.COMPILED_IN) | set(tables.COMPILED_IN_INT)
+    assert alone.constants["h"] == 1.0 and alone.constants["scorr_exp"] == -4
+    swept = Simulation([cfgs[0], cfgs[0].replace({"sim.tensile_k": 0.05})])
+    assert "tensile_k" not in swept.constants and "scorr_exp" not in swept.constants
+    assert swept.constants["poly6"] == alone.constants["poly6"]
+    assert Simulation(cfgs[0], varying=ALL_COMPILED_KEYS).constants == {}
+    for cfg in cfgs:
+        for driver in DRIVERS:
+            runs = [Simulation(cfg, driver=driver, varying=v) for v in ((), ALL_COMPILED_KEYS)]
+            for sim in runs:
+                sim.step(60)
+            assert runs[0].positions().tobytes() == runs[1].positions().tobytes()
+            assert runs[0].velocities().tobytes() == runs[1].velocities().tobytes()
+
+
+def test_kernels_compile_once_per_set_of_constants():
+    kernel = drivers.advance_alone
+    Simulation(Config()).step(1)
+    seen = compiled(kernel)
+    # Other scenes, boxes, gravity and solver keys outside COMPILED_IN: the same kernel.
+    same = Config().replace({"sim.box": [10.0, 6.0], "sim.dt": 0.005, "gravity.angle": -60,
+                             "scene.blocks": [{"origin": [1.0, 1.0], "count": [10, 10],
+                                               "spacing": 0.25}]})
+    Simulation(same).step(1)
+    assert compiled(kernel) == seen
+    Simulation(Config().replace({"sim.tensile_k": 0.0123})).step(1)  # new constants: one more
+    assert compiled(kernel) == seen + 1
+    # A varying key is read from the table: set_config changes it without a compile.
+    sim = Simulation(Config(), varying=("sim.tensile_k",))
+    sim.step(1)
+    seen = compiled(kernel)
+    sim.set_config(Config().replace({"sim.tensile_k": 0.0456}))
+    sim.step(1)
+    assert compiled(kernel) == seen
+    # A compiled-in one recompiles once, at the next step, and the run goes on from its state.
+    sim.set_config(Config().replace({"sim.tensile_k": 0.0456, "sim.mass": 0.26}))
+    assert sim.constants["mass"] == np.float32(0.26)
+    sim.step(1)
+    sim.step(1)
+    assert compiled(kernel) == seen + 1 and sim.steps == 4

@@ -247,6 +247,21 @@ def test_a_run_inside_a_batch_equals_the_same_config_alone(tmp_path):
     np.testing.assert_array_equal(a["wire"], b["wire"])
 
 
+def test_every_run_of_a_sequential_sweep_runs_the_same_kernel(tmp_path):
+    # One run at a time, each run's swept value would be a constant of its own kernel
+    # (solver/tables.py COMPILED_IN); the sweep keeps its swept keys varying instead.
+    from taichi_pbf.solver import drivers
+
+    compiled = drivers.advance_alone._primal.compiled_kernels
+    sw = quick_spec(grid={"sim.tensile_k": [0.0123, 0.0234, 0.0345]})
+    run_sweep(quick_spec(grid={"sim.tensile_k": [0.0456]}), tmp_path / "first",
+              executor="sequential", progress=False)
+    seen = len(compiled)
+    res = run_sweep(sw, tmp_path / "sweep", executor="sequential", progress=False)
+    assert res.counts["done"] == 3 and all(r["batch_size"] == 1 for r in res.rows)
+    assert len(compiled) == seen
+
+
 def test_outputs_of_a_sweep(tmp_path):
     sw = quick_spec(set=dict(QUICK, **{"render.gif": True}),
                     grid={"sim.tensile_k": [0.0, 0.05], "sim.iterations": [2, 3, 4]},

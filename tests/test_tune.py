@@ -51,11 +51,11 @@ def test_a_killed_tune_resumes_with_the_trials_of_an_unkilled_one(unkilled, tmp_
     real = study_mod._Local.map
     calls = []
 
-    def dies_in_the_second_batch(self, cfgs):
+    def dies_in_the_second_batch(self, cfgs, varying=()):
         calls.append(len(cfgs))
         if len(calls) == 2:
             raise KeyboardInterrupt  # as Ctrl-C or a kill would, with batch 2 asked
-        return real(self, cfgs)
+        return real(self, cfgs, varying)
 
     monkeypatch.setattr(study_mod._Local, "map", dies_in_the_second_batch)
     with pytest.raises(KeyboardInterrupt):

@@ -118,7 +118,7 @@ class LiveSession:
 
     def _start(self, cfg: Config) -> None:
         """A fresh simulation of the config's initial scene (kernels are compiled already)."""
-        self.sim = Simulation(cfg)
+        self.sim = Simulation(cfg, varying=tuple(SOLVER_TUNABLES))
         self.stage = led_stage(cfg)
         self.sim_frame0 = self.frame
         self.live_pushes: list[tuple] = []
@@ -364,7 +364,7 @@ class LiveSession:
 def _warm_up(cfg: Config) -> None:
     """Compile (or load from Taichi's cache) every kernel a frame uses, on a scratch simulation,
     so the first live frames are not late."""
-    scratch = Simulation(cfg)
+    scratch = Simulation(cfg, varying=tuple(SOLVER_TUNABLES))
     scratch.step(1, gravity=np.zeros((1, 2), np.float32))
     scratch.positions(), scratch.velocities(), scratch.diagnostics()
     led_stage(cfg).frame(scratch.positions(), scratch.velocities())

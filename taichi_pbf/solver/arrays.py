@@ -2,6 +2,8 @@
 
 The per-particle float state is a structure of arrays (`st[row, slot]`, tables.STATE), a 2D
 quantity occupying two consecutive rows; `get` and `put` read and write one as a vec2.
+`param` and `iparam` read a simulation's parameter, or the constant a batch compiled in for it
+(`known`: tables.constants, a template argument).
 """
 
 import taichi as ti
@@ -38,3 +40,29 @@ def span(b0: int, b1: int, simi: I2A):
 @ti.func
 def time_of(b: int, simf: F2A, simi: I2A) -> ti.f32:
     return ti.cast(simi[b, INT.steps], ti.f32) * simf[b, PARAM.dt]
+
+
+def _compiled(known, table: int, col: int):
+    return known[table][col]
+
+
+def _is_compiled(known, table: int, col: int) -> bool:
+    return known[table][col] is not None
+
+
+@ti.func
+def param(known: ti.template(), b: int, col: ti.template(), simf: F2A) -> ti.f32:
+    """Simulation b's PARAM column `col`: the batch's constant where it has one."""
+    if ti.static(_is_compiled(known, 0, col)):
+        return ti.cast(ti.static(_compiled(known, 0, col)), ti.f32)
+    else:
+        return simf[b, col]
+
+
+@ti.func
+def iparam(known: ti.template(), b: int, col: ti.template(), simi: I2A) -> ti.i32:
+    """Simulation b's INT column `col`: the batch's constant where it has one."""
+    if ti.static(_is_compiled(known, 1, col)):
+        return ti.cast(ti.static(_compiled(known, 1, col)), ti.i32)
+    else:
+        return simi[b, col]

@@ -103,25 +103,26 @@ def any_rebuild(b0: int, b1: int, simi: I2A) -> int:
 
 
 @ti.func
-def one_step(s: int, passes: int, width: int, b0: int, b1: int, me: ti.template(), st: F2A,
-             ids: I2A, nbr: I1A, cells: I1A, simf: F2A, simi: I2A, gseq: V2A):
+def one_step(s: int, passes: int, width: int, b0: int, b1: int, me: ti.template(),
+             known: ti.template(), st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A, simi: I2A,
+             gseq: V2A):
     """A step of simulations b0 .. b1-1 with gravity row s, inside a launch: `passes` passes
     (their most; one with fewer copies its positions through), each after a rebuild when
-    flagged (me: team.py)."""
+    flagged (me: team.py; known: the batch's constants, tables.constants)."""
     predict(s, b0, b1, me, st, ids, cells, simf, simi, gseq)
     for it in range(passes):
         src, _dst = pass_rows(it)
         if any_rebuild(b0, b1, simi):
             rebuild(src, width, b0, b1, me, st, ids, nbr, cells, simf, simi)
-        jacobi_pass(it, width, b0, b1, me, st, ids, nbr, cells, simf, simi)
+        jacobi_pass(it, width, b0, b1, me, known, st, ids, nbr, cells, simf, simi)
     finish(STATE.ax + 2 * (passes % 2), width, b0, b1, me, st, ids, nbr, cells, simf, simi)
 
 
 def _advance_kernel(serial: bool):
     @ti.kernel
-    def advance(spread: int, base: int, target: int, observe: int, width: int, st: F2A,
-                ids: I2A, nbr: I1A, cells: I1A, simf: F2A, simi: I2A, gseq: V2A,
-                obs: F2A) -> Status:
+    def advance(spread: int, base: int, target: int, observe: int, width: int,
+                known: ti.template(), st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A,
+                simi: I2A, gseq: V2A, obs: F2A) -> Status:
         """Step every simulation up to `target` steps (gravity row = step - base), then
         measure and read out when `observe`."""
         ti.loop_config(block_dim=1, serialize=serial)
@@ -130,7 +131,7 @@ def _advance_kernel(serial: bool):
             if task % spread == 0:
                 while simi[b, INT.steps] < target:
                     one_step(simi[b, INT.steps] - base, simi[b, INT.iterations], width, b,
-                             b + 1, LONE, st, ids, nbr, cells, simf, simi, gseq)
+                             b + 1, LONE, known, st, ids, nbr, cells, simf, simi, gseq)
                 if observe:
                     measure(b, b + 1, st, ids, nbr, cells, simf, simi, obs)
         return status(simi)
@@ -148,8 +149,9 @@ TeamStatus = ti.types.vector(3, ti.i32)  # Status, then whether the team's barri
 
 
 @ti.kernel
-def advance_team(size: int, passes: int, base: int, target: int, width: int, st: F2A, ids: I2A,
-                 nbr: I1A, cells: I1A, simf: F2A, simi: I2A, gseq: V2A) -> TeamStatus:
+def advance_team(size: int, passes: int, base: int, target: int, width: int, known: ti.template(),
+                 st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A, simi: I2A,
+                 gseq: V2A) -> TeamStatus:
     """Step every simulation up to `target` steps (gravity row = step - base), all together,
     each loop shared by a team of `size` threads (team.py)."""
     start(cells, PATIENCE_RUN)
@@ -159,8 +161,8 @@ def advance_team(size: int, passes: int, base: int, target: int, width: int, st:
         if task % LOT == 0:
             me = Crew(t=task // LOT, size=size)
             while simi[0, INT.steps] < target:
-                one_step(simi[0, INT.steps] - base, passes, width, 0, simi.shape[0], me, st,
-                         ids, nbr, cells, simf, simi, gseq)
+                one_step(simi[0, INT.steps] - base, passes, width, 0, simi.shape[0], me, known,
+                         st, ids, nbr, cells, simf, simi, gseq)
     got = status(simi)
     return TeamStatus(got[0], got[1], stalled(cells))
 
@@ -194,9 +196,9 @@ def rebuild_parallel(it: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1
 
 
 @ti.kernel
-def jacobi_parallel(it: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A,
-                    simi: I2A) -> int:
-    jacobi_pass(it, width, 0, simi.shape[0], LONE, st, ids, nbr, cells, simf, simi)
+def jacobi_parallel(it: int, width: int, known: ti.template(), st: F2A, ids: I2A, nbr: I1A,
+                    cells: I1A, simf: F2A, simi: I2A) -> int:
+    jacobi_pass(it, width, 0, simi.shape[0], LONE, known, st, ids, nbr, cells, simf, simi)
     return any_rebuild(0, simi.shape[0], simi)
 
 

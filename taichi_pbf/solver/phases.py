@@ -16,7 +16,7 @@ particles (the parallel driver), inside a per-simulation loop they run serially 
 
 import taichi as ti
 
-from .arrays import F2A, I1A, I2A, V2A, get, put, span, time_of
+from .arrays import F2A, I1A, I2A, V2A, get, iparam, param, put, span, time_of
 from .boundaries import lent_density, project, push_accel, reflect, touching
 from .lists import LIST_MARGIN, flag_if_outran, fold_neighbours, fold_pairs, reset_flags, scan_cells
 from .sph import ipow, poly6, spiky_grad, vec2
@@ -36,11 +36,11 @@ from .team import block, by_one, meet, not_teamed
 
 # What each neighbour-loop body reads, by name (lists.fold_neighbours hands it through).
 PairArgs = ti.types.struct(h=ti.f32, h2=ti.f32, poly6=ti.f32, spiky=ti.f32)
-LambdaArgs = ti.types.struct(h=ti.f32, h2=ti.f32, poly6=ti.f32, spiky=ti.f32, fixed_rho=ti.f32,
-                             fixed_grad=ti.f32, fixed_grad2=ti.f32)
+LambdaArgs = ti.types.struct(h=ti.f32, h2=ti.f32, poly6=ti.f32, spiky=ti.f32, m_rho0=ti.f32,
+                             fixed_rho=ti.f32, fixed_grad=ti.f32, fixed_grad2=ti.f32)
 DeltaArgs = ti.types.struct(h=ti.f32, h2=ti.f32, poly6=ti.f32, spiky=ti.f32, lam_k=ti.f32,
                             tensile_k=ti.f32, inv_w_dq=ti.f32, tensile_n=ti.i32,
-                            fixed_dx=ti.f32)
+                            fixed_dx=ti.f32, m_rho0=ti.f32)
 FlowArgs = ti.types.struct(h=ti.f32, h2=ti.f32, poly6=ti.f32, spiky=ti.f32, inv_dt=ti.f32,
                            v_k=vec2)
 CollectArgs = ti.types.struct(h2=ti.f32, slots=ti.i32)
@@ -172,6 +172,39 @@ def lambda_exp(bits: int) -> int:
 
 
 @ti.func
+def lambda_args(known: ti.template(), b: int, simf: F2A):
+    """What the lambda loop's terms read (known: the batch's constants, tables.constants)."""
+    h = param(known, b, PARAM.h, simf)
+    m_rho0 = param(known, b, PARAM.mass, simf) / param(known, b, PARAM.rest_density, simf)
+    return LambdaArgs(h=h, h2=h * h, poly6=param(known, b, PARAM.poly6, simf),
+                      spiky=param(known, b, PARAM.spiky, simf) * m_rho0, m_rho0=m_rho0,
+                      fixed_rho=param(known, b, PARAM.fixed_rho, simf),
+                      fixed_grad=param(known, b, PARAM.fixed_grad, simf),
+                      fixed_grad2=param(known, b, PARAM.fixed_grad2, simf))
+
+
+@ti.func
+def delta_args(known: ti.template(), b: int, lam: ti.f32, lam_bits: int, simf: F2A, simi: I2A):
+    """What the correction loop's terms read, for a particle of this lambda (lam_bits: the
+    column of the pass's largest |lambda|)."""
+    h = param(known, b, PARAM.h, simf)
+    # |pair| <= 2 max|lambda| < 2^pair_exp and |s_corr| < 2^scorr_exp, so a term
+    # (pair + s_corr) grad W is below 2^term_exp; the coincident push (pair alone) shares the
+    # scale.
+    pair_exp = lambda_exp(simi[b, lam_bits]) + 1
+    term_exp = ti.max(ti.max(pair_exp, iparam(known, b, INT.scorr_exp, simi)) + 1
+                      + iparam(known, b, INT.grad_exp, simi), pair_exp)
+    return DeltaArgs(h=h, h2=h * h, poly6=param(known, b, PARAM.poly6, simf),
+                     spiky=param(known, b, PARAM.spiky, simf), lam_k=lam,
+                     tensile_k=param(known, b, PARAM.tensile_k, simf),
+                     inv_w_dq=param(known, b, PARAM.inv_w_dq, simf),
+                     tensile_n=iparam(known, b, INT.tensile_n, simi),
+                     fixed_dx=pow2(DELTA_BITS - term_exp),
+                     m_rho0=param(known, b, PARAM.mass, simf)
+                     / param(known, b, PARAM.rest_density, simf))
+
+
+@ti.func
 def reset_pass(it: int, b0: int, b1: int, cells: I1A, simi: I2A):
     """Before pass `it` starts (one thread): its rebuild flags (lists.reset_flags) and its
     largest |lambda|."""
@@ -182,10 +215,11 @@ def reset_pass(it: int, b0: int, b1: int, cells: I1A, simi: I2A):
 
 
 @ti.func
-def jacobi_pass(it: int, width: int, b0: int, b1: int, me: ti.template(), st: F2A, ids: I2A,
-                nbr: I1A, cells: I1A, simf: F2A, simi: I2A):
+def jacobi_pass(it: int, width: int, b0: int, b1: int, me: ti.template(), known: ti.template(),
+                st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A, simi: I2A):
     """Lambda for every particle, then every correction, from row src into row dst (a
-    simulation with fewer iterations than `it` copies its positions through; me: team.py)."""
+    simulation with fewer iterations than `it` copies its positions through; me: team.py;
+    known: the batch's constants, tables.constants)."""
     src, dst = pass_rows(it)
     lo, hi = span(b0, b1, simi)
     lo, hi = block(lo, hi, me)
@@ -193,13 +227,7 @@ def jacobi_pass(it: int, width: int, b0: int, b1: int, me: ti.template(), st: F2
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         if it < simi[b, INT.iterations]:
-            hk = simf[b, PARAM.h]
-            m_rho0 = simf[b, PARAM.mass] / simf[b, PARAM.rest_density]
-            c = LambdaArgs(h=hk, h2=hk * hk, poly6=simf[b, PARAM.poly6],
-                           spiky=simf[b, PARAM.spiky] * m_rho0,
-                           fixed_rho=simf[b, PARAM.fixed_rho],
-                           fixed_grad=simf[b, PARAM.fixed_grad],
-                           fixed_grad2=simf[b, PARAM.fixed_grad2])
+            c = lambda_args(known, b, simf)
             acc = Fixed4(fixed32(poly6(0.0, c.h2, c.poly6), c.fixed_rho), 0, 0, 0)
             acc = fold_pairs(k, acc, Terms4(0, 0, 0, 0), lambda_terms, src, width, st, ids, nbr,
                              cells, simf, simi, c)
@@ -210,7 +238,7 @@ def jacobi_pass(it: int, width: int, b0: int, b1: int, me: ti.template(), st: F2
             gsum += lent_grad
             rho = ti.cast(acc[0], ti.f32) / c.fixed_rho
             grad2 = ti.cast(acc[3], ti.f32) / c.fixed_grad2
-            con = ti.max(rho * m_rho0 + lent_rho - 1.0, simf[b, PARAM.clamp])
+            con = ti.max(rho * c.m_rho0 + lent_rho - 1.0, simf[b, PARAM.clamp])
             lam = -con / (grad2 + gsum.norm_sqr() + simf[b, PARAM.eps])
             st[STATE.lam, k] = lam
             bits = ti.bit_cast(ti.abs(lam), ti.i32)
@@ -223,25 +251,14 @@ def jacobi_pass(it: int, width: int, b0: int, b1: int, me: ti.template(), st: F2
         b = ids[IDS.sim, k]
         p = get(st, src, k)
         if it < simi[b, INT.iterations]:
-            hk = simf[b, PARAM.h]
             lam = st[STATE.lam, k]
-            # |pair| <= 2 max|lambda| < 2^pair_exp and |s_corr| < 2^scorr_exp, so a term
-            # (pair + s_corr) grad W is below 2^term_exp; the coincident push (pair alone)
-            # shares the scale
-            pair_exp = lambda_exp(simi[b, lam_bits]) + 1
-            term_exp = ti.max(ti.max(pair_exp, simi[b, INT.scorr_exp]) + 1
-                              + simi[b, INT.grad_exp], pair_exp)
-            c = DeltaArgs(h=hk, h2=hk * hk, poly6=simf[b, PARAM.poly6], spiky=simf[b, PARAM.spiky],
-                          lam_k=lam, tensile_k=simf[b, PARAM.tensile_k],
-                          inv_w_dq=simf[b, PARAM.inv_w_dq], tensile_n=simi[b, INT.tensile_n],
-                          fixed_dx=pow2(DELTA_BITS - term_exp))
+            c = delta_args(known, b, lam, lam_bits, simf, simi)
             acc = fold_pairs(k, Fixed2(0, 0), Fixed2(0, 0), delta_terms, src, width, st,
                              ids, nbr, cells, simf, simi, c)
             t = time_of(b, simf, simi) + simf[b, PARAM.dt]
             lent_grad = get(st, dst, k)
-            m_rho0 = simf[b, PARAM.mass] / simf[b, PARAM.rest_density]
             corr = vec2(ti.cast(acc[0], ti.f32), ti.cast(acc[1], ti.f32)) / c.fixed_dx
-            dx = corr * m_rho0 + lam * lent_grad
+            dx = corr * c.m_rho0 + lam * lent_grad
             p += dx
             if nonfinite(p):
                 fail(simi, b, simi[b, INT.steps] + 1, KIND_NONFINITE, ids[IDS.id, k])

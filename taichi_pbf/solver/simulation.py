@@ -36,6 +36,7 @@ from .tables import (
     PARAM,
     PUSH,
     STATE,
+    constants,
     int_row,
     obstacle_row,
     param_row,
@@ -134,7 +135,7 @@ class Simulation:
     """
 
     def __init__(self, configs, *, arch: str | None = None, driver: str | None = None,
-                 checked: bool = False):
+                 checked: bool = False, varying: tuple[str, ...] = ()):
         """`driver`: "per_sim" (each simulation on one thread, many steps a launch), "team"
         (every loop shared by a team of threads, many steps a launch) or "parallel" (every
         phase a parallel loop over all particles, launches per step); default: on the CPU,
@@ -143,7 +144,10 @@ class Simulation:
         on a GPU (cuda, vulkan) always parallel, the only driver GPUs run
         (docs/performance.md). All three give the same bits.
         `checked`: the caller has already checked these configs' memory as one batch
-        (resources.check_run)."""
+        (resources.check_run).
+        `varying`: `sim` keys (e.g. "sim.tensile_k") never compiled into the kernels, even
+        where every simulation shares their value (`constants`): keys a caller will change
+        with set_config (live mode's) or vary between batches, so that no change recompiles."""
         configs = list(configs) if isinstance(configs, (list, tuple)) else [configs]
         if not configs:
             raise ConfigError("Simulation: needs at least one config")
@@ -160,6 +164,7 @@ class Simulation:
                               "the parallel driver; docs/performance.md says why)")
         self.configs = configs
         self.nsim = len(configs)
+        self._varying = tuple(k.removeprefix("sim.") for k in varying)
         starts = [initial_positions(c) for c in configs]
         self.counts = np.array([len(p) for p in starts], np.int64)
         self.offsets = np.concatenate([[0], np.cumsum(self.counts)]).astype(np.int64)
@@ -262,6 +267,7 @@ class Simulation:
         self._simf = _upload(ti.f32, np.array([r + [0.0] * (wide - len(r)) for r in rows],
                                               np.float32))
         self.max_iters = int(new[:, INT.iterations].max())
+        self._known = constants(simf, new, self._varying)
         return new
 
     def set_config(self, cfg, sim: int = 0) -> None:
@@ -331,7 +337,7 @@ class Simulation:
                 chunk = g[done:done + min(GRAVITY_CHUNK, WIDTH_EPOCH - self._steps % WIDTH_EPOCH)]
                 failed, resize, stall = drivers.advance_team(
                     self._team, self.max_iters, self._steps, self._steps + len(chunk),
-                    self._width, *self._arrays(), chunk)
+                    self._width, self._known, *self._arrays(), chunk)
                 if stall:
                     raise RuntimeError("the team driver's threads did not all run at once "
                                        "(a barrier timed out): use driver='per_sim' or "
@@ -342,7 +348,7 @@ class Simulation:
                 last = done + len(chunk) >= n
                 failed, resize = self._advance(
                     self._spread, self._steps, self._steps + len(chunk), int(observe and last),
-                    self._width, *self._arrays(), chunk, self._obs)
+                    self._width, self._known, *self._arrays(), chunk, self._obs)
                 ran = len(chunk)
             else:
                 failed, resize = self._step_parallel(g[done:done + 1])
@@ -373,7 +379,7 @@ class Simulation:
         for it in range(self.max_iters):
             if stale:
                 drivers.rebuild_parallel(it, self._width, st, ids, nbr, cells, simf, simi)
-            stale = drivers.jacobi_parallel(it, self._width, *self._arrays())
+            stale = drivers.jacobi_parallel(it, self._width, self._known, *self._arrays())
         return drivers.finish_parallel(self.max_iters, self._width, *self._arrays())
 
     def _retable(self) -> None:
@@ -436,6 +442,16 @@ class Simulation:
         return slice(int(self.offsets[sim]), int(self.offsets[sim + 1]))
 
     @property
+    def constants(self) -> dict[str, float | int]:
+        """The parameters compiled into the Jacobi pass's kernels as constants (tables.py:
+        those every simulation of the batch shares, but for `varying` keys'), by column name.
+        Kernels are compiled once per set of these values (then come from the offline cache),
+        and runs with the same set compute the same bits whatever their batch."""
+        floats, ints = self._known
+        return {**{n: v for n, v in zip(PARAM.names, floats, strict=True) if v is not None},
+                **{n: v for n, v in zip(INT.names, ints, strict=True) if v is not None}}
+
+    @property
     def driver(self) -> str:
         """The driver that ran the last launch (or will run the next): see DriverChoice."""
         return self._choice.current
@@ -449,7 +465,7 @@ class Simulation:
         if self._observed:
             return
         if self._per_sim:
-            self._advance(self._spread, self._steps, self._steps, 1, self._width,
+            self._advance(self._spread, self._steps, self._steps, 1, self._width, self._known,
                           *self._arrays(), np.zeros((1, self.nsim, 2), np.float32), self._obs)
         elif self._device_obs is not None:
             drivers.observe_parallel(*self._arrays(), self._device_obs)

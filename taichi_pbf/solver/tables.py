@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from ..geometry import grid_shape, list_radius
 
 
@@ -192,6 +194,46 @@ def int_row(s, *, n: int, offset: int, cell_offset: int, obstacles: tuple[int, i
         "stale": 1, "rebuild": 0, "rebuilds": 0, "lam_bits": 0, "lam_bits_odd": 0,
         **{name: 0 for name in INT.names if name.startswith("_")},
     })
+
+
+# The batch's constants. The Jacobi pass's parameters below are compiled into its kernels as
+# constants where every simulation of a batch has the same value (a sweep's swept ones stay
+# run-time values), each with the `sim` keys its value derives from. A kernel is compiled once
+# per set of such values (Simulation.constants) and kept in Taichi's offline cache. LLVM folds
+# them into the neighbour loops (1.06-1.09x, docs/performance.md). Left out, because compiled in
+# they changed bits under fast_math (LLVM reordered a sum or a product around the constant):
+# eps (the lambda denominator) and tensile_n (s_corr's power, at n = 3); and what the loops read
+# once per particle (dt, clamp, the walls). With these, a batch computes the bits its members
+# compute alone, and a run the bits it computes with no constant (tests/test_solver.py).
+COMPILED_IN = {
+    "h": ("h",), "mass": ("mass",), "rest_density": ("rest_density",),
+    "tensile_k": ("tensile_k",),
+    "poly6": ("h",), "spiky": ("h",), "inv_w_dq": ("h", "tensile_dq"),
+    "fixed_rho": ("h",), "fixed_grad": ("h", "mass", "rest_density"),
+    "fixed_grad2": ("h", "mass", "rest_density"),
+}
+COMPILED_IN_INT = {
+    "grad_exp": ("h",),
+    "scorr_exp": ("tensile_k", "tensile_n", "tensile_dq"),  # W(0) / W(dq h): no h
+}
+
+
+def constants(param_rows, int_rows, varying: tuple[str, ...] = ()) -> tuple[tuple, tuple]:
+    """The values compiled in, as (PARAM values, INT values), one entry per column: the
+    value every row shares (a float32's exact value), or None (read from the table at run
+    time: the rows differ, it derives from a `varying` key, or it is not in COMPILED_IN)."""
+    def shared(rows, names, declared, cast):
+        out = [None] * len(names)
+        for name, keys in declared.items():
+            col = names.index(name)
+            values = {cast(r[col]) for r in rows}
+            if len(values) == 1 and not set(keys) & set(varying):
+                out[col] = values.pop()
+        return tuple(out)
+
+    exact = lambda v: float(np.float32(v))  # noqa: E731 - the table holds float32s
+    return (shared(param_rows, PARAM.names, COMPILED_IN, exact),
+            shared(int_rows, INT.names, COMPILED_IN_INT, int))
 
 
 def obstacle_row(o) -> list:

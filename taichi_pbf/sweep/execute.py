@@ -59,23 +59,26 @@ def outcome_of(metrics: dict) -> dict:
 # --- one chunk of runs (in any process) ------------------------------------------------------
 
 
-def execute_runs(cfgs: list[Config], outs: list[Path], previews: bool) -> list[dict]:
+def execute_runs(cfgs: list[Config], outs: list[Path], previews: bool,
+                 varying: tuple[str, ...] = ()) -> list[dict]:
     """Run configs that share a batch key together; return one outcome per run. An exception
-    in a batch reruns its configs one by one, so it costs only the run that raised."""
+    in a batch reruns its configs one by one, so it costs only the run that raised.
+    `varying`: the swept keys, never compiled into the kernels (Simulation), so that every
+    chunk of a sweep runs the same kernels and computes what its runs would in any other."""
     for o in outs:
         if o.exists():
             shutil.rmtree(o)  # an unfinished folder of this run: start it afresh
         o.mkdir(parents=True)
     t0 = time.perf_counter()
     try:
-        results = run_batch(cfgs, outs, progress=False, previews=previews)
+        results = run_batch(cfgs, outs, progress=False, previews=previews, varying=varying)
         return [outcome_of(r.metrics) for r in results]
     except Exception as err:  # noqa: BLE001 - recorded, not swallowed
         if disk_full(err):  # every later run would fail alike: stop the sweep, in one line
             raise
         if len(cfgs) > 1:
             return [o for c, d in zip(cfgs, outs, strict=True)
-                    for o in execute_runs([c], [d], previews)]
+                    for o in execute_runs([c], [d], previews, varying)]
         return [record_exception(cfgs[0], outs[0], err, time.perf_counter() - t0)]
 
 
@@ -100,16 +103,16 @@ def run_chunk(payload: dict) -> list[dict]:
         cfgs = [Config(raw, name=name, base_dir=Path(base_dir))
                 for raw, name, base_dir, _ in payload["runs"]]
         outs = [Path(out) for *_, out in payload["runs"]]
-        return execute_runs(cfgs, outs, payload["previews"])
+        return execute_runs(cfgs, outs, payload["previews"], tuple(payload["varying"]))
 
 
 def _init_worker(arch: str) -> None:
     runtime.init(arch)
 
 
-def _payload(runs: list[PlannedRun], out: Path, previews: bool) -> dict:
+def _payload(runs: list[PlannedRun], out: Path, previews: bool, varying: list[str]) -> dict:
     root = out.resolve()
-    return {"arch": runs[0].config.sim.arch, "previews": previews,
+    return {"arch": runs[0].config.sim.arch, "previews": previews, "varying": list(varying),
             "runs": [(r.config.to_dict(), r.run_id, str(Path(r.config.base_dir).resolve()),
                       str(root / r.run_id)) for r in runs]}
 
@@ -195,7 +198,7 @@ def execute(sweep: Sweep, runs: list[PlannedRun], out: Path, executor: str,
         size = sweep.batch_size if executor == "batched" else 1
         for chunk in batch_groups(runs, size):
             outcomes = execute_runs([r.config for r in chunk], [out / r.run_id for r in chunk],
-                                    sweep.previews)
+                                    sweep.previews, tuple(sweep.swept))
             yield list(zip(chunk, outcomes, strict=True))
     elif executor == "processes":
         yield from _processes(sweep, runs, out, workers or os.cpu_count() or 1)
@@ -211,7 +214,7 @@ def _processes(sweep, runs, out, workers):
                                   mp_context=multiprocessing.get_context("spawn"),
                                   initializer=_init_worker, initargs=(arch,))
     try:
-        futures = {pool.submit(run_chunk, _payload(chunk, out, sweep.previews)): chunk
+        futures = {pool.submit(run_chunk, _payload(chunk, out, sweep.previews, sweep.swept)): chunk
                    for chunk in _worker_chunks(runs, sweep.batch_size, workers)}
         for fut in cf.as_completed(futures):
             chunk = futures[fut]
@@ -261,8 +264,9 @@ def _dask(sweep, runs, out, workers, scheduler):
         n = workers or max(1, sum(client.nthreads().values()))
         futures = {}
         for i, chunk in enumerate(_worker_chunks(runs, sweep.batch_size, n)):
-            fut = client.submit(run_chunk, _payload(chunk, out, sweep.previews), pure=False,
-                                key=f"taichi-pbf-{sweep.name}-{i}-{os.getpid()}-{time.time_ns()}")
+            key = f"taichi-pbf-{sweep.name}-{i}-{os.getpid()}-{time.time_ns()}"
+            fut = client.submit(run_chunk, _payload(chunk, out, sweep.previews, sweep.swept),
+                                pure=False, key=key)
             futures[fut.key] = (fut, chunk)
         for fut in as_completed([f for f, _ in futures.values()]):
             chunk = futures[fut.key][1]

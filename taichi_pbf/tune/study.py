@@ -51,11 +51,12 @@ _LIVE: set[str] = set()  # tokens of the tunes running in this process
 # --- evaluating trials (any process) ---------------------------------------------------------
 
 
-def evaluate(cfgs: list[Config]) -> list[dict]:
+def evaluate(cfgs: list[Config], varying: tuple[str, ...] = ()) -> list[dict]:
     """Simulate the configs (one batched Simulation per group of equal dt, fps and frames) and
     measure each as a run would, without writing anything: one outcome per config, {status,
     error, summary, clock}. The summary is a run's metrics.json summary, look metrics
-    included, so a front trial re-run with previews gives the same figures."""
+    included, so a front trial re-run with previews gives the same figures. `varying`: the
+    searched keys, never compiled into the kernels (Simulation), so that no batch recompiles."""
     from ..leds import LedStage  # noqa: F401 - imported with the run loop below
     from ..look import LookMeter, add_frames
     from ..metrics import flicker_of, frame_metrics, summary
@@ -72,7 +73,7 @@ def evaluate(cfgs: list[Config]) -> list[dict]:
         clock = {"setup": 0.0, "simulate": 0.0, "readback": 0.0, "leds": 0.0, "look": 0.0,
                  "summary": 0.0}
         try:
-            sim = Simulation(group)
+            sim = Simulation(group, varying=varying)
         except Exception as err:  # noqa: BLE001 - a trial that cannot start fails alone
             for k in members:
                 out[k] = _failed(f"{type(err).__name__}: {err}")
@@ -142,11 +143,11 @@ def evaluate_payload(payload: dict) -> list[dict]:
         runtime.init(payload["arch"])
         cfgs = [Config(raw, name=name, base_dir=Path(base)) for raw, name, base in
                 payload["runs"]]
-        return evaluate(cfgs)
+        return evaluate(cfgs, tuple(payload["varying"]))
 
 
-def _payload(cfgs: list[Config]) -> dict:
-    return {"arch": cfgs[0].sim.arch,
+def _payload(cfgs: list[Config], varying: tuple[str, ...]) -> dict:
+    return {"arch": cfgs[0].sim.arch, "varying": list(varying),
             "runs": [(c.to_dict(), c.name, str(Path(c.base_dir).resolve())) for c in cfgs]}
 
 
@@ -156,9 +157,9 @@ class _Local:
     def __init__(self, arch):
         runtime.init(arch)
 
-    def map(self, cfgs):
+    def map(self, cfgs, varying=()):
         with _lock:
-            return evaluate(cfgs)
+            return evaluate(cfgs, varying)
 
     def close(self):
         pass
@@ -177,9 +178,9 @@ class _Processes:
                                            mp_context=multiprocessing.get_context("spawn"),
                                            initializer=_init_worker, initargs=(arch,))
 
-    def map(self, cfgs):
+    def map(self, cfgs, varying=()):
         chunks = _chunks(cfgs, self.workers)
-        futures = [self.pool.submit(evaluate_payload, _payload(c)) for c in chunks]
+        futures = [self.pool.submit(evaluate_payload, _payload(c, varying)) for c in chunks]
         return [o for f in futures for o in f.result()]
 
     def close(self):
@@ -209,9 +210,9 @@ class _Dask:
             self.client = Client(self.cluster)
         self.workers = workers or max(1, sum(self.client.nthreads().values()))
 
-    def map(self, cfgs):
+    def map(self, cfgs, varying=()):
         chunks = _chunks(cfgs, self.workers)
-        futures = [self.client.submit(evaluate_payload, _payload(c), pure=False,
+        futures = [self.client.submit(evaluate_payload, _payload(c, varying), pure=False,
                                       key=f"taichi-pbf-tune-{uuid.uuid4().hex}")
                    for c in chunks]
         return [o for f in futures for o in f.result()]
@@ -438,7 +439,7 @@ def check_realisations(spec: TuneSpec, shown) -> dict:
             cfgs.append(realisation(base, r, spec.check["jitter"]))
             owner.append(t.number)
     runtime.init(cfgs[0].sim.arch)
-    outcomes = evaluate(cfgs)
+    outcomes = evaluate(cfgs, tuple(distributions(spec)))
     got: dict = {t.number: [(list(t.values), True, [])] for t in shown}
     for n, cfg, o in zip(owner, cfgs, outcomes, strict=True):
         if o["status"] != "done":
@@ -547,7 +548,7 @@ def _loop(spec, study, ex, want, token, progress, log):
                 timing["ask_tell_s"] += time.perf_counter() - t_ask
             t_eval = time.perf_counter()
             cfgs = [spec.config(v, name=f"trial-{n:04d}") for n, v in pending]
-            outcomes = ex.map(cfgs)
+            outcomes = ex.map(cfgs, tuple(dists))
             timing["evaluate_s"] += time.perf_counter() - t_eval
             t_tell = time.perf_counter()
             for (number, _), cfg, o in zip(pending, cfgs, outcomes, strict=True):
