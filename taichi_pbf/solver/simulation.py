@@ -3,10 +3,12 @@
 The particles of all simulations share one set of arrays (simulation b owns the index range
 [offset_b, offset_b + n_b)), and every parameter lives in per-simulation tables (tables.py), so
 a sweep of small patches is one set of kernel launches and a run is B = 1. All state is held in
-Taichi ndarrays passed to module-level kernels as arguments: kernels compile once per process
-(and come from the offline cache after that), whatever the parameters, particle counts or number
-of Simulation objects (a `@ti.data_oriented` class or a Python global read inside a kernel would
-recompile or, worse, freeze values; docs/performance.md).
+Taichi ndarrays passed to module-level kernels as arguments: kernels compile once per set of
+the batch's constants (tables.COMPILED_IN: the Jacobi pass's parameters every simulation
+shares, a template argument; `constants`, `varying`) and come from the offline cache after
+that, whatever the other parameters, particle counts or number of Simulation objects (a
+`@ti.data_oriented` class or a Python global read inside a kernel would recompile or, worse,
+freeze values; docs/performance.md).
 """
 
 from __future__ import annotations
