@@ -526,6 +526,7 @@ def test_constants_are_what_a_batch_shares_and_change_no_bit():
     assert "tensile_k" not in swept.constants and "scorr_exp" not in swept.constants
     assert swept.constants["poly6"] == alone.constants["poly6"]
     assert Simulation(cfgs[0], varying=ALL_COMPILED_KEYS).constants == {}
+    assert "tensile_n" not in Simulation(cfgs[1]).constants  # n = 3: tables.ONLY_WHERE
     for cfg in cfgs:
         for driver in DRIVERS:
             runs = [Simulation(cfg, driver=driver, varying=v) for v in ((), ALL_COMPILED_KEYS)]

@@ -200,11 +200,12 @@ def int_row(s, *, n: int, offset: int, cell_offset: int, obstacles: tuple[int, i
 # constants where every simulation of a batch has the same value (a sweep's swept ones stay
 # run-time values), each with the `sim` keys its value derives from. A kernel is compiled once
 # per set of such values (Simulation.constants) and kept in Taichi's offline cache. LLVM folds
-# them into the neighbour loops (1.06-1.09x, docs/performance.md). Left out, because compiled in
-# they changed bits under fast_math (LLVM reordered a sum or a product around the constant):
-# eps (the lambda denominator) and tensile_n (s_corr's power, at n = 3); and what the loops read
-# once per particle (dt, clamp, the walls). With these, a batch computes the bits its members
-# compute alone, and a run the bits it computes with no constant (tests/test_solver.py).
+# them into the neighbour loops (1.06-1.09x, docs/performance.md). Left out, because compiled
+# in they changed bits under fast_math (LLVM reordered a sum or a product around a constant):
+# eps (the lambda denominator), and tensile_n but for 2, 4 and 8 (ONLY_WHERE); and what the
+# loops read once per particle (dt, clamp, the walls). With these, a batch computes the bits
+# its members compute alone, and a run the bits it computes with no constant
+# (tests/test_solver.py).
 COMPILED_IN = {
     "h": ("h",), "mass": ("mass",), "rest_density": ("rest_density",),
     "tensile_k": ("tensile_k",),
@@ -215,7 +216,13 @@ COMPILED_IN = {
 COMPILED_IN_INT = {
     "grad_exp": ("h",),
     "scorr_exp": ("tensile_k", "tensile_n", "tensile_dq"),  # W(0) / W(dq h): no h
+    "tensile_n": ("tensile_n",),  # powers of two only (ONLY_WHERE)
 }
+# Where a column is compiled in only for some values. s_corr = -k (W inv_w_dq)^n: for n = 2,
+# 4, 8 the power is a chain of squarings, then one product with k, and LLVM had nothing to
+# reorder; at n = 1 it folded k inv_w_dq into one constant, at n = 3 it reordered x x^2 k:
+# other bits, each.
+ONLY_WHERE = {"tensile_n": lambda n: n in (2, 4, 8)}
 
 
 def constants(param_rows, int_rows, varying: tuple[str, ...] = ()) -> tuple[tuple, tuple]:
@@ -227,7 +234,8 @@ def constants(param_rows, int_rows, varying: tuple[str, ...] = ()) -> tuple[tupl
         for name, keys in declared.items():
             col = names.index(name)
             values = {cast(r[col]) for r in rows}
-            if len(values) == 1 and not set(keys) & set(varying):
+            if (len(values) == 1 and not set(keys) & set(varying)
+                    and ONLY_WHERE.get(name, lambda _v: True)(next(iter(values)))):
                 out[col] = values.pop()
         return tuple(out)
 
