@@ -152,7 +152,8 @@ def test_no_slider_recompiles_the_solver():
     seen = len(kernel)
     assert "tensile_k" not in s.sim.constants and "scorr_exp" not in s.sim.constants
     for key, value in (("sim.tensile_k", 0.05), ("sim.tensile_n", 2), ("sim.tensile_dq", 0.5),
-                       ("sim.clamp", -0.02), ("sim.iterations", 3)):
+                       ("sim.clamp", -0.02), ("sim.iterations", 3), ("sim.xsph", 0.05),
+                       ("sim.vorticity", 0.5), ("sim.reynolds", 100.0), ("sim.max_speed", 20.0)):
         assert s.tune(key, value) is None
         s.next_frame()
     assert len(kernel) == seen

@@ -486,7 +486,9 @@ def compiled(kernel) -> int:
 @pytest.mark.parametrize("key, value", [
     ("sim.h", 1.2), ("sim.mass", 0.3), ("sim.rest_density", 1.1), ("sim.tensile_k", 0.02),
     ("sim.tensile_n", 3), ("sim.tensile_dq", 0.2), ("sim.dt", 0.005), ("sim.eps", 1e-5),
-    ("sim.clamp", -0.01), ("sim.restitution", 0.7)])
+    ("sim.clamp", -0.01), ("sim.restitution", 0.7), ("sim.box", [10.0, 6.0]),
+    ("sim.reynolds", 50.0), ("sim.xsph", 0.1), ("sim.vorticity", 0.1), ("sim.max_speed", 20.0),
+    ("sim.skin", 0.3)])
 def test_each_compiled_column_derives_from_the_keys_it_declares(key, value):
     # A key outside a column's declared sources must not change it: else a batch that varies
     # that key alone, or a caller that marks it varying, would keep a stale constant.
@@ -513,12 +515,13 @@ def test_each_compiled_column_derives_from_the_keys_it_declares(key, value):
 
 def test_constants_are_what_a_batch_shares_and_change_no_bit():
     # The patch alone has every COMPILED_IN column as a constant; the same runs with none of
-    # them (every key varying) and in a batch that varies tensile_k give the same bits, on
-    # every driver, with and without XSPH, vorticity, obstacles and walls with density.
+    # them (every key varying) give the same bits, on every driver, with and without XSPH,
+    # vorticity, viscous decay, a speed limit, obstacles and walls with density.
     cfgs = [Config(), Config().replace({
         "sim.h": 0.8, "sim.mass": 0.16, "sim.rest_density": 1.3, "sim.tensile_dq": 0.2,
         "sim.tensile_k": 0.03, "sim.tensile_n": 3, "sim.xsph": 0.05, "sim.vorticity": 0.05,
-        "sim.wall_density": True, "scene.obstacles": [{"lower": [3.0, 0.0], "upper": [4.0, 2.0]}]})]
+        "sim.wall_density": True, "sim.reynolds": 200.0, "sim.max_speed": 8.0,
+        "scene.obstacles": [{"lower": [3.0, 0.0], "upper": [4.0, 2.0]}]})]
     alone = Simulation(cfgs[0])
     assert set(alone.constants) == set(tables.COMPILED_IN) | set(tables.COMPILED_IN_INT)
     assert alone.constants["h"] == 1.0 and alone.constants["scorr_exp"] == -4
@@ -540,8 +543,8 @@ def test_kernels_compile_once_per_set_of_constants():
     kernel = drivers.advance_alone
     Simulation(Config()).step(1)
     seen = compiled(kernel)
-    # Other scenes, boxes, gravity and solver keys outside COMPILED_IN: the same kernel.
-    same = Config().replace({"sim.box": [10.0, 6.0], "sim.dt": 0.005, "gravity.angle": -60,
+    # Other scenes, gravity and solver keys outside COMPILED_IN: the same kernel.
+    same = Config().replace({"sim.restitution": 0.7, "sim.clamp": -0.01, "gravity.angle": -60,
                              "scene.blocks": [{"origin": [1.0, 1.0], "count": [10, 10],
                                                "spacing": 0.25}]})
     Simulation(same).step(1)

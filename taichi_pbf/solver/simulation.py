@@ -33,6 +33,7 @@ from .tables import (
     INT,
     KIND_NONFINITE,
     NEVER,
+    NO_CONSTANTS,
     NO_FAIL,
     OBSTACLE,
     PARAM,
@@ -269,13 +270,17 @@ class Simulation:
         self._simf = _upload(ti.f32, np.array([r + [0.0] * (wide - len(r)) for r in rows],
                                               np.float32))
         self.max_iters = int(new[:, INT.iterations].max())
-        self._known = constants(simf, new, self._varying)
+        # GPUs compile none in (tables.py says why).
+        self._known = (NO_CONSTANTS if self.arch in runtime.GPU_ARCHS
+                       else constants(simf, new, self._varying))
         return new
 
     def set_config(self, cfg, sim: int = 0) -> None:
         """Replace simulation `sim`'s parameters (solver, box, obstacles, pushes, gravity) by a
         validated Config's, keeping its particles, their velocities and its step count: live
-        tuning, without recompiling. The particle count must stay the same."""
+        tuning. A change of a value compiled in (`constants`) compiles the kernels for the new
+        set once, at the next step (about a second; keys made `varying` never do). The
+        particle count must stay the same."""
         if particle_count(cfg) != self.counts[sim]:
             raise ConfigError(f"set_config: simulation {sim} has {self.counts[sim]} particles, "
                              f"the new config {particle_count(cfg)}")
@@ -445,8 +450,8 @@ class Simulation:
 
     @property
     def constants(self) -> dict[str, float | int]:
-        """The parameters compiled into the Jacobi pass's kernels as constants (tables.py:
-        those every simulation of the batch shares, but for `varying` keys'), by column name.
+        """The parameters compiled into the kernels as constants (tables.py: those every
+        simulation of the batch shares, but for `varying` keys'; none on a GPU), by column.
         Kernels are compiled once per set of these values (then come from the offline cache),
         and runs with the same set compute the same bits whatever their batch."""
         floats, ints = self._known

@@ -196,16 +196,17 @@ def int_row(s, *, n: int, offset: int, cell_offset: int, obstacles: tuple[int, i
     })
 
 
-# The batch's constants. The Jacobi pass's parameters below are compiled into its kernels as
-# constants where every simulation of a batch has the same value (a sweep's swept ones stay
-# run-time values), each with the `sim` keys its value derives from. A kernel is compiled once
-# per set of such values (Simulation.constants) and kept in Taichi's offline cache. LLVM folds
-# them into the neighbour loops (1.06-1.09x, docs/performance.md). Left out, because compiled
-# in they changed bits under fast_math (LLVM reordered a sum or a product around a constant):
-# eps (the lambda denominator), and tensile_n but for 2, 4 and 8 (ONLY_WHERE); and what the
-# loops read once per particle (dt, clamp, the walls). With these, a batch computes the bits
-# its members compute alone, and a run the bits it computes with no constant
-# (tests/test_solver.py).
+# The batch's constants. The Jacobi pass's parameters below are compiled into the CPU's
+# kernels as constants where every simulation of a batch has the same value (a sweep's swept
+# ones stay run-time values), each with the `sim` keys its value derives from. A kernel is
+# compiled once per set of such values (Simulation.constants) and kept in Taichi's offline
+# cache. LLVM folds them into the neighbour loops (the patch 1.08x, 256 patches 1.07x,
+# docs/performance.md). Left out, because compiled in they changed bits under fast_math (LLVM
+# reordered a sum or a product around a constant): eps (the lambda denominator), and
+# tensile_n but for 2, 4 and 8 (ONLY_WHERE). With these, a batch computes the bits its members
+# compute alone, and a run the bits it computes with no constant (tests/test_solver.py). GPUs
+# get none: on Vulkan (lavapipe) constants in the finish (XSPH and vorticity off) gave a batch
+# member other bits than the same config alone, and no GPU here measures what they would gain.
 COMPILED_IN = {
     "h": ("h",), "mass": ("mass",), "rest_density": ("rest_density",),
     "tensile_k": ("tensile_k",),
@@ -223,6 +224,9 @@ COMPILED_IN_INT = {
 # reorder; at n = 1 it folded k inv_w_dq into one constant, at n = 3 it reordered x x^2 k:
 # other bits, each.
 ONLY_WHERE = {"tensile_n": lambda n: n in (2, 4, 8)}
+
+
+NO_CONSTANTS = ((None,) * len(PARAM), (None,) * len(INT))
 
 
 def constants(param_rows, int_rows, varying: tuple[str, ...] = ()) -> tuple[tuple, tuple]:
