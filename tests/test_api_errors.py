@@ -25,6 +25,7 @@ GRID = {"grid": {"sim.iterations": [1, 2]}}
      "leds.colors[100000]: [1, 2] is not [r, g, b]"),
     (lambda: Config().replace({"sim.h": [[[[1]]]]}), "sim.h: [[[[...]]]] is not a number"),
     (lambda: run({"sim": {}}, "/tmp/never"), "run: expected a Config, got dict"),
+    (lambda: Simulation(Config(), varying="sim.tensile_k"), "varying: 'sim.tensile_k' is not"),
     (lambda: run(Config(), 12), "--out: 12 is not a folder path"),
     (lambda: run(Config(), "/proc/never/made"), "--out /proc/never/made: cannot create"),
     (lambda: run_batch([Config(), Config({"sim": {"dt": 0.02}})], ["/tmp/a", "/tmp/b"]),

@@ -154,6 +154,9 @@ class Simulation:
         configs = list(configs) if isinstance(configs, (list, tuple)) else [configs]
         if not configs:
             raise ConfigError("Simulation: needs at least one config")
+        if isinstance(varying, str) or not all(isinstance(k, str) for k in varying):
+            raise ConfigError(f"varying: {varying!r:.60} is not a sequence of keys "
+                              "(e.g. ('sim.tensile_k',))")
         if driver not in (None, *drivers.DRIVERS):
             raise ConfigError(f"driver: {driver!r} is not one of {', '.join(drivers.DRIVERS)}")
         if not checked:
