@@ -51,18 +51,22 @@ def _is_compiled(known, table: int, col: int) -> bool:
 
 
 @ti.func
+def _entry(known: ti.template(), t: ti.template(), b: int, col: ti.template(),
+           table: ti.template(), dtype: ti.template()):
+    """Row b, column `col` of table t (0: PARAM in simf, 1: INT in simi), or its constant."""
+    if ti.static(_is_compiled(known, t, col)):
+        return ti.cast(ti.static(_compiled(known, t, col)), dtype)
+    else:
+        return table[b, col]
+
+
+@ti.func
 def param(known: ti.template(), b: int, col: ti.template(), simf: F2A) -> ti.f32:
     """Simulation b's PARAM column `col`: the batch's constant where it has one."""
-    if ti.static(_is_compiled(known, 0, col)):
-        return ti.cast(ti.static(_compiled(known, 0, col)), ti.f32)
-    else:
-        return simf[b, col]
+    return _entry(known, 0, b, col, simf, ti.f32)
 
 
 @ti.func
 def iparam(known: ti.template(), b: int, col: ti.template(), simi: I2A) -> ti.i32:
     """Simulation b's INT column `col`: the batch's constant where it has one."""
-    if ti.static(_is_compiled(known, 1, col)):
-        return ti.cast(ti.static(_compiled(known, 1, col)), ti.i32)
-    else:
-        return simi[b, col]
+    return _entry(known, 1, b, col, simi, ti.i32)
