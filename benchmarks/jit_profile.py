@@ -1,0 +1,175 @@
+"""Where the time goes inside one launch: perf samples of Taichi's JIT code, per hot address
+range (in practice a loop), for the per-simulation driver, whose steps are one launch that
+Taichi's kernel profiler sees as a single task.
+
+    python benchmarks/jit_profile.py                       # the patch, 6 s of stepping
+    python benchmarks/jit_profile.py --seconds 10 --top 10
+    python benchmarks/jit_profile.py --set sim.skin=0.1    # any Config override
+    PYTHONPATH=/path/to/other/checkout python benchmarks/jit_profile.py
+
+Needs Linux perf (Debian: linux-perf; kernel.perf_event_paranoid <= 2) and objdump (binutils).
+A child process steps the patch for --seconds under `perf record` (cpu-clock, 5 kHz), then
+copies its executable anonymous mappings (the JIT code) to files. Samples are grouped into
+address ranges (gaps under 48 bytes); each is printed with its share of the JIT samples and an
+instruction summary from objdump: vector width, gathers, square roots, divisions and integer
+adds, enough to tell the lambda loop (8-wide, 2 gathers, int32 adds) from the correction loop
+(4-wide floats, 3 gathers, int64 adds) and their scalar tails. Prints JIT_PROFILE_JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections import Counter
+from pathlib import Path
+
+GAP = 48  # bytes: samples closer than this belong to one range
+
+
+def child(out: Path, seconds: float, overrides: dict) -> None:
+    import taichi as ti
+
+    from taichi_pbf.config import Config
+    from taichi_pbf.solver import Simulation
+
+    sim = Simulation(Config().replace({"sim.arch": "cpu", **overrides}))
+    sim.step(400)
+    ti.sync()
+    t0 = time.perf_counter()
+    steps = 0
+    while time.perf_counter() - t0 < seconds:
+        sim.step(3000)
+        steps += 3000
+    ti.sync()
+    rate = steps / (time.perf_counter() - t0)
+    rows = []
+    with open("/proc/self/maps") as maps, open("/proc/self/mem", "rb") as mem:
+        for line in maps:
+            fields = line.split()
+            if "x" not in fields[1] or len(fields) > 5:  # executable and anonymous only
+                continue
+            lo, hi = (int(v, 16) for v in fields[0].split("-"))
+            mem.seek(lo)
+            path = out / f"jit_{lo:x}.bin"
+            path.write_bytes(mem.read(hi - lo))
+            rows.append({"lo": lo, "hi": hi, "file": str(path)})
+    (out / "regions.json").write_text(json.dumps({"regions": rows, "steps_per_s": rate}))
+
+
+def ranges(ips: Counter) -> list[tuple[int, int, int]]:
+    """(first, last, samples) of each run of sampled addresses with gaps under GAP bytes,
+    hottest first."""
+    addrs = sorted(ips)
+    if not addrs:
+        return []
+    out, first, last = [], addrs[0], addrs[0]
+    total = ips[first]
+    for a in addrs[1:]:
+        if a - last < GAP:
+            last, total = a, total + ips[a]
+        else:
+            out.append((first, last, total))
+            first, last, total = a, a, ips[a]
+    out.append((first, last, total))
+    return sorted(out, key=lambda r: -r[2])
+
+
+def summary(asm: list[str]) -> dict:
+    """What a range's instructions do, counted from objdump's mnemonics and operands."""
+    text = "\n".join(asm)
+    packed = [line for line in asm if re.search(r"\bv\w+p[sd]\b", line)]
+    return {
+        "instructions": len(asm),
+        "width": ("8 floats (ymm)" if any("%ymm" in line for line in packed)
+                  else "4 floats (xmm)" if packed else "scalar"),
+        "gathers": len(re.findall(r"gather", text)),
+        "sqrt": len(re.findall(r"sqrt", text)),
+        "div": len(re.findall(r"\bv?div", text)),
+        "int32_adds": len(re.findall(r"\bvpaddd\b", text)),
+        "int64_adds": len(re.findall(r"\bvpaddq\b", text)),
+    }
+
+
+def disassemble(region: dict, lo: int, hi: int) -> list[str]:
+    cmd = ["objdump", "-D", "-b", "binary", "-m", "i386:x86-64", f"--adjust-vma={region['lo']:#x}",
+           f"--start-address={lo:#x}", f"--stop-address={hi + 16:#x}", region["file"]]
+    lines = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.splitlines()
+    return [line.split("\t")[2] for line in lines if line.count("\t") >= 2 and ":" in line]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seconds", type=float, default=6.0)
+    ap.add_argument("--top", type=int, default=8, help="hot ranges to print")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a Config override (YAML value), e.g. sim.skin=0.1")
+    ap.add_argument("--child", help=argparse.SUPPRESS)
+    opts = ap.parse_args(argv)
+    import yaml
+
+    overrides = {k: yaml.safe_load(v) for k, v in (s.split("=", 1) for s in opts.set)}
+    if opts.child:
+        child(Path(opts.child), opts.seconds, overrides)
+        return 0
+    from taichi_pbf.config import Config
+    from taichi_pbf.errors import ConfigError
+
+    try:
+        Config().replace(overrides)
+    except ConfigError as err:
+        print(f"jit_profile: {err}", file=sys.stderr)
+        return 2
+    for tool in ("perf", "objdump"):
+        if shutil.which(tool) is None:
+            print(f"jit_profile: {tool} not found (Debian: apt-get install linux-perf binutils)",
+                  file=sys.stderr)
+            return 2
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp)
+        cmd = [sys.executable, __file__, "--child", tmp, "--seconds", str(opts.seconds),
+               *[a for s in opts.set for a in ("--set", s)]]
+        recorded = subprocess.run(["perf", "record", "-q", "-F", "5000", "-o",
+                                   str(out / "perf.data"), *cmd], stdout=subprocess.DEVNULL)
+        if recorded.returncode or not (out / "regions.json").is_file():
+            print("jit_profile: the profiled process failed (perf record exit status "
+                  f"{recorded.returncode}; is kernel.perf_event_paranoid <= 2?)", file=sys.stderr)
+            return 1
+        script = subprocess.run(["perf", "script", "-i", str(out / "perf.data"), "-F", "ip,dso"],
+                                capture_output=True, text=True, check=True).stdout
+        info = json.loads((out / "regions.json").read_text())
+        dsos, ips = Counter(), Counter()
+        for line in script.splitlines():
+            fields = line.split()
+            if len(fields) < 2:
+                continue
+            dso = fields[1].strip("()")
+            jit = "/perf-" in dso or dso.startswith("[JIT]") or dso == "[unknown]"
+            dsos["JIT code" if jit else Path(dso).name] += 1
+            if jit:
+                ips[int(fields[0], 16)] += 1
+        jit_total = sum(ips.values())
+        print(f"patch{' ' + ' '.join(opts.set) if opts.set else ''}: "
+              f"{info['steps_per_s'] / 1e3:.1f} k steps/s under perf; samples: "
+              + ", ".join(f"{name} {100 * n / sum(dsos.values()):.1f}%"
+                          for name, n in dsos.most_common(4)))
+        rows = []
+        for lo, hi, n in ranges(ips)[:opts.top]:
+            region = next((r for r in info["regions"] if r["lo"] <= lo < r["hi"]), None)
+            row = {"range": f"{lo:#x}-{hi:#x}", "bytes": hi - lo, "share": n / jit_total,
+                   **(summary(disassemble(region, lo, hi)) if region else {})}
+            rows.append(row)
+            print(f"{100 * row['share']:5.1f}%  {hi - lo:5d} B  " + ", ".join(
+                f"{k} {v}" for k, v in row.items() if k not in ("range", "bytes", "share")))
+        print("JIT_PROFILE_JSON " + json.dumps({"steps_per_s": info["steps_per_s"],
+                                                "samples": dict(dsos), "ranges": rows}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
