@@ -107,6 +107,12 @@ SIM = Section("sim", "Solver: Position Based Fluids (Macklin & Mueller 2013) in 
           "pairs within h (1 + skin) and is rebuilt once a particle has moved skin h / 2, so "
           "every pass sees exactly the pairs within h (0 = rebuild before every pass). Speed "
           "only, not physics", "", lo=0.0, hi=2.0),
+    Param("skin_adapt", "bool", True, "Halve the list skin while the narrower list rebuilds "
+          "at most 1.25 times as often as the full skin did, or once in a hundred passes "
+          "more: each simulation decides from its own rebuild counts, tries after a 256-step "
+          "epoch at the full skin, widens again within steps when over, and tries less often "
+          "after each failure; the cells keep the full skin. Speed only, not physics (with "
+          "XSPH or vorticity, whose sums follow the list, the last bits of a run depend on it)"),
 ))
 
 SCENE = Section("scene", "Initial particles and solid obstacles.", (

@@ -564,3 +564,88 @@ def test_kernels_compile_once_per_set_of_constants():
     sim.step(1)
     sim.step(1)
     assert compiled(kernel) == seen + 1 and sim.steps == 4
+
+
+# --- the list's skin (lists.steer_skin) ------------------------------------------------------
+
+def narrow(sim: Simulation, b: int = 0) -> int:
+    return int(sim._simi.to_numpy()[b, tables.INT.narrow])
+
+
+def test_a_settled_pool_narrows_its_list_to_half_the_skin_and_keeps_every_bit():
+    # Without XSPH or vorticity every neighbour sum of a step is a pass's, exact, so the
+    # list's radius changes no bit; the narrow list is shorter and still holds every pair.
+    from taichi_pbf.solver.lists import LIST_MARGIN
+    from taichi_pbf.solver.tables import IDS, PARAM, STATE, WIDTH_EPOCH
+
+    adaptive = Simulation(Config())
+    fixed = Simulation(Config().replace({"sim.skin_adapt": False}))
+    for sim in (adaptive, fixed):
+        sim.step(3 * WIDTH_EPOCH)
+    assert narrow(adaptive) == 1 and narrow(fixed) == 0
+    assert adaptive.positions().tobytes() == fixed.positions().tobytes()
+    assert adaptive.velocities().tobytes() == fixed.velocities().tobytes()
+    entries = [sim._ids.to_numpy()[IDS.count].mean() for sim in (adaptive, fixed)]
+    assert entries[0] < 0.9 * entries[1], entries
+    # Each count is the particles within h (1 + skin / 2) of the build position, by brute force.
+    st, ids, simf = adaptive._st.to_numpy(), adaptive._ids.to_numpy(), adaptive._simf.to_numpy()
+    lx = np.stack([st[STATE.lx], st[STATE.ly]], axis=1)
+    rl = (np.float32(0.5) * (simf[0, PARAM.h] + simf[0, PARAM.cell])
+          * np.float32(LIST_MARGIN))
+    within = brute_force_neighbours(lx, rl)
+    borderline = np.abs(squared_distances(lx) - rl * rl) < 1e-5 * rl * rl
+    for k in range(adaptive.n):
+        assert abs(ids[IDS.count][k] - len(within[k])) <= borderline[k].sum(), f"slot {k}"
+    # ...and the pass's loop finds exactly the pairs within h at the current positions.
+    got = adaptive.neighbour_lists()
+    want = brute_force_neighbours(adaptive.positions(), 1.0)
+    for i in range(adaptive.n):
+        np.testing.assert_array_equal(got[i], want[i], err_msg=f"particle {i}")
+    # Turned off live, the list is at the full skin again from the next step.
+    adaptive.set_config(Config().replace({"sim.skin_adapt": False}))
+    for sim in (adaptive, fixed):
+        sim.step(5)
+    assert narrow(adaptive) == 0
+    assert adaptive.positions().tobytes() == fixed.positions().tobytes()
+
+
+def test_a_splash_widens_its_list_within_steps_and_tries_less_and_less_often():
+    from pathlib import Path
+
+    from taichi_pbf.config import load_config
+    from taichi_pbf.solver.tables import INT, WIDTH_EPOCH
+
+    cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "patch_splash.yaml")
+    adaptive, fixed = Simulation(cfg), Simulation(cfg.replace({"sim.skin_adapt": False}))
+    narrowed = 0
+    for _ in range(12):
+        for _step in range(WIDTH_EPOCH // 8):
+            adaptive.step(8)
+            narrowed += narrow(adaptive)
+        fixed.step(WIDTH_EPOCH)
+    status = adaptive._simi.to_numpy()[0]
+    # Tries after 1, 2 and 4 epochs at the full skin, each over within a few steps (its
+    # narrow lists rebuild about every step, the full skin's about every 30th).
+    assert status[INT.narrow_backoff] >= 8, status[INT.narrow_backoff]
+    assert 1 <= narrowed <= 12, narrowed  # eighth-epochs found narrow, of 384
+    assert adaptive.list_rebuilds() < 1.1 * fixed.list_rebuilds() + 10
+    assert adaptive.failure() is None
+
+
+def test_every_driver_and_a_batch_narrow_alike():
+    # With XSPH and vorticity a sum of the finish follows the list, so its radius changes the
+    # last bits; every driver and a batch must still narrow at the same step, to the same bits.
+    from taichi_pbf.solver.tables import WIDTH_EPOCH
+
+    cfgs = [Config(), Config().replace({"sim.xsph": 0.05, "sim.vorticity": 0.05})]
+    runs = [Simulation(cfgs, driver=d) for d in DRIVERS]
+    alone = Simulation(cfgs[1])
+    for sim in (*runs, alone):
+        sim.step(2 * WIDTH_EPOCH + 40)
+    assert [narrow(runs[0], b) for b in range(2)] == [1, 1]
+    for other in runs[1:]:
+        for b in range(2):
+            assert runs[0].positions(b).tobytes() == other.positions(b).tobytes()
+            assert runs[0].velocities(b).tobytes() == other.velocities(b).tobytes()
+    assert alone.positions().tobytes() == runs[0].positions(1).tobytes()
+    assert alone.velocities().tobytes() == runs[0].velocities(1).tobytes()

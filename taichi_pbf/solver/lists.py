@@ -14,10 +14,18 @@ contribute exact zeros.
 List widths. Each simulation has a list width of its own (simi's width; the table's stride is
 the widest simulation's). A particle with more list neighbours than its simulation's width
 scans its 3 x 3 build cells instead, in the same order, so nothing is ever dropped. The widths
-change only at width epochs (simulation.WIDTH_EPOCH: every 256 steps, counted from the start),
+change only at width epochs (tables.WIDTH_EPOCH: every 256 steps, counted from the start),
 from the simulation's own last build: wider once more than 1/64 of its particles overflow,
 narrower (not below its rest-density width) once its longest list fits in half, so that the
 table shrinks again after a start transient.
+
+The list's skin. The cells always have the configured skin's side, h (1 + skin); the list may
+hold only the pairs within h (1 + skin / 2) (`sim.skin_adapt`, steer_skin): a sixth fewer
+entries at skin 0.2, rebuilt once a particle moved skin h / 4. Each simulation narrows after
+an epoch at the full skin and stays narrow while its rebuilds keep within a budget set by
+that epoch's, decided after every step from its own counts, so that like the widths it
+depends on the simulation's history alone. Since the 3 x 3 cells still hold every pair within
+the list radius, the overflow scans and the rebuild are unchanged.
 
 Two folds. The Jacobi pass's (fold_pairs) is two loops: a branch-free one over the table's
 entries, which LLVM vectorises, and a cell scan for the particles that overflow. Their sums are
@@ -38,7 +46,7 @@ import taichi as ti
 
 from .arrays import F2A, I1A, I2A, get, put, span
 from .sph import vec2
-from .tables import IDS, INT, INT32_TERMS, PARAM, STATE
+from .tables import IDS, INT, INT32_TERMS, PARAM, STATE, WIDTH_EPOCH
 from .team import block, by_one, meet
 
 # Counting-sort scratch, kept in the first two slots of each particle's stretch of the
@@ -68,6 +76,77 @@ def cell_block(p: vec2, reach: int, b: int, simf: F2A, simi: I2A):
 # --- the neighbour list ----------------------------------------------------------------------
 
 @ti.func
+def list_radius2(b: int, simf: F2A, simi: I2A) -> ti.f32:
+    """The squared radius of simulation b's lists: the cell's side h (1 + skin), or, while its
+    list is narrow, h (1 + skin / 2) (with the margin that keeps rounding from dropping a pair)."""
+    r = simf[b, PARAM.cell]
+    if simi[b, INT.narrow]:
+        r = 0.5 * (simf[b, PARAM.h] + r)
+    r *= LIST_MARGIN
+    return r * r
+
+
+@ti.func
+def skin_half2(b: int, simf: F2A, simi: I2A) -> ti.f32:
+    """(skin h / 2)^2 of simulation b's lists: a particle that moved further since the build
+    could have a pair within h the list lacks."""
+    return simf[b, PARAM.skin_half2] * (0.25 if simi[b, INT.narrow] else 1.0)
+
+
+NARROW_SLACK = 4  # rebuilds a narrow list may run ahead of its budget's pace
+
+
+@ti.func
+def over_budget(b: int, simi: I2A) -> bool:
+    """Whether simulation b's narrow list has rebuilt, so far this width epoch, more often than
+    the epoch's budget allows at this pace (plus NARROW_SLACK): the budget is 1.25 times the
+    rebuilds of the last epoch at the full skin, or one rebuild in a hundred passes more,
+    whichever is more. In int64s: the products outgrow int32s at a hundred iterations."""
+    rebuilt = ti.cast(simi[b, INT.rebuilds] - simi[b, INT.epoch_rebuilds], ti.i64)
+    wide = ti.cast(simi[b, INT.wide_rebuilds], ti.i64)
+    passes = ti.cast(WIDTH_EPOCH * simi[b, INT.iterations], ti.i64)
+    elapsed = ti.cast((simi[b, INT.steps] - 1) % WIDTH_EPOCH + 1, ti.i64)
+    budget400 = ti.max(500 * wide, 400 * wide + 4 * passes)  # 400 times the epoch's budget
+    return 400 * WIDTH_EPOCH * (rebuilt - NARROW_SLACK) > budget400 * elapsed
+
+
+@ti.func
+def steer_skin(b: int, simi: I2A):
+    """After each step of simulation b (one thread): the list's skin. A list of half the skin
+    holds about a sixth fewer entries at skin 0.2, which both neighbour loops of every pass pay
+    for, and is outrun sooner. An epoch at the full skin measures its rebuilds, then the list
+    narrows and stays narrow as long as it keeps within over_budget; once over, it widens at
+    once (a splash within about five steps) and waits 1, 2, 4 .. 32 epochs at the full skin
+    before the next try (a settled pool rebuilds about as rarely either way, a splash seven
+    times as often). Every change rebuilds the list before the next pass, so the rebuild test
+    always matches the build's radius. All from the simulation's own counts at fixed steps: no
+    batch, driver or call pattern matters."""
+    if simi[b, INT.skin_adapt] == 0 and simi[b, INT.narrow]:  # turned off (set_config)
+        simi[b, INT.narrow] = 0
+        simi[b, INT.stale] = 1
+    if simi[b, INT.skin_adapt]:
+        if simi[b, INT.narrow] and over_budget(b, simi):
+            simi[b, INT.narrow] = 0
+            simi[b, INT.stale] = 1
+            simi[b, INT.widened] = 1
+            simi[b, INT.narrow_hold] = simi[b, INT.narrow_backoff]
+            simi[b, INT.narrow_backoff] = ti.min(2 * simi[b, INT.narrow_backoff], 32)
+        if simi[b, INT.steps] % WIDTH_EPOCH == 0:
+            if simi[b, INT.narrow]:
+                simi[b, INT.narrow_backoff] = 1  # a whole epoch within the budget
+            elif simi[b, INT.widened]:
+                simi[b, INT.widened] = 0  # partly narrow: no measure of the full skin
+            else:
+                simi[b, INT.wide_rebuilds] = simi[b, INT.rebuilds] - simi[b, INT.epoch_rebuilds]
+                if simi[b, INT.narrow_hold] > 0:
+                    simi[b, INT.narrow_hold] -= 1
+                else:
+                    simi[b, INT.narrow] = 1
+                    simi[b, INT.stale] = 1
+            simi[b, INT.epoch_rebuilds] = simi[b, INT.rebuilds]
+
+
+@ti.func
 def reset_flags(it: int, b0: int, b1: int, simi: I2A):
     """Before the positions of pass `it` are written: rebuild then only if marked stale (a
     simulation with fewer passes never rebuilds for a pass it does not make)."""
@@ -82,7 +161,7 @@ def flag_if_outran(it: int, p: vec2, k: int, b: int, st: F2A, simf: F2A, simi: I
     than skin h / 2 from where its list was built: then a pair within h could be missing."""
     if it < simi[b, INT.iterations] and simi[b, INT.rebuild] == 0:
         # Written once: batched simulations share cache lines of this table.
-        if (p - get(st, STATE.lx, k)).norm_sqr() > simf[b, PARAM.skin_half2]:
+        if (p - get(st, STATE.lx, k)).norm_sqr() > skin_half2(b, simf, simi):
             simi[b, INT.rebuild] = 1
 
 
@@ -213,8 +292,7 @@ def fill_list(every: int, width: int, b0: int, b1: int, me: ti.template(), st: F
         b = ids[IDS.sim, k]
         if every or simi[b, INT.rebuild]:
             p = get(st, STATE.lx, k)
-            rl = simf[b, PARAM.cell] * LIST_MARGIN
-            rl2 = rl * rl
+            rl2 = list_radius2(b, simf, simi)
             x0, x1, y0, y1, nx, coff = cell_block(p, 1, b, simf, simi)
             base = k * width
             wb = simi[b, INT.width]
@@ -273,8 +351,7 @@ def fold_neighbours(k: int, acc, body: ti.template(), src: int, width: int, st: 
     sizes = ti.Vector([0, 0, 0])
     if not listed:
         lk = get(st, STATE.lx, k)
-        rl = simf[b, PARAM.cell] * LIST_MARGIN
-        rl2 = rl * rl
+        rl2 = list_radius2(b, simf, simi)
         x0, x1, y0, y1, nx, coff = cell_block(lk, 1, b, simf, simi)
         for r in ti.static(range(3)):
             yy = y0 + r
@@ -319,9 +396,8 @@ def fold_pairs(k: int, acc, zero, terms: ti.template(), src: int, width: int, st
             part += terms(k, nbr[base + q], src, st, ids, c)
         acc += ti.cast(part, ti.i64)
     else:
-        rl = simf[b, PARAM.cell] * LIST_MARGIN
-        acc = scan_cells(k, acc, ti.static(summing(terms)), src, 1, rl * rl, st, ids, cells,
-                         simf, simi, c, nbr)
+        acc = scan_cells(k, acc, ti.static(summing(terms)), src, 1, list_radius2(b, simf, simi),
+                         st, ids, cells, simf, simi, c, nbr)
     return acc
 
 

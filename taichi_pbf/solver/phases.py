@@ -18,7 +18,15 @@ import taichi as ti
 
 from .arrays import F2A, I1A, I2A, V2A, get, iparam, param, put, span, time_of
 from .boundaries import lent_density, project, push_accel, reflect, touching
-from .lists import LIST_MARGIN, flag_if_outran, fold_neighbours, fold_pairs, reset_flags, scan_cells
+from .lists import (
+    LIST_MARGIN,
+    flag_if_outran,
+    fold_neighbours,
+    fold_pairs,
+    reset_flags,
+    scan_cells,
+    steer_skin,
+)
 from .sph import ipow, poly6, spiky_grad, vec2
 from .tables import (
     DELTA_BITS,
@@ -378,10 +386,12 @@ def finish(fin: int, width: int, b0: int, b1: int, me: ti.template(), st: F2A, i
 
 @ti.func
 def end_step(_: int, b0: int, b1: int, cells: I1A, simi: I2A):
-    """Count the step, and reset the next step's first pass (a team resets nowhere else)."""
+    """Count the step, steer the list's skin (lists.steer_skin), and reset the next step's
+    first pass (a team resets nowhere else)."""
     ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
     for b in range(b0, b1):
         simi[b, INT.steps] += 1
+        steer_skin(b, simi)
     reset_pass(0, b0, b1, cells, simi)
 
 

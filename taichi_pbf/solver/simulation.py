@@ -39,6 +39,7 @@ from .tables import (
     PARAM,
     PUSH,
     STATE,
+    WIDTH_EPOCH,
     constants,
     int_row,
     obstacle_row,
@@ -47,13 +48,11 @@ from .tables import (
 )
 from .team import TEAM_WORDS
 
-GRAVITY_CHUNK = 256  # steps per launch of the per-simulation and team drivers (gravity rows sent)
-# List widths change only every WIDTH_EPOCH steps, counted from the start (solver/lists.py): the
-# per-simulation and team drivers' launches end there, and what a simulation computes depends
-# neither on its batch, nor on the driver, nor on how its steps are split into calls. As long
-# as a launch may run: a launch costs 20 us on a quiet machine and over a millisecond on a
-# loaded one (64-step epochs cost the patch a third of its rate here).
-WIDTH_EPOCH = GRAVITY_CHUNK
+# Steps per launch of the per-simulation and team drivers (gravity rows sent): their launches
+# end at the width epochs (tables.WIDTH_EPOCH), as long as a launch may run: a launch costs
+# 20 us on a quiet machine and over a millisecond on a loaded one (64-step epochs cost the patch
+# a third of its rate here).
+GRAVITY_CHUNK = WIDTH_EPOCH
 
 
 class DriverChoice:
@@ -261,7 +260,9 @@ class Simulation:
             obst += [obstacle_row(o) for o in c.scene.obstacles]
         if not fresh:
             status = [INT.steps, INT.fail_step, INT.fail_kind, INT.fail_who, INT.width,
-                      INT.longest, INT.overflow, INT.stale, INT.rebuilds]
+                      INT.longest, INT.overflow, INT.stale, INT.rebuilds, INT.narrow,
+                      INT.narrow_hold, INT.narrow_backoff, INT.epoch_rebuilds,
+                      INT.wide_rebuilds, INT.widened]
             new[:, status] = simi[:, status]
         self.ncell = cell_offset
         if (getattr(self, "_cells", None) is None

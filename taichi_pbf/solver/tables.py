@@ -74,6 +74,7 @@ INT = Columns("int", _padded((
     # Exponents bounding the correction loop's terms: |spiky gradient| <= 2^grad_exp, and
     # |s_corr| <= 2^scorr_exp (with lambda's largest magnitude, its fixed-point scale).
     "grad_exp", "scorr_exp",
+    "skin_adapt",  # 1: the list may narrow to half the skin (lists.py, "The list's skin")
 ), 16, "param") + _padded((  # status, written by the kernels
     "steps", "fail_step", "fail_kind", "fail_who",
     "width",  # this simulation's list width (the table's stride is the widest simulation's)
@@ -85,7 +86,16 @@ INT = Columns("int", _padded((
     # The largest |lambda| of a pass, as float bits (ordered like the floats), of the even and
     # the odd passes (so that the next pass's is cleared while this pass's is still read).
     "lam_bits", "lam_bits_odd",
-), 16, "status"))
+    # The list's skin (lists.steer_skin): 1 while it is half the configured one; width epochs
+    # to wait before the next try, and the wait after the next failed one; the rebuild count at
+    # the epoch's start; the rebuilds of the last epoch at the full skin; 1 when this epoch
+    # was narrow for a while.
+    "narrow", "narrow_hold", "narrow_backoff", "epoch_rebuilds", "wide_rebuilds", "widened",
+), 32, "status"))
+# List widths and the list's skin change only every WIDTH_EPOCH steps, counted from the start,
+# from the simulation's own history (lists.py), so that what a simulation computes depends
+# neither on its batch, nor on the driver, nor on how its steps are split into calls.
+WIDTH_EPOCH = 256
 
 OBSTACLE = Columns("obstacle", (
     "x0", "y0", "x1", "y1",  # corners at t = 0
@@ -192,6 +202,8 @@ def int_row(s, *, n: int, offset: int, cell_offset: int, obstacles: tuple[int, i
         "steps": 0, "fail_step": NO_FAIL, "fail_kind": 0, "fail_who": -1, "width": base_width,
         "longest": 0, "overflow": 0,
         "stale": 1, "rebuild": 0, "rebuilds": 0, "lam_bits": 0, "lam_bits_odd": 0,
+        "skin_adapt": int(bool(s.skin_adapt) and s.skin > 0.0), "narrow": 0, "narrow_hold": 1,
+        "narrow_backoff": 1, "epoch_rebuilds": 0, "wide_rebuilds": 0, "widened": 0,
         **{name: 0 for name in INT.names if name.startswith("_")},
     })
 
