@@ -5,6 +5,7 @@ Taichi's kernel profiler sees as a single task.
     python benchmarks/jit_profile.py                       # the patch, 6 s of stepping
     python benchmarks/jit_profile.py --seconds 10 --top 10
     python benchmarks/jit_profile.py --set sim.skin=0.1    # any Config override
+    python benchmarks/jit_profile.py --n 100000            # bench.py's pbf2d tank instead
     PYTHONPATH=/path/to/other/checkout python benchmarks/jit_profile.py
 
 Needs Linux perf (Debian: linux-perf; kernel.perf_event_paranoid <= 2) and objdump (binutils).
@@ -32,22 +33,33 @@ from pathlib import Path
 GAP = 48  # bytes: samples closer than this belong to one range
 
 
-def child(out: Path, seconds: float, overrides: dict) -> None:
+def config(n: int | None, overrides: dict):
+    from taichi_pbf.config import Config
+
+    if n is None:
+        return Config().replace({"sim.arch": "cpu", **overrides})
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_workers import matched_config
+
+    return matched_config(n, overrides=overrides)
+
+
+def child(out: Path, seconds: float, n: int | None, overrides: dict) -> None:
     import taichi as ti
 
-    from taichi_pbf.config import Config
     from taichi_pbf.solver import Simulation
 
-    sim = Simulation(Config().replace({"sim.arch": "cpu", **overrides}))
-    sim.step(400)
+    sim = Simulation(config(n, overrides))
+    chunk = 3000 if n is None else max(1, int(3e6 / n))
+    sim.step(400 if n is None else 5)
     ti.sync()
     t0 = time.perf_counter()
     steps = 0
     while time.perf_counter() - t0 < seconds:
-        sim.step(3000)
-        steps += 3000
+        sim.step(chunk)
+        steps += chunk
     ti.sync()
-    rate = steps / (time.perf_counter() - t0)
+    rate = steps * sim.n / (time.perf_counter() - t0)
     rows = []
     with open("/proc/self/maps") as maps, open("/proc/self/mem", "rb") as mem:
         for line in maps:
@@ -59,7 +71,8 @@ def child(out: Path, seconds: float, overrides: dict) -> None:
             path = out / f"jit_{lo:x}.bin"
             path.write_bytes(mem.read(hi - lo))
             rows.append({"lo": lo, "hi": hi, "file": str(path)})
-    (out / "regions.json").write_text(json.dumps({"regions": rows, "steps_per_s": rate}))
+    (out / "regions.json").write_text(json.dumps({"regions": rows, "particle_steps_per_s": rate,
+                                                  "driver": sim.driver}))
 
 
 def ranges(ips: Counter) -> list[tuple[int, int, int]]:
@@ -107,6 +120,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=6.0)
     ap.add_argument("--top", type=int, default=8, help="hot ranges to print")
+    ap.add_argument("--n", type=lambda v: int(float(v)), default=None,
+                    help="particles of bench.py's pbf2d tank (default: the patch)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a Config override (YAML value), e.g. sim.skin=0.1")
     ap.add_argument("--child", help=argparse.SUPPRESS)
@@ -115,13 +130,12 @@ def main(argv=None) -> int:
 
     overrides = {k: yaml.safe_load(v) for k, v in (s.split("=", 1) for s in opts.set)}
     if opts.child:
-        child(Path(opts.child), opts.seconds, overrides)
+        child(Path(opts.child), opts.seconds, opts.n, overrides)
         return 0
-    from taichi_pbf.config import Config
     from taichi_pbf.errors import ConfigError
 
     try:
-        Config().replace(overrides)
+        config(opts.n, overrides)
     except ConfigError as err:
         print(f"jit_profile: {err}", file=sys.stderr)
         return 2
@@ -133,6 +147,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
         cmd = [sys.executable, __file__, "--child", tmp, "--seconds", str(opts.seconds),
+               *(["--n", str(opts.n)] if opts.n else []),
                *[a for s in opts.set for a in ("--set", s)]]
         recorded = subprocess.run(["perf", "record", "-q", "-F", "5000", "-o",
                                    str(out / "perf.data"), *cmd], stdout=subprocess.DEVNULL)
@@ -154,8 +169,11 @@ def main(argv=None) -> int:
             if jit:
                 ips[int(fields[0], 16)] += 1
         jit_total = sum(ips.values())
-        print(f"patch{' ' + ' '.join(opts.set) if opts.set else ''}: "
-              f"{info['steps_per_s'] / 1e3:.1f} k steps/s under perf; samples: "
+        rate = info["particle_steps_per_s"]
+        what = ("the patch" if opts.n is None else f"the pbf2d tank, {opts.n} particles") + (
+            " " + " ".join(opts.set) if opts.set else "")
+        print(f"{what}, {info['driver']} driver: {rate / 1e6:.2f} M particle-steps/s under perf; "
+              "samples: "
               + ", ".join(f"{name} {100 * n / sum(dsos.values()):.1f}%"
                           for name, n in dsos.most_common(4)))
         rows = []
@@ -166,7 +184,8 @@ def main(argv=None) -> int:
             rows.append(row)
             print(f"{100 * row['share']:5.1f}%  {hi - lo:5d} B  " + ", ".join(
                 f"{k} {v}" for k, v in row.items() if k not in ("range", "bytes", "share")))
-        print("JIT_PROFILE_JSON " + json.dumps({"steps_per_s": info["steps_per_s"],
+        print("JIT_PROFILE_JSON " + json.dumps({"particle_steps_per_s": rate, "n": opts.n,
+                                                "driver": info["driver"],
                                                 "samples": dict(dsos), "ranges": rows}))
     return 0
 
