@@ -259,11 +259,7 @@ class Simulation:
             push_first += len(self._pushes[b])
             obst += [obstacle_row(o) for o in c.scene.obstacles]
         if not fresh:
-            status = [INT.steps, INT.fail_step, INT.fail_kind, INT.fail_who, INT.width,
-                      INT.longest, INT.overflow, INT.stale, INT.rebuilds, INT.narrow,
-                      INT.narrow_hold, INT.narrow_backoff, INT.epoch_rebuilds,
-                      INT.wide_rebuilds, INT.widened]
-            new[:, status] = simi[:, status]
+            new[:, INT.steps:] = simi[:, INT.steps:]  # the status block, written by the kernels
         self.ncell = cell_offset
         if (getattr(self, "_cells", None) is None
                 or self._cells.shape[0] != cell_offset + TEAM_WORDS):
