@@ -121,13 +121,12 @@ def steer_skin(b: int, simi: I2A):
     times as often). Every change rebuilds the list before the next pass, so the rebuild test
     always matches the build's radius. All from the simulation's own counts at fixed steps: no
     batch, driver or call pattern matters."""
-    if simi[b, INT.skin_adapt] == 0 and simi[b, INT.narrow]:  # turned off (set_config)
-        simi[b, INT.narrow] = 0
-        simi[b, INT.stale] = 1
-    if simi[b, INT.skin_adapt]:
+    if simi[b, INT.skin_adapt] == 0:
+        if simi[b, INT.narrow]:  # turned off by set_config
+            set_narrow(b, simi, 0)
+    else:
         if simi[b, INT.narrow] and over_budget(b, simi):
-            simi[b, INT.narrow] = 0
-            simi[b, INT.stale] = 1
+            set_narrow(b, simi, 0)
             simi[b, INT.widened] = 1
             simi[b, INT.narrow_hold] = simi[b, INT.narrow_backoff]
             simi[b, INT.narrow_backoff] = ti.min(2 * simi[b, INT.narrow_backoff], 32)
@@ -141,9 +140,16 @@ def steer_skin(b: int, simi: I2A):
                 if simi[b, INT.narrow_hold] > 0:
                     simi[b, INT.narrow_hold] -= 1
                 else:
-                    simi[b, INT.narrow] = 1
-                    simi[b, INT.stale] = 1
+                    set_narrow(b, simi, 1)
             simi[b, INT.epoch_rebuilds] = simi[b, INT.rebuilds]
+
+
+@ti.func
+def set_narrow(b: int, simi: I2A, narrow: int):
+    """Simulation b's list at half the skin (1) or the full skin (0), rebuilt before the next
+    pass so that the rebuild test matches the build's radius."""
+    simi[b, INT.narrow] = narrow
+    simi[b, INT.stale] = 1
 
 
 @ti.func

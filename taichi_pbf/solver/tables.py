@@ -92,9 +92,10 @@ INT = Columns("int", _padded((
     # was narrow for a while.
     "narrow", "narrow_hold", "narrow_backoff", "epoch_rebuilds", "wide_rebuilds", "widened",
 ), 32, "status"))
-# List widths and the list's skin change only every WIDTH_EPOCH steps, counted from the start,
-# from the simulation's own history (lists.py), so that what a simulation computes depends
-# neither on its batch, nor on the driver, nor on how its steps are split into calls.
+# List widths change, and a list tries half its skin, only every WIDTH_EPOCH steps counted from
+# the start (it widens again after any step), from the simulation's own history (lists.py), so
+# that what a simulation computes depends neither on its batch, nor on the driver, nor on how
+# its steps are split into calls.
 WIDTH_EPOCH = 256
 
 OBSTACLE = Columns("obstacle", (
