@@ -27,7 +27,7 @@ from .lists import (
     scan_cells,
     steer_skin,
 )
-from .sph import ipow, poly6, spiky_grad, vec2
+from .sph import ipow, poly6, spiky_grad, spiky_grad_inside, vec2
 from .tables import (
     DELTA_BITS,
     DIAG,
@@ -45,7 +45,8 @@ from .team import block, by_one, meet, not_teamed
 # What each neighbour-loop body reads, by name (lists.fold_neighbours hands it through).
 PairArgs = ti.types.struct(h=ti.f32, h2=ti.f32, poly6=ti.f32, spiky=ti.f32)
 LambdaArgs = ti.types.struct(h=ti.f32, h2=ti.f32, poly6=ti.f32, spiky=ti.f32, m_rho0=ti.f32,
-                             fixed_rho=ti.f32, fixed_grad=ti.f32, fixed_grad2=ti.f32)
+                             fixed_rho=ti.f32, fixed_grad=ti.f32, fixed_grad2=ti.f32,
+                             fixed_grad2_rel=ti.f32)
 DeltaArgs = ti.types.struct(h=ti.f32, h2=ti.f32, poly6=ti.f32, spiky=ti.f32, lam_k=ti.f32,
                             tensile_k=ti.f32, inv_w_dq=ti.f32, tensile_n=ti.i32,
                             fixed_dx=ti.f32, m_rho0=ti.f32)
@@ -145,10 +146,14 @@ def lambda_terms(k: int, j: int, src: int, st: F2A, ids: I2A, c) -> Terms4:
     r2 = d.norm_sqr()
     terms = Terms4(0, 0, 0, 0)
     if r2 < c.h2:  # list entries out to h (1 + skin): most of the loop is this test
-        g = spiky_grad(d, ti.sqrt(r2), c.h, c.spiky)
+        # c.spiky carries the gradient's fixed-point scale (a power of two, so the terms are
+        # exactly those of the unscaled gradient times it).
+        g = vec2(0.0, 0.0)
+        if r2 > 0.0:  # a coincident pair has no gradient
+            g = spiky_grad_inside(d, ti.sqrt(r2), c.h, c.spiky)
         terms = Terms4(fixed32(poly6(r2, c.h2, c.poly6), c.fixed_rho),
-                       fixed32(g.x, c.fixed_grad), fixed32(g.y, c.fixed_grad),
-                       fixed32(g.norm_sqr(), c.fixed_grad2))
+                       ti.cast(g.x, ti.i32), ti.cast(g.y, ti.i32),
+                       fixed32(g.norm_sqr(), c.fixed_grad2_rel))
     return terms
 
 
@@ -167,7 +172,12 @@ def delta_terms(k: int, j: int, src: int, st: F2A, ids: I2A, c) -> Fixed2:
             terms[0] = fixed64(pair, c.fixed_dx)
     elif r2 < c.h2:
         scorr = -c.tensile_k * ipow(poly6(r2, c.h2, c.poly6) * c.inv_w_dq, c.tensile_n)
-        g = spiky_grad(d, ti.sqrt(r2), c.h, c.spiky)
+        r = ti.sqrt(r2)
+        g = spiky_grad_inside(d, r, c.h, c.spiky)  # 0 < r2 < h^2 here
+        # A select that every pair here passes, kept on purpose: without it fast_math
+        # reassociates the gradient into the product below, and differently where tensile_k
+        # is compiled in (a batch member would then differ from the same run alone).
+        g = g if r > 0.0 else vec2(0.0, 0.0)
         terms[0] = fixed64((pair + scorr) * g.x, c.fixed_dx)
         terms[1] = fixed64((pair + scorr) * g.y, c.fixed_dx)
     return terms
@@ -184,11 +194,13 @@ def lambda_args(known: ti.template(), b: int, simf: F2A):
     """What the lambda loop's terms read (known: the batch's constants, tables.constants)."""
     h = param(known, b, PARAM.h, simf)
     m_rho0 = param(known, b, PARAM.mass, simf) / param(known, b, PARAM.rest_density, simf)
+    fixed_grad = param(known, b, PARAM.fixed_grad, simf)
     return LambdaArgs(h=h, h2=h * h, poly6=param(known, b, PARAM.poly6, simf),
-                      spiky=param(known, b, PARAM.spiky, simf) * m_rho0, m_rho0=m_rho0,
-                      fixed_rho=param(known, b, PARAM.fixed_rho, simf),
-                      fixed_grad=param(known, b, PARAM.fixed_grad, simf),
-                      fixed_grad2=param(known, b, PARAM.fixed_grad2, simf))
+                      spiky=param(known, b, PARAM.spiky, simf) * m_rho0 * fixed_grad,
+                      m_rho0=m_rho0, fixed_rho=param(known, b, PARAM.fixed_rho, simf),
+                      fixed_grad=fixed_grad,
+                      fixed_grad2=param(known, b, PARAM.fixed_grad2, simf),
+                      fixed_grad2_rel=param(known, b, PARAM.fixed_grad2_rel, simf))
 
 
 @ti.func

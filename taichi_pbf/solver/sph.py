@@ -31,6 +31,14 @@ def spiky_grad(d: vec2, r: ti.f32, h: ti.f32, coef: ti.f32) -> vec2:
 
 
 @ti.func
+def spiky_grad_inside(d: vec2, r: ti.f32, h: ti.f32, coef: ti.f32) -> vec2:
+    """spiky_grad where the caller has made sure that 0 < r <= h (r = sqrt(r2) with
+    0 < r2 < h*h is, sqrt being correctly rounded): the same values without its tests."""
+    q = h - r
+    return d * (coef * q * q / r)
+
+
+@ti.func
 def ipow(x: ti.f32, e: int) -> ti.f32:
     """x**e for 0 <= e <= 15 by squaring: branch-free, so neighbour loops stay vectorisable
     (ti.pow with a runtime exponent is a libm call per neighbour)."""

@@ -53,8 +53,10 @@ PARAM = Columns("param", (
     "xsph", "vorticity", "max_speed", "wall_density",
     "poly6", "spiky",  # kernel coefficients 4 / (pi h^8) and -30 / (pi h^5)
     # Fixed-point scales (powers of two) of the lambda loop's sums: density, gradient, and
-    # squared gradient terms, each scaled to at most 2^LAMBDA_BITS (phases.py).
-    "fixed_rho", "fixed_grad", "fixed_grad2",
+    # squared gradient terms, each scaled to at most 2^LAMBDA_BITS (phases.py); the loop squares
+    # the gradient already scaled by fixed_grad, so it scales that by fixed_grad2_rel =
+    # fixed_grad2 / fixed_grad^2.
+    "fixed_rho", "fixed_grad", "fixed_grad2", "fixed_grad2_rel",
 ))
 
 
@@ -186,6 +188,8 @@ def param_row(s) -> list:
         "fixed_rho": fixed_scale(w_max, LAMBDA_BITS),
         "fixed_grad": fixed_scale(grad_rho, LAMBDA_BITS),
         "fixed_grad2": fixed_scale(grad_rho * grad_rho, LAMBDA_BITS),
+        "fixed_grad2_rel": fixed_scale(grad_rho * grad_rho, LAMBDA_BITS)
+        / fixed_scale(grad_rho, LAMBDA_BITS) ** 2,
     })
 
 
@@ -226,6 +230,7 @@ COMPILED_IN = {
     "poly6": ("h",), "spiky": ("h",), "inv_w_dq": ("h", "tensile_dq"),
     "fixed_rho": ("h",), "fixed_grad": ("h", "mass", "rest_density"),
     "fixed_grad2": ("h", "mass", "rest_density"),
+    "fixed_grad2_rel": ("h", "mass", "rest_density"),
 }
 COMPILED_IN_INT = {
     "grad_exp": ("h",),
