@@ -22,20 +22,20 @@ def poly6(r2: ti.f32, h2: ti.f32, coef: ti.f32) -> ti.f32:
 
 
 @ti.func
-def spiky_grad(d: vec2, r: ti.f32, h: ti.f32, coef: ti.f32) -> vec2:
-    g = vec2(0.0, 0.0)
-    if 0.0 < r and r < h:
-        q = h - r
-        g = d * (coef * q * q / r)
-    return g
+def spiky_grad_inside(d: vec2, r: ti.f32, h: ti.f32, coef: ti.f32) -> vec2:
+    """spiky_grad where the caller knows that 0 < r <= h (r = sqrt(r2) with 0 < r2 < h*h is,
+    the square root being correctly rounded): the same values without its tests, which cost
+    the vectorised neighbour loops lanes."""
+    q = h - r
+    return d * (coef * q * q / r)
 
 
 @ti.func
-def spiky_grad_inside(d: vec2, r: ti.f32, h: ti.f32, coef: ti.f32) -> vec2:
-    """spiky_grad where the caller has made sure that 0 < r <= h (r = sqrt(r2) with
-    0 < r2 < h*h is, sqrt being correctly rounded): the same values without its tests."""
-    q = h - r
-    return d * (coef * q * q / r)
+def spiky_grad(d: vec2, r: ti.f32, h: ti.f32, coef: ti.f32) -> vec2:
+    g = vec2(0.0, 0.0)
+    if 0.0 < r and r < h:
+        g = spiky_grad_inside(d, r, h, coef)
+    return g
 
 
 @ti.func
