@@ -244,10 +244,36 @@ COMPILED_IN_INT = {
 ONLY_WHERE = {"tensile_n": lambda n: n in (2, 4, 8)}
 
 
-NO_CONSTANTS = ((None,) * len(PARAM), (None,) * len(INT))
+class Constants:
+    """The values a batch compiles in (`constants`): (PARAM values, INT values), indexed and
+    unpacked like that pair, passed to the kernels as one template argument. Taichi looks a
+    kernel's compiled instance up by its template arguments at every launch and walks a tuple
+    item by item (these 90 or so values cost the patch about 0.1 ms a launch); an object it keys
+    by its hash and equality, here the values'."""
+
+    __slots__ = ("values", "_hash")
+
+    def __init__(self, floats: tuple, ints: tuple):
+        self.values = (floats, ints)
+        self._hash = hash(self.values)
+
+    def __getitem__(self, table: int) -> tuple:
+        return self.values[table]
+
+    def __iter__(self):
+        return iter(self.values)
+
+    def __hash__(self) -> int:
+        return self._hash
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Constants) and self.values == other.values
 
 
-def constants(param_rows, int_rows, varying: tuple[str, ...] = ()) -> tuple[tuple, tuple]:
+NO_CONSTANTS = Constants((None,) * len(PARAM), (None,) * len(INT))
+
+
+def constants(param_rows, int_rows, varying: tuple[str, ...] = ()) -> Constants:
     """The values compiled in, as (PARAM values, INT values), one entry per column: the
     value every row shares (a float32's exact value), or None (read from the table at run
     time: the rows differ, it derives from a `varying` key, or it is not in COMPILED_IN)."""
@@ -262,8 +288,8 @@ def constants(param_rows, int_rows, varying: tuple[str, ...] = ()) -> tuple[tupl
         return tuple(out)
 
     exact = lambda v: float(np.float32(v))  # noqa: E731 - the table holds float32s
-    return (shared(param_rows, PARAM.names, COMPILED_IN, exact),
-            shared(int_rows, INT.names, COMPILED_IN_INT, int))
+    return Constants(shared(param_rows, PARAM.names, COMPILED_IN, exact),
+                     shared(int_rows, INT.names, COMPILED_IN_INT, int))
 
 
 def obstacle_row(o) -> list:
