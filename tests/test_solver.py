@@ -406,6 +406,25 @@ def test_the_list_table_shrinks_after_the_start_and_how_steps_are_called_changes
         assert other.velocities().tobytes() == whole.velocities().tobytes()
 
 
+def test_a_lone_simulation_runs_a_call_in_one_launch_past_epochs_where_nothing_changes():
+    # A launch costs about 0.15 ms of Taichi's argument handling, so a lone simulation on one
+    # thread steps a whole call in one launch, stopping early only at a width epoch where its
+    # width changes (the start's, at step 256, above) or it failed: the same bits as calls that
+    # end at every epoch or in between.
+    sim = Simulation(Config())
+    launches = []
+    advance = sim._advance
+    sim._advance = lambda *args: (launches.append((int(args[1]), int(args[2]))), advance(*args))[1]
+    sim.step(1300)  # epochs 256 (the table narrows: a second launch), 512, 768, 1024, 1280
+    assert launches == [(0, 1300), (256, 1300)]
+    assert sim.steps == 1300
+    pieces = Simulation(Config())
+    for n in (7, 249, 256, 300, 488):  # calls ending before, at and past epochs
+        pieces.step(n)
+    assert pieces.positions().tobytes() == sim.positions().tobytes()
+    assert pieces.velocities().tobytes() == sim.velocities().tobytes()
+
+
 def test_the_table_and_the_cell_scan_give_the_same_bits():
     # The pass's neighbour sums are exact (fixed point), so a particle whose list outgrew its
     # simulation's width and scans its cells instead gets the very bits the table gives. Here

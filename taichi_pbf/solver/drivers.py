@@ -38,7 +38,7 @@ from .phases import (
     predict,
     reset_pass,
 )
-from .tables import IDS, INT, NO_FAIL, PARAM, STATE
+from .tables import IDS, INT, NO_FAIL, PARAM, STATE, WIDTH_EPOCH
 from .team import LONE, LOT, PATIENCE_PROBE, PATIENCE_RUN, TEAM_WORDS, Crew, meet, stalled, start
 
 DRIVERS = ("per_sim", "team", "parallel")
@@ -118,13 +118,19 @@ def one_step(s: int, passes: int, width: int, b0: int, b1: int, me: ti.template(
     finish(STATE.ax + 2 * (passes % 2), width, b0, b1, me, st, ids, nbr, cells, simf, simi)
 
 
+AdvanceStatus = ti.types.vector(3, ti.i32)  # Status, then the steps simulation 0 has made
+
+
 def _advance_kernel(serial: bool):
     @ti.kernel
     def advance(spread: int, base: int, target: int, observe: int, width: int,
                 known: ti.template(), st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A,
-                simi: I2A, gseq: V2A, obs: F2A) -> Status:
+                simi: I2A, gseq: V2A, obs: F2A) -> AdvanceStatus:
         """Step every simulation up to `target` steps (gravity row = step - base), then
-        measure and read out when `observe`."""
+        measure and read out when `observe`. A lone simulation (serial) stops early at a
+        width epoch where it has failed or its width changes, which the caller handles there
+        (Simulation.step): so one launch may span epochs, and its fixed cost (about 0.15 ms,
+        mostly Taichi's argument handling) is paid once a call instead of once an epoch."""
         ti.loop_config(block_dim=1, serialize=serial)
         for task in range(simi.shape[0] * spread):
             b = task // spread
@@ -132,9 +138,15 @@ def _advance_kernel(serial: bool):
                 while simi[b, INT.steps] < target:
                     one_step(simi[b, INT.steps] - base, simi[b, INT.iterations], width, b,
                              b + 1, LONE, known, st, ids, nbr, cells, simf, simi, gseq)
+                    if ti.static(serial):
+                        if simi[b, INT.steps] % WIDTH_EPOCH == 0 and (
+                                simi[b, INT.fail_step] != NO_FAIL
+                                or new_width(simi, b) != simi[b, INT.width]):
+                            break
                 if observe:
                     measure(b, b + 1, st, ids, nbr, cells, simf, simi, obs)
-        return status(simi)
+        got = status(simi)
+        return AdvanceStatus(got[0], got[1], simi[0, INT.steps])
 
     return advance
 

@@ -51,7 +51,9 @@ from .team import TEAM_WORDS
 # Steps per launch of the per-simulation and team drivers (gravity rows sent): their launches
 # end at the width epochs (tables.WIDTH_EPOCH), as long as a launch may run: a launch costs
 # 20 us on a quiet machine and over a millisecond on a loaded one (64-step epochs cost the patch
-# a third of its rate here).
+# a third of its rate here). A lone simulation on one thread, with no other driver to choose,
+# gets the whole call's steps in one launch, which stops early only at an epoch where its width
+# changes or it failed (drivers.advance_alone).
 GRAVITY_CHUNK = WIDTH_EPOCH
 
 
@@ -202,6 +204,8 @@ class Simulation:
         # thousand well: the per-simulation loop gets idle iterations between simulations.
         self._spread = 1 if self.nsim == 1 else -(-drivers.TASKS // self.nsim)
         self._advance = drivers.advance_alone if self.nsim == 1 else drivers.advance_per_sim
+        # One launch a call (GRAVITY_CHUNK): where no other driver is timed against it.
+        self._spans_epochs = self.nsim == 1 and choices == ("per_sim",)
 
         # Room for a fluid at rest density: pi (h (1 + skin))^2 rho0 / m list neighbours; denser
         # spots scan their cells instead, and each simulation's width follows its own lists.
@@ -351,12 +355,14 @@ class Simulation:
                                        "'parallel'")
                 ran = len(chunk)
             elif driver == "per_sim":
-                chunk = g[done:done + min(GRAVITY_CHUNK, WIDTH_EPOCH - self._steps % WIDTH_EPOCH)]
+                rows = (n - done if self._spans_epochs
+                        else min(GRAVITY_CHUNK, WIDTH_EPOCH - self._steps % WIDTH_EPOCH))
+                chunk = g[done:done + rows]
                 last = done + len(chunk) >= n
-                failed, resize = self._advance(
+                failed, resize, reached = self._advance(
                     self._spread, self._steps, self._steps + len(chunk), int(observe and last),
                     self._width, self._known, *self._arrays(), chunk, self._obs)
-                ran = len(chunk)
+                ran = int(reached) - self._steps
             else:
                 failed, resize = self._step_parallel(g[done:done + 1])
                 ran = 1
