@@ -185,6 +185,12 @@ def test_a_full_disk_stops_a_sweep_in_one_line_and_it_resumes(tmp_path):
     assert summary["counts"] == {"done": 2, "failed": 0, "pending": 0, "total": 2}
 
 
+def _sigint_default() -> None:
+    # A job started in the background by a non-interactive shell inherits SIGINT ignored, and
+    # Python then installs no KeyboardInterrupt handler: the child gets the default back.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _wait_for(predicate, proc, timeout=120.0):
     end = time.monotonic() + timeout
     while not predicate():
@@ -199,7 +205,7 @@ def test_a_signal_mid_run_aborts_the_gifs_and_truncates_nothing(tmp_path, sig, c
     out = tmp_path / "o"
     proc = subprocess.Popen([sys.executable, "-m", "taichi_pbf", "run", PATCH, "--quiet",
                              "--frames", "100000", "--out", str(out)], cwd=ROOT, env=ENV,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=_sigint_default)
     try:  # the partial GIFs exist once frames are being drawn
         _wait_for(lambda: out.is_dir() and len(list(out.glob(".*.gif"))) == 3, proc)
         time.sleep(0.3)
@@ -223,7 +229,8 @@ def test_a_sweep_killed_by_a_signal_resumes_and_loses_nothing(tmp_path, sig, cod
     out = tmp_path / "s"
     cmd = [sys.executable, "-m", "taichi_pbf", "sweep", str(spec), "--quiet", "--out", str(out),
            "--executor", "sequential"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=ENV, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=ENV, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_sigint_default)
     try:
         _wait_for(lambda: len(list(out.glob("*/metrics.json"))) >= 2, proc)
         proc.send_signal(sig)
