@@ -248,7 +248,7 @@ class Constants:
     """The values a batch compiles in (`constants`): (PARAM values, INT values), indexed and
     unpacked like that pair, passed to the kernels as one template argument. Taichi looks a
     kernel's compiled instance up by its template arguments at every launch and walks a tuple
-    item by item (these 90 or so values cost the patch about 0.1 ms a launch); an object it keys
+    item by item (these 90 or so values cost the patch about 40 us a launch); an object it keys
     by its hash and equality, here the values'."""
 
     __slots__ = ("values", "_hash")
