@@ -176,6 +176,8 @@ def param_row(s) -> list:
     h = s.h
     poly6, w_dq, w_max, grad_max = _kernel_bounds(s)
     grad_rho = grad_max * s.mass / s.rest_density  # the lambda loop's gradient is of C
+    fixed_grad = fixed_scale(grad_rho, LAMBDA_BITS)
+    fixed_grad2 = fixed_scale(grad_rho * grad_rho, LAMBDA_BITS)
     return PARAM.row({
         "box_w": s.box[0], "box_h": s.box[1], "h": h, "cell": list_radius(s),
         "skin_half2": (0.5 * s.skin * h) ** 2, "mass": s.mass, "rest_density": s.rest_density,
@@ -186,10 +188,8 @@ def param_row(s) -> list:
         "wall_density": float(s.wall_density),
         "poly6": poly6, "spiky": -30.0 / (math.pi * h**5),
         "fixed_rho": fixed_scale(w_max, LAMBDA_BITS),
-        "fixed_grad": fixed_scale(grad_rho, LAMBDA_BITS),
-        "fixed_grad2": fixed_scale(grad_rho * grad_rho, LAMBDA_BITS),
-        "fixed_grad2_rel": fixed_scale(grad_rho * grad_rho, LAMBDA_BITS)
-        / fixed_scale(grad_rho, LAMBDA_BITS) ** 2,
+        "fixed_grad": fixed_grad, "fixed_grad2": fixed_grad2,
+        "fixed_grad2_rel": fixed_grad2 / fixed_grad**2,
     })
 
 
