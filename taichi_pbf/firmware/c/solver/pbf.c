@@ -55,14 +55,17 @@ static const pbf_box pbf_obstacles[PBF_NOBSTACLES] = PBF_OBSTACLES;
 static const pbf_box pbf_obstacles[1] = {{{0.0f, 0.0f}, {0.0f, 0.0f}}};
 #endif
 
+/* poly6 where r2 < h^2 is already known (the pair loops' own test): no second test, no
+ * branch out of line in the pair path. */
+PBF_INLINE float poly6_inside(float r2)
+{
+    float q = PBF_H * PBF_H - r2;
+    return PBF_POLY6 * q * q * q;
+}
+
 static float poly6(float r2)
 {
-    float w = 0.0f;
-    if (r2 < PBF_H * PBF_H) {
-        float q = PBF_H * PBF_H - r2;
-        w = PBF_POLY6 * q * q * q;
-    }
-    return w;
+    return r2 < PBF_H * PBF_H ? poly6_inside(r2) : 0.0f;
 }
 
 #if PBF_VORTICITY_ON
@@ -324,14 +327,14 @@ static int half_stencil(int cx, int cy, int *lo, int *hi, int *same_hi)
 PBF_INLINE void pair_terms(float dx, float dy, float r2, pbf_pair *p)
 {
     const float cs = PBF_SPIKY * (PBF_MASS / PBF_REST_DENSITY);
+    /* r2 < h^2, so the correctly rounded r <= h and q >= 0: the Taichi solver's r < h test
+     * would only turn s = 0 (at q = 0) into 0, and is left out with its branch. */
     float r = sqrtf(r2);
     float q = PBF_H - r;
-    float s = 0.0f;
-    if (r < PBF_H)
-        s = cs * q * q / r;
+    float s = cs * q * q / r;
     p->gx = dx * s;
     p->gy = dy * s;
-    p->scorr = -PBF_TENSILE_K * ipow(poly6(r2) * PBF_TENSILE_INV_WDQ, PBF_TENSILE_N);
+    p->scorr = -PBF_TENSILE_K * ipow(poly6_inside(r2) * PBF_TENSILE_INV_WDQ, PBF_TENSILE_N);
 }
 
 /* The pool's state while the pairs are found. */
@@ -353,7 +356,7 @@ PBF_INLINE void lambda_pairs(int k, int lo, int hi, pbf_slot *a, pbf_pool *pool,
             continue; /* most candidates end here: keep this path short */
         int j = (int)(pj - spos);
         pbf_slot *b = &slot[j];
-        float w = poly6(r2);
+        float w = poly6_inside(r2);
         a->rho += w;
         b->rho += w;
         if (r2 == 0.0f) {
@@ -627,7 +630,7 @@ void pbf_step(float gx, float gy)
         v = vel[i];
         FOR_NEIGHBOURS(p, i, {
             if (j != i) {
-                float w = poly6(r2);
+                float w = poly6_inside(r2);
                 dv.x += (vel[j].x - v.x) * w;
                 dv.y += (vel[j].y - v.y) * w;
 #if PBF_VORTICITY_ON
