@@ -18,6 +18,7 @@ from .inputs import yaml_loader
 from .leds.layout import MAJORS, ROTATIONS, STARTS
 from .leds.pipeline import MODES, PALETTES, SHAPES, SPLATS
 from .params import (
+    INT_LIMIT,
     Node,
     Param,
     Section,
@@ -29,64 +30,88 @@ from .params import (
 )
 from .runtime import ARCHS
 
+# Every number has a range on both sides (tests/test_config_fuzz.py checks each one). The ranges
+# are wide, physical ones: what a tank, a time or an acceleration in simulation units can
+# sensibly be, and small enough that the solver's float32 arithmetic and the derived
+# quantities (h^8 in poly6's coefficient, x + amplitude, t * frequency) stay finite. Validation
+# compares against them before any arithmetic: after ti.init an overflowing float operation
+# gives nan instead of inf, so a too-large value must be refused, never computed with.
+# Beyond them, what Taichi or the machine cannot hold is refused by resources.check_config.
+BOX_MAX = 1e5  # units: a tank, a position, an obstacle's reach
+TIME_MAX = 1e9  # s: keyframe and push times, periods, time constants (about 30 years)
+ANGLE_MAX = 36000.0  # deg: a hundred turns either way (keyframe angles are not wrapped)
+ACCELERATION_MAX = 1e6  # units/s^2: gravity, shakes and pushes (the patch's 1 g: 100)
+FREQUENCY_MAX = 1000.0  # Hz: oscillations and filters (the frame rate is 60)
+SPEED_MAX = 1e6  # units/s
+
 # Blocks and fills place particles on a lattice; both may jitter them the same way.
 JITTER = Param("jitter", "float", 0.0, "Uniform random offset, as a fraction of the spacing "
                "(seeded)", "", lo=0.0, hi=0.49)
 
 BLOCK = Section("block", "A rectangular block of particles on a square lattice.", (
-    Param("origin", "vec2", [1.0, 1.0], "Lower-left particle position", "units"),
-    Param("count", "ivec2", [16, 8], "Particles along x and y", "", lo=1),
-    Param("spacing", "float", 0.25, "Lattice spacing", "units", lo=1e-6),
+    Param("origin", "vec2", [1.0, 1.0], "Lower-left particle position", "units", lo=0.0,
+          hi=BOX_MAX),
+    Param("count", "ivec2", [16, 8], "Particles along x and y", "", lo=1, hi=100_000),
+    Param("spacing", "float", 0.25, "Lattice spacing", "units", lo=1e-6, hi=BOX_MAX),
     JITTER,
 ))
 
 FILL = Section("fill", "N particles placed row by row from the region's lower-left corner at the "
                "rest-density spacing sqrt(mass / rest_density).", (
-    Param("lower", "vec2", [0.0, 0.0], "Lower-left corner of the region", "units"),
-    Param("upper", "vec2", [8.0, 8.0], "Upper-right corner of the region", "units"),
-    Param("n", "int", 128, "Number of particles", "", lo=1),
+    Param("lower", "vec2", [0.0, 0.0], "Lower-left corner of the region", "units", lo=0.0,
+          hi=BOX_MAX),
+    Param("upper", "vec2", [8.0, 8.0], "Upper-right corner of the region", "units", lo=0.0,
+          hi=BOX_MAX),
+    Param("n", "int", 128, "Number of particles", "", lo=1, hi=10**9),
     JITTER,
 ))
 
 OBSTACLE = Section("obstacle", "An axis-aligned solid box inside the tank, optionally oscillating "
                    "as centre + amplitude * sin(2 pi frequency t).", (
-    Param("lower", "vec2", [3.0, 0.0], "Lower-left corner at t = 0", "units"),
-    Param("upper", "vec2", [5.0, 2.0], "Upper-right corner at t = 0", "units"),
-    Param("amplitude", "vec2", [0.0, 0.0], "Oscillation amplitude along x and y", "units"),
-    Param("frequency", "float", 0.0, "Oscillation frequency (0 = fixed)", "Hz", lo=0.0),
+    Param("lower", "vec2", [3.0, 0.0], "Lower-left corner at t = 0", "units", lo=-BOX_MAX,
+          hi=BOX_MAX),
+    Param("upper", "vec2", [5.0, 2.0], "Upper-right corner at t = 0", "units", lo=-BOX_MAX,
+          hi=BOX_MAX),
+    Param("amplitude", "vec2", [0.0, 0.0], "Oscillation amplitude along x and y", "units",
+          lo=-BOX_MAX, hi=BOX_MAX),
+    Param("frequency", "float", 0.0, "Oscillation frequency (0 = fixed)", "Hz", lo=0.0,
+          hi=FREQUENCY_MAX),
 ))
 
 KEYFRAME = Section("keyframe", "Gravity direction (and optionally magnitude) at a time.", (
-    Param("t", "float", 0.0, "Time of the keyframe", "s", lo=0.0),
-    Param("angle", "float", -90.0, "Direction gravity points, counter-clockwise from +x", "deg"),
+    Param("t", "float", 0.0, "Time of the keyframe", "s", lo=0.0, hi=TIME_MAX),
+    Param("angle", "float", -90.0, "Direction gravity points, counter-clockwise from +x", "deg",
+          lo=-ANGLE_MAX, hi=ANGLE_MAX),
     Param("magnitude", "float", None, "Magnitude; null = gravity.magnitude", "units/s^2",
-          lo=0.0, nullable=True),
+          lo=0.0, hi=ACCELERATION_MAX, nullable=True),
 ))
 
 PUSH = Section("push", "A radial push like the post's mouse: particles within radius of centre "
                "are accelerated outward (negative strength pulls) while t0 <= t < t1.", (
-    Param("t0", "float", 0.0, "Start time", "s", lo=0.0),
-    Param("t1", "float", 0.5, "End time", "s", lo=0.0),
-    Param("center", "vec2", [4.0, 2.0], "Centre of the push", "units"),
-    Param("radius", "float", 1.5, "Radius of influence", "units", lo=1e-6),
+    Param("t0", "float", 0.0, "Start time", "s", lo=0.0, hi=TIME_MAX),
+    Param("t1", "float", 0.5, "End time", "s", lo=0.0, hi=TIME_MAX),
+    Param("center", "vec2", [4.0, 2.0], "Centre of the push", "units", lo=-BOX_MAX, hi=BOX_MAX),
+    Param("radius", "float", 1.5, "Radius of influence", "units", lo=1e-6, hi=BOX_MAX),
     Param("strength", "float", 400.0, "Acceleration at the centre, falling linearly to 0 at the "
-          "radius", "units/s^2"),
+          "radius", "units/s^2", lo=-ACCELERATION_MAX, hi=ACCELERATION_MAX),
 ))
 
 SIM = Section("sim", "Solver: Position Based Fluids (Macklin & Mueller 2013) in a box.", (
     Param("arch", "choice", "cpu", "Taichi backend; never auto-detected", choices=ARCHS),
     Param("box", "vec2", [8.0, 8.0], "Tank width and height; the tank spans [0, w] x [0, h]",
-          "units", lo=1e-3),
-    Param("h", "float", 1.0, "Kernel radius (also the binning cell size)", "units", lo=1e-4),
-    Param("mass", "float", 0.25, "Particle mass", "", lo=1e-9),
-    Param("rest_density", "float", 1.0, "Rest density rho0", "mass/units^2", lo=1e-9),
+          "units", lo=1e-3, hi=BOX_MAX),
+    Param("h", "float", 1.0, "Kernel radius (also the binning cell size)", "units", lo=1e-4,
+          hi=1000.0),
+    Param("mass", "float", 0.25, "Particle mass", "", lo=1e-9, hi=1e12),
+    Param("rest_density", "float", 1.0, "Rest density rho0", "mass/units^2", lo=1e-9, hi=1e12),
     Param("dt", "float", 0.01, "Time step", "s", lo=1e-6, hi=1.0),
     Param("iterations", "int", 2, "Jacobi constraint iterations per step", "", lo=1, hi=100),
     Param("clamp", "float", -0.005, "Lower clamp of the density constraint C = rho/rho0 - 1 "
           "(negative C would pull particles together)", "", lo=-1.0, hi=0.0),
-    Param("eps", "float", 1e-6, "Relaxation added to the lambda denominator", "", lo=0.0),
+    Param("eps", "float", 1e-6, "Relaxation added to the lambda denominator", "", lo=0.0,
+          hi=1e6),
     Param("tensile_k", "float", 0.01, "Tensile (artificial pressure) strength k; 0 = off", "",
-          lo=0.0),
+          lo=0.0, hi=10.0),
     Param("tensile_n", "int", 4, "Tensile exponent n", "", lo=1, hi=8),
     Param("tensile_dq", "float", 0.3, "Tensile reference distance, as a fraction of h", "",
           lo=0.0, hi=0.99),
@@ -94,15 +119,16 @@ SIM = Section("sim", "Solver: Position Based Fluids (Macklin & Mueller 2013) in 
           "", lo=0.0, hi=1.0),
     Param("xsph", "float", 0.0, "XSPH viscosity c (about 0.01); 0 = off", "", lo=0.0, hi=1.0),
     Param("vorticity", "float", 0.0, "Vorticity confinement strength epsilon; 0 = off",
-          "units^2/s^2", lo=0.0),
+          "units^2/s^2", lo=0.0, hi=1000.0),
     Param("wall_density", "bool", False, "Walls lend density, as fluid at rest density beyond "
           "them (false: the reference firmware's plain clamp, where particles pile onto the "
           "wall line)"),
     Param("max_speed", "float", 0.0, "Velocity clamp (0 = none); a stability guard for "
-          "aggressive motion", "units/s", lo=0.0),
+          "aggressive motion", "units/s", lo=0.0,
+          hi=SPEED_MAX),
     Param("reynolds", "float", 200.0, "Reynolds number of the viscous decay: velocities are "
           "scaled by clamp(1 - dt / reynolds, 0, 1) each step (the reference: 200; 0 = off)",
-          "", lo=0.0),
+          "", lo=0.0, hi=1e9),
     Param("skin", "float", 0.2, "Neighbour-list skin, as a fraction of h: the list holds "
           "pairs within h (1 + skin) and is rebuilt once a particle has moved skin h / 2, so "
           "every pass sees exactly the pairs within h (0 = rebuild before every pass). Speed "
@@ -119,7 +145,7 @@ SCENE = Section("scene", "Initial particles and solid obstacles.", (
     Param("blocks", "records", [BLOCK.defaults()], "Blocks of particles", item=BLOCK),
     Param("fills", "records", [], "Regions filled with N particles at rest density", item=FILL),
     Param("obstacles", "records", [], "Solid boxes inside the tank", item=OBSTACLE),
-    Param("seed", "int", 0, "Seed of the jitter random numbers", "", lo=0),
+    Param("seed", "int", 0, "Seed of the jitter random numbers", "", lo=0, hi=INT_LIMIT),
 ))
 
 GRAVITY = Section("gravity", "Where 'down' is, over time (the IMU drives it on the patch; "
@@ -127,35 +153,38 @@ GRAVITY = Section("gravity", "Where 'down' is, over time (the IMU drives it on t
     Param("source", "choice", "constant", "How gravity is given",
           choices=("constant", "keyframes", "rotate", "shake", "trace", "recorded")),
     Param("magnitude", "float", 100.0, "Gravity magnitude (also what 1 g of a trace maps to)",
-          "units/s^2", lo=0.0),
+          "units/s^2", lo=0.0, hi=ACCELERATION_MAX),
     Param("angle", "float", -90.0, "Direction gravity points, counter-clockwise from +x "
-          "(-90 = down); start angle of 'rotate', base direction of 'shake'", "deg"),
+          "(-90 = down); start angle of 'rotate', base direction of 'shake'", "deg",
+          lo=-ANGLE_MAX, hi=ANGLE_MAX),
     Param("keyframes", "records", [], "source=keyframes: (t, angle[, magnitude]) list; the angle "
           "itself is interpolated (-90 to 90 turns through 0, -90 to -270 through -180); held "
           "before the first and after the last", item=KEYFRAME),
     Param("interpolation", "choice", "smooth", "Between keyframes: linear or smooth (smoothstep "
           "in time)", choices=("linear", "smooth")),
     Param("period", "float", 4.0, "source=rotate: seconds per full turn (negative = clockwise)",
-          "s"),
+          "s", lo=-TIME_MAX, hi=TIME_MAX),
     Param("shake_amplitude", "float", 30.0, "source=shake: amplitude of the lateral acceleration "
-          "(perpendicular to angle, turned 90 deg counter-clockwise)", "units/s^2", lo=0.0),
+          "(perpendicular to angle, turned 90 deg counter-clockwise)", "units/s^2", lo=0.0,
+          hi=ACCELERATION_MAX),
     Param("shake_frequency", "float", 2.0, "source=shake: frequency of the lateral motion "
-          "(walking: about 2)", "Hz", lo=0.0),
+          "(walking: about 2)", "Hz", lo=0.0,
+          hi=FREQUENCY_MAX),
     Param("trace", "path", "", "source=trace: CSV with header t,ax,ay,az (docs/gravity.md), "
           "relative to the config file; sim t = 0 is its first sample"),
     Param("trace_units", "choice", "g", "Units of the trace's accelerations",
           choices=("g", "m/s2", "raw")),
     Param("trace_lsb_per_g", "float", 16384.0, "trace_units=raw: counts per g (MPU-6050 +-2 g "
-          "range: 16384)", "LSB/g", lo=1e-9),
+          "range: 16384)", "LSB/g", lo=1e-9, hi=1e9),
     Param("trace_x", "choice", "+X", "IMU axis (with sign) that is simulation +x (the post: +X)",
           choices=("+X", "-X", "+Y", "-Y", "+Z", "-Z")),
     Param("trace_y", "choice", "+Z", "IMU axis (with sign) that is simulation +y (the post: +Z "
           "up the strips); gravity = -acceleration", choices=("+X", "-X", "+Y", "-Y", "+Z", "-Z")),
     Param("trace_lowpass", "float", 0.0, "Zero-phase (forward-backward first-order) low-pass of "
-          "the trace, -3 dB at this frequency (0 = off)", "Hz", lo=0.0),
+          "the trace, -3 dB at this frequency (0 = off)", "Hz", lo=0.0, hi=FREQUENCY_MAX),
     Param("imu_tau", "float", 0.05, "Time constant of the causal first-order low-pass the "
           "firmware applies to the IMU once a frame (0 = off); trace_filter=causal replays it",
-          "s", lo=0.0),
+          "s", lo=0.0, hi=TIME_MAX),
     Param("trace_filter", "choice", "zero-phase", "zero-phase: trace_lowpass forward-backward; "
           "causal: the firmware's filter (sampled once a frame, imu_tau, held for the frame's "
           "steps)", choices=("zero-phase", "causal")),
@@ -185,16 +214,18 @@ LEDS = Section("leds", "The LED matrix: sampling, colour, power and wiring (docs
           choices=ROTATIONS),
     Param("flip_x", "bool", False, "Mirror the picture left-right before layout"),
     Param("flip_y", "bool", False, "Mirror the picture top-bottom before layout"),
-    Param("margin", "float", 0.0, "Box border left outside the LED grid", "units", lo=0.0),
+    Param("margin", "float", 0.0, "Box border left outside the LED grid", "units", lo=0.0,
+          hi=BOX_MAX),
     Param("mode", "choice", "density", "How particles light an LED",
           choices=MODES),
     Param("splat", "choice", "kernel", "mode=density: kernel density at the LED centre, or a "
           "bilinear 2x2 splat", choices=SPLATS),
     Param("on_level", "float", 0.5, "mode=hysteresis: on above this fraction of rest density", "",
-          lo=0.0),
+          lo=0.0, hi=100.0),
     Param("off_level", "float", 0.2, "mode=hysteresis: off below this fraction of rest density",
-          "", lo=0.0),
-    Param("count_full", "int", 2, "mode=count: particles in a cell for full level", "", lo=1),
+          "", lo=0.0, hi=100.0),
+    Param("count_full", "int", 2, "mode=count: particles in a cell for full level", "", lo=1,
+          hi=10**6),
     Param("smoothing", "float", 0.0, "Temporal smoothing of levels (0 = none, 0.9 = slow)", "",
           lo=0.0, hi=0.99),
     Param("palette", "choice", "solid", "solid colour, colours by level, or by speed",
@@ -203,18 +234,20 @@ LEDS = Section("leds", "The LED matrix: sampling, colour, power and wiring (docs
     Param("colors", "rgb_list", [[0, 0, 80], [0, 120, 255], [180, 240, 255]],
           "palette=level/speed: colours from low to high"),
     Param("speed_max", "float", 10.0, "palette=speed: speed of the last colour", "units/s",
-          lo=1e-9),
+          lo=1e-9, hi=SPEED_MAX),
     Param("gamma", "float", 2.6, "Gamma correction exponent (1 = off)", "", lo=0.1, hi=5.0),
     Param("brightness", "int", 255, "Global brightness", "", lo=0, hi=255),
     Param("color_order", "choice", "GRB", "Byte order on the wire (WS2812B: GRB)",
           choices=("RGB", "RBG", "GRB", "GBR", "BRG", "BGR")),
-    Param("ma_per_channel", "float", 20.0, "Current of one colour channel at 255", "mA", lo=0.0),
-    Param("idle_ma", "float", 1.0, "Current of one LED when dark", "mA", lo=0.0),
+    Param("ma_per_channel", "float", 20.0, "Current of one colour channel at 255", "mA", lo=0.0,
+          hi=1000.0),
+    Param("idle_ma", "float", 1.0, "Current of one LED when dark", "mA", lo=0.0, hi=1000.0),
     Param("max_ma", "float", 0.0, "Current budget; frames above it are scaled down (0 = none)",
-          "mA", lo=0.0),
-    Param("voltage", "float", 5.0, "Supply voltage (for the power figure)", "V", lo=0.0),
+          "mA", lo=0.0, hi=1e9),
+    Param("voltage", "float", 5.0, "Supply voltage (for the power figure)", "V", lo=0.0,
+          hi=1000.0),
     Param("battery_mah", "float", 1000.0, "Battery capacity (3 AAA cells: about 1000)", "mAh",
-          lo=0.0),
+          lo=0.0, hi=1e9),
 ))
 
 RENDER = Section("render", "Previews: field view, LED view, side by side.", (
@@ -231,13 +264,15 @@ RENDER = Section("render", "Previews: field view, LED view, side by side.", (
     Param("led_as_light", "bool", True, "Show LED values as emitted light (false: raw values)"),
     Param("wiring", "bool", False, "Overlay wire indices and the serpentine path on leds.gif"),
     Param("stride", "int", 2, "Render every n-th frame into the GIFs (browsers play GIFs above "
-          "50 fps slowly: 60 fps / 2 = 30 fps)", "", lo=1),
+          "50 fps slowly: 60 fps / 2 = 30 fps)", "", lo=1,
+          hi=10**6),
     Param("gif", "bool", True, "Write field.gif, leds.gif and side_by_side.gif"),
     Param("mp4", "bool", False, "Also write side_by_side.mp4 (needs imageio-ffmpeg)"),
 ))
 
 OUTPUT = Section("output", "What a run writes.", (
-    Param("frames", "int", 240, "Frames to simulate (duration = frames / render.fps)", "", lo=1),
+    Param("frames", "int", 240, "Frames to simulate (duration = frames / render.fps)", "", lo=1,
+          hi=10**12),
     Param("dir", "path", "", "Run folder; empty = runs/<config file name>"),
     Param("particles", "bool", False, "Write particles.npz (positions per frame)"),
     Param("leds", "bool", True, "Write leds.npz, leds.h, ledmap.json, power.csv, layout.png"),

@@ -169,6 +169,14 @@ def _number(value, path: str, p: Param, integer: bool):
         raise _not_allowed(value, p, path)
     if not isinstance(value, numbers.Integral) and not math.isfinite(value):
         raise _not_allowed(value, p, path)  # before int(): int(nan) and int(inf) raise
+    # The range before any conversion or arithmetic: a float or an integer of any size compares
+    # exactly with the bounds, and the message shows the value as the parameter reads it (a
+    # float parameter's -1 as -1.0), an integer's 1e308 as 1e+308, not as its 309 digits.
+    if (p.lo is not None and value < p.lo) or (p.hi is not None and value > p.hi):
+        shown = value
+        if not integer and isinstance(value, numbers.Integral) and value.bit_length() <= 1023:
+            shown = float(value)
+        raise ConfigError(f"{_fmt(shown)} is out of range: allowed is {p.allowed()}", path)
     if integer:
         if value != int(value):
             raise _not_allowed(value, p, path)
@@ -264,8 +272,9 @@ def validate_section(section: Section, raw, path: str) -> Node:
     if raw is None:
         raw = {}
     if not isinstance(raw, dict):
-        raise ConfigError(f"expected a mapping of {section.name} parameters, got {_fmt(raw)}",
-                          path)
+        names = ", ".join(q.name for q in section.params)
+        raise ConfigError(f"{_fmt(raw)} is not a mapping of {section.name} parameters (keys "
+                          f"{names})", path)
     check_keys(raw, [p.name for p in section.params], path)
     values = {}
     for p in section.params:
