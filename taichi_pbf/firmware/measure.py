@@ -4,8 +4,13 @@
   of the board image (and of the solver and LED stage), the golden test's pass and cost, the
   bench at the config's N (gentle start, the config's "down": instructions per particle per
   step and per LED frame), the table over N and iterations, and `make board-test`'s line;
+- `worst_case`: the worst frame over five scenarios (the config's start, a block 4 x denser
+  than rest, a 3 g shake, a 360-degree tilt sweep, resting in a corner), frame by frame under
+  QEMU (`make bench` built with -DFW_WORST_FRAMES, test/bench.c);
 - `calibrate`: the constants of the cost model (`cost.py`, calibration.json) regenerated from
-  the bench: ``python -m taichi_pbf.firmware.measure --calibrate [CONFIG]``.
+  the bench: ``python -m taichi_pbf.firmware.measure --calibrate [CONFIG]``;
+- ``python -m taichi_pbf.firmware.measure --compare REV [CONFIG] [-- EXTRA_CFLAGS]``: the worst
+  case of the solver at git revision REV and of the working tree's, in one run, side by side.
 """
 
 from __future__ import annotations
@@ -28,6 +33,10 @@ from .sources import EMULATOR_BOARD, source_dir, source_files, write_sources
 TABLE_N = (64, 128, 256, 512)
 TABLE_ITERATIONS = (1, 2, 3, 4)
 QEMU_TIMEOUT_S = 300
+# The worst case: frames per scenario (2 s at 60 fps: the packed block has spread and the
+# tilt sweep has turned the fluid through 360 degrees by then), the scenarios in bench.c's order.
+WORST_FRAMES = 120
+SCENARIOS = ("start", "packed", "shake", "tilt", "corner")
 
 
 def missing_tools() -> list[str]:
@@ -88,6 +97,44 @@ def parse_board_test(text: str) -> dict:
     return {"frames": int(m[1]), "overruns": int(m[2]), "line": m[0]}
 
 
+_WORST = re.compile(r"^worst (\w+) (\d+) frame (\d+) steps (\d+) solver (\d+) led (\d+) "
+                    r"wire (\d+) total (\d+) step_max (\d+) window3 (\d+) pairs_max (\d+) "
+                    r"hash ([0-9a-f]+)$", re.M)
+_WORST_KEYS = ("frames", "frame", "steps", "solver", "led", "wire", "total", "step_max",
+               "window3", "pairs_max")
+
+
+def parse_worst(text: str) -> dict:
+    """Scenario -> its worst frame (instructions: solver, led, wire, total), the steps in it,
+    the costliest step, the costliest three consecutive frames, the most pairs a particle had
+    and the final positions' hash, from `make bench` built with -DFW_WORST_FRAMES."""
+    out = {}
+    for m in _WORST.finditer(text):
+        out[m[1]] = dict(zip(_WORST_KEYS, (int(v) for v in m.groups()[1:11]), strict=True))
+        out[m[1]]["hash"] = m[12]
+    if sorted(out) != sorted(SCENARIOS):
+        raise RuntimeError(f"make bench (worst case) printed {sorted(out)}, not the five "
+                           f"scenarios {list(SCENARIOS)}:\n{text}")
+    return out
+
+
+def worst_case(folder: Path, frames: int = WORST_FRAMES, extra_cflags: str = "") -> dict:
+    """The five scenarios of test/bench.c run for `frames` frames each in a scratch copy of the
+    firmware folder `folder` (its own fluid_config.h: the config's scene and constants)."""
+    with tempfile.TemporaryDirectory(prefix="taichi-pbf-worst-") as tmp:
+        work = Path(tmp) / "fw"
+        shutil.copytree(folder, work, ignore=shutil.ignore_patterns("build", "board-test",
+                                                                     "fluid.*"))
+        flags = f"-DFW_WORST_FRAMES={int(frames)} {extra_cflags}".strip()
+        return parse_worst(_make(work, "bench", f"EXTRA_CFLAGS={flags}"))
+
+
+def worst_frame(worst: dict) -> tuple[str, dict]:
+    """The scenario whose worst frame costs the most instructions, and its figures."""
+    name = max(SCENARIOS, key=lambda k: worst[k]["total"])
+    return name, worst[name]
+
+
 def bench_config(cfg: Config, n: int) -> Config:
     """The config's fluid at another resolution: the same box and fluid area, n particles at rest
     density on the floor, mass and h scaled so each particle keeps its number of neighbours."""
@@ -99,8 +146,9 @@ def bench_config(cfg: Config, n: int) -> Config:
                                          "n": n}]})
 
 
-def bench_folder(cfg: Config, folder: Path) -> None:
-    """A folder whose bench (and sizes) run `cfg` from its gentle start (no golden data)."""
+def bench_folder(cfg: Config, folder: Path, own_scene: bool = False) -> None:
+    """A folder whose bench (and sizes) run `cfg` from its gentle start, or with `own_scene`
+    from the config's scene (no golden data)."""
     from .boards import BOARDS
 
     b = BOARDS[cfg.firmware.board]
@@ -108,7 +156,8 @@ def bench_folder(cfg: Config, folder: Path) -> None:
     for name in source_files(b.name):
         (folder / name).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy(src / name, folder / name)
-    (folder / "fluid_config.h").write_text(config_header(cfg, gentle_start(cfg)))
+    (folder / "fluid_config.h").write_text(config_header(cfg, None if own_scene else
+                                                         gentle_start(cfg)))
     (folder / "board.h").write_text(board_header(cfg, b))
     (folder / "board.mk").write_text(board_makefile(b))
     (folder / "golden.h").write_text("")
@@ -151,6 +200,7 @@ def measure_folder(cfg: Config, out: Path, board=None) -> dict:
     figures["table"] = measure_table(cfg)
     figures["board_test"] = parse_board_test(_make(out, "board-test"))
     figures["boards"] = board_sizes(cfg, out)
+    figures["worst"] = worst_case(out)
     return figures
 
 
@@ -257,11 +307,63 @@ def measure_cpi(cfg: Config) -> dict:
     return {"best": round(best / count, 3), "worst": round(worst / count, 3)}
 
 
+def compare(cfg: Config, rev: str, extra_cflags: str = "", frames: int = WORST_FRAMES) -> dict:
+    """The worst case of `cfg` with solver/pbf.c as at git revision `rev` ("before") and as
+    in the working tree ("after", built with `extra_cflags`), one after the other."""
+    src = source_dir() / "solver" / "pbf.c"
+    root = subprocess.run(["git", "-C", str(src.parent), "rev-parse", "--show-toplevel"],
+                          capture_output=True, text=True, check=True).stdout.strip()
+    rel = src.relative_to(root).as_posix()
+    old = subprocess.run(["git", "-C", root, "show", f"{rev}:{rel}"], capture_output=True,
+                         text=True)
+    if old.returncode != 0:
+        raise RuntimeError(f"git show {rev}:{rel}: {old.stderr.strip()}")
+    out = {}
+    with tempfile.TemporaryDirectory(prefix="taichi-pbf-compare-") as tmp:
+        folder = Path(tmp) / "fw"
+        folder.mkdir()
+        bench_folder(cfg, folder, own_scene=True)
+        new = (folder / "solver" / "pbf.c").read_text()
+        (folder / "solver" / "pbf.c").write_text(old.stdout)
+        out["before"] = worst_case(folder, frames)
+        (folder / "solver" / "pbf.c").write_text(new)
+        out["after"] = worst_case(folder, frames, extra_cflags)
+    return out
+
+
+def _compare_main(argv: list[str]) -> int:
+    from ..config import load_config
+
+    extra = ""
+    if "--" in argv:
+        extra = " ".join(argv[argv.index("--") + 1:])
+        argv = argv[:argv.index("--")]
+    if len(argv) < 2:
+        print("usage: python -m taichi_pbf.firmware.measure --compare REV [CONFIG] "
+              "[-- EXTRA_CFLAGS]", file=sys.stderr)
+        return 2
+    path = argv[2] if len(argv) > 2 else "configs/patch.yaml"
+    res = compare(load_config(path), argv[1], extra)
+    print(f"worst case of {path}, {WORST_FRAMES} frames a scenario, instructions (QEMU "
+          f"-icount): solver at {argv[1]} | working tree {extra}")
+    print("| scenario | worst frame before | after | ratio | 3 frames before | after | ratio "
+          "| same positions |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    for k in SCENARIOS:
+        b, a = res["before"][k], res["after"][k]
+        print(f"| {k} | {b['total']:,} | {a['total']:,} | {a['total'] / b['total']:.3f} | "
+              f"{b['window3']:,} | {a['window3']:,} | {a['window3'] / b['window3']:.3f} | "
+              f"{'yes' if a['hash'] == b['hash'] else 'no'} |")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "--compare":
+        return _compare_main(argv)
     if not argv or argv[0] != "--calibrate":
-        print("usage: python -m taichi_pbf.firmware.measure --calibrate [CONFIG]",
-              file=sys.stderr)
+        print("usage: python -m taichi_pbf.firmware.measure --calibrate [CONFIG] | --compare "
+              "REV [CONFIG] [-- EXTRA_CFLAGS]", file=sys.stderr)
         return 2
     from ..config import load_config
     from .cost import CALIBRATION

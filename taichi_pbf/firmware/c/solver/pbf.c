@@ -304,6 +304,21 @@ static pbf_vec2 s_gwall[PBF_N];
 static pbf_pair pairs[PBF_NB_POOL];
 static uint32_t pair_end[PBF_N]; /* slot k's pairs end here (start: slot k-1's end) */
 
+/* -DPBF_NB_CAP=K bounds the pair work of a slot: from slot k, at most K partners within h
+ * (coincident ones included) are taken, the first K in the half stencil's order (its own
+ * cell's rest, the cells to its right, the rows above), in both loops alike. It bounds a pass
+ * at N K pair evaluations whatever the packing, and changes the fluid wherever a slot has more
+ * than K partners (a fluid at rest density has about 6 in its half stencil, a block 4 times
+ * denser about 25): off (0) by default, as the Taichi solver has no cap to agree with. */
+#ifndef PBF_NB_CAP
+#define PBF_NB_CAP 0
+#endif
+#if PBF_NB_CAP > 0
+#define CAP_TAKE(left) if (--*(left) == 0) { break; }
+#else
+#define CAP_TAKE(left) (void)(left)
+#endif
+
 /* The half stencil of cell (cx, cy): the slots [lo[u], hi[u]) of the PBF_CELL_DIV rows above
  * it, cells cx - PBF_CELL_DIV .. cx + PBF_CELL_DIV (clipped to the grid); returns how many rows,
  * and in *same_hi the end of the cells to its right in its own row. */
@@ -345,8 +360,11 @@ typedef struct {
 
 /* Lambda's sums over slot k's pairs with the slots [lo, hi), scattered to both; `keep`: the
  * pairs go to the pool (while it has room). */
-PBF_INLINE void lambda_pairs(int k, int lo, int hi, pbf_slot *a, pbf_pool *pool, int keep)
+PBF_INLINE void lambda_pairs(int k, int lo, int hi, pbf_slot *a, pbf_pool *pool, int keep,
+                             int *left)
 {
+    if (PBF_NB_CAP > 0 && *left == 0)
+        return;
     const float h2 = PBF_H * PBF_H, xk = spos[k].x, yk = spos[k].y;
     const pbf_vec2 *end = spos + hi;
     for (const pbf_vec2 *pj = spos + lo; pj < end; pj++) {
@@ -367,6 +385,7 @@ PBF_INLINE void lambda_pairs(int k, int lo, int hi, pbf_slot *a, pbf_pool *pool,
                 pool->stored = k;
                 keep = 0;
             }
+            CAP_TAKE(left);
             continue;
         }
         pbf_pair t;
@@ -387,13 +406,16 @@ PBF_INLINE void lambda_pairs(int k, int lo, int hi, pbf_slot *a, pbf_pool *pool,
                 keep = 0;
             }
         }
+        CAP_TAKE(left);
     }
 }
 
 /* Slot k's deltas from its pairs with the slots [lo, hi), computed afresh (its pairs are not
  * in the pool), scattered to both; coincident pairs push k along +x. */
-PBF_INLINE void delta_pairs(int k, int lo, int hi, pbf_slot *a)
+PBF_INLINE void delta_pairs(int k, int lo, int hi, pbf_slot *a, int *left)
 {
+    if (PBF_NB_CAP > 0 && *left == 0)
+        return;
     const float h2 = PBF_H * PBF_H, xk = spos[k].x, yk = spos[k].y, lk = LAMBDA(k);
     const pbf_vec2 *end = spos + hi;
     for (const pbf_vec2 *pj = spos + lo; pj < end; pj++) {
@@ -404,6 +426,7 @@ PBF_INLINE void delta_pairs(int k, int lo, int hi, pbf_slot *a)
         int j = (int)(pj - spos);
         if (r2 == 0.0f) {
             a->rho += lk + LAMBDA(j);
+            CAP_TAKE(left);
             continue;
         }
         pbf_pair t;
@@ -414,6 +437,7 @@ PBF_INLINE void delta_pairs(int k, int lo, int hi, pbf_slot *a)
         a->gy += vy;
         slot[j].gx -= vx;
         slot[j].gy -= vy;
+        CAP_TAKE(left);
     }
 }
 
@@ -434,11 +458,11 @@ static void jacobi_pass(const pbf_vec2 *src, pbf_vec2 *dst)
             for (int k = cell_start[c]; k < cell_start[c + 1]; k++) {
                 pbf_slot a = slot[k];
                 uint32_t first = pool.fill, first_back = pool.back;
-                int keep = k < pool.stored;
+                int keep = k < pool.stored, left = PBF_NB_CAP;
                 a.rho += w0;
-                lambda_pairs(k, k + 1, same_hi, &a, &pool, keep);
+                lambda_pairs(k, k + 1, same_hi, &a, &pool, keep, &left);
                 for (int u = 0; u < rows; u++)
-                    lambda_pairs(k, lo[u], hi[u], &a, &pool, k < pool.stored);
+                    lambda_pairs(k, lo[u], hi[u], &a, &pool, k < pool.stored, &left);
                 if (keep && k == pool.stored) { /* this slot overflowed: drop what it kept */
                     pool.fill = first;
                     pool.back = first_back;
@@ -487,9 +511,10 @@ static void jacobi_pass(const pbf_vec2 *src, pbf_vec2 *dst)
             int k0 = cell_start[c] > pool.stored ? cell_start[c] : pool.stored;
             for (int k = k0; k < cell_start[c + 1]; k++) {
                 pbf_slot a = slot[k];
-                delta_pairs(k, k + 1, same_hi, &a);
+                int left = PBF_NB_CAP;
+                delta_pairs(k, k + 1, same_hi, &a, &left);
                 for (int u = 0; u < rows; u++)
-                    delta_pairs(k, lo[u], hi[u], &a);
+                    delta_pairs(k, lo[u], hi[u], &a, &left);
                 slot[k] = a;
             }
         }
