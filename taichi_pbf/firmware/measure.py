@@ -112,6 +112,9 @@ def parse_worst(text: str) -> dict:
     for m in _WORST.finditer(text):
         out[m[1]] = dict(zip(_WORST_KEYS, (int(v) for v in m.groups()[1:11]), strict=True))
         out[m[1]]["hash"] = m[12]
+    for m in re.finditer(r"^frames (\w+)((?: \d+)*)$", text, re.M):
+        if m[1] in out:
+            out[m[1]]["per_frame"] = [int(v) for v in m[2].split()]
     if sorted(out) != sorted(SCENARIOS):
         raise RuntimeError(f"make bench (worst case) printed {sorted(out)}, not the five "
                            f"scenarios {list(SCENARIOS)}:\n{text}")
@@ -127,6 +130,30 @@ def worst_case(folder: Path, frames: int = WORST_FRAMES, extra_cflags: str = "")
                                                                      "fluid.*"))
         flags = f"-DFW_WORST_FRAMES={int(frames)} {extra_cflags}".strip()
         return parse_worst(_make(work, "bench", f"EXTRA_CFLAGS={flags}"))
+
+
+def ahead_period(per_frame: list[int], slots: int) -> float:
+    """The shortest frame period (in instructions) at which a main loop with `slots` LED
+    snapshots shows every frame on time, given each frame's work (`per_frame`).
+
+    Frame f may start once its snapshot is free (frame f - slots shown, at tick f - 1 when the
+    display runs slots - 1 frames behind) and the solver has finished frame f - 1; it must be
+    done by its tick f + slots - 1. One snapshot (slots = 1) is the plain loop: every frame's
+    work within its own period (up to the period that the frame before may leave). The period
+    is found by bisection on the greedy schedule, which is optimal for a sequential solver."""
+    def on_time(t: float) -> bool:
+        done = 0.0
+        for f, c in enumerate(per_frame):
+            done = max(done, (f - 1) * t) + c
+            if done > (f + slots - 1) * t:
+                return False
+        return True
+
+    lo, hi = 0.0, float(max(per_frame)) + 1.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if on_time(mid) else (mid, hi)
+    return hi
 
 
 def worst_frame(worst: dict) -> tuple[str, dict]:

@@ -2,8 +2,13 @@
 
 report.json holds exactly: board, flash_bytes, ram_bytes, flash_limit, ram_limit,
 instructions_per_particle_step, led_frame_instructions, worst_frame_ms, mean_frame_ms,
-max_particles_60fps (iterations -> N), clock_hz. Values that need the toolchain are null when
-it was missing or `--no-measure` was given (report.md says which).
+max_particles_60fps (iterations -> N), clock_hz, worst_case_frame_ms, worst_case_scenario.
+worst_frame_ms is the typical worst frame (the most steps a frame takes, at rest density);
+worst_case_frame_ms is the costliest frame measured over the five scenarios of
+measure.worst_case (the config's start, a block 4 x denser than rest, a 3 g shake, a tilt
+sweep through 360 degrees, resting in a corner), and worst_case_scenario names the one that set
+it. Values that need the toolchain are null when it was missing or `--no-measure` was given
+(report.md says which).
 
 Time per frame is instructions (counted in QEMU with `-icount`) times the cycles per
 instruction of the Cortex-M4 cycle model (`cpi.py`, its worst case, stored with the cost
@@ -19,12 +24,13 @@ from ..config import Config
 from ..scene import initial_positions
 from . import cost
 from .boards import BOARDS, Board
-from .measure import TABLE_ITERATIONS, TABLE_N
+from .measure import SCENARIOS, TABLE_ITERATIONS, TABLE_N, worst_frame
 
 FPS_TARGET = 60.0
 REPORT_KEYS = ("board", "flash_bytes", "ram_bytes", "flash_limit", "ram_limit",
                "instructions_per_particle_step", "led_frame_instructions", "worst_frame_ms",
-               "mean_frame_ms", "max_particles_60fps", "clock_hz")
+               "mean_frame_ms", "max_particles_60fps", "clock_hz", "worst_case_frame_ms",
+               "worst_case_scenario")
 # Kept for the callers of the seed's report: the F401's clock and the CPI range the report
 # quotes (the cycle model's best and worst case).
 MCU_HZ = BOARDS["blackpill-f401"].clock_hz
@@ -93,7 +99,47 @@ def report_data(cfg: Config, board: Board, figures: dict) -> dict:
                     instructions_per_particle_step=round(fr["step"] / n, 1),
                     led_frame_instructions=row["led"],
                     worst_frame_ms=round(fr["worst_ms"], 3), mean_frame_ms=round(fr["mean_ms"], 3))
+        if figures.get("worst"):
+            name, w = worst_frame(figures["worst"])
+            data.update(worst_case_frame_ms=round(worst_ms(w["total"], board), 3),
+                        worst_case_scenario=name)
     return data
+
+
+def worst_ms(instructions: float, board: Board) -> float:
+    """A frame of `instructions` at the board's clock and the cycle model's worst CPI, plus the
+    IMU burst the main loop polls for."""
+    return instructions * CPI_RANGE[1] / board.clock_hz * 1e3 + cost.IMU_BITS / cost.I2C_HZ * 1e3
+
+
+def _worst_lines(cfg: Config, worst: dict, board: Board) -> list[str]:
+    name, w = worst_frame(worst)
+    budget = 1000.0 / cfg.render.fps
+    frames = w["frames"]
+    lines = [f"## Worst case over five scenarios at {board.clock_hz / 1e6:g} MHz", "",
+             f"**Worst frame: {worst_ms(w['total'], board):.2f} ms, set by `{name}`** (frame "
+             f"{w['frame']}, {w['steps']} steps; budget {budget:.1f} ms). Each scenario runs "
+             f"{frames} frames under QEMU (`-icount`: instructions, frame by frame: the frame "
+             "rule's steps, the LED frame, the WS2812 hand-off; `make bench "
+             f"EXTRA_CFLAGS=-DFW_WORST_FRAMES={frames}`), at {CPI_RANGE[1]} cycles per "
+             "instruction plus the polled IMU burst. `ahead`: the costliest three consecutive "
+             "frames over three, what a frame costs when the solver runs ahead into "
+             "snapshots (three frame periods for three frames' work).", "",
+             "| scenario | worst frame | steps | solver | LED frame | hand-off | ms | costliest "
+             "step | ahead (ms) | most pairs a particle |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    what = {"start": "the config's start", "packed": "4 x rest density, one block",
+            "shake": "3 g sideways shake at 3 Hz", "tilt": "tilt sweep through 360 degrees",
+            "corner": "at rest in a corner"}
+    for k in SCENARIOS:
+        r = worst[k]
+        ms = worst_ms(r["total"], board)
+        ahead = worst_ms(r["window3"] / 3.0, board)
+        lines.append(f"| {k} ({what[k]}) | {r['frame']} | {r['steps']} | {r['solver']:,} | "
+                     f"{r['led']:,} | {r['wire']:,} | {'**' if k == name else ''}{ms:.2f}"
+                     f"{'**' if k == name else ''} | {r['step_max']:,} | {ahead:.2f} | "
+                     f"{r['pairs_max']} |")
+    return lines + [""]
 
 
 def report_text(cfg: Config, figures: dict, board: Board | None = None) -> str:
@@ -155,6 +201,8 @@ def report_text(cfg: Config, figures: dict, board: Board | None = None) -> str:
         f"case is {CPI_RANGE[0]}). The IMU read is the 6-byte burst's {fr['imu_ms']:.2f} ms on "
         "the 400 kHz bus (the driver polls).", "",
     ]
+    if figures.get("worst"):
+        lines += _worst_lines(cfg, figures["worst"], board)
     lines += _table_lines(cfg, figures["table"], spf, board)
     lines += _boards_lines(cfg, figures)
     lines += _max_lines(data)

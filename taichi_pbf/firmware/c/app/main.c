@@ -1,9 +1,16 @@
-/* The board's main loop: SysTick frames at render.fps; each frame reads the IMU (bounded: a
- * fault keeps the last gravity, app/frame.h), runs exactly the steps `taichi-pbf run` runs
- * before that frame, builds the LED frame and starts its DMA transfer. Overruns (a frame still
- * running when the next one is due) are counted; nothing is skipped, so the fluid is the same
- * whatever the timing, only later. What it counts is in fw_status, for a debugger
- * (`print fw_status` in arm-none-eabi-gdb) and, in the board test, on the serial line.
+/* The board's main loop: SysTick frames at render.fps. The solver runs ahead of the display
+ * into FW_AHEAD snapshots of the wire bytes: for each frame it reads the IMU (bounded: a fault
+ * keeps the last gravity, app/frame.h), runs exactly the steps `taichi-pbf run` runs before
+ * that frame and builds the LED frame into a free snapshot; the SysTick interrupt hands the
+ * next ready snapshot to the WS2812 DMA at every frame tick. So the LED transfer never waits
+ * on the solver, and a costly frame (the start's dense block, a shake) borrows the time the
+ * cheap ones leave: what must fit is the work of any run of frames in that many periods plus
+ * FW_AHEAD - 1 (the display runs up to FW_AHEAD - 1 frames behind the solver; at 60 fps and
+ * FW_AHEAD 3, 33 ms more between the IMU reading and the light). A tick with no snapshot
+ * ready is counted (an overrun: the last frame stays lit, that frame is shown at the next
+ * tick); nothing is skipped, so the fluid is the same whatever the timing, only later. What it
+ * counts is in fw_status, for a debugger (`print fw_status` in arm-none-eabi-gdb) and, in the
+ * board test, on the serial line.
  *
  * -DFW_BOARD_TEST (make board-test): the same image, for QEMU's netduinoplus2, also writes
  * each frame's wire bytes and positions to USART1, stops after FW_BOARD_TEST_FRAMES frames
@@ -22,9 +29,17 @@
 #include "usart.h"
 #include "ws2812.h"
 
+/* Snapshots the solver may run ahead: 1 is the plain loop (compute a frame, show it). */
+#ifndef FW_AHEAD
+#define FW_AHEAD 3
+#endif
+#if FW_AHEAD < 1
+#error "FW_AHEAD: at least 1 snapshot"
+#endif
+
 typedef struct {
-    uint32_t frames;         /* frames shown */
-    uint32_t overruns;       /* frames that ended after the next one was due */
+    uint32_t frames;         /* frames computed */
+    uint32_t overruns;       /* frame ticks that found no new snapshot ready */
     uint32_t imu_faults;     /* failed IMU set-ups and reads */
     uint32_t led_late;       /* frames whose previous DMA transfer had not finished */
     uint32_t worst_cycles;   /* the longest frame, core cycles */
@@ -38,19 +53,34 @@ typedef struct {
 volatile fw_status_t fw_status;
 
 static const pbf_vec2 scene[PBF_N] = PBF_SCENE_XY;
-static uint8_t wire[LED_COUNT * 3];
+static uint8_t wire[FW_AHEAD][LED_COUNT * 3]; /* frame f in wire[f % FW_AHEAD] */
 static fw_gravity gravity;
+/* Frames 0 .. frames_ready - 1 are computed, 0 .. frames_shown - 1 handed to the LEDs. */
+static volatile uint32_t frames_ready, frames_shown;
 
 /* SysTick: FW ticks of `reload + 1` cycles each, `div` of them a frame. */
-static volatile uint32_t ticks, frames_due = 1; /* frame 0 is due at once */
+static volatile uint32_t ticks;
 static uint32_t reload, div_ticks, tick_in_frame;
+
+/* At a frame tick: the next snapshot to the LEDs (the DMA moves it while the solver goes on;
+ * ws2812_send encodes it first, about 15 k instructions, inside this interrupt). */
+static void show_next(void)
+{
+    if (frames_ready == frames_shown) {
+        fw_status.overruns++;
+        return;
+    }
+    if (ws2812_send(wire[frames_shown % FW_AHEAD]))
+        fw_status.led_late++;
+    frames_shown++;
+}
 
 void SysTick_Handler(void)
 {
     ticks++;
     if (++tick_in_frame >= div_ticks) {
         tick_in_frame = 0;
-        frames_due++;
+        show_next();
     }
 }
 
@@ -94,7 +124,7 @@ static void mirror_frame(uint32_t frame)
 {
     (void)usart_write("WIRE", 4);
     put32(frame);
-    (void)usart_write(wire, sizeof wire);
+    (void)usart_write(wire[frame % FW_AHEAD], sizeof wire[0]);
     (void)usart_write(pbf_positions(), (int)(PBF_N * sizeof(pbf_vec2)));
 }
 
@@ -149,7 +179,7 @@ int main(void)
     systick_start(fw_clock.sysclk_hz);
     uint32_t steps_done = 0;
     for (uint32_t frame = 0;; frame++) {
-        while (frames_due <= frame) {
+        while (frame - frames_shown >= FW_AHEAD) { /* every snapshot waits for its tick */
 #ifndef FW_BOARD_TEST
             __asm__ volatile("wfi");
 #endif
@@ -158,9 +188,9 @@ int main(void)
         read_imu(frame);
         for (uint32_t target = fw_frame_steps(frame); steps_done != target; steps_done++)
             pbf_step(gravity.gx, gravity.gy);
-        led_frame(pbf_positions(), wire);
-        if (ws2812_send(wire))
-            fw_status.led_late++;
+        led_frame(pbf_positions(), wire[frame % FW_AHEAD]);
+        __asm__ volatile("dmb" ::: "memory"); /* the bytes before the count that publishes them */
+        frames_ready = frame + 1u;
         uint32_t spent = (uint32_t)(cycles_now() - t0);
         fw_status.last_cycles = spent;
         if (spent > fw_status.worst_cycles)
@@ -168,8 +198,6 @@ int main(void)
         fw_status.total_cycles += spent;
         fw_status.imu_faults = gravity.faults;
         fw_status.frames = frame + 1u;
-        if (frames_due > frame + 1u)
-            fw_status.overruns++;
 #ifdef FW_BOARD_TEST
         mirror_frame(frame);
         if (frame + 1u == FW_BOARD_TEST_FRAMES)

@@ -16,7 +16,9 @@
  * frame F, which ran S steps; step_max: the costliest single step; window3: the costliest
  * three consecutive frames together, what a solver running ahead into snapshots must fit in
  * three frame periods; pairs_max: the most pairs within h a particle had at a frame, counted
- * outside the timed sections; hash: FNV-1a of the final positions' bits). */
+ * outside the timed sections; hash: FNV-1a of the final positions' bits), then
+ * "frames NAME T0 T1 ..." (every frame's instructions, for the schedule of a solver that runs
+ * ahead: measure.py). */
 #include <math.h>
 #include <stdio.h>
 
@@ -177,6 +179,10 @@ static void worst_case(double tpi)
                names[s], frames, worst_f, worst_steps, (double)solver / tpi, (double)led / tpi,
                (double)send / tpi, (double)best_total / tpi, (double)step_max / tpi,
                (double)window / tpi, pairs, (unsigned long)positions_hash(pbf_positions()));
+        printf("frames %s", names[s]);
+        for (int f = 0; f < frames; f++)
+            printf(" %.0f", (double)total[f] / tpi);
+        printf("\n");
     }
 }
 #endif
