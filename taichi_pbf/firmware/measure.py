@@ -37,6 +37,8 @@ QEMU_TIMEOUT_S = 300
 # tilt sweep has turned the fluid through 360 degrees by then), the scenarios in bench.c's order.
 WORST_FRAMES = 120
 SCENARIOS = ("start", "packed", "shake", "tilt", "corner")
+# The LED snapshots app/main.c's loop runs ahead into (its FW_AHEAD).
+AHEAD_SLOTS = 3
 
 
 def missing_tools() -> list[str]:
@@ -136,18 +138,21 @@ def ahead_period(per_frame: list[int], slots: int) -> float:
     """The shortest frame period (in instructions) at which a main loop with `slots` LED
     snapshots shows every frame on time, given each frame's work (`per_frame`).
 
-    Frame f may start once its snapshot is free (frame f - slots shown, at tick f - 1 when the
-    display runs slots - 1 frames behind) and the solver has finished frame f - 1; it must be
-    done by its tick f + slots - 1. One snapshot (slots = 1) is the plain loop: every frame's
-    work within its own period (up to the period that the frame before may leave). The period
-    is found by bisection on the greedy schedule, which is optimal for a sequential solver."""
+    As app/main.c runs it: the frame tick k (time k t) shows frame k - slots, so frame f must
+    be done by (f + slots) t; frame f may start once the solver has finished frame f - 1 and
+    its snapshot is free (frame f - slots shown, at f t; frames 0 .. slots - 1 at once). One
+    snapshot (slots = 1) is the plain loop: every frame's work within its own period. The last
+    frame must also be done by the tick after it (len(per_frame) t), so that the figure borrows
+    no time from after the measured frames. The period is found by bisection on this greedy
+    schedule (the earliest start is the best one for a sequential solver)."""
     def on_time(t: float) -> bool:
         done = 0.0
         for f, c in enumerate(per_frame):
-            done = max(done, (f - 1) * t) + c
-            if done > (f + slots - 1) * t:
+            done = max(done, f * t if f >= slots else 0.0) + c
+            if done > (f + slots) * t:
                 return False
-        return True
+        # and caught up by the end: no slack borrowed from after the measured frames
+        return done <= len(per_frame) * t
 
     lo, hi = 0.0, float(max(per_frame)) + 1.0
     for _ in range(60):

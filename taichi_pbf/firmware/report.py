@@ -2,13 +2,16 @@
 
 report.json holds exactly: board, flash_bytes, ram_bytes, flash_limit, ram_limit,
 instructions_per_particle_step, led_frame_instructions, worst_frame_ms, mean_frame_ms,
-max_particles_60fps (iterations -> N), clock_hz, worst_case_frame_ms, worst_case_scenario.
-worst_frame_ms is the typical worst frame (the most steps a frame takes, at rest density);
-worst_case_frame_ms is the costliest frame measured over the five scenarios of
-measure.worst_case (the config's start, a block 4 x denser than rest, a 3 g shake, a tilt
-sweep through 360 degrees, resting in a corner), and worst_case_scenario names the one that set
-it. Values that need the toolchain are null when it was missing or `--no-measure` was given
-(report.md says which).
+max_particles_60fps (iterations -> N), clock_hz, worst_case_frame_ms, worst_case_scenario,
+worst_case_ahead_ms, worst_case_ahead_scenario. worst_frame_ms is the typical worst frame (the
+most steps a frame takes, at rest density); worst_case_frame_ms is the costliest frame
+measured over the five scenarios of measure.worst_case (the config's start, a block 4 x denser
+than rest, a 3 g shake, a tilt sweep through 360 degrees, resting in a corner), and
+worst_case_scenario names the one that set it; worst_case_ahead_ms is the shortest frame
+period at which the main loop, running ahead into its AHEAD_SLOTS snapshots, shows every frame
+of every scenario on time (measure.ahead_period), with the scenario that needs it. Values that
+need the toolchain are null when it was missing or `--no-measure` was given (report.md says
+which).
 
 Time per frame is instructions (counted in QEMU with `-icount`) times the cycles per
 instruction of the Cortex-M4 cycle model (`cpi.py`, its worst case, stored with the cost
@@ -24,13 +27,13 @@ from ..config import Config
 from ..scene import initial_positions
 from . import cost
 from .boards import BOARDS, Board
-from .measure import SCENARIOS, TABLE_ITERATIONS, TABLE_N, worst_frame
+from .measure import AHEAD_SLOTS, SCENARIOS, TABLE_ITERATIONS, TABLE_N, ahead_period, worst_frame
 
 FPS_TARGET = 60.0
 REPORT_KEYS = ("board", "flash_bytes", "ram_bytes", "flash_limit", "ram_limit",
                "instructions_per_particle_step", "led_frame_instructions", "worst_frame_ms",
                "mean_frame_ms", "max_particles_60fps", "clock_hz", "worst_case_frame_ms",
-               "worst_case_scenario")
+               "worst_case_scenario", "worst_case_ahead_ms", "worst_case_ahead_scenario")
 # Kept for the callers of the seed's report: the F401's clock and the CPI range the report
 # quotes (the cycle model's best and worst case).
 MCU_HZ = BOARDS["blackpill-f401"].clock_hz
@@ -101,19 +104,35 @@ def report_data(cfg: Config, board: Board, figures: dict) -> dict:
                     worst_frame_ms=round(fr["worst_ms"], 3), mean_frame_ms=round(fr["mean_ms"], 3))
         if figures.get("worst"):
             name, w = worst_frame(figures["worst"])
+            ahead = {k: ahead_ms(v, board) for k, v in figures["worst"].items()}
+            slow = max(SCENARIOS, key=lambda k: ahead[k])
             data.update(worst_case_frame_ms=round(worst_ms(w["total"], board), 3),
-                        worst_case_scenario=name)
+                        worst_case_scenario=name, worst_case_ahead_ms=round(ahead[slow], 3),
+                        worst_case_ahead_scenario=slow)
     return data
+
+
+def _imu_ms() -> float:
+    return cost.IMU_BITS / cost.I2C_HZ * 1e3
 
 
 def worst_ms(instructions: float, board: Board) -> float:
     """A frame of `instructions` at the board's clock and the cycle model's worst CPI, plus the
     IMU burst the main loop polls for."""
-    return instructions * CPI_RANGE[1] / board.clock_hz * 1e3 + cost.IMU_BITS / cost.I2C_HZ * 1e3
+    return instructions * CPI_RANGE[1] / board.clock_hz * 1e3 + _imu_ms()
+
+
+def ahead_ms(scenario: dict, board: Board, slots: int = AHEAD_SLOTS) -> float:
+    """The shortest frame period (ms) the main loop with `slots` snapshots holds on one
+    scenario's frames (each: its measured work plus the polled IMU burst)."""
+    ms = [worst_ms(c, board) for c in scenario["per_frame"]]
+    return ahead_period(ms, slots)
 
 
 def _worst_lines(cfg: Config, worst: dict, board: Board) -> list[str]:
     name, w = worst_frame(worst)
+    ahead = {k: ahead_ms(worst[k], board) for k in SCENARIOS}
+    slow = max(SCENARIOS, key=lambda k: ahead[k])
     budget = 1000.0 / cfg.render.fps
     frames = w["frames"]
     lines = [f"## Worst case over five scenarios at {board.clock_hz / 1e6:g} MHz", "",
@@ -122,9 +141,12 @@ def _worst_lines(cfg: Config, worst: dict, board: Board) -> list[str]:
              f"{frames} frames under QEMU (`-icount`: instructions, frame by frame: the frame "
              "rule's steps, the LED frame, the WS2812 hand-off; `make bench "
              f"EXTRA_CFLAGS=-DFW_WORST_FRAMES={frames}`), at {CPI_RANGE[1]} cycles per "
-             "instruction plus the polled IMU burst. `ahead`: the costliest three consecutive "
-             "frames over three, what a frame costs when the solver runs ahead into "
-             "snapshots (three frame periods for three frames' work).", "",
+             "instruction plus the polled IMU burst. `ahead`: the shortest frame period at "
+             f"which the main loop, running ahead into its {AHEAD_SLOTS} LED snapshots "
+             "(app/main.c), shows every frame of the scenario on time: a costly frame borrows "
+             "the time the cheap ones around it leave.", "",
+             f"**With the solver running ahead: {ahead[slow]:.2f} ms a frame, set by `{slow}`.**",
+             "",
              "| scenario | worst frame | steps | solver | LED frame | hand-off | ms | costliest "
              "step | ahead (ms) | most pairs a particle |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
@@ -134,10 +156,9 @@ def _worst_lines(cfg: Config, worst: dict, board: Board) -> list[str]:
     for k in SCENARIOS:
         r = worst[k]
         ms = worst_ms(r["total"], board)
-        ahead = worst_ms(r["window3"] / 3.0, board)
         lines.append(f"| {k} ({what[k]}) | {r['frame']} | {r['steps']} | {r['solver']:,} | "
                      f"{r['led']:,} | {r['wire']:,} | {'**' if k == name else ''}{ms:.2f}"
-                     f"{'**' if k == name else ''} | {r['step_max']:,} | {ahead:.2f} | "
+                     f"{'**' if k == name else ''} | {r['step_max']:,} | {ahead[k]:.2f} | "
                      f"{r['pairs_max']} |")
     return lines + [""]
 

@@ -5,8 +5,9 @@
  * next ready snapshot to the WS2812 DMA at every frame tick. So the LED transfer never waits
  * on the solver, and a costly frame (the start's dense block, a shake) borrows the time the
  * cheap ones leave: what must fit is the work of any run of frames in that many periods plus
- * FW_AHEAD - 1 (the display runs up to FW_AHEAD - 1 frames behind the solver; at 60 fps and
- * FW_AHEAD 3, 33 ms more between the IMU reading and the light). A tick with no snapshot
+ * FW_AHEAD - 1 (frame f is shown at frame tick f + FW_AHEAD and its IMU reading is taken when
+ * the solver starts it, at the earliest at tick f: at 60 fps and FW_AHEAD 3, up to 50 ms from
+ * the reading to the light, against 17 ms for the plain loop). A tick with no snapshot
  * ready is counted (an overrun: the last frame stays lit, that frame is shown at the next
  * tick); nothing is skipped, so the fluid is the same whatever the timing, only later. What it
  * counts is in fw_status, for a debugger (`print fw_status` in arm-none-eabi-gdb) and, in the
@@ -60,12 +61,16 @@ static volatile uint32_t frames_ready, frames_shown;
 
 /* SysTick: FW ticks of `reload + 1` cycles each, `div` of them a frame. */
 static volatile uint32_t ticks;
-static uint32_t reload, div_ticks, tick_in_frame;
+static uint32_t reload, div_ticks, tick_in_frame, frame_ticks;
 
 /* At a frame tick: the next snapshot to the LEDs (the DMA moves it while the solver goes on;
- * ws2812_send encodes it first, about 15 k instructions, inside this interrupt). */
+ * ws2812_send encodes it first, about 15 k instructions, inside this interrupt). Frame tick k
+ * shows frame k - FW_AHEAD: the first FW_AHEAD - 1 ticks show nothing, so the solver starts
+ * with all its snapshots to fill (measure.ahead_period models this schedule). */
 static void show_next(void)
 {
+    if (++frame_ticks < FW_AHEAD)
+        return;
     if (frames_ready == frames_shown) {
         fw_status.overruns++;
         return;
