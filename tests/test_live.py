@@ -1,6 +1,7 @@
 """Live mode without a browser: the session driven frame by frame, record -> replay bit for bit,
 live tuning, the wall-clock driver on a scripted clock, IMU input (a pty pair for serial, UDP on
-loopback), DDP on loopback, and bad input. Every socket is on 127.0.0.1."""
+loopback, with its token), DDP on loopback, and bad input. Every socket is on a loopback address
+(127.0.0.1, or 127.0.0.2 for a UDP port "beyond" the default one)."""
 
 import json
 import os
@@ -354,6 +355,75 @@ def test_udp_imu_and_a_port_in_use(capsys):
     err = capsys.readouterr().err
     assert f"IMU udp:127.0.0.1:{src.address[1]}: cannot listen on UDP" in err
     assert "running without it" in err
+
+
+def test_udp_imu_beyond_loopback_drops_datagrams_without_the_token(capsys):
+    # 127.0.0.2 is a loopback address beyond the default one: the token rule of the page
+    # (access.needs_token) applies, as it would on 0.0.0.0, with no packet leaving the machine.
+    from live_process import loopback2_available
+
+    host = "127.0.0.2" if loopback2_available() else None
+    s = LiveSession(patch())
+    tilts = []
+    if host:
+        src = imu.open_imu(f"udp:{host}:0", s.cfg, lambda gx, gy: tilts.append((gx, gy)),
+                           token="sekrit-token")
+    else:  # the same source, its token given as open_imu gives it beyond loopback
+        c = imu.Complainer("IMU test")
+        feed = imu.LineFeed(imu.ImuMapping(s.cfg), lambda gx, gy: tilts.append((gx, gy)), c)
+        src = imu.UdpImu("127.0.0.1", 0, feed, c, token="sekrit-token").start()
+    try:
+        assert src.token == "sekrit-token"
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+            for bad in (b"0,1,0\n",  # no token line
+                        b"token=wrong\n0,1,0\n", b"token=\n0,1,0\n",
+                        b"token=sekrit-tokenX\n0,1,0\n",
+                        b"0,1,0\ntoken=sekrit-token\n",  # the token line must come first
+                        b"", b"\xff\xfe" * 100):
+                tx.sendto(bad, src.address)
+            assert wait_until(lambda: src.dropped == 7)
+            tx.sendto(b"token=sekrit-token\r\n0,1,0\n0,0,-1\n", src.address)
+            assert wait_until(lambda: src.feed.good == 2)
+        assert tilts == [(0.0, 0.0), (0.0, 1.0)] and src.dropped == 7  # both lines, in order
+        assert src.feed.bad == 0  # a dropped datagram never reaches the line parser
+    finally:
+        src.stop()
+    err = capsys.readouterr().err
+    drops = [line for line in err.splitlines() if "without the token" in line]
+    assert len(drops) == 1, err  # seven drops, one line (then quiet for QUIET_S)
+    assert "1 dropped so far" in drops[0] and "token=TOKEN" in drops[0]
+    if host:
+        assert "each datagram must start with the line token=sekrit-token" in err
+
+
+def test_udp_imu_on_the_default_loopback_needs_no_token_and_skips_a_token_line(capsys):
+    s = LiveSession(patch())
+    src = imu.open_imu("udp:127.0.0.1:0", s.cfg, lambda gx, gy: s.set_tilt(gx, gy, "udp"))
+    try:
+        assert src.token is None
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+            tx.sendto(b"token=anything\n0,1,0\n", src.address)  # a sender set up with one
+            assert wait_until(lambda: src.feed.good == 1)
+        assert src.dropped == 0 and src.feed.bad == 0
+    finally:
+        src.stop()
+    assert "(loopback: no token needed)" in capsys.readouterr().err
+
+
+def test_the_server_gives_a_udp_imu_beyond_loopback_its_own_token(tmp_path):
+    from live_process import loopback2_available
+
+    if not loopback2_available():
+        pytest.skip("127.0.0.2 cannot be bound here")
+    server = LiveServer(LiveSession(patch()), host="127.0.0.2", port=0, imu="udp:127.0.0.2:0",
+                        takes_dir=tmp_path, quiet=True)
+    with Background(server):
+        assert server.token and server.imu.token == server.token  # one token to copy
+    # A loopback page with a UDP port beyond it: the port still gets a token.
+    server = LiveServer(LiveSession(patch()), port=0, imu="udp:127.0.0.2:0", takes_dir=tmp_path,
+                        quiet=True)
+    with Background(server):
+        assert server.token is None and server.imu.token and len(server.imu.token) >= 24
 
 
 # --- server pieces -----------------------------------------------------------------------------

@@ -145,6 +145,66 @@ def test_the_token_is_required_beyond_the_default_loopback_address(tmp_path):
     assert server.refused >= 8
 
 
+def test_http_requests_have_a_budget_per_address_and_a_bounded_table():
+    from taichi_pbf.live.limits import Requests
+
+    now = [0.0]
+    r = Requests(rate=10.0, burst=20.0, max_addresses=100, clock=lambda: now[0])
+    assert all(r.admit("10.0.0.1") is None for _ in range(20))  # the burst
+    wait = r.admit("10.0.0.1")
+    assert wait is not None and 0 < wait <= 0.1 + 1e-9 and Requests.retry_after(wait) == "1"
+    assert r.admit("10.0.0.2") is None  # another address has a budget of its own
+    now[0] += 0.5  # 5 more at 10 a second
+    assert [r.admit("10.0.0.1") is None for _ in range(6)] == [True] * 5 + [False]
+    assert r.refused == 2
+    # A sender cycling through addresses: the table stays at its bound, and the addresses
+    # forgotten are the ones seen longest ago, not one just refused.
+    r.admit("10.0.0.1")
+    for i in range(5000):
+        r.admit(f"fd00::{i:x}")
+        if i % 50 == 0:
+            assert r.admit("10.0.0.1") is not None  # still out of budget: still remembered
+        assert len(r) <= 100
+    assert len(r) == 100 and "10.0.0.2" not in r._budgets
+
+
+def test_a_running_server_answers_429_beyond_the_budget_and_warns_off_loopback(tmp_path,
+                                                                              capsys):
+    from taichi_pbf.live.limits import Requests
+    from taichi_pbf.live.server import network_warnings
+
+    server = LiveServer(LiveSession(Config()), port=0, takes_dir=tmp_path)
+    server.requests = Requests(rate=2.0, burst=10.0)  # small, so a test reaches it quickly
+    with Background(server) as bg:
+        port = port_of(bg.url)
+        codes = [get("127.0.0.1", port, "/static/live.js")[0] for _ in range(25)]
+        status, headers, body = get("127.0.0.1", port, "/")
+        if loopback2_available():  # another address is not held back by the first one's use
+            conn = http.client.HTTPConnection("127.0.0.1", port, timeout=5,
+                                              source_address=("127.0.0.2", 0))
+            conn.request("GET", "/static/live.js")
+            assert conn.getresponse().status == 200
+            conn.close()
+    assert codes[:10] == [200] * 10 and codes.count(429) >= 14, codes
+    assert status == 429 and int(headers["retry-after"]) >= 1 and b"429 Too Many" in body
+    assert "content-security-policy" in headers  # a refusal carries the headers too
+    err = capsys.readouterr().err
+    lines = [x for x in err.splitlines() if "requests a second" in x]
+    assert len(lines) == 1, err
+    assert "refused GET '/static/live.js' from 127.0.0.1: more than 2 requests a second" in \
+        lines[0]
+    assert "Traceback" not in err
+    # Bound beyond loopback, one warning at start (and one for a UDP IMU port beyond it).
+    for host in ("127.0.0.1", "127.0.0.2", "::1", "localhost"):
+        assert network_warnings(host) == []
+    for host in ("0.0.0.0", "192.168.1.20", ""):
+        (line,) = network_warnings(host)
+        assert line.startswith("warning: open to the network") and "requests a second" in line
+    assert len(network_warnings("127.0.0.1", "udp:0.0.0.0:9000")) == 1
+    assert network_warnings("127.0.0.1", "udp:9000") == []
+    assert len(network_warnings("0.0.0.0", "udp:0.0.0.0:9000")) == 2
+
+
 # --- every inbound value -----------------------------------------------------------------------
 
 

@@ -4,7 +4,10 @@ Both carry text lines `ax,ay,az` (or `t,ax,ay,az`, as the trace recorder prints 
 units and IMU axes of the config's trace settings (`gravity.trace_units`, `trace_lsb_per_g`,
 `trace_x`, `trace_y`; docs/gravity.md), so the sketch that records a trace also drives the live
 patch. Header lines (`t,ax,ay,az`), `#` comments and blank lines are skipped. A UDP datagram
-holds one or more such lines.
+holds one or more such lines, after a first line `token=TOKEN` when the port is bound beyond the
+default loopback addresses (the rule of the page's token, access.py): anyone on the network can
+send a datagram, so one without the token printed at start is dropped whole, counted, and
+reported at most once per `QUIET_S` (with the count and the sender).
 
 A bad line gives one line on stderr (the same complaint at most once per `QUIET_S`); a missing
 port, or one that vanishes, one line until it opens again (it is retried every `REOPEN_S`
@@ -13,7 +16,9 @@ seconds). The simulation runs on through all of them.
 
 from __future__ import annotations
 
+import hmac
 import math
+import secrets
 import socket
 import sys
 import threading
@@ -24,11 +29,14 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..gravity import axis_matrix, units_per_g
+from .access import TOKEN_BYTES, needs_token
 
 REOPEN_S = 1.0
 QUIET_S = 5.0
 HEADER_WORDS = {"t", "ax", "ay", "az", "gx", "gy", "gz"}
 MAX_READING_G = 1000.0
+TOKEN_LINE = "token="  # a UDP datagram's first line: token=TOKEN, then the readings
+MAX_DATAGRAM = 4096
 
 
 class ImuUnavailable(Exception):
@@ -232,10 +240,14 @@ def _reason(err: Exception) -> str:
 
 
 class UdpImu:
-    """Reads datagrams of lines on a thread of its own."""
+    """Reads datagrams of lines on a thread of its own. With a `token` (access.needs_token of
+    the bind address), a datagram counts only when its first line is `token=TOKEN`; the rest
+    are dropped whole and counted in `dropped`."""
 
-    def __init__(self, host: str, port: int, feed: LineFeed, complain: Complainer):
-        self.feed, self.complain = feed, complain
+    def __init__(self, host: str, port: int, feed: LineFeed, complain: Complainer,
+                 token: str | None = None):
+        self.feed, self.complain, self.token = feed, complain, token
+        self.dropped = 0  # datagrams without the token
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind((host, port))
@@ -260,7 +272,7 @@ class UdpImu:
     def _run(self) -> None:
         while not self._stop.is_set():
             try:
-                data, _ = self.sock.recvfrom(4096)
+                data, sender = self.sock.recvfrom(MAX_DATAGRAM)
             except TimeoutError:
                 continue
             except OSError as err:
@@ -268,16 +280,49 @@ class UdpImu:
                     return
                 self.complain(f"UDP receive failed: {_reason(err)}", key="recv")
                 continue
-            for line in data.decode("ascii", "replace").splitlines():
-                self.feed.feed(line)
+            self.datagram(data, sender)
+
+    def datagram(self, data: bytes, sender=None) -> None:
+        """One datagram: its token line checked (when one is needed), then its lines fed."""
+        lines = data.decode("ascii", "replace").splitlines()
+        first = lines[0].strip() if lines else ""
+        has_token_line = first.startswith(TOKEN_LINE)
+        if self.token is not None and not (has_token_line and self._token_ok(first)):
+            self.dropped += 1
+            where = f" from {sender[0]}:{sender[1]}" if sender else ""
+            self.complain(f"dropped a datagram{where} without the token ({self.dropped} "
+                          "dropped so far; the first line must be token=TOKEN as printed at "
+                          "start)", key="token")
+            return
+        for line in lines[1:] if has_token_line else lines:
+            self.feed.feed(line)
+
+    def _token_ok(self, line: str) -> bool:
+        given = line[len(TOKEN_LINE):].strip().encode("utf-8", "replace")
+        return hmac.compare_digest(given, self.token.encode())
 
 
 def open_imu(text: str, cfg, on_tilt: Callable[[float, float], None],
-             notify: Callable[[str], None] | None = None):
-    """Start the `--imu` source named by `text`; returns it (call .stop() at the end)."""
+             notify: Callable[[str], None] | None = None, token: str | None = None):
+    """Start the `--imu` source named by `text`; returns it (call .stop() at the end). A UDP
+    source bound beyond the default loopback addresses needs `token` in every datagram (a fresh
+    one when none is given); it says so on stderr, with the token, once at start."""
     kind, address, number = parse_source(text)
     complain = Complainer(f"IMU {text}", notify=notify)
     feed = LineFeed(ImuMapping(cfg), on_tilt, complain, cutoff=cfg.gravity.trace_lowpass)
     if kind == "udp":
-        return UdpImu(address, number, feed, complain).start()
+        if needs_token(address):
+            token = token or secrets.token_urlsafe(TOKEN_BYTES)
+        else:
+            token = None
+        src = UdpImu(address, number, feed, complain, token=token).start()
+        host, port = src.address[:2]
+        if token:
+            print(f"taichi-pbf live: IMU on UDP {host}:{port}: each datagram must start with "
+                  f"the line token={token} (others are dropped; docs/live.md)", file=sys.stderr,
+                  flush=True)
+        else:
+            print(f"taichi-pbf live: IMU on UDP {host}:{port} (loopback: no token needed)",
+                  file=sys.stderr, flush=True)
+        return src
     return SerialImu(address, number, feed, complain).start()

@@ -5,13 +5,17 @@
   FLOOD_DROPS dropped within FLOOD_WINDOW_S) is closed;
 - per address (`Addresses`), a budget of new WebSockets, and none at all for FLOOD_PENALTY_S
   after one of its connections was closed for flooding;
+- per address, a budget of HTTP requests of any kind (`Requests`: the page, its files, the
+  Picture, WebSocket upgrades, refused ones too): beyond it 429 with Retry-After; the table of
+  addresses holds at most MAX_ADDRESSES, the longest unseen forgotten first;
 - record start/stop and reset at most once a second for all pages together (`Once`).
 """
 
 from __future__ import annotations
 
+import math
 import time
-from collections import deque
+from collections import OrderedDict, deque
 
 MESSAGES_PER_S, MESSAGE_BURST = 100.0, 200.0  # per connection
 BYTES_PER_S, BYTES_BURST = 64e3, 256e3
@@ -23,6 +27,9 @@ TEXTS_QUEUED = 64  # notices and replies waiting for one page
 MAX_CLIENTS = 100
 ONCE_PER_S = 1.0  # record start/stop, reset
 MAX_ADDRESSES = 1000  # addresses remembered; then forgotten all at once
+# HTTP requests per address: a page load is about 6 (the page, its script and style, icons), a
+# reload a second is 6 a second; the Picture is one a click. 429 beyond.
+REQUESTS_PER_S, REQUEST_BURST = 50.0, 200.0
 
 
 class Budget:
@@ -97,6 +104,40 @@ class Addresses:
         self._penalty[remote] = self.clock() + FLOOD_PENALTY_S
 
 
+class Requests:
+    """HTTP requests per remote address: a token bucket each, in a table of at most
+    `max_addresses` (the address seen longest ago is forgotten first, so a sender cycling
+    through addresses costs bounded memory and evicts only idle entries)."""
+
+    def __init__(self, rate: float = REQUESTS_PER_S, burst: float = REQUEST_BURST,
+                 max_addresses: int = MAX_ADDRESSES, clock=time.monotonic):
+        self.rate, self.burst, self.max_addresses, self.clock = rate, burst, max_addresses, clock
+        self._budgets: OrderedDict[str, Budget] = OrderedDict()
+        self.refused = 0
+
+    def __len__(self) -> int:
+        return len(self._budgets)
+
+    def admit(self, remote: str) -> float | None:
+        """None when `remote` may make this request; else the seconds until it may again."""
+        budget = self._budgets.get(remote)
+        if budget is None:
+            budget = self._budgets[remote] = Budget(self.rate, self.burst, self.clock)
+            while len(self._budgets) > self.max_addresses:
+                self._budgets.popitem(last=False)
+        else:
+            self._budgets.move_to_end(remote)
+        if budget.take():
+            return None
+        self.refused += 1
+        return (1.0 - budget.level) / self.rate
+
+    @staticmethod
+    def retry_after(wait: float) -> str:
+        """The Retry-After header for a wait (whole seconds, at least 1)."""
+        return str(max(1, math.ceil(wait)))
+
+
 class Once:
     """Named actions at most once per ONCE_PER_S."""
 
@@ -114,4 +155,4 @@ class Once:
         return 0.0
 
 
-__all__ = ["Addresses", "Budget", "Inbound", "Once"]
+__all__ = ["Addresses", "Budget", "Inbound", "Once", "Requests"]

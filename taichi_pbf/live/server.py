@@ -97,6 +97,7 @@ class LiveServer:
         self._snapshot_png: tuple | None = None  # (frame, png) of the last one drawn
         self.once = limits.Once()
         self.addresses = limits.Addresses()
+        self.requests = limits.Requests()
         self.refused = 0
         self._hello_text: tuple | None = None  # (config, its hello as sent)
         if ddp:
@@ -156,7 +157,7 @@ class LiveServer:
         try:
             self.imu = open_imu(self.imu_text, self.session.cfg,
                                 lambda gx, gy: self.session.set_tilt(gx, gy, "imu"),
-                                notify=self.session.notice)
+                                notify=self.session.notice, token=self.access.token)
         except ImuUnavailable as err:
             log(f"IMU {self.imu_text}: {err}; running without it (tilt with the page)")
 
@@ -241,7 +242,11 @@ class LiveServer:
 
     @web.middleware
     async def _guard(self, request, handler):
-        """Host allow-list and token on every request (access.py): else 403, one line."""
+        """The address's request budget (limits.Requests: else 429), then the Host allow-list
+        and token on every request (access.py: else 403); one line for either."""
+        wait = self.requests.admit(str(request.remote))
+        if wait is not None:
+            return self._too_many(request, wait)
         why = self.access.refusal(request)
         if why is not None:
             return self._refuse(request, why)
@@ -255,6 +260,17 @@ class LiveServer:
             log(f"refused {request.method} {shown(request.path, 60)} from {request.remote}: "
                 f"{why}{more}")
         return web.Response(status=403, text=f"403 Forbidden: {why}\n")
+
+    def _too_many(self, request, wait: float):
+        say, quiet = self.access.should_log("rate", request.remote)
+        if say and not self.quiet:
+            more = f" ({quiet} more like it refused)" if quiet else ""
+            log(f"refused {request.method} {shown(request.path, 60)} from {request.remote}: "
+                f"more than {self.requests.rate:g} requests a second{more}")
+        return web.Response(status=429, headers={"Retry-After": self.requests.retry_after(wait)},
+                            text=f"429 Too Many Requests: at most {self.requests.rate:g} "
+                                 f"a second from one address ({self.requests.burst:g} in a "
+                                 "burst)\n")
 
     async def _headers(self, request, response) -> None:
         for k, v in self.access.headers(request).items():
@@ -510,6 +526,26 @@ class Background:
         self.loop.close()
 
 
+def network_warnings(host: str, imu: str | None = None) -> list[str]:
+    """The warnings said once at start: one when the page's port is open beyond this machine
+    (`host` not a loopback address), one when the UDP IMU port is."""
+    out = []
+    if beyond_loopback(host):
+        out.append(f"warning: open to the network on {host}: anyone on this LAN can reach the "
+                   "port (the token keeps them out, and each address gets at most "
+                   f"{limits.REQUESTS_PER_S:g} requests a second; use a network you trust). "
+                   "Other devices use this computer's address instead of 127.0.0.1, with the "
+                   "same ?token=")
+    if imu and imu.startswith("udp:"):
+        from .imu import parse_source
+
+        _, udp_host, port = parse_source(imu)
+        if beyond_loopback(udp_host):
+            out.append(f"warning: the IMU's UDP port {udp_host}:{port} is open to the "
+                       "network: datagrams without the token printed above are dropped")
+    return out
+
+
 def main(cfg: Config, args) -> int:
     """The `taichi-pbf live` command: `cfg` loaded by cli.py, the rest of its argparse
     namespace in `args`."""
@@ -531,10 +567,8 @@ def main(cfg: Config, args) -> int:
         if server.token:
             log("this URL holds the session's token: every page and connection needs it "
                 "(docs/live.md, Security)")
-        if beyond_loopback(args.host):
-            log(f"warning: open to the network on {args.host}: anyone on this LAN can reach "
-                "the port (the token keeps them out; use a network you trust). Other devices "
-                "use this computer's address instead of 127.0.0.1, with the same ?token=")
+        for line in network_warnings(args.host, args.imu):
+            log(line)
         if server.ddp:
             log(f"LED frames to {server.ddp_address[0]}:{server.ddp_address[1]} over DDP")
         done = asyncio.Event()
@@ -554,4 +588,4 @@ def main(cfg: Config, args) -> int:
     return 0
 
 
-__all__ = ["Background", "LiveServer", "main"]
+__all__ = ["Background", "LiveServer", "main", "network_warnings"]
