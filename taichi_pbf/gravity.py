@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ConfigError
-from .inputs import MAX_TRACE_BYTES, read_text
+from .inputs import MAX_TRACE_BYTES, read_text, torn_last_line, warn
 
 STANDARD_G = 9.80665  # m/s^2 per g
 TRACE_COLUMNS = ("t", "ax", "ay", "az")
@@ -197,7 +197,11 @@ class Trace:
 
 def read_trace(path: str | Path, shown: str | None = None) -> Trace:
     """Parse a trace CSV (header `t,ax,ay,az`, `#` comments, blank lines allowed; extra columns
-    such as gyro readings are ignored). Errors are one-line ConfigErrors `file:line: ...`."""
+    such as gyro readings are ignored). Errors are one-line ConfigErrors `file:line: ...`. A
+    last line without a line end that is no complete row (the file is still being written, or
+    was cut off) is ignored with a one-line warning naming the file and line; a complete one is
+    kept (a hand-written file may lack its last line end). A bad line anywhere else is an
+    error."""
     path = Path(path)
     name = shown or str(path)
     text = read_text(path, "trace file", max_bytes=MAX_TRACE_BYTES, allow_empty=True,
@@ -207,7 +211,9 @@ def read_trace(path: str | Path, shown: str | None = None) -> Trace:
     cols: list[int] = []
     rows: list[tuple[float, float, float, float]] = []
     last_t = -math.inf
-    for lineno, raw in enumerate(text.splitlines(), start=1):
+    lines = text.splitlines()
+    torn = torn_last_line(text)
+    for lineno, raw in enumerate(lines, start=1):
         line = raw.strip()
         if not line or line.startswith("#"):
             continue
@@ -227,26 +233,16 @@ def read_trace(path: str | Path, shown: str | None = None) -> Trace:
                 raise ConfigError(f"{name}:{lineno}: header names column {dup[0]} twice")
             cols = [header.index(c) for c in TRACE_COLUMNS]
             continue
-        if len(fields) != len(header):
-            raise ConfigError(f"{name}:{lineno}: expected {len(header)} columns "
-                              f"({','.join(header)}), got {len(fields)}")
-        values = []
-        for c, col in zip(TRACE_COLUMNS, cols, strict=True):
-            text_value = fields[col]
-            try:
-                v = float(text_value)
-            except ValueError:
-                raise ConfigError(f"{name}:{lineno}: column {col + 1} ({c}): "
-                                  f"{_clip(text_value)} is not a number") from None
-            if not math.isfinite(v):
-                raise ConfigError(f"{name}:{lineno}: column {col + 1} ({c}): "
-                                  f"{_clip(text_value)} is not a finite number")
-            values.append(v)
-        if values[0] <= last_t:
-            raise ConfigError(f"{name}:{lineno}: column {cols[0] + 1} (t): {fields[cols[0]]} is "
-                              f"not after the previous row's {last_t:g} (t must increase)")
+        try:
+            values = _trace_row(name, lineno, fields, header, cols, last_t)
+        except ConfigError as err:
+            if not (torn and lineno == len(lines)):
+                raise
+            warn(f"{name}:{lineno}: ignored the torn last line {_clip(line)} (no line end: the "
+                 f"file is still being written, or was cut off; {_why(err, name, lineno)})")
+            break
         last_t = values[0]
-        rows.append(tuple(values))
+        rows.append(values)
     if header is None:
         raise ConfigError(f"{name}: empty trace: expected a header line {','.join(TRACE_COLUMNS)} "
                           "and data rows")
@@ -254,6 +250,35 @@ def read_trace(path: str | Path, shown: str | None = None) -> Trace:
         raise ConfigError(f"{name}: no data rows after the header (line {header_line})")
     data = np.asarray(rows, np.float64)
     return Trace(name, data[:, 0].copy(), data[:, 1:].copy())
+
+
+def _trace_row(name: str, lineno: int, fields: list[str], header: list[str], cols: list[int],
+               last_t: float) -> tuple[float, float, float, float]:
+    """(t, ax, ay, az) of one data line, or a one-line ConfigError `file:line: ...`."""
+    if len(fields) != len(header):
+        raise ConfigError(f"{name}:{lineno}: expected {len(header)} columns "
+                          f"({','.join(header)}), got {len(fields)}")
+    values = []
+    for c, col in zip(TRACE_COLUMNS, cols, strict=True):
+        text_value = fields[col]
+        try:
+            v = float(text_value)
+        except ValueError:
+            raise ConfigError(f"{name}:{lineno}: column {col + 1} ({c}): "
+                              f"{_clip(text_value)} is not a number") from None
+        if not math.isfinite(v):
+            raise ConfigError(f"{name}:{lineno}: column {col + 1} ({c}): "
+                              f"{_clip(text_value)} is not a finite number")
+        values.append(v)
+    if values[0] <= last_t:
+        raise ConfigError(f"{name}:{lineno}: column {cols[0] + 1} (t): {fields[cols[0]]} is "
+                          f"not after the previous row's {last_t:g} (t must increase)")
+    return tuple(values)
+
+
+def _why(err: ConfigError, name: str, lineno: int) -> str:
+    """An error's text without its `file:line: ` (a warning names them once)."""
+    return str(err).removeprefix(f"{name}:{lineno}: ")
 
 
 def _all_numbers(fields) -> bool:
@@ -445,15 +470,24 @@ def read_recorded(path: str | Path, shown: str | None = None) -> np.ndarray:
     if not path.is_file():
         raise ConfigError(f"{name}: no such recorded gravity file")
     try:
-        lines = path.read_text(encoding="utf-8").splitlines()
+        text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError as err:
         raise ConfigError(f"{name}: not a UTF-8 text file (byte {err.start})") from None
+    lines = text.splitlines()
+    torn = torn_last_line(text)
     header_seen = False
     values: list[tuple[float, float]] = []
     for lineno, raw in enumerate(lines, start=1):
         line = raw.strip()
         if not line or line.startswith("#"):
             continue
+        if header_seen and torn and lineno == len(lines):
+            # The recorder ends every row with a line end: a last line without one is a row
+            # caught mid-write (or cut off), whose digits may be cut too ("-86.60" of
+            # "-86.6025390625") even where it parses. It is no step of the take.
+            warn(f"{name}:{lineno}: ignored the torn last line {_clip(line)} (no line end: the "
+                 "file is still being written, or was cut off)")
+            break
         fields = [f.strip() for f in line.split(",")]
         if not header_seen:
             if [f.lower() for f in fields] != list(RECORDED_COLUMNS):

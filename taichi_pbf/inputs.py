@@ -12,6 +12,7 @@ import errno
 import os
 import re
 import stat
+import sys
 from pathlib import Path
 
 import yaml
@@ -120,6 +121,18 @@ def read_text(path: str | Path, what: str, *, max_bytes: int = MAX_CONFIG_BYTES,
     if not allow_empty and not text.strip():
         raise ConfigError(f"{name}: the {what} is empty")
     return text
+
+
+def torn_last_line(text: str) -> bool:
+    """Whether the last line of `text` has no line end: a CSV still being written (an append
+    caught between two writes) or cut off ends in one; a complete file written by this package
+    never does."""
+    return bool(text) and not text.endswith(("\n", "\r"))
+
+
+def warn(message: str) -> None:
+    """One line on stderr about input that was used with a caveat (a torn last line ignored)."""
+    print(f"taichi-pbf: warning: {message}", file=sys.stderr, flush=True)
 
 
 class _CountingLoader(yaml.SafeLoader):

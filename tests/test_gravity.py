@@ -261,6 +261,74 @@ def test_trace_missing_file_and_extra_columns(tmp_path):
     np.testing.assert_array_equal(tr.acc, [[0.5, 0.0, 1.0]])
 
 
+# --- a torn last line: a file still being written, or cut off ---------------------------------
+
+
+def test_a_trace_with_a_torn_last_line_plays_without_it_and_warns_once(tmp_path, capsys):
+    path = tmp_path / "walk.csv"
+    path.write_text("t,ax,ay,az\n0,0,0,1\n0.01,0.5,0,1\n0.02,0.7,0")  # cut mid-row
+    cfg = Config({"gravity": {"source": "trace", "trace": "walk.csv"}}, base_dir=tmp_path)
+    src = gravity_source(cfg)
+    np.testing.assert_array_equal(src.trace.t, [0.0, 0.01])
+    err = capsys.readouterr().err
+    assert err == (f"taichi-pbf: warning: {path}:4: ignored the torn last line '0.02,0.7,0' "
+                   "(no line end: the file is still being written, or was cut off; expected 4 "
+                   "columns (t,ax,ay,az), got 3)\n")
+    for torn in ("0.02,0.7,0,", "0.02,0.7,0,1e", "0.02,0.7,0,-", "0.0"):  # each way a row breaks
+        path.write_text("t,ax,ay,az\n0,0,0,1\n0.01,0.5,0,1\n" + torn)
+        assert len(read_trace(path).t) == 2
+        assert capsys.readouterr().err.count("\n") == 1
+    # A complete last row without a line end (a hand-written file) is kept, without a word.
+    path.write_text("t,ax,ay,az\n0,0,0,1\n0.01,0.5,0,1")
+    assert len(read_trace(path).t) == 2 and capsys.readouterr().err == ""
+
+
+@pytest.mark.parametrize("text,message", [
+    ("t,ax,ay,az\n0,0,0,1\n0.01,0.5,0\n0.02,0,0,1\n",
+     "{f}:3: expected 4 columns (t,ax,ay,az), got 3"),
+    # torn in the middle, and the file torn at its end too: the middle one is still an error
+    ("t,ax,ay,az\n0,0,0,1\n0.01,0.5,0,1e\n0.02,0,0,1\n0.03,0,",
+     "{f}:3: column 4 (az): '1e' is not a number"),
+])
+def test_a_torn_line_before_the_last_is_a_one_line_error(tmp_path, text, message):
+    path = tmp_path / "walk.csv"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as err:
+        read_trace(path)
+    assert str(err.value) == message.format(f=path) and "\n" not in str(err.value)
+
+
+def test_a_recorded_gravity_file_torn_mid_write_replays_the_whole_rows(tmp_path, capsys):
+    from taichi_pbf.gravity import read_recorded
+
+    path = tmp_path / "gravity.csv"
+    head = "# gravity of every step\nstep,gx,gy\n0,0.0,-100.0\n1,0.0,-100.0\n"
+    # "2,50.0,-86.6025390625" caught mid-write: it parses, but is not the row that was meant.
+    path.write_text(head + "2,50.0,-86.60")
+    g = read_recorded(path)
+    assert g.tolist() == [[0.0, -100.0], [0.0, -100.0]]
+    err = capsys.readouterr().err
+    assert err == (f"taichi-pbf: warning: {path}:5: ignored the torn last line '2,50.0,-86.60' "
+                   "(no line end: the file is still being written, or was cut off)\n")
+    cfg = Config({"gravity": {"source": "recorded", "recorded": "gravity.csv"}},
+                 base_dir=tmp_path)
+    assert gravity_source(cfg).gravity.shape == (2, 2)
+    capsys.readouterr()
+    # Torn in the middle (a file put together from pieces): one line naming file and line.
+    path.write_text(head + "2,50.0\n3,0.0,-100.0\n")
+    with pytest.raises(ConfigError) as e:
+        read_recorded(path)
+    assert str(e.value) == f"{path}:5: expected 3 columns (step,gx,gy), got 2"
+    # Whole rows only, and the header torn: errors as before, naming the line.
+    path.write_text("# gravity\nstep,g")
+    with pytest.raises(ConfigError, match=r"gravity\.csv:2: expected the header step,gx,gy"):
+        read_recorded(path)
+    path.write_text("step,gx,gy\n0,1")
+    with pytest.raises(ConfigError, match="no steps"):
+        read_recorded(path)
+    assert "ignored the torn last line" in capsys.readouterr().err
+
+
 # --- the shipped synthetic trace and configs ------------------------------------------------
 
 
