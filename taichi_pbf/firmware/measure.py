@@ -117,6 +117,9 @@ def parse_worst(text: str) -> dict:
     for m in re.finditer(r"^frames (\w+)((?: \d+)*)$", text, re.M):
         if m[1] in out:
             out[m[1]]["per_frame"] = [int(v) for v in m[2].split()]
+    for m in re.finditer(r"^steps (\w+)((?: \d+:\d+)*)$", text, re.M):
+        if m[1] in out:  # (instructions, pairs within h of the step's starting positions)
+            out[m[1]]["per_step"] = [tuple(int(v) for v in t.split(":")) for t in m[2].split()]
     if sorted(out) != sorted(SCENARIOS):
         raise RuntimeError(f"make bench (worst case) printed {sorted(out)}, not the five "
                            f"scenarios {list(SCENARIOS)}:\n{text}")

@@ -18,7 +18,8 @@
  * three frame periods; pairs_max: the most pairs within h a particle had at a frame, counted
  * outside the timed sections; hash: FNV-1a of the final positions' bits), then
  * "frames NAME T0 T1 ..." (every frame's instructions, for the schedule of a solver that runs
- * ahead: measure.py). */
+ * ahead: measure.py) and "steps NAME I:P ..." (every step's instructions and the pairs within
+ * h of the positions it started from, for the cost per pair). */
 #include <math.h>
 #include <stdio.h>
 
@@ -102,10 +103,11 @@ static pbf_vec2 scenario_gravity(int s, int f, int frames)
     return down;
 }
 
-/* The most pairs within h of one particle (itself excluded), brute force. */
-static int pairs_max(const pbf_vec2 *p)
+/* The most pairs within h of one particle (itself excluded), brute force; *all: the pairs
+ * within h (each once). */
+static int pairs_max(const pbf_vec2 *p, int *all)
 {
-    int most = 0;
+    int most = 0, sum = 0;
     for (int i = 0; i < PBF_N; i++) {
         int n = 0;
         for (int j = 0; j < PBF_N; j++) {
@@ -113,7 +115,9 @@ static int pairs_max(const pbf_vec2 *p)
             n += j != i && dx * dx + dy * dy < PBF_H * PBF_H;
         }
         most = n > most ? n : most;
+        sum += n;
     }
+    *all = sum / 2;
     return most;
 }
 
@@ -136,6 +140,7 @@ static void worst_case(double tpi)
 {
     static const char *const names[5] = {"start", "packed", "shake", "tilt", "corner"};
     static uint64_t total[FW_WORST_FRAMES];
+    static uint32_t step_cost[2 * FW_WORST_FRAMES], step_pairs[2 * FW_WORST_FRAMES];
     const int frames = FW_WORST_FRAMES;
     ws2812_init(1000u);
     for (int s = 0; s < 5; s++) {
@@ -149,17 +154,27 @@ static void worst_case(double tpi)
             pbf_vec2 g = scenario_gravity(s, f, frames);
             uint64_t t0 = fw_ticks();
             int steps = 0;
+            uint64_t untimed = 0; /* the pair counts between the steps */
             for (uint32_t target = frame_steps(f); done < target; done++, steps++) {
+                uint64_t c0 = fw_ticks();
+                int all = 0;
+                (void)pairs_max(pbf_positions(), &all);
                 uint64_t a = fw_ticks();
                 pbf_step(g.x, g.y);
                 uint64_t b = fw_ticks() - a;
+                untimed += a - c0;
                 step_max = b > step_max ? b : step_max;
+                if (done < 2u * FW_WORST_FRAMES) {
+                    step_cost[done] = (uint32_t)((double)b / tpi);
+                    step_pairs[done] = (uint32_t)all;
+                }
             }
-            uint64_t t1 = fw_ticks();
+            uint64_t t1 = fw_ticks() - untimed;
             (void)led_frame(pbf_positions(), wire);
             uint64_t t2 = fw_ticks();
             (void)ws2812_send(wire);
-            uint64_t t3 = fw_ticks();
+            uint64_t t3 = fw_ticks() - untimed;
+            t2 -= untimed;
             total[f] = t3 - t0;
             if (total[f] > best_total) {
                 best_total = total[f];
@@ -171,7 +186,7 @@ static void worst_case(double tpi)
             }
             if (f >= 2 && total[f] + total[f - 1] + total[f - 2] > window)
                 window = total[f] + total[f - 1] + total[f - 2];
-            int pm = pairs_max(pbf_positions());
+            int all = 0, pm = pairs_max(pbf_positions(), &all);
             pairs = pm > pairs ? pm : pairs;
         }
         printf("worst %s %d frame %d steps %d solver %.0f led %.0f wire %.0f total %.0f "
@@ -182,6 +197,9 @@ static void worst_case(double tpi)
         printf("frames %s", names[s]);
         for (int f = 0; f < frames; f++)
             printf(" %.0f", (double)total[f] / tpi);
+        printf("\nsteps %s", names[s]);
+        for (uint32_t k = 0; k < done && k < 2u * FW_WORST_FRAMES; k++)
+            printf(" %lu:%lu", (unsigned long)step_cost[k], (unsigned long)step_pairs[k]);
         printf("\n");
     }
 }
