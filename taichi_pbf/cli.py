@@ -118,6 +118,20 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--key", help="the certificate's private key (PEM)")
     _common(p)
 
+    p = sub.add_parser("web", help="one self-contained index.html: the firmware's own C in "
+                       "WebAssembly, tilted by the phone's accelerometer (docs/web.md)")
+    p.add_argument("config")
+    p.add_argument("--out", required=True, help="folder to write index.html into")
+    p.add_argument("--serve", action="store_true",
+                   help="then serve it on http://127.0.0.1 (a secure context on this machine)")
+    p.add_argument("--lan", action="store_true",
+                   help="with --serve: on every interface over HTTPS (self-signed certificate), "
+                        "with a QR code for the phone; anyone on the LAN can open it")
+    p.add_argument("--port", type=int, default=None,
+                   help="with --serve: port (default 8000, with --lan 8443; 0: any)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a parameter, e.g. --set sim.iterations=3 (repeatable)")
+
     sub.add_parser("schema", help="print the JSON Schema of config files")
     p = sub.add_parser("params", help="print the parameter reference (Markdown)")
     p.add_argument("--update", metavar="README", help="rewrite the reference between the "
@@ -256,6 +270,35 @@ def cmd_live(args) -> int:
     from .live.server import main as live_main
 
     return live_main(cfg, args)
+
+
+def cmd_web(args) -> int:
+    if args.lan and not args.serve:
+        raise ConfigError("--lan: only with --serve (it says how to serve the page)")
+    if args.port is not None and not 0 <= args.port < 65536:
+        raise ConfigError(f"--port: {args.port} is not in 0..65535")
+    cfg = _load(args)
+    from .web import write_page
+
+    name = Path(args.config).stem
+    try:
+        path = write_page(cfg, Path(args.out), name)
+    except RuntimeError as err:  # the compiler failed: its output says why
+        print(f"taichi-pbf: web: {err}", file=sys.stderr)
+        return 1
+    print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KB): open it, or serve it with --serve")
+    if not args.serve:
+        return 0
+    from .web.serve import serve
+
+    try:
+        serve(path, lan=args.lan, port=args.port)
+    except KeyboardInterrupt:
+        print("stopped serving")
+    except OSError as err:
+        raise ConfigError(f"--port: {args.port}: {err.strerror or err}; allowed: a free port "
+                          "(0: any)") from None
+    return 0
 
 
 def cmd_schema(args) -> int:

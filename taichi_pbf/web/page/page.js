@@ -201,7 +201,7 @@
     lctx.putImageData(ledImage, 0, 0);
   }
 
-  const FW = 160, FH = Math.max(16, Math.round(FW * D.box[1] / D.box[0])), S = FW / D.box[0];
+  const FW = 128, FH = Math.max(16, Math.round(FW * D.box[1] / D.box[0])), S = FW / D.box[0];
   fluidCanvas.width = FW;
   fluidCanvas.height = FH;
   const fctx = fluidCanvas.getContext("2d"), fluidImage = fctx.createImageData(FW, FH);
@@ -213,9 +213,13 @@
     for (let y = Math.max(0, Math.floor(FH - o[3] * S)); y < Math.min(FH, FH - o[1] * S); y++)
       for (let x = Math.max(0, Math.floor(o[0] * S)); x < Math.min(FW, o[2] * S); x++)
         solid[y * FW + x] = 1;
-  // Colour by coverage, over the background and over an obstacle.
-  const lut = [[5, 7, 12], [42, 42, 52]].map((base) => Uint32Array.from({ length: 256 }, (_, a) =>
-    pack(...base.map((v, j) => Math.round(v + ([70, 180, 240][j] - v) * a / 255)))));
+  // Colour by coverage (the low byte of the index) over the background or an obstacle (256 up).
+  const lut = new Uint32Array(512);
+  [[5, 7, 12], [42, 42, 52]].forEach((base, k) => {
+    for (let a = 0; a < 256; a++)
+      lut[256 * k + a] = pack(...base.map((v, j) => Math.round(v + ([70, 180, 240][j] - v) * a / 255)));
+  });
+  const ground = Uint16Array.from(solid, (v) => v << 8);
 
   function drawFluid() {
     cover.fill(0);
@@ -232,7 +236,7 @@
         }
       }
     }
-    for (let o = 0; o < cover.length; o++) fluidPx[o] = lut[solid[o]][cover[o]];
+    for (let o = 0; o < cover.length; o++) fluidPx[o] = lut[ground[o] | cover[o]];
     fctx.putImageData(fluidImage, 0, 0);
   }
 
@@ -299,6 +303,9 @@
     restart();
     return out;
   };
+
+  // The gravity of the last frame (sim units/s^2), as the firmware's filter left it.
+  page.gravity = () => [X.web_gravity_x(), X.web_gravity_y()];
 
   $("restart").addEventListener("click", () => restart());
 
