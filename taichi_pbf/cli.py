@@ -18,6 +18,7 @@ EPILOG = """commands:
   stream CONFIG     play a run's LED frames live to a WLED matrix over DDP
   firmware CONFIG   a complete firmware for a board (--board): main loop, drivers, tests, report
   live CONFIG       the patch in real time in a browser: tilt, push, tune, record (docs/live.md)
+  web CONFIG        one self-contained page: the firmware's C in WebAssembly, tilted by a phone
   schema            JSON Schema of the config files (for editor completion)
   params            the parameter reference as Markdown
 
@@ -320,5 +321,5 @@ def cmd_params(args) -> int:
 
 COMMANDS = {"run": cmd_run, "sweep": cmd_sweep, "validate": cmd_validate, "stream": cmd_stream,
             "firmware": cmd_firmware, "live": cmd_live, "schema": cmd_schema,
-            "params": cmd_params}
+            "params": cmd_params, "web": cmd_web}
 COMMANDS["tune"] = cmd_tune
