@@ -15,7 +15,8 @@ PACKAGES = ("taichi_pbf", "render")
 FLOORS = [
     ("command line", ["taichi_pbf.cli", "taichi_pbf.__main__"]),
     ("commands", ["taichi_pbf.live", "taichi_pbf.tune", "taichi_pbf.sweep",
-                  "taichi_pbf.validate", "taichi_pbf.firmware", "taichi_pbf.stream"]),
+                  "taichi_pbf.validate", "taichi_pbf.firmware", "taichi_pbf.stream",
+                  "taichi_pbf.web"]),
     ("a run", ["taichi_pbf.run"]),
     ("a run's parts", ["taichi_pbf.previews", "taichi_pbf.metrics", "taichi_pbf.look",
                        "taichi_pbf.outputs", "taichi_pbf.progress"]),
@@ -28,7 +29,9 @@ FLOORS = [
                      "taichi_pbf.lazy", "taichi_pbf", "render.atomic"]),
 ]
 # Commands built on other commands' parts.
-SIDEWAYS = {("taichi_pbf.tune", "taichi_pbf.sweep"), ("taichi_pbf.tune", "taichi_pbf.firmware")}
+SIDEWAYS = {("taichi_pbf.tune", "taichi_pbf.sweep"), ("taichi_pbf.tune", "taichi_pbf.firmware"),
+            # web compiles the firmware's own C and headers to WebAssembly (no second solver)
+            ("taichi_pbf.web", "taichi_pbf.firmware")}
 # Choice lists declared beside the code that implements them (the LED stage's modes and
 # corners, the firmware's boards), which the config names in its declarations; none of them
 # reaches back to the config (test_no_circles).
