@@ -1,11 +1,13 @@
 # What the seed's author asked for: "a little more splashy" -- more separated particles thrown
-# into the air when the fluid moves -- while it stays a liquid with a smooth surface and still
-# runs on the patch's STM32F401 (84 MHz) at 60 fps with 20% to spare.
+# into the air when the fluid moves, visible on the LEDs -- while it stays a liquid with a
+# smooth surface and still runs on the patch's STM32F401 (84 MHz) at 60 fps with 20% to spare.
 #   taichi-pbf tune configs/tune_splash.yaml       # -> runs/tune_splash/ (docs/tune.md)
+#   taichi-pbf tune report runs/tune_splash         # the report again, from the folder alone
 # Every trial runs the patch's whole 7 s tilt script (420 frames, the base's output.frames) at
-# the patch's own time step (0.01 s: two solver steps in the worst frame), so the constraints
-# are judged on the run a maker watches. Trials write nothing; the front is run again with
-# previews.
+# the patch's own time step (0.01 s), in 4 realisations at once (one batched simulation): the
+# config itself and starts jittered by 1e-4 of the spacing with seeds 1, 2, 3, the same for
+# every trial. The objective is the mean splash rate over the 4; every constraint must hold in
+# all 4 (quantile 1). The solver is chaotic: one realisation's figures are one draw.
 base: patch.yaml
 params:
   sim.tensile_k: {range: [0.0, 0.05]}
@@ -18,17 +20,19 @@ params:
   sim.vorticity: {range: [0.0, 20.0]}
   sim.reynolds: {log_range: [50, 2000]}
 objectives:                                # one objective: TPE
-  - {metric: splash_rate, goal: max}       # separated drops per second of sloshing
-constraints:
+  - {metric: splash_rate, goal: max, stat: mean}   # separated drops per second of sloshing
+constraints:                               # each in every realisation (quantile: 1)
   - {metric: regime, equals: liquid}
-  - {metric: frame_ms, board: blackpill-f401, max: 13.3}   # 16.7 ms x 0.8
+  - {metric: frame_ms, board: blackpill-f401, max: 13.3}   # 16.7 ms x 0.8: known unrun
   - {metric: squish, max: 0.03}
-  - {metric: surface_noise, max: 8.0}     # smooth: the default patch measures 5.2 here
+  - {metric: surface_noise, max: 8.0}     # smooth: the default patch measures 5.1-6.2 here
+  - {metric: led_splash, min: 0.4}        # splash the wearer sees: the patch 0.02-0.26
   - {metric: runtime_h, min: 1.0}
+realisations: {count: 4, seed: 0, jitter: 1.0e-4}
 sampler: auto
 seed: 0
-trials: 256
-batch_size: 64
+trials: 160
+batch_size: 16                             # 16 trials x 4 realisations: 64 simulations a batch
 front: {count: 8, height: 96}
 contact: {size: 96, frames: 45}
-check: {replicas: 4, jitter: 1.0e-4}      # the shown trials in 3 more realisations (docs/tune.md)
+check: {replicas: 4, seed: 1000, jitter: 1.0e-4}   # the shown trials on seeds 1001..1004

@@ -141,8 +141,21 @@ def parser() -> argparse.ArgumentParser:
 
 
 def _tune_parser(sub) -> None:
-    p = sub.add_parser("tune", help="search constants with Optuna (docs/tune.md)")
-    p.add_argument("spec", help="tune YAML (base config + params, objectives, constraints)")
+    p = sub.add_parser("tune", help="search constants with Optuna (docs/tune.md)",
+                       usage="%(prog)s SPEC [options] | report DIR | check CONFIG --against "
+                             "BASE [--tune SPEC] [--draws N] [--seed S]")
+    p.add_argument("spec", help="tune YAML (base config + params, objectives, constraints); "
+                   "or `report` (the report of the tune folder DIR, again) or `check` (CONFIG "
+                   "against BASE on fresh starts)")
+    p.add_argument("more", nargs="*", help=argparse.SUPPRESS)
+    p.add_argument("--against", help="tune check: the config CONFIG was tuned from")
+    p.add_argument("--tune", help="tune check: the tune spec whose constraints are the bounds")
+    p.add_argument("--draws", type=int, help="tune check: fresh starts (default 10)")
+    p.add_argument("--seed", type=int, help="tune check: draw r starts from seed + r "
+                   "(default 9000)")
+    p.add_argument("--jitter", type=float, help="tune check: the starts' jitter (default 1e-4)")
+    p.add_argument("--need", type=int, help="tune check: draws that must be splashier "
+                   "(default: 9 of 10)")
     p.add_argument("--out", help="tune folder (default: runs/<spec name>)")
     p.add_argument("--trials", type=int, help="trials in the study when it ends (spec: trials)")
     p.add_argument("--storage", metavar="URL", help="SQLAlchemy URL of the study (default: "

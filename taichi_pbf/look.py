@@ -1,4 +1,5 @@
-"""What looks like water: squish, surface noise, splash and regime, measured from the particles.
+"""What looks like water: squish, surface noise, splash and regime, measured from the particles,
+and splash as the wearer sees it, measured on the LED view.
 
 The seed post judges its fluid by three qualities that the solver's own diagnostics do not name:
 a *squishy* fluid (the bottom of a column denser than the top), a *noisy surface* (surface
@@ -8,8 +9,9 @@ loop has already read back (numpy only: no kernel launch, no Taichi), and summar
 run; `docs/metrics.md` gives every formula.
 
     meter = LookMeter.for_config(cfg)
-    for each frame: row = meter.add(t, positions, velocities, gravity)
+    for each frame: row = meter.add(t, positions, velocities, gravity, lit=led_frame_lit_mask)
     meter.summary()   # {"squish": ..., "surface_noise": ..., "splash_rate": ..., "regime": ...}
+    meter.bounds(frames_left)  # what the summary can still become (a tune's pruner)
 
 This module imports neither the solver nor Taichi: the sweep spec checks metric names against
 `SUMMARY` without them.
@@ -27,13 +29,20 @@ from .geometry import particle_count
 # Numeric summary metrics, then the text one. Sweeps and tune may rank by the numbers and
 # filter on the regime.
 NUMERIC = ("squish", "area_ratio", "surface_noise", "surface_close", "splash_rate",
-           "splash_count", "splash_height", "sloshing_s", "density_ratio", "detached_share")
+           "splash_count", "splash_height", "sloshing_s", "density_ratio", "detached_share",
+           "led_splash")
 TEXT = ("regime",)
 SUMMARY = NUMERIC + TEXT
 REGIMES = ("liquid", "spray", "clumped")
 MAX_PARTICLES = 20_000  # above this a run skips the look metrics (they cost seconds a frame)
 FRAME_KEYS = ("steady", "detached", "squish", "area_ratio", "surface_vrms", "surface_close",
-              "density_ratio")
+              "density_ratio", "led_stray")
+# What one frame's figure can be, for the summary means `bounds` brackets: (row key, least,
+# greatest). Squish is a density ratio minus 1, so at least -1; the shares are in [0, 1].
+MEAN_OF_FRAMES = {"squish": ("squish", -1.0, math.inf),
+                  "area_ratio": ("area_ratio", 0.0, math.inf),
+                  "surface_noise": ("surface_vrms", 0.0, math.inf),
+                  "surface_close": ("surface_close", 0.0, 1.0)}
 
 
 @dataclass(frozen=True)
@@ -156,14 +165,16 @@ def _geometry(pos, hs, masses, links, widths):
     return out
 
 
-def add_frames(meters, t: float, positions, velocities, gravities) -> list[dict]:
-    """`LookMeter.add` for several simulations' frames at once (the same rows)."""
+def add_frames(meters, t: float, positions, velocities, gravities, lits=None) -> list[dict]:
+    """`LookMeter.add` for several simulations' frames at once (the same rows). `lits`: each
+    simulation's lit LEDs ((H, W) bool), or None."""
+    lits = [None] * len(meters) if lits is None else lits
     if any(m.n > MAX_PARTICLES for m in meters):
-        return [m.add(t, p, v, g) for m, p, v, g in
-                zip(meters, positions, velocities, gravities, strict=True)]
+        return [m.add(t, p, v, g, lit=x) for m, p, v, g, x in
+                zip(meters, positions, velocities, gravities, lits, strict=True)]
     geo = geometry_batch(meters, positions)
-    return [m.add(t, p, v, g, found=x) for m, p, v, g, x in
-            zip(meters, positions, velocities, gravities, geo, strict=True)]
+    return [m.add(t, p, v, g, found=x, lit=lt) for m, p, v, g, x, lt in
+            zip(meters, positions, velocities, gravities, geo, lits, strict=True)]
 
 
 def poly6(r, h: float):
@@ -197,6 +208,31 @@ def bodies(n: int, i, j) -> np.ndarray:
         if np.array_equal(new, lab):
             return lab
         lab = new
+
+
+def stray_leds(lit: np.ndarray) -> int:
+    """Lit LEDs outside the largest lit blob of the matrix (`lit`: (H, W) bool; blobs: lit
+    pixels touching by a side or a corner): what the wearer sees of a splash. A drop of one or
+    two particles often lights no LED at all, so this counts what is visible, not what flies.
+    A flood fill in Python: a matrix has a few dozen lit pixels, where numpy's per-call cost
+    would be most of the time."""
+    ys, xs = np.nonzero(np.asarray(lit, bool))
+    if len(ys) < 2:
+        return 0
+    todo = set(zip(ys.tolist(), xs.tolist(), strict=True))
+    largest = 0
+    while todo:
+        stack, size = [todo.pop()], 0
+        while stack:
+            y, x = stack.pop()
+            size += 1
+            for p in ((y - 1, x - 1), (y - 1, x), (y - 1, x + 1), (y, x - 1), (y, x + 1),
+                      (y + 1, x - 1), (y + 1, x), (y + 1, x + 1)):
+                if p in todo:
+                    todo.remove(p)
+                    stack.append(p)
+        largest = max(largest, size)
+    return len(ys) - largest
 
 
 def field_area(pos: np.ndarray, h: float, mass: float, rest_density: float,
@@ -287,6 +323,8 @@ class LookMeter:
         self._events: list[_Episode] = []
         self._sloshing = 0.0
         self._post = []  # (density_ratio, detached share) of frames after warm-up
+        self._led_frames = 0  # frames with the LED view given
+        self._led_stray_s = 0.0  # stray lit LEDs x seconds, over the sloshing frames
 
     @classmethod
     def for_config(cls, cfg, n: int | None = None, settings: LookSettings = DEFAULT):
@@ -296,9 +334,10 @@ class LookMeter:
 
     # -- one frame --------------------------------------------------------------------------
 
-    def add(self, t: float, positions, velocities, gravity, found=None) -> dict:
+    def add(self, t: float, positions, velocities, gravity, found=None, lit=None) -> dict:
         """Measure one frame; returns its row (FRAME_KEYS; None where not measured).
-        `found`: this frame's (i, j, r, rho, labels) when already found (geometry_batch)."""
+        `found`: this frame's (i, j, r, rho, labels) when already found (geometry_batch).
+        `lit`: the frame's lit LEDs ((H, W) bool, the LED view), for led_splash."""
         st, h = self.settings, self.h
         if self.n > MAX_PARTICLES:
             row = dict.fromkeys(FRAME_KEYS)
@@ -348,15 +387,20 @@ class LookMeter:
         body_rms = float(np.sqrt((vrel * vrel).sum(axis=1).mean())) if len(vmain) else 0.0
         post = t >= st.warmup_s - 1e-9
         median = float(np.median(ratio))
+        stray = None if lit is None else stray_leds(lit)
+        if stray is not None:
+            self._led_frames += 1
         if post:
             moving = body_rms > st.moving * math.sqrt(max(gmag, 1e-12) * h)
             if not steady or moving:
                 self._sloshing += dt_frame
+                if stray is not None:  # the LED view's splash, over the same seconds
+                    self._led_stray_s += stray * dt_frame
             self._post.append((median, float(detached.mean())))
 
         row = {"steady": bool(steady), "detached": int(detached.sum()), "squish": None,
                "area_ratio": None, "surface_vrms": None, "surface_close": None,
-               "density_ratio": round(median, 6)}
+               "density_ratio": round(median, 6), "led_stray": stray}
         if steady:
             row.update(self._steady(pos, vel, ratio, main, z, lat, i, j, r))
         self.rows.append(row)
@@ -429,9 +473,57 @@ class LookMeter:
             "sloshing_s": self._sloshing,
             "density_ratio": density,
             "detached_share": share,
+            "led_splash": (None if not self._led_frames else
+                           self._led_stray_s / self._sloshing if self._sloshing > 0 else 0.0),
         }
         out["regime"] = regime_of(density, share, self.settings)
         return out
+
+    def bounds(self, frames_left: int, metrics=None) -> dict:
+        """What the run's summary can still become when at most `frames_left` more frames are
+        measured, whatever they hold: metric -> (least, greatest) for the means of frames
+        (MEAN_OF_FRAMES), density_ratio and detached_share (`metrics`: only these). A metric
+        absent has no figure yet and may get any (or none). Exact, not a guess: a tune's
+        pruner stops a trial only when a constraint cannot hold (docs/tune.md)."""
+        out = {}
+        if self.n > MAX_PARTICLES:
+            return out
+        for metric, (key, least, most) in MEAN_OF_FRAMES.items():
+            if metrics is not None and metric not in metrics:
+                continue
+            vals = [r[key] for r in self.rows if r[key] is not None]
+            b = _mean_bounds(sum(vals), len(vals), frames_left, least, most)
+            if b is not None:
+                out[metric] = b
+        post = np.array(self._post) if self._post else np.zeros((0, 2))
+        for col, metric, least, most in ((0, "density_ratio", 0.0, math.inf),
+                                         (1, "detached_share", 0.0, 1.0)):
+            b = _mean_bounds(float(post[:, col].sum()), len(post), frames_left, least, most)
+            if b is not None:
+                out[metric] = b
+        return out
+
+
+def _mean_bounds(total: float, n: int, left: int, least: float, most: float):
+    """The least and greatest mean of n values summing to `total` and m more in [least, most],
+    over every m in 0..left (the mean moves monotonically with m: the ends bound it); None
+    when no value can come."""
+    ends = [total / n] if n else []
+    if left > 0:
+        for v in (least, most):
+            ends.append(v if not n or math.isinf(v) else (total + left * v) / (n + left))
+    return (min(ends), max(ends)) if ends else None
+
+
+def surely_not(regime: str, bounds: dict, settings: LookSettings = DEFAULT) -> bool:
+    """True when the run's regime cannot end as `regime`, by `LookMeter.bounds`. Decided for
+    liquid only (spray by the detached share, clumped by the density), the regime a tune
+    requires; False (not decided) otherwise."""
+    if regime != "liquid":
+        return False
+    share, density = bounds.get("detached_share"), bounds.get("density_ratio")
+    return bool((share is not None and share[0] > settings.spray_detached)
+                or (density is not None and density[0] > settings.clumped_above))
 
 
 def regime_of(density_ratio: float | None, detached_share: float | None,

@@ -30,8 +30,8 @@ from .previews import Views, layout_picture
 from .progress import Progress
 from .solver import Simulation
 
-__all__ = ["RunResult", "Frame", "Record", "run", "run_batch", "frames", "led_stage",
-           "batch_key", "default_out_dir", "summary_line", "SUMMARY_METRICS"]
+__all__ = ["RunResult", "Frame", "Record", "run", "run_batch", "frames", "record_frames",
+           "led_stage", "batch_key", "default_out_dir", "summary_line", "SUMMARY_METRICS"]
 
 
 @dataclass
@@ -68,9 +68,13 @@ def batch_key(cfg: Config) -> tuple:
     return (cfg.sim.arch, cfg.sim.dt, cfg.render.fps, cfg.output.frames)
 
 
-def frames(cfgs: list[Config], sim: Simulation, stages: list[LedStage], clock: dict):
+def frames(cfgs: list[Config], sim: Simulation, stages: list[LedStage], clock: dict,
+           skip: set[int] | None = None):
     """Simulate frame by frame; yield, per frame, one `Frame` per simulation (None once that
-    simulation has failed: `sim.failure(b)` says why)."""
+    simulation has failed: `sim.failure(b)` says why). `skip`: simulations whose frames
+    nobody wants any more (read at every frame; a caller may add to it between frames): they
+    are still stepped with their batch, but not read back nor put through the LED stage, and
+    yield None."""
     cfg0 = cfgs[0]
     sources, source_of = shared_gravity(cfgs)
     fps, dt = cfg0.render.fps, cfg0.sim.dt
@@ -91,7 +95,7 @@ def frames(cfgs: list[Config], sim: Simulation, stages: list[LedStage], clock: d
         alive = []
         for b in range(len(cfgs)):
             dead[b] = dead[b] or bool(failed[b])
-            if not dead[b]:
+            if not dead[b] and not (skip and b in skip):
                 alive.append(b)
         t2 = time.perf_counter()
         read = {b: (sim.positions(b), sim.velocities(b), sim.diagnostics(b)) for b in alive}
@@ -165,23 +169,8 @@ def _run_batch(cfgs: list[Config], out_dirs: list[Path], need: resources.Estimat
     bar = Progress(n_frames, progress, "frame")
     size = need.note()
     try:
-        for f, per_sim in enumerate(frames(cfgs, sim, stages, clock)):
-            t = time.perf_counter()
-            alive = [b for b, fr in enumerate(per_sim) if fr is not None and records[b].look]
-            # The look metrics of the whole batch in one pass (each the numbers of a run alone).
-            looks = dict(zip(alive, add_frames(
-                [records[b].look for b in alive], per_sim[alive[0]].t,
-                [per_sim[b].positions for b in alive], [per_sim[b].velocities for b in alive],
-                [per_sim[b].gravity for b in alive]), strict=True)) if alive else {}
-            for b, (rec, fr) in enumerate(zip(records, per_sim, strict=True)):
-                if fr is None:
-                    rec.fail(f"frame {f}: {sim.failure(b)}")
-                else:
-                    rec.add(fr, looks.get(b, {}))
-            clock["render"] += time.perf_counter() - t
-            bar.update(f + 1, f"{bar.rate(sim.steps):8.0f} steps/s  ({size})")
-            if all(r.error for r in records):
-                break
+        record_frames(cfgs, sim, records, clock, each_frame=lambda f, _records: bar.update(
+            f + 1, f"{bar.rate(sim.steps):8.0f} steps/s  ({size})"))
     except BaseException:
         for r in records:
             r.abort()
@@ -191,18 +180,58 @@ def _run_batch(cfgs: list[Config], out_dirs: list[Path], need: resources.Estimat
     return [r.finish(sim, b, clock, t0) for b, r in enumerate(records)]
 
 
-class Record:
-    """Everything one simulation of a batch accumulates, and its run folder."""
+def record_frames(cfgs: list[Config], sim: Simulation, records: list[Record], clock: dict, *,
+                  each_frame=None) -> None:
+    """The frame loop of a batch: every frame of every simulation into its `Record` (a run's,
+    or a tune trial's that writes nothing), the look metrics of the whole batch in one pass
+    (each the numbers of a run alone). `each_frame(f, records)` is called after frame f; it may
+    `stop` records (a tune's pruner), whose simulations are then no longer read back, put
+    through the LED stage or measured. Ends when every record has failed or stopped."""
+    skip: set[int] = set()
+    clock.setdefault("look", 0.0)
+    clock.setdefault("render", 0.0)
+    for f, per_sim in enumerate(frames(cfgs, sim, [r.stage for r in records], clock, skip)):
+        t = time.perf_counter()
+        alive = [b for b, fr in enumerate(per_sim) if fr is not None and records[b].look]
+        looks = dict(zip(alive, add_frames(
+            [records[b].look for b in alive], per_sim[alive[0]].t,
+            [per_sim[b].positions for b in alive], [per_sim[b].velocities for b in alive],
+            [per_sim[b].gravity for b in alive],
+            [per_sim[b].led.rgb.any(axis=2) for b in alive]), strict=True)) if alive else {}
+        t1 = time.perf_counter()
+        clock["look"] += t1 - t
+        for b, (rec, fr) in enumerate(zip(records, per_sim, strict=True)):
+            if rec.stopped:
+                continue
+            if fr is None:
+                rec.fail(f"frame {f}: {sim.failure(b)}")
+            else:
+                rec.add(fr, looks.get(b, {}))
+        clock["render"] += time.perf_counter() - t1
+        if each_frame is not None:
+            each_frame(f, records)
+        skip.update(b for b, r in enumerate(records) if r.stopped)
+        if all(r.error or r.stopped for r in records):
+            break
 
-    def __init__(self, cfg: Config, stage: LedStage, out: Path, previews: bool):
+
+class Record:
+    """Everything one simulation of a batch accumulates, and its run folder. `out` None: a
+    measurement only (a tune's trial): no previews, nothing written; `summary` gives the
+    figures that `finish` would write into metrics.json."""
+
+    def __init__(self, cfg: Config, stage: LedStage, out: Path | None, previews: bool, *,
+                 look: bool | None = None):
         self.cfg, self.stage, self.out = cfg, stage, out
-        self.views = Views(cfg, stage, out) if previews else None
+        self.views = Views(cfg, stage, out) if previews and out is not None else None
         self.per_frame: list[dict] = []
         self.led_frames = []
         self.positions = []
         self.error: str | None = None
-        # squish, surface noise, splash, regime (output.look)
-        self.look = LookMeter.for_config(cfg) if cfg.output.look else None
+        self.stopped: str | None = None  # why nobody wants its frames any more (stop)
+        # squish, surface noise, splash, regime (output.look, unless `look` says)
+        want_look = cfg.output.look if look is None else look
+        self.look = LookMeter.for_config(cfg) if want_look else None
 
     def add(self, fr: Frame, look: dict) -> None:
         """Take frame `fr`, with its look metrics from `self.look` (measured batch-wide)."""
@@ -218,6 +247,19 @@ class Record:
         if self.error is None:
             self.error = message
             self.abort()
+
+    def stop(self, reason: str) -> None:
+        """Take no more frames (record_frames stops reading this simulation)."""
+        if self.stopped is None and self.error is None:
+            self.stopped = reason
+            self.abort()
+
+    def summary(self, sim: Simulation, clock: dict) -> dict:
+        """The run summary of metrics.json: the run's figures and its look metrics."""
+        current_ma = np.array([fr.current_ma for fr in self.led_frames], np.float64)
+        return (summary(self.per_frame, current_ma, self.stage, sim, clock,
+                        flicker_of(self.led_frames))
+                | (self.look.summary() if self.look else {}))
 
     def abort(self) -> None:
         if self.views:
@@ -251,9 +293,7 @@ class Record:
             "config": cfg.name,
             "status": "failed" if self.error else "done",
             "error": self.error,
-            "summary": summary(self.per_frame, current_ma, self.stage, sim, clock,
-                               flicker_of(self.led_frames))
-                       | (self.look.summary() if self.look else {}),
+            "summary": self.summary(sim, clock),
             "wall_time_s": {k: round(v, 4) for k, v in clock.items()} | {"total": round(wall, 4)},
             "batch_size": sim.nsim,
             "versions": versions(),

@@ -22,8 +22,12 @@ FLOORS = [
                        "taichi_pbf.outputs", "taichi_pbf.progress"]),
     ("stages", ["taichi_pbf.solver", "taichi_pbf.sampler", "taichi_pbf.leds",
                 "taichi_pbf.netout", "render"]),
+    # The board table (names, clocks, pins; it imports only errors) stands below the config
+    # that names its boards, though its file lives beside the firmware that uses it: so the
+    # config, and the run above it, reach no command (no exception needed, test below).
     ("the config", ["taichi_pbf.config", "taichi_pbf.gravity", "taichi_pbf.scene",
-                    "taichi_pbf.resources", "taichi_pbf.machine"]),
+                    "taichi_pbf.resources", "taichi_pbf.machine",
+                    "taichi_pbf.firmware.boards"]),
     ("foundations", ["taichi_pbf.params", "taichi_pbf.inputs", "taichi_pbf.errors",
                      "taichi_pbf.geometry", "taichi_pbf.atomic", "taichi_pbf.runtime",
                      "taichi_pbf.lazy", "taichi_pbf", "render.atomic"]),
@@ -33,11 +37,10 @@ SIDEWAYS = {("taichi_pbf.tune", "taichi_pbf.sweep"), ("taichi_pbf.tune", "taichi
             # web compiles the firmware's own C and headers to WebAssembly (no second solver)
             ("taichi_pbf.web", "taichi_pbf.firmware")}
 # Choice lists declared beside the code that implements them (the LED stage's modes and
-# corners, the firmware's boards), which the config names in its declarations; none of them
-# reaches back to the config (test_no_circles).
+# corners), which the config names in its declarations; none of them reaches back to the
+# config (test_no_circles). Nothing else points up: no arrow reaches a command from below.
 DECLARED_BESIDE_CODE = {("taichi_pbf.config", "taichi_pbf.leds.layout"),
-                        ("taichi_pbf.config", "taichi_pbf.leds.pipeline"),
-                        ("taichi_pbf.config", "taichi_pbf.firmware.boards")}
+                        ("taichi_pbf.config", "taichi_pbf.leds.pipeline")}
 
 
 def _modules() -> dict[str, Path]:
@@ -141,6 +144,19 @@ def test_every_arrow_points_down():
                 if a != b and (a, b) not in SIDEWAYS:
                     up.append(f"{src} -> {dst}: one command reaching into another")
     assert up == []
+
+
+def test_nothing_below_the_commands_reaches_a_command():
+    """(Rebuilt after an accidental truncation: see the commit message.) No module below the
+    commands floor imports a command; the firmware's board table, which the config reads,
+    stands on the config's floor itself."""
+    edges = _imports(_modules())
+    for src, dsts in sorted(edges.items()):
+        if _floor(src) <= 1:
+            continue
+        assert not any(d.startswith("taichi_pbf.firmware") and d != "taichi_pbf.firmware.boards"
+                       for d in dsts), src
+        assert not any(_command(d) and _floor(d) == 1 for d in dsts), src
 
 
 def test_render_knows_nothing_of_the_simulator():

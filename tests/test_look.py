@@ -23,6 +23,8 @@ from taichi_pbf.look import (
     densities,
     pairs_within,
     regime_of,
+    stray_leds,
+    surely_not,
 )
 from taichi_pbf.metrics import SUMMARY_METRICS
 from taichi_pbf.run import run_batch
@@ -144,6 +146,102 @@ def test_a_drop_counts_as_a_splash_after_hold_frames_with_its_height():
         pos = np.vstack([pool, drop])
         brief.add(f / 60, pos, np.zeros_like(pos), DOWN)
     assert brief.summary()["splash_count"] == 0
+
+
+def test_stray_leds_are_the_lit_leds_outside_the_largest_blob():
+    lit = np.zeros((16, 8), bool)
+    assert stray_leds(lit) == 0
+    lit[10:, :] = True  # the fluid: 48 LEDs
+    assert stray_leds(lit) == 0
+    lit[2, 2] = True  # a drop alone
+    lit[4, 5] = lit[5, 6] = True  # a drop of two touching by a corner: one blob
+    assert stray_leds(lit) == 3
+    lit[9, 0] = True  # touching the fluid by its side: part of the fluid
+    assert stray_leds(lit) == 3
+    rng = np.random.default_rng(1)  # against a brute-force labelling (scipy-free)
+    for _ in range(20):
+        m = rng.random((8, 16)) < 0.3
+        lab = -np.ones(m.shape, int)
+        k = 0
+        for y, x in zip(*np.nonzero(m), strict=True):
+            if lab[y, x] >= 0:
+                continue
+            stack = [(y, x)]
+            lab[y, x] = k
+            while stack:
+                a, b = stack.pop()
+                for dy in (-1, 0, 1):
+                    for dx in (-1, 0, 1):
+                        p, q = a + dy, b + dx
+                        if 0 <= p < 8 and 0 <= q < 16 and m[p, q] and lab[p, q] < 0:
+                            lab[p, q] = k
+                            stack.append((p, q))
+            k += 1
+        sizes = np.bincount(lab[m]) if m.any() else np.zeros(1, int)
+        assert stray_leds(m) == int(m.sum() - sizes.max())
+
+
+def test_led_splash_is_the_mean_of_stray_leds_while_sloshing():
+    pool = lattice(16, 4)
+    n = len(pool)
+    m = meter(n, warmup_s=0.0, settle_s=0.5)
+    lit = np.zeros((8, 8), bool)
+    lit[5:, :] = True
+    strays = []
+    for f in range(60):  # gravity turning for the first 0.5 s (sloshing), then still
+        g = (-100 * np.sin(f / 59), -100 * np.cos(f / 59)) if f < 30 else (
+            -100 * np.sin(29 / 59), -100 * np.cos(29 / 59))
+        frame = lit.copy()
+        k = f % 3  # 0, 1 or 2 stray LEDs, apart from the fluid and from each other
+        for x in range(k):
+            frame[0, 3 * x] = True
+        strays.append(k)
+        row = m.add(f / 60, pool, np.zeros_like(pool), g, lit=frame)
+        assert row["led_stray"] == k
+    s = m.summary()
+    # Frame f counts the 1/60 s since the previous frame; the frames within settle_s of
+    # gravity's last change (frame 29) are the sloshing ones (the pool itself is still).
+    want = [k for f, k in enumerate(strays) if f >= 1 and f / 60 - 29 / 60 < 0.5 - 1e-9]
+    assert s["sloshing_s"] == pytest.approx(len(want) / 60)
+    assert s["led_splash"] == pytest.approx(np.mean(want))
+    assert meter(n).summary()["led_splash"] is None  # no LED view given: not measured
+
+
+def test_the_bounds_contain_every_summary_the_run_can_still_reach(tmp_path):
+    """LookMeter.bounds(frames_left), taken at every frame of real runs (the patch in two
+    realisations), holds the summary that the run ends with: what a tune's pruner relies on
+    to stop only trials that cannot meet a constraint."""
+    from taichi_pbf.run import Record, led_stage, record_frames
+    from taichi_pbf.solver import Simulation
+    from taichi_pbf.tune.spec import realisation
+
+    base = load_config(PATCH, ["output.frames=75", "render.gif=false"])
+    cfgs = [base, realisation(base, 1, 1e-4)]
+    sim = Simulation(cfgs)
+    records = [Record(c, led_stage(c), None, previews=False) for c in cfgs]
+    seen = [[] for _ in cfgs]
+
+    def each(f, recs):
+        for b, r in enumerate(recs):
+            seen[b].append(r.look.bounds(75 - f - 1))
+
+    clock = {k: 0.0 for k in ("simulate", "readback", "leds")}
+    record_frames(cfgs, sim, records, clock, each_frame=each)
+    checked = 0
+    for b, r in enumerate(records):
+        final = r.look.summary()
+        assert len(seen[b]) == 75
+        for bounds in seen[b]:
+            for metric, (lo, hi) in bounds.items():
+                if final[metric] is not None:
+                    assert lo - 1e-12 <= final[metric] <= hi + 1e-12, (metric, lo, hi)
+                    checked += 1
+            if surely_not("liquid", bounds):
+                assert final["regime"] != "liquid"
+        last = seen[b][-1]  # no frame left: the bounds are the figures themselves
+        for metric, (lo, hi) in last.items():
+            assert lo == pytest.approx(hi) == pytest.approx(final[metric])
+    assert checked > 200
 
 
 def test_big_runs_skip_the_look_metrics(monkeypatch):

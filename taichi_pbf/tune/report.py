@@ -1,6 +1,9 @@
 """A tune's outputs: trials.csv, the Pareto front (pareto.png and its table in report.md), the
-front's run folders with previews and their contact sheet (the sweep's), best.yaml for the
-chosen trial and best/trial-NNNN.yaml for every trial of the front, and report.md."""
+optimisation history (history.png), the parameters' importances (importances.png), the
+front's run folders with previews and their contact sheet (the sweep's: the fluid beside the
+LED view), the check of the shown trials in fresh realisations (check.json), best.yaml for the
+chosen trial and best/trial-NNNN.yaml for every shown trial, and report.md. Written after a
+tune, and again from its folder alone by `taichi-pbf tune report DIR`."""
 
 from __future__ import annotations
 
@@ -19,7 +22,10 @@ from ..sweep.report import cell_text
 from ..sweep.spec import Sweep
 from .spec import (
     CONSTRAINTS_KEY,
+    DUPLICATE_KEY,
     METRICS_KEY,
+    PRUNED_KEY,
+    REALISATIONS_KEY,
     TuneSpec,
     best_config,
     metric_value,
@@ -93,34 +99,60 @@ def write_report(result, study, check) -> None:
     spec, out = result.spec, result.out
     trials = sorted(study.get_trials(deepcopy=False), key=lambda t: t.number)
     front = pareto(spec, trials)
-    chosen = choose(spec, front)
+    first = choose(spec, front)
     result.front = [t.number for t in front]
-    result.chosen = chosen.number if chosen is not None else None
     files = ["study.db"] if result.storage.startswith("sqlite:///") and \
         Path(result.storage[len("sqlite:///"):]).parent.resolve() == out.resolve() else []
-    files += _write_trials(out, spec, trials, front)
-    files += _plot(out, spec, trials, front, chosen)
     if len(spec.objectives) == 1:  # one objective: the front is the best; show the top few
         sign = -1 if spec.objectives[0]["goal"] == "max" else 1
         ranked = sorted((t for t in trials if feasible(t)),
                         key=lambda t: (sign * t.values[0], t.number))
         shown = ranked[:spec.front["count"]]
     else:
-        shown = _shown(spec, front, chosen)
-    files += _write_best(out, spec, shown, chosen)
-    files += _front_runs(out, spec, shown)
+        shown = _shown(spec, front, first)
     t_check = time.perf_counter()
     checked = check(shown)
     result.checked = checked
     result.timings["check_s"] = round(time.perf_counter() - t_check, 3)
+    chosen = choose_checked(spec, shown, first, checked)
+    result.chosen = chosen.number if chosen is not None else None
     if checked:
         write_json(out / "check.json", {"replicas": spec.check["replicas"],
+                                        "seed": spec.check["seed"],
                                         "jitter": spec.check["jitter"],
                                         "trials": {str(n): c for n, c in checked.items()}})
         files.append("check.json")
-    _write_md(out, spec, result, trials, front, shown, chosen, checked)
+    files += _write_trials(out, spec, trials, front)
+    files += _plot(out, spec, trials, front, chosen)
+    files += _history(out, spec, trials)
+    files += _importances(out, spec, study)
+    files += _write_best(out, spec, shown, chosen)
+    files += _front_runs(out, spec, shown)
+    _write_md(out, spec, result, trials, front, shown, chosen, checked, files)
     files.append("report.md")
     result.files = files
+
+
+def choose_checked(spec: TuneSpec, shown: list, first, checked: dict):
+    """best.yaml's trial. Without a check: `first` (choose). With one: among the shown trials
+    that held every constraint in every fresh realisation, the best by the objective's
+    statistic over all its realisations, the trial's own and the check's (one objective), or
+    the nearest to the ideal point (several); none held: `first`, flagged in report.md."""
+    if not checked:
+        return first
+    ok = [t for t in shown if checked.get(t.number) and
+          checked[t.number]["held"] == checked[t.number]["of"]]
+    if not ok:
+        return first
+    if len(spec.objectives) > 1:
+        return choose(spec, ok)
+    sign = -1 if spec.objectives[0]["goal"] == "max" else 1
+
+    def score(t):
+        v = checked[t.number]["objectives"][0]["all"]
+        return (sign * v if v is not None else float("inf"), t.number)
+
+    return min(ok, key=score)
 
 
 def _columns(spec):
@@ -151,9 +183,15 @@ def _write_trials(out: Path, spec: TuneSpec, trials, front) -> list[str]:
         clock = (t.user_attrs.get(METRICS_KEY) or {}).get("clock") or {}
         row = {"trial": t.number, "state": t.state.name, "feasible": feasible(t),
                "front": t.number in on_front, "params": values,
+               "values": list(t.values) if t.values else None,
                "metrics": {c: _value(t, c) for c in cols},
                "constraints": t.user_attrs.get(CONSTRAINTS_KEY),
-               "wall_s": clock.get("total"), "error": t.user_attrs.get("error"),
+               "realisations": [{k: r.get(k) for k in ("r", "seed", "status", "objectives",
+                                                       "constraints")}
+                                for r in t.user_attrs.get(REALISATIONS_KEY, [])],
+               "wall_s": clock.get("total"),
+               "error": t.user_attrs.get("error") or t.user_attrs.get(PRUNED_KEY),
+               "duplicate_of": t.user_attrs.get(DUPLICATE_KEY),
                "worker": (t.user_attrs.get(METRICS_KEY) or {}).get("worker")}
         rows.append(row)
         w.writerow([t.number, t.state.name, row["feasible"], row["front"]]
@@ -164,6 +202,7 @@ def _write_trials(out: Path, spec: TuneSpec, trials, front) -> list[str]:
     write_text(out / "trials.csv", buf.getvalue())
     write_json(out / "trials.json", {"tune": spec.name, "objectives": spec.objectives,
                                      "constraints": spec.constraints, "params": spec.keys,
+                                     "realisations": spec.realisations, "seeds": spec.seeds(),
                                      "trials": rows})
     return ["trials.csv", "trials.json"]
 
@@ -224,6 +263,99 @@ def _plot(out, spec, trials, front, chosen) -> list[str]:
     return ["pareto.png"]
 
 
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    return buf.getvalue()
+
+
+def _history(out, spec, trials) -> list[str]:
+    """history.png: each objective by trial number: every realisation's figure (small dots:
+    the spread a trial's statistic hides), the statistic of feasible and infeasible trials,
+    the best feasible so far, and where trials were pruned or failed."""
+    from matplotlib.figure import Figure
+
+    done = [t for t in trials if t.state.name == "COMPLETE"]
+    if not done:
+        return []
+    k = len(spec.objectives)
+    fig = Figure(figsize=(7.0, 2.2 + 2.0 * k), dpi=100)
+    axes = fig.subplots(k, 1, squeeze=False)[:, 0]
+    for i, (ax, o) in enumerate(zip(axes, spec.objectives, strict=True)):
+        xs, ys = [], []
+        for t in done:
+            for r in t.user_attrs.get(REALISATIONS_KEY, []):
+                v = (r.get("objectives") or [None] * k)[i]
+                if v is not None:
+                    xs.append(t.number)
+                    ys.append(v)
+        ax.scatter(xs, ys, s=4, color="0.75", label="a realisation", zorder=1)
+        ok = [t for t in done if feasible(t)]
+        bad = [t for t in done if not feasible(t)]
+        ax.scatter([t.number for t in bad], [t.values[i] for t in bad], marker="x", s=16,
+                   color="0.45", label="infeasible", zorder=2)
+        ax.scatter([t.number for t in ok], [t.values[i] for t in ok], s=16, color="C0",
+                   label="feasible", zorder=3)
+        sign = -1 if o["goal"] == "max" else 1
+        best, line = None, []
+        for t in sorted(ok, key=lambda t: t.number):
+            if best is None or sign * t.values[i] < sign * best:
+                best = t.values[i]
+            line.append((t.number, best))
+        if line:
+            ax.step(*zip(*line, strict=True), where="post", color="C1", label="best so far",
+                    zorder=4)
+        lo = min(ys + [t.values[i] for t in done])
+        for state, color in (("PRUNED", "C3"), ("FAIL", "k")):
+            ns = [t.number for t in trials if t.state.name == state]
+            if ns:
+                ax.scatter(ns, [lo] * len(ns), marker="|", s=40, color=color,
+                           label=state.lower(), zorder=2)
+        ax.set_ylabel(f"{objective_name(o)} ({o['stat']})", fontsize=8)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=6, ncol=3)
+    axes[-1].set_xlabel("trial")
+    axes[0].set_title(f"tune {spec.name}: history ({spec.realisations['count']} realisations "
+                      "a trial)", fontsize=10)
+    fig.tight_layout()
+    write_bytes(out / "history.png", _png(fig))
+    return ["history.png"]
+
+
+def _importances(out, spec, study) -> list[str]:
+    """importances.png: how much of each objective's variation over the complete trials each
+    parameter explains (Optuna's default evaluator, PED-ANOVA). Left out with fewer than 4
+    complete trials, or where the evaluator cannot rank them."""
+    from matplotlib.figure import Figure
+
+    optuna = __import__("optuna")
+    done = [t for t in study.get_trials(deepcopy=False) if t.state.name == "COMPLETE"]
+    if len(done) < 4:
+        return []
+    rows = []
+    for i, o in enumerate(spec.objectives):
+        try:
+            sign = -1.0 if o["goal"] == "max" else 1.0  # the evaluator ranks for low targets
+            imp = optuna.importance.get_param_importances(
+                study, target=lambda t, i=i, sign=sign: sign * t.values[i])
+        except (ValueError, RuntimeError, ZeroDivisionError):
+            return []
+        rows.append((objective_name(o), imp))
+    fig = Figure(figsize=(6.0, 1.2 + 0.35 * len(spec.keys) * len(rows)), dpi=100)
+    axes = fig.subplots(len(rows), 1, squeeze=False)[:, 0]
+    for ax, (name, imp) in zip(axes, rows, strict=True):
+        keys = sorted(spec.keys, key=lambda k: imp.get(k, 0.0))
+        ax.barh(keys, [imp.get(k, 0.0) for k in keys], color="C0")
+        ax.set_xlim(0, 1)
+        ax.set_title(f"importance for {name}", fontsize=9)
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3, axis="x")
+    fig.tight_layout()
+    write_bytes(out / "importances.png", _png(fig))
+    write_json(out / "importances.json", {name: imp for name, imp in rows})
+    return ["importances.png", "importances.json"]
+
+
 def _shown(spec, front, chosen) -> list:
     """The front's trials given previews and best/*.yaml: the chosen one first, then the rest
     by the first objective, at most front.count."""
@@ -250,9 +382,12 @@ def _write_best(out, spec, shown, chosen) -> list[str]:
 
 def _comment(spec, t) -> str:
     vals = trial_values(spec, t.params)
-    objs = ", ".join(f"{objective_name(o)} {v:.4g}" for o, v in zip(spec.objectives, t.values,
-                                                         strict=True))
-    return (f"taichi-pbf tune {spec.name}: trial {t.number} ({objs})\n"
+    objs = ", ".join(f"{objective_name(o)} {o['stat']} {v:.4g}"
+                     for o, v in zip(spec.objectives, t.values, strict=True))
+    rz = spec.realisations
+    return (f"taichi-pbf tune {spec.name}: trial {t.number} ({objs} over {rz['count']} "
+            f"realisations: this config and seeds {rz['seed'] + 1}..{rz['seed'] + rz['count'] - 1}"
+            f", jitter {rz['jitter']:g})\n"
             + "\n".join(f"  {k}: {format_value(v)}" for k, v in vals.items())
             + "\nrun it: taichi-pbf run THIS.yaml; put it on the patch: taichi-pbf firmware "
               "THIS.yaml --out fw")
@@ -309,7 +444,7 @@ def _front_runs(out, spec, shown) -> list[str]:
     return files
 
 
-def _write_md(out, spec, result, trials, front, shown, chosen, checked=None):
+def _write_md(out, spec, result, trials, front, shown, chosen, checked=None, files=()):
     c = result.counts()
     names = [objective_name(o) for o in spec.objectives]
     lines = [f"# Tune `{spec.name}`", ""]
@@ -318,8 +453,19 @@ def _write_md(out, spec, result, trials, front, shown, chosen, checked=None):
                  f"`{result.storage}` (`optuna-dashboard {result.storage}` opens it).")
     lines.append("")
     lines.append(f"{c['total']} trials: {c['complete']} complete, {c['feasible']} feasible, "
-                 f"{c['fail']} failed" + (f", {c['running']} running" if c["running"] else "")
-                 + ".")
+                 f"{c['pruned']} pruned, {c['fail']} failed"
+                 + (f", {c['running']} running" if c["running"] else "") + ".")
+    rz = spec.realisations
+    seeds = ", ".join("the config's own" if x is None else str(x) for x in spec.seeds())
+    dup = sum(1 for t in trials if DUPLICATE_KEY in t.user_attrs)
+    lines += ["", f"Every trial ran in {rz['count']} realisations, one batched simulation: "
+              f"starting seeds {seeds} (jitter {rz['jitter']:g} of the lattice spacing), the "
+              "same for every trial (common random numbers). Objectives: "
+              + ", ".join(f"`{objective_name(o)}` {o['stat']}" for o in spec.objectives)
+              + " over the realisations; a constraint holds at its quantile (1: in every "
+              "realisation). The pruner stopped a trial once a realisation could no longer "
+              f"meet a constraint; {dup} trials repeated an earlier one's parameters and took "
+              "its figures."]
     lines += ["", "## What was asked", ""]
     lines += [f"- {'maximise' if o['goal'] == 'max' else 'minimise'} `{objective_name(o)}`"
               for o in spec.objectives]
@@ -331,10 +477,16 @@ def _write_md(out, spec, result, trials, front, shown, chosen, checked=None):
                 f">= {x['min']:g}" if x["min"] is not None else "",
                 f"<= {x['max']:g}" if x["max"] is not None else "") if t)
             lines.append(f"- subject to `{objective_name(x)}` {rng}")
+        if x["quantile"] < 1:
+            lines[-1] += f" in at least {x['quantile']:g} of the realisations"
     lines.append("- searching " + ", ".join(f"`{s.key}` {_space_text(s)}" for s in spec.space))
     lines += ["", "## The Pareto front" if len(names) > 1 else "## The best trials", ""]
     lines.append("![Pareto front](pareto.png)" if len(names) > 1 else "![trials](pareto.png)")
     lines.append("")
+    if "history.png" in files:
+        lines += ["![history](history.png)", ""]
+    if "importances.png" in files:
+        lines += ["![parameter importances](importances.png)", ""]
     cols = _columns(spec)
     head = ["trial"] + [f"`{k}`" for k in spec.keys] + [f"**{n}**" if n in names else n
                                                        for n in cols]
@@ -376,11 +528,13 @@ def _write_md(out, spec, result, trials, front, shown, chosen, checked=None):
     t = result.timings
     lines += ["", "## Time", ""]
     if t.get("trials_per_s"):
-        lines.append(f"This call ran {result.ran} trials in {t.get('batches', 0)} batches: "
-                     f"{t['evaluate_s']:.1f} s evaluating ({t['trials_per_s']:.1f} trials/s), "
+        lines.append(f"This call ran {result.ran} trials in {t.get('batches', 0)} batches "
+                     f"({t.get('simulations', 0)} simulations; {t.get('duplicates', 0)} "
+                     f"duplicates and {t.get('not_run', 0)} over the frame budget not run): "
+                     f"{t['evaluate_s']:.1f} s evaluating ({t['trials_per_s']:.2f} trials/s), "
                      f"{t['ask_tell_s']:.2f} s asking and telling Optuna.")
     if checked and t.get("check_s") is not None:
-        lines.append(f"The check ran {sum(c['of'] - 1 for c in checked.values())} more "
+        lines.append(f"The check ran {sum(c['of'] for c in checked.values())} more "
                      f"realisations in {t['check_s']:.1f} s (in this process).")
     split = _clock_split(trials)
     if split:
@@ -393,22 +547,26 @@ def _write_md(out, spec, result, trials, front, shown, chosen, checked=None):
 def _check_md(spec, shown, chosen, checked) -> list[str]:
     reps = spec.check["replicas"]
     names = [objective_name(o) for o in spec.objectives]
-    lines = ["", "## Checked in other realisations", "",
-             f"The solver is chaotic: constants a hair apart give runs as different as two "
-             f"draws, so a trial's figures are one draw. Each shown trial was run again "
-             f"{reps - 1} times with its starting lattice jittered by "
-             f"{spec.check['jitter']:g} of its spacing (`check.json`):", "",
-             "| trial | " + " | ".join(f"{n} (trial; mean ± sd)" for n in names)
-             + " | constraints held |", "|---|" + "---|" * len(names) + "---|"]
+    lines = ["", "## Checked in fresh realisations", "",
+             f"The solver is chaotic: a trial's figures are draws. Each shown trial was run "
+             f"again in {reps} realisations the search never saw (seeds "
+             f"{spec.check['seed'] + 1}..{spec.check['seed'] + reps}, jitter "
+             f"{spec.check['jitter']:g} of the spacing; `check.json`). best.yaml is the best "
+             "shown trial that held every constraint in all of them.", "",
+             "| trial | " + " | ".join(f"{n}: trial / check / all (mean ± sd)" for n in names)
+             + " | constraints held in the check |", "|---|" + "---|" * len(names) + "---|"]
     for t in shown:
         c = checked.get(t.number)
         if not c:
             continue
         cells = []
         for st in c["objectives"]:
-            own = st["values"][0]
+            own = [v for v in st.get("trial", []) if v is not None]
+            new = [v for v in st["values"] if v is not None]
             sd = f" ± {st['sd']:.3g}" if st["sd"] is not None else ""
-            cells.append(f"{cell_text(own)}; {cell_text(st['mean'])}{sd}")
+            cells.append(f"{cell_text(float(np.mean(own)) if own else None)} / "
+                         f"{cell_text(float(np.mean(new)) if new else None)} / "
+                         f"{cell_text(st['mean'])}{sd}")
         star = " ★" if chosen is not None and t.number == chosen.number else ""
         held = f"{c['held']} of {c['of']}" + (f" (broke {', '.join(c['broken'])})"
                                               if c["broken"] else "")
@@ -417,9 +575,9 @@ def _check_md(spec, shown, chosen, checked) -> list[str]:
     if c and c["held"] < c["of"]:
         lines += ["", f"**Flag:** the chosen trial {chosen.number} breaks "
                       f"{', '.join(c['broken'])} in {c['of'] - c['held']} of its {c['of']} "
-                      "realisations: its constraints hold in some draws only. Prefer a "
-                      "shown trial that holds in all of them (`best/trial-NNNN.yaml`), or "
-                      "tighten the constraint."]
+                      "fresh realisations, and no shown trial held in all of them: its "
+                      "constraints hold in some draws only. Tighten the constraint, raise "
+                      "realisations.count, or widen front.count."]
     return lines
 
 

@@ -21,13 +21,14 @@ from ..resources import MAX_RUNS
 from ..sweep.expand import folder_safe
 from ..sweep.spec import CONTACT, SpecBuilder
 
-TOP_KEYS = ("name", "base", "set", "params", "objectives", "constraints", "sampler", "seed",
-            "trials", "batch_size", "front", "contact", "check")
+TOP_KEYS = ("name", "base", "set", "params", "objectives", "constraints", "realisations",
+            "sampler", "seed", "trials", "batch_size", "front", "contact", "check")
 # What a trial measures: a run's summary (look metrics included) and the firmware's frame cost.
 FIRMWARE_METRICS = ("frame_ms", "frame_ms_mean")  # worst / mean ms a frame on `board`
 NUMERIC_METRICS = tuple(m for m in SUMMARY_METRICS if m not in TEXT_METRICS) + FIRMWARE_METRICS
 METRICS = NUMERIC_METRICS + TEXT_METRICS
 SAMPLERS = ("auto", "tpe", "nsga2")
+STATS = ("mean", "median", "worst")  # an objective over a trial's realisations
 DEFAULT_BOARD = "blackpill-f401"
 
 OBJECTIVE = Section("objective", "One objective of the search.", (
@@ -36,6 +37,8 @@ OBJECTIVE = Section("objective", "One objective of the search.", (
     Param("goal", "choice", "min", "min: lower is better, max: higher is better",
           choices=("min", "max"), required=True),
     Param("board", "str", DEFAULT_BOARD, "For frame_ms / frame_ms_mean: the board"),
+    Param("stat", "choice", "mean", "The objective over the trial's realisations: their mean, "
+          "median, or worst (the least for max, the greatest for min)", choices=STATS),
 ))
 CONSTRAINT = Section("constraint", "A trial is feasible when every constraint holds.", (
     Param("metric", "choice", "regime", "The metric constrained", choices=METRICS,
@@ -45,17 +48,33 @@ CONSTRAINT = Section("constraint", "A trial is feasible when every constraint ho
     Param("equals", "choice", None, "For regime: the regime required", choices=REGIMES,
           nullable=True),
     Param("board", "str", DEFAULT_BOARD, "For frame_ms / frame_ms_mean: the board"),
+    Param("quantile", "float", 1.0, "Feasible when the constraint holds in at least this "
+          "share of the trial's realisations (rounded up to whole realisations; 1: in every "
+          "one)", "", lo=0.01, hi=1.0),
+))
+REALISATIONS = Section("realisations", "Every trial runs in `count` realisations, one batched "
+                       "simulation: the config itself and count - 1 starts jittered with seeds "
+                       "seed + 1 .. seed + count - 1, the same for every trial (common random "
+                       "numbers: trials differ by their parameters, not by their dice).", (
+    Param("count", "int", 4, "Realisations of every trial (1: the config alone)", "", lo=1,
+          hi=64),
+    Param("seed", "int", 0, "Realisation r > 0 starts from scene.seed = seed + r", "", lo=0),
+    Param("jitter", "float", 1e-4, "How far realisations r > 0 move the starting particles: "
+          "the scene's jitter, a fraction of the lattice spacing", "", lo=0.0, hi=0.5),
 ))
 FRONT = Section("front", "What is kept of the best trials: run folders with previews.", (
     Param("count", "int", 8, "Most trials of the front run again with previews and written "
           "as best/*.yaml", "", lo=1, hi=64),
     Param("height", "int", 96, "render.height of the front's previews", "px", lo=16, hi=1024),
 ))
-CHECK = Section("check", "The shown trials run again in other realisations: the solver is "
-                "chaotic, so one run's figures are one draw of what its constants give.", (
-    Param("replicas", "int", 4, "Realisations of each shown trial, the trial itself included "
-          "(1: no check)", "", lo=1, hi=64),
-    Param("jitter", "float", 1e-4, "How far the other realisations move the starting "
+CHECK = Section("check", "The shown trials run again in realisations the search never saw "
+                "(seeds from check.seed on): best.yaml is the best shown trial that holds its "
+                "constraints in all of them.", (
+    Param("replicas", "int", 4, "Fresh realisations of each shown trial (0: no check)", "",
+          lo=0, hi=64),
+    Param("seed", "int", 1000, "The check's realisation r starts from scene.seed = seed + r "
+          "(r = 1 .. replicas): keep it clear of realisations.seed's", "", lo=0),
+    Param("jitter", "float", 1e-4, "How far the check's realisations move the starting "
           "particles: the scene's jitter, a fraction of the lattice spacing", "", lo=0.0,
           hi=0.5),
 ))
@@ -98,7 +117,9 @@ class TuneSpec:
     batch_size: int
     front: dict
     contact: dict
-    check: dict = field(default_factory=lambda: {"replicas": 4, "jitter": 1e-4})
+    check: dict = field(default_factory=lambda: {"replicas": 4, "seed": 1000, "jitter": 1e-4})
+    realisations: dict = field(default_factory=lambda: {"count": 4, "seed": 0, "jitter": 1e-4})
+    raw: dict = field(default_factory=dict)  # the spec as read (tune.json keeps it)
     lines: LineTable | None = None
     notes: list[str] = field(default_factory=list)
 
@@ -118,6 +139,16 @@ class TuneSpec:
         for k, v in values.items():
             resolve(SECTIONS, k, raw).set(copy.deepcopy(v))
         return Config(raw, name=name, base_dir=self.base_dir)
+
+    def trial_configs(self, cfg: Config) -> list[Config]:
+        """A trial's realisations: its config and count - 1 jittered starts (REALISATIONS)."""
+        r = self.realisations
+        return [realisation(cfg, k, r["jitter"], r["seed"]) for k in range(r["count"])]
+
+    def seeds(self) -> list[int | None]:
+        """The scene.seed of each realisation of a trial (None: the config's own start)."""
+        r = self.realisations
+        return [None] + [r["seed"] + k for k in range(1, r["count"])]
 
     def boards(self) -> list[str]:
         return sorted({x["board"] for x in self.objectives + self.constraints
@@ -177,10 +208,19 @@ class _TuneBuilder(SpecBuilder):
         front = self.section(FRONT, data.get("front"))
         contact = self.section(CONTACT, data.get("contact"))
         check = self.section(CHECK, data.get("check"))
+        reals = self.section(REALISATIONS, data.get("realisations"))
+        if check["replicas"] and reals["count"] > 1:
+            lo, hi = reals["seed"] + 1, reals["seed"] + reals["count"] - 1
+            c_lo, c_hi = check["seed"] + 1, check["seed"] + check["replicas"]
+            if c_lo <= hi and c_hi >= lo:
+                raise self.err(("check", "seed"), f"check.seed: {check['seed']} makes the "
+                               f"check's seeds {c_lo}..{c_hi} overlap the trials' {lo}..{hi} "
+                               "(realisations.seed): the check must see fresh starts")
         return TuneSpec(name=name.strip(), path=self.path, base=base_path, base_raw=base_raw,
                         base_dir=base_dir, space=space, objectives=objectives,
                         constraints=constraints, front=front, contact=contact, check=check,
-                        lines=self.lines, **settings)
+                        realisations=reals, raw=copy.deepcopy(data), lines=self.lines,
+                        **settings)
 
     def _records(self, key, section: Section, required: bool) -> list[dict]:
         items = (self.data or {}).get(key)
@@ -272,17 +312,18 @@ def check_value_of(space: Space, value):
                        space.key)
 
 
-def realisation(cfg: Config, r: int, jitter: float) -> Config:
+def realisation(cfg: Config, r: int, jitter: float, seed: int | None = None) -> Config:
     """Realisation `r` of a trial's config: 0 is the config itself; r > 0 jitters the scene's
-    starting lattice by `jitter` of its spacing with seed scene.seed + r. The solver is chaotic:
-    a change this small gives another, equally likely run of the same constants."""
+    starting lattice by `jitter` of its spacing with seed `seed` + r (default: scene.seed + r).
+    The solver is chaotic: a change this small gives another, equally likely run of the same
+    constants."""
     if r == 0:
         return cfg
     raw = cfg.to_dict()
     scene = raw["scene"]
     for part in scene.get("blocks", []) + scene.get("fills", []):
         part["jitter"] = max(float(part.get("jitter") or 0.0), jitter)
-    scene["seed"] = int(scene.get("seed") or 0) + r
+    scene["seed"] = int(scene.get("seed") or 0 if seed is None else seed) + r
     return Config(raw, name=f"{cfg.name}-r{r}", base_dir=cfg.base_dir)
 
 
@@ -294,6 +335,9 @@ def finite(v) -> bool:
 
 # A trial's user attributes: its measured metrics, and its constraint values (<= 0: holds).
 METRICS_KEY, CONSTRAINTS_KEY = "metrics", "constraints"
+# Each realisation's figures ({r, seed, status, error, objectives, constraints, summary}); why a
+# trial was pruned; the earlier trial whose parameters (and so figures) a trial repeats.
+REALISATIONS_KEY, PRUNED_KEY, DUPLICATE_KEY = "realisations", "pruned", "duplicate_of"
 
 
 def trial_values(spec: TuneSpec, params: dict) -> dict:
