@@ -273,10 +273,9 @@
       rate = (page.raf - lastCount) / (t - last);
       last = t;
       lastCount = page.raf;
-      const g = [X.web_gravity_x(), X.web_gravity_y()];
+      const g = [X.web_gravity_x(), X.web_gravity_y()].map((v) => Math.round(v) || 0);
       stats.textContent = rate.toFixed(0) + " fps, frame " + page.frames + ", " +
-        X.web_current_ma().toFixed(0) + " mA, gravity (" + g[0].toFixed(0) + ", " +
-        g[1].toFixed(0) + ")";
+        X.web_current_ma().toFixed(0) + " mA, gravity (" + g[0] + ", " + g[1] + ")";
     }
     requestAnimationFrame(tick);
   }
