@@ -410,6 +410,24 @@ def test_udp_imu_on_the_default_loopback_needs_no_token_and_skips_a_token_line(c
     assert "(loopback: no token needed)" in capsys.readouterr().err
 
 
+def test_a_udp_flood_is_read_at_most_at_the_budget_and_the_rest_dropped_unread():
+    s = LiveSession(patch())
+    src = imu.open_imu("udp:127.0.0.1:0", s.cfg, lambda gx, gy: None)
+    try:
+        t0 = time.monotonic()
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+            for _ in range(2000):
+                tx.sendto(b"0,0,-1\n", src.address)
+        time.sleep(0.3)
+        read, elapsed = src.feed.good, time.monotonic() - t0
+    finally:
+        src.stop()
+    # At most the burst plus the rate over the time it ran: the rest never reached Python (the
+    # kernel dropped what the small receive buffer could not hold).
+    assert 0 < read <= imu.DATAGRAM_BURST + imu.DATAGRAMS_PER_S * elapsed + 1, (read, elapsed)
+    assert read < 2000 and src.paced >= 1
+
+
 def test_the_server_gives_a_udp_imu_beyond_loopback_its_own_token(tmp_path):
     from live_process import loopback2_available
 

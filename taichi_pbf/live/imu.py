@@ -16,6 +16,7 @@ seconds). The simulation runs on through all of them.
 
 from __future__ import annotations
 
+import contextlib
 import hmac
 import math
 import secrets
@@ -37,6 +38,14 @@ HEADER_WORDS = {"t", "ax", "ay", "az", "gx", "gy", "gz"}
 MAX_READING_G = 1000.0
 TOKEN_LINE = "token="  # a UDP datagram's first line: token=TOKEN, then the readings
 MAX_DATAGRAM = 4096
+# Datagrams read a second, all senders together: an IMU sends 50-200, and the simulation uses
+# one tilt a frame (60 a second). Beyond, the reader waits until a burst's worth is due (one
+# wake-up per burst, not per datagram) and the kernel drops what its small receive buffer cannot
+# hold, so a flood costs the server at most this many reads a second (each takes the
+# interpreter lock from the simulation's thread and the page's loop), and the readings read are
+# at most RECEIVE_BUFFER's worth old.
+DATAGRAMS_PER_S, DATAGRAM_BURST = 250.0, 25.0
+RECEIVE_BUFFER = 16 << 10  # bytes (the kernel doubles it); a few dozen small datagrams
 
 
 class ImuUnavailable(Exception):
@@ -242,13 +251,20 @@ def _reason(err: Exception) -> str:
 class UdpImu:
     """Reads datagrams of lines on a thread of its own. With a `token` (access.needs_token of
     the bind address), a datagram counts only when its first line is `token=TOKEN`; the rest
-    are dropped whole and counted in `dropped`."""
+    are dropped whole and counted in `dropped`. It reads at most DATAGRAMS_PER_S; beyond that
+    the kernel drops what does not fit the socket's receive buffer."""
 
     def __init__(self, host: str, port: int, feed: LineFeed, complain: Complainer,
                  token: str | None = None):
+        from .limits import Budget
+
         self.feed, self.complain, self.token = feed, complain, token
         self.dropped = 0  # datagrams without the token
+        self.paced = 0  # times the reader waited for its budget (a flood: the kernel drops)
+        self.budget = Budget(DATAGRAMS_PER_S, DATAGRAM_BURST)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        with contextlib.suppress(OSError):
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER)
         try:
             self.sock.bind((host, port))
         except OSError as err:
@@ -271,6 +287,13 @@ class UdpImu:
 
     def _run(self) -> None:
         while not self._stop.is_set():
+            if not self.budget.take():
+                self.paced += 1
+                if self.paced == 1 or self.paced % 1000 == 0:
+                    self.complain(f"more than {DATAGRAMS_PER_S:g} datagrams a second: reading "
+                                  f"at most that many, the rest dropped unread", key="paced")
+                self._stop.wait(DATAGRAM_BURST / DATAGRAMS_PER_S)
+                continue
             try:
                 data, sender = self.sock.recvfrom(MAX_DATAGRAM)
             except TimeoutError:
