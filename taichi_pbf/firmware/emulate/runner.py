@@ -1,0 +1,354 @@
+"""`taichi-pbf firmware emulate DIR`: build the folder's board image, run it on the models,
+decode the strip, and judge it: the rules (rules.py), the host C build replayed from the
+bus (replay.c), the LED stage on the emulated RAM's positions, the first frames against a
+Taichi run; `report` writes emulate.md / emulate.json into DIR."""
+
+from __future__ import annotations
+
+import json
+import re
+import struct
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ...atomic import write_json, write_text
+from ...errors import ConfigError
+from ..boards import BOARDS
+from .cpu import Elf, Stop
+from .machine import FAULTS, Machine
+
+CHIP = {"blackpill-f401": "STM32F401", "blackpill-f411": "STM32F411"}
+HANG_S = 0.5  # no new frame for this long (emulated): the image hangs
+AHEAD_MAX = 4  # the main loop computes up to this many frames ahead of the one shown
+FW_STATUS = ("frames", "overruns", "imu_faults", "led_late", "worst_cycles", "last_cycles")
+
+
+def board_of(folder: Path):
+    mk = folder / "board.mk"
+    if not mk.is_file():
+        raise ConfigError(f"firmware emulate: {folder}: no board.mk; allowed: a folder written by "
+                          "`taichi-pbf firmware CONFIG --out DIR`")
+    name = re.search(r"^BOARD = (\S+)", mk.read_text(), re.M).group(1)
+    if name not in CHIP:
+        raise ConfigError(f"firmware emulate: board {name!r} has no model; allowed: "
+                          + ", ".join(CHIP))
+    return BOARDS[name]
+
+
+def _hex_define(text: str, name: str) -> float:
+    v = re.search(rf"#define {name} (\S+?)f?\s", text).group(1)
+    return float.fromhex(v) if "x" in v else float(v)
+
+
+def accel_source(folder: Path, cfg=None):
+    """t -> MPU-6050 counts (x, y, z): the config's gravity (its trace, keyframes, ...) seen
+    through the firmware's axis mapping (gravity = -scale * sign * acceleration), or the
+    board's default down without a config."""
+    fc = (folder / "fluid_config.h").read_text()
+    ax = {"x": int(_hex_define(fc, "PBF_IMU_X_AXIS")), "y": int(_hex_define(fc, "PBF_IMU_Y_AXIS"))}
+    sign = {"x": -1.0 if "PBF_IMU_X_SIGN (-1)" in fc else 1.0,
+            "y": -1.0 if "PBF_IMU_Y_SIGN (-1)" in fc else 1.0}
+    scale = _hex_define(fc, "PBF_GRAVITY_SCALE")
+    if cfg is None:
+        bh = (folder / "board.h").read_text()
+        down = (_hex_define(bh, "FW_GRAVITY_DEFAULT_X"), _hex_define(bh, "FW_GRAVITY_DEFAULT_Y"))
+        src = None
+    else:
+        from ...gravity import gravity_source
+        src = gravity_source(cfg)
+    cache: dict = {}
+
+    def accel(t: float):
+        if t not in cache:
+            g = src.at([t])[0] if src is not None else down
+            a = [0.0, 0.0, 0.0]
+            a[ax["x"]] += -float(g[0]) / (scale * sign["x"])
+            a[ax["y"]] += -float(g[1]) / (scale * sign["y"])
+            cache[t] = tuple(int(round(v * 16384.0)) for v in a)
+        return cache[t]
+    return accel
+
+
+def _make(folder: Path, target: str) -> None:
+    proc = subprocess.run(["make", "-s", "-C", str(folder), target], capture_output=True,
+                          text=True, timeout=300)
+    if proc.returncode != 0:
+        raise RuntimeError(f"make {target} in {folder} failed:\n{proc.stdout}{proc.stderr}")
+
+
+def emulate(folder, frames: int = 60, fault: str = "", cfg=None, build: bool = True) -> dict:
+    """Run the folder's image for `frames` frames (with `fault`); the run's record."""
+    folder = Path(folder)
+    if fault and fault not in FAULTS:
+        raise ConfigError(f"--fault: {fault!r} is not a fault; allowed: {', '.join(FAULTS)}")
+    b = board_of(folder)
+    if build:
+        _make(folder, "fluid.elf")
+    elf = Elf(folder / "fluid.elf")
+    fc = (folder / "fluid_config.h").read_text()
+    leds = int(re.search(r"#define LED_COUNT (\d+)", fc).group(1))
+    n = int(re.search(r"#define PBF_N (\d+)", fc).group(1))
+    fps = _hex_define(fc, "PBF_FPS")
+    accel = accel_source(folder, cfg)
+    unplug_s = 0.3 + frames / fps / 3.0
+    m = Machine(elf, CHIP[b.name], b.clock.hse_hz, leds, accel, fault, unplug_s)
+    st_addr, st_size = elf.symbol("fw_status")
+    pos_addr, _ = elf.symbol("pos")  # the solver's positions (solver/pbf.c)
+    starts: list[dict] = []  # each computed frame: when, and the positions it shows
+
+    def snapshot():
+        # fw_status.frames changed in the last chunk: the LED frame is built from `pos`, which
+        # only the end of the next step rewrites (far more than a chunk later)
+        starts.append({"t": m.time_s(), "pos": np.frombuffer(
+            bytes(m.uc.mem_read(pos_addr, 8 * n)), np.float32).reshape(n, 2).copy()})
+    enable_times: list[float] = []
+    orig_enable = m.dma._enable
+
+    def enable(s, cr):
+        enable_times.append(m.time_s())
+        orig_enable(s, cr)
+    m.dma._enable = enable
+
+    def status() -> dict:
+        raw = bytes(m.uc.mem_read(st_addr, st_size))
+        v = struct.unpack_from("<6I", raw)
+        out = dict(zip(FW_STATUS, v, strict=True))
+        out["total_cycles"] = struct.unpack_from("<Q", raw, 24)[0]
+        out["sysclk_hz"], = struct.unpack_from("<I", raw, 32)
+        out["clock_source"], out["clock_fault"] = raw[36], raw[37]
+        return out
+
+    t_wall = time.perf_counter()
+    reason = "frames done"
+    last_frames, last_change = 0, 0.0
+    limit_s = 0.5 + frames * 6.0 / fps
+    try:
+        k = 0
+        while True:
+            m.step()
+            k += 1
+            done = struct.unpack("<I", bytes(m.uc.mem_read(st_addr, 4)))[0]
+            if done != last_frames:
+                for _ in range(done - last_frames):
+                    snapshot()
+                last_frames, last_change = done, m.time_s()
+            if k % 64:
+                continue
+            now = m.time_s()
+            # the frames decoded on the strip, or (nothing reaching it) computed, a few ahead
+            if len(m.strip.frames) >= frames or done >= frames + AHEAD_MAX:
+                break
+            if now - last_change > HANG_S:
+                m.log.flag("fw.hang", f"no frame for {now - last_change:.2f} s after "
+                           f"{done} frames")
+                reason = "hang"
+                break
+            if now > limit_s:
+                reason = "time limit"
+                break
+    except Stop as exc:
+        reason = str(exc)
+    m.i2c.update()
+    m.dma.update()
+    m.strip.finish(m.time_s() + 1e-3)
+    wall = time.perf_counter() - t_wall
+    st = status()
+    return {"board": b.name, "chip": CHIP[b.name], "fault": fault, "frames_asked": frames,
+            "stop": reason, "time_s": m.time_s(), "wall_s": wall,
+            "instructions": m.instructions, "status": st, "leds": leds, "n": n,
+            "violations": dict(m.log.counts), "violation_lines": [v.line() for v in m.log.items],
+            "decoded": [f[1] for f in m.strip.frames], "latch_t": [f[0] for f in m.strip.frames],
+            "starts": starts, "enables": enable_times, "i2c": m.i2c.log,
+            "ws_worst": m.strip.worst, "pulses": m.strip.pulses,
+            "clock": {"sysclk": m.rcc.sysclk(), "pclk1": m.rcc.pclk1(), "pclk2": m.rcc.pclk2(),
+                      "spi_hz": 1.0 / m.spi.bit_time(), "latency": m.flash.reg("ACR") & 0xF,
+                      "vos": m.pwr.vos(), "i2c_scl_hz": 1.0 / m.i2c.period(),
+                      "trise": m.i2c.reg("TRISE"), "pllcfgr": m.rcc.reg("PLLCFGR")}}
+
+
+# --- what the bus carried, frame by frame, for the host replay --------------------------------
+
+def imu_outcomes(run: dict) -> list[tuple]:
+    """Per frame: (frame, setup_ok, read_ok, six bytes) from the transactions on the bus."""
+    bounds = [s["t"] for s in run["starts"]]  # frame f's bus traffic precedes its LED frame
+    per: dict[int, list] = {}
+    txs = run["i2c"]
+    for tx in txs:
+        f = int(np.searchsorted(bounds, tx["t"], side="right"))
+        per.setdefault(f, []).append(tx)
+    out = []
+    for f in range(len(bounds)):
+        ops = _ops(per.get(f, []))
+        setup = [o for o in ops if o[0] == "R" and o[1] == 0x75]
+        setup_ok = bool(setup) and setup[-1][3] and setup[-1][2] == [0x68] and all(
+            any(o[0] == "W" and o[1] == reg and o[3] for o in ops) for reg in (0x6B, 0x1C, 0x1A))
+        reads = [o for o in ops if o[0] == "R" and o[1] == 0x3B]
+        read_ok = bool(reads) and reads[-1][3] and len(reads[-1][2]) == 6
+        data = reads[-1][2] if read_ok else [0] * 6
+        out.append((f, int(setup_ok), int(read_ok), *data))
+    return out
+
+
+def _ops(txs: list) -> list:
+    """Register reads and writes from address-level transactions."""
+    ops, k = [], 0
+    while k < len(txs):
+        tx = txs[k]
+        if tx["addr"] != 0x68:
+            k += 1
+            continue
+        if not tx["read"] and tx.get("repeated") and k + 1 < len(txs) and txs[k + 1]["read"]:
+            rd = txs[k + 1]
+            ok = tx["acked"] and rd["acked"] and bool(tx["data"])
+            ops.append(("R", tx["data"][0] if tx["data"] else -1, rd["data"], ok))
+            k += 2
+            continue
+        if not tx["read"]:
+            ok = tx["acked"] and len(tx["data"]) >= 2
+            ops.append(("W", tx["data"][0] if tx["data"] else -1, tx["data"][1:], ok))
+        k += 1
+    return ops
+
+
+def host_replay(folder: Path, outcomes: list[tuple], leds: int) -> tuple[list[bytes], np.ndarray]:
+    """The host C build fed the same bus outcomes: each frame's wire bytes and gravity."""
+    folder = Path(folder)
+    exe = folder / "build" / "emulate_replay"
+    exe.parent.mkdir(parents=True, exist_ok=True)
+    src = Path(__file__).with_name("replay.c")
+    inc = [f"-I{folder / d}" for d in ("", "solver", "led", "app", "drivers")]
+    cmd = ["cc", "-std=c99", "-O2", "-ffp-contract=off", "-fno-math-errno", *inc, "-o",
+           str(exe), str(src), str(folder / "solver/pbf.c"), str(folder / "led/led.c"),
+           str(folder / "app/frame.c"), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode:
+        raise RuntimeError(f"host replay build failed: {proc.stderr}")
+    text = "".join(" ".join(str(v) for v in o) + "\n" for o in outcomes)
+    out = subprocess.run([str(exe)], input=text.encode(), capture_output=True, timeout=300).stdout
+    rec = leds * 3 + 8
+    wires, grav = [], []
+    for k in range(len(out) // rec):
+        chunk = out[k * rec:(k + 1) * rec]
+        wires.append(chunk[:leds * 3])
+        grav.append(struct.unpack("<2f", chunk[leds * 3:]))
+    return wires, np.array(grav, np.float32).reshape(-1, 2)
+
+
+def judge(folder: Path, run: dict, cfg=None, first_frames: int = 4) -> dict:
+    """The comparisons: host build, the LED stage on the RAM positions, the Taichi run."""
+    res: dict = {}
+    decoded = run["decoded"]
+    outcomes = imu_outcomes(run)
+    if run["starts"]:
+        wires, grav = host_replay(folder, outcomes, run["leds"])
+        k = min(len(wires), len(decoded))
+        res["host_frames"] = k
+        res["host_mismatch"] = [f for f in range(k) if wires[f] != decoded[f]]
+        res["gravity"] = grav
+    if cfg is not None and decoded:
+        from ...run import led_stage
+        stage = led_stage(cfg)
+        bad = []
+        k = min(len(run["starts"]), len(decoded))
+        for f in range(k):
+            p = run["starts"][f]["pos"]
+            w = bytes(stage.frame(p, np.zeros_like(p)).wire)
+            if w != decoded[f]:
+                bad.append(f)
+        res["stage_frames"] = k
+        res["stage_mismatch"] = bad
+    res["imu_ok_frames"] = sum(o[2] for o in outcomes)
+    return res
+
+
+def taichi_first_frames(cfg, run: dict, gravity: np.ndarray, frames: int = 4) -> float:
+    """Max |x_board - x_taichi| over the first frames whose steps are at most 5 (the golden
+    tolerance's range), the Taichi run given the gravity the firmware's filter produced."""
+    from ...solver import Simulation
+    from ..golden import BE_POS_STEPS
+
+    sim = Simulation(cfg)
+    worst = 0.0
+    for f in range(min(frames, len(run["starts"]), len(gravity))):
+        s = int(round(f / cfg.render.fps / cfg.sim.dt))
+        if s > BE_POS_STEPS:
+            break
+        k = s - sim.steps
+        if k > 0:
+            sim.step(k, gravity=np.tile(gravity[f], (k, 1)))
+        worst = max(worst, float(np.abs(sim.positions() - run["starts"][f]["pos"]).max()))
+    return worst
+
+
+def summary(run: dict, res: dict) -> str:
+    st = run["status"]
+    v = sum(run["violations"].values())
+    c = run["clock"]
+    w = run["ws_worst"]
+    parts = [f"emulate {run['board']}{' fault ' + run['fault'] if run['fault'] else ''}: "
+             f"{st['frames']} frames ({len(run['decoded'])} decoded), {v} rule violations",
+             f"SYSCLK {c['sysclk'] / 1e6:g} MHz (latency {c['latency']}, VOS {c['vos']}), "
+             f"APB1 {c['pclk1'] / 1e6:g}, APB2 {c['pclk2'] / 1e6:g}, SPI {c['spi_hz'] / 1e6:.4g} "
+             f"MHz, I2C {c['i2c_scl_hz'] / 1e3:.1f} kHz TRISE {c['trise']}",
+             f"T0H {w['t0h'][0] * 1e9:.0f}-{w['t0h'][1] * 1e9:.0f} ns, T1H "
+             f"{w['t1h'][0] * 1e9:.0f}-{w['t1h'][1] * 1e9:.0f} ns",
+             f"fw_status: overruns {st['overruns']}, imu_faults {st['imu_faults']}, led_late "
+             f"{st['led_late']}, worst {st['worst_cycles']} cycles, mean "
+             f"{st['total_cycles'] // max(st['frames'], 1)}, clock source {st['clock_source']} "
+             f"fault {st['clock_fault']}"]
+    if "host_frames" in res:
+        parts.append(f"host C build: {res['host_frames'] - len(res['host_mismatch'])}/"
+                     f"{res['host_frames']} frames identical")
+    if "stage_frames" in res:
+        same = res["stage_frames"] - len(res["stage_mismatch"])
+        parts.append(f"LED stage on RAM positions: {same}/{res['stage_frames']} identical")
+    if "taichi_dx" in res:
+        parts.append(f"first frames vs taichi-pbf run: max dx {res['taichi_dx']:.2e}")
+    parts.append(f"{run['time_s']:.3f} s emulated in {run['wall_s']:.1f} s")
+    return "; ".join(parts)
+
+
+def report(folder: Path, runs: list[tuple[dict, dict]]) -> None:
+    """emulate.md and emulate.json in the folder."""
+    rows = []
+    for run, res in runs:
+        st = run["status"]
+        rows.append({"board": run["board"], "fault": run["fault"] or "none",
+                     "frames": st["frames"], "decoded": len(run["decoded"]),
+                     "violations": run["violations"], "status": st,
+                     "clock": run["clock"], "ws2812": run["ws_worst"],
+                     "host_identical": (res.get("host_frames", 0)
+                                        - len(res.get("host_mismatch", [])))
+                     if "host_frames" in res else None,
+                     "stage_identical": (res.get("stage_frames", 0)
+                                         - len(res.get("stage_mismatch", [])))
+                     if "stage_frames" in res else None,
+                     "taichi_dx": res.get("taichi_dx"),
+                     "worst_frame_cycles": st["worst_cycles"],
+                     "mean_frame_cycles": st["total_cycles"] / max(st["frames"], 1),
+                     "emulated_s": run["time_s"], "wall_s": run["wall_s"],
+                     "lines": run["violation_lines"]})
+    write_json(folder / "emulate.json", rows)
+    md = ["# The board image on the emulator", "",
+          "`taichi-pbf firmware emulate` (docs/emulator.md): the ELF run by unicorn on models",
+          "of the chip from ST's SVD and RM0368/RM0383. Cycles are emulated instructions (one",
+          "cycle each, as QEMU's -icount): the frame cycles come from the image's own fw_status",
+          "(SysTick), timed by the emulator, not QEMU.", "",
+          "| board | fault | frames | decoded | violations | worst frame cycles | mean |",
+          "| --- | --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        md.append(f"| {r['board']} | {r['fault']} | {r['frames']} | {r['decoded']} | "
+                  f"{sum(r['violations'].values())} | {r['worst_frame_cycles']:,} | "
+                  f"{r['mean_frame_cycles']:,.0f} |")
+    for r in rows:
+        for line in r["lines"]:
+            md.append(f"- {r['board']} {r['fault']}: {line}")
+    write_text(folder / "emulate.md", "\n".join(md) + "\n")
+
+
+def to_json(run: dict) -> str:
+    return json.dumps({k: v for k, v in run.items() if k not in ("decoded", "starts", "i2c")},
+                      default=str)
