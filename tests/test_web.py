@@ -211,19 +211,41 @@ def browser():
         b.close()
 
 
-# Records what the page's policy refused, before any of the page's own script runs.
-WATCH_CSP = ("window.__csp = []; document.addEventListener('securitypolicyviolation', "
-             "e => window.__csp.push(e.violatedDirective + ' ' + e.blockedURI));")
+# Set before the page's own script runs: a record of what the page's policy refused, and the
+# motion API as each kind of browser offers it, chosen by the page's query string (one tab
+# serves every case: a fresh tab costs seconds on a loaded machine, a navigation less).
+INIT = """
+window.__csp = [];
+document.addEventListener('securitypolicyviolation',
+                          e => window.__csp.push(e.violatedDirective + ' ' + e.blockedURI));
+if (location.search === '?no-api') delete window.DeviceMotionEvent;
+if (location.search === '?silent') delete DeviceMotionEvent.requestPermission;
+if (location.search === '?asks') {
+  // A browser that asks first (iOS Safari): the answer to each tap is window.__answer.
+  window.__answer = 'denied';
+  DeviceMotionEvent.requestPermission = () => window.__answer === 'throw'
+    ? Promise.reject(new DOMException('not from a tap', 'NotAllowedError'))
+    : Promise.resolve(window.__answer);
+}
+"""
+READING = ("([x, y]) => { const e = new DeviceMotionEvent('devicemotion', "
+           "{accelerationIncludingGravity: {x: x * 9.80665, y: y * 9.80665, z: 0}}); "
+           "window.dispatchEvent(e); }")
 
 
 class Tab:
-    def __init__(self, browser, url: str, init: str = "", ready: bool = True):
+    def __init__(self, browser):
         self.context = browser.new_context()
         self.page = self.context.new_page()
+        self.cdp = self.context.new_cdp_session(self.page)
         self.requests, self.errors = [], []
         self.page.on("request", lambda r: self.requests.append(r.url))
         self.page.on("pageerror", lambda e: self.errors.append(str(e)))
-        self.page.add_init_script(WATCH_CSP + init)
+        self.page.add_init_script(INIT)
+
+    def open(self, url: str, ready: bool = True):
+        self.requests.clear()
+        self.errors.clear()
         self.page.goto(url)
         if ready:
             self.wait("window.pbfPage && window.pbfPage.ready", 15000)
@@ -240,8 +262,15 @@ class Tab:
                 raise AssertionError(f"not within {timeout} ms: {expr}")
             time.sleep(0.05)
 
-    def close(self):
-        self.context.close()
+    def status(self) -> str:
+        return self.js("document.getElementById('input').textContent")
+
+
+@pytest.fixture(scope="module")
+def tab(browser):
+    t = Tab(browser)
+    yield t
+    t.context.close()
 
 
 def policy(text: str) -> dict:
@@ -262,7 +291,7 @@ def sha(text: str) -> str:
 
 
 def test_page_from_file_fetches_nothing_keeps_a_strict_policy_and_gives_the_host_bytes(
-        built, browser, tmp_path):
+        built, tab, tmp_path):
     """From file:// the page fetches nothing (the only request is the page itself); its policy
     allows exactly its own script and style by hash and WebAssembly, and the browser enforces
     it: a changed script does not run, and without 'wasm-unsafe-eval' the module cannot
@@ -276,33 +305,29 @@ def test_page_from_file_fetches_nothing_keeps_a_strict_policy_and_gives_the_host
     assert csp["style-src"] == [sha(inline(text, "style"))]
     assert "'unsafe-inline'" not in text and "'unsafe-eval'" not in text
     url = built["page"].as_uri()
-    tab = Tab(browser, url)
-    time.sleep(1.0)
+    tab.open(url)
+    tab.wait("pbfPage.frames > 10")
     assert tab.requests == [url] and tab.errors == [] and tab.js("window.__csp") == []
-    assert tab.js("pbfPage.frames") > 10
-    script = tilt_script(300)
+    script = tilt_script(240)
     frames = tab.js("s => pbfPage.replay(s)", script)
     host = host_frames(built["host"], script)[:, :3 * Module(built["wasm"]).count]
     web = np.array([np.frombuffer(bytes.fromhex(h), np.uint8) for h in frames])
     assert web.shape == host.shape and np.array_equal(web, host)
     assert tab.requests == [url]
-    tab.close()
 
     tampered = tmp_path / "tampered.html"
     tampered.write_text(text.replace("<script>", "<script>/* injected */", 1))
-    tab = Tab(browser, tampered.as_uri(), ready=False)
+    tab.open(tampered.as_uri(), ready=False)
     tab.wait("window.__csp.length > 0")
     assert tab.js("typeof window.pbfPage") == "undefined"
     assert "script-src" in tab.js("window.__csp")[0]
-    tab.close()
 
     no_wasm = tmp_path / "no-wasm.html"
     no_wasm.write_text(text.replace(" &#x27;wasm-unsafe-eval&#x27;", "", 1))
     assert "wasm-unsafe-eval" not in no_wasm.read_text()
-    tab = Tab(browser, no_wasm.as_uri(), ready=False)
+    tab.open(no_wasm.as_uri(), ready=False)
     tab.wait("window.pbfPage && window.pbfPage.error !== ''")
-    assert "WebAssembly" in tab.js("document.getElementById('input').textContent")
-    tab.close()
+    assert "WebAssembly" in tab.status()
 
 
 def rate(tab: Tab, expr: str, seconds: float) -> float:
@@ -312,10 +337,10 @@ def rate(tab: Tab, expr: str, seconds: float) -> float:
     return (b - a) / ((t1 - t0) / 1000.0)
 
 
-def test_page_holds_55_fps_under_4x_cpu_throttling(built, browser, tmp_path):
+def test_page_holds_55_fps_under_4x_cpu_throttling(built, tab, tmp_path):
     """With the renderer's main thread slowed 4x (DevTools' CPU throttling), the page draws
     and simulates at least 55 frames a second. Measured beside an empty page that only counts
-    its animation frames, in the same browser under the same throttling: where even that page
+    its animation frames, in the same tab under the same throttling: where even that page
     cannot hold 58 (a machine whose cores other work takes), the frame rate says nothing
     about the page, and the check is on what the page costs instead: the main thread's CPU
     time a frame (CDP's ThreadTime, which under throttling counts the throttled time too)
@@ -323,88 +348,70 @@ def test_page_holds_55_fps_under_4x_cpu_throttling(built, browser, tmp_path):
     empty = tmp_path / "empty.html"
     empty.write_text("<!doctype html><script>window.n = 0; (function f() { window.n++; "
                      "requestAnimationFrame(f); })();</script>")
+    cdp = tab.cdp
+    cdp.send("Performance.enable")
+    cdp.send("Emulation.setCPUThrottlingRate", {"rate": 4})
+
+    def sample():
+        metrics = {m["name"]: m["value"] for m in cdp.send("Performance.getMetrics")["metrics"]}
+        return tab.js("[pbfPage.raf, pbfPage.frames, performance.now()]") + [
+            metrics["ThreadTime"]]
+
     results = []
-    for _attempt in range(3):
-        base = Tab(browser, empty.as_uri(), ready=False)
-        base.context.new_cdp_session(base.page).send("Emulation.setCPUThrottlingRate",
-                                                     {"rate": 4})
-        time.sleep(0.3)
-        baseline = rate(base, "window.n", 2.0)
-        base.close()
-        tab = Tab(browser, built["page"].as_uri())
-        cdp = tab.context.new_cdp_session(tab.page)
-        cdp.send("Performance.enable")
-        cdp.send("Emulation.setCPUThrottlingRate", {"rate": 4})
-        time.sleep(0.5)
-
-        def sample(tab=tab, cdp=cdp):
-            metrics = {m["name"]: m["value"]
-                       for m in cdp.send("Performance.getMetrics")["metrics"]}
-            return tab.js("[pbfPage.raf, pbfPage.frames, performance.now()]") + [
-                metrics["ThreadTime"]]
-
-        a = sample()
-        time.sleep(3.0)
-        b = sample()
-        tab.close()
-        seconds = (b[2] - a[2]) / 1000.0
-        drawn, simulated = (b[0] - a[0]) / seconds, (b[1] - a[1]) / seconds
-        cpu_ms = 1000.0 * (b[3] - a[3]) / max(1, b[0] - a[0])
-        print(f"4x throttled: page {drawn:.1f} fps drawn, {simulated:.1f} simulated, main thread "
-              f"{cpu_ms:.1f} ms a frame; empty page {baseline:.1f} fps")
-        results.append((round(drawn, 1), round(simulated, 1), round(cpu_ms, 2),
-                        round(baseline, 1)))
-        if baseline >= 58.0:
-            if drawn >= 55.0 and simulated >= 55.0:
+    try:
+        for _attempt in range(3):
+            tab.open(empty.as_uri(), ready=False)
+            time.sleep(0.3)
+            baseline = rate(tab, "window.n", 2.0)
+            tab.open(built["page"].as_uri())
+            time.sleep(0.5)
+            a = sample()
+            time.sleep(3.0)
+            b = sample()
+            seconds = (b[2] - a[2]) / 1000.0
+            drawn, simulated = (b[0] - a[0]) / seconds, (b[1] - a[1]) / seconds
+            cpu_ms = 1000.0 * (b[3] - a[3]) / max(1, b[0] - a[0])
+            print(f"4x throttled: page {drawn:.1f} fps drawn, {simulated:.1f} simulated, main "
+                  f"thread {cpu_ms:.1f} ms a frame; empty page {baseline:.1f} fps")
+            results.append((round(drawn, 1), round(simulated, 1), round(cpu_ms, 2),
+                            round(baseline, 1)))
+            if baseline >= 58.0:
+                if drawn >= 55.0 and simulated >= 55.0:
+                    return
+            elif cpu_ms <= 1000.0 / 55.0 and simulated >= min(55.0, drawn - 1.0):
                 return
-        elif cpu_ms <= 1000.0 / 55.0 and simulated >= min(55.0, drawn - 1.0):
-            return
-    pytest.fail(f"3 tries (drawn fps, simulated fps, main-thread ms a frame, empty page fps): "
-                f"{results}")
+        pytest.fail(f"3 tries (drawn fps, simulated fps, main-thread ms a frame, empty page "
+                    f"fps): {results}")
+    finally:
+        cdp.send("Emulation.setCPUThrottlingRate", {"rate": 1})
+        cdp.send("Performance.disable")
 
 
-# The motion API as each kind of browser offers it, set before the page's script runs.
-NO_API = "delete window.DeviceMotionEvent;"
-NO_ASKING = "delete DeviceMotionEvent.requestPermission;"
-# A browser that asks (iOS Safari): the answer to each tap is the test's window.__answer.
-ASKS = ("window.__answer = 'denied'; DeviceMotionEvent.requestPermission = () => "
-        "window.__answer === 'throw' ? Promise.reject(new DOMException('not from a tap', "
-        "'NotAllowedError')) : Promise.resolve(window.__answer);")
-READING = ("([x, y]) => { const e = new DeviceMotionEvent('devicemotion', "
-           "{accelerationIncludingGravity: {x: x * 9.80665, y: y * 9.80665, z: 0}}); "
-           "window.dispatchEvent(e); }")
-
-
-def status(tab: Tab) -> str:
-    return tab.js("document.getElementById('input').textContent")
-
-
-@pytest.mark.parametrize("case, init, says", [
-    ("no sensor API", NO_API, "no motion sensor: this browser has no DeviceMotion"),
-    ("a silent sensor", NO_ASKING, "no motion sensor: no DeviceMotion readings"),
+@pytest.mark.parametrize("case, says", [
+    ("no-api", "no motion sensor: this browser has no DeviceMotion"),
+    ("silent", "no motion sensor: no DeviceMotion readings"),
 ])
-def test_without_a_sensor_the_page_falls_back_and_says_why(built, browser, case, init, says):
-    tab = Tab(browser, built["page"].as_uri(), init=init)
+def test_without_a_sensor_the_page_falls_back_and_says_why(built, tab, case, says):
+    tab.open(built["page"].as_uri() + "?" + case)
     tab.wait(f"document.getElementById('input').textContent.includes({says!r})", 4000)
-    assert status(tab) == f"Input: drag, arrow keys, Shake ({says})", case
+    assert tab.status() == f"Input: drag, arrow keys, Shake ({says})", case
     assert tab.js("document.getElementById('tilt').hidden") is True
-    tab.close()
 
 
-def test_permission_refused_then_granted_tilts_the_fluid(built, browser):
+def test_permission_refused_then_granted_tilts_the_fluid(built, tab):
     """A browser that asks first: the page says to tap; a refusal (an answer of 'denied', or a
     rejected request) falls back and says so, the button staying for another try; granted,
     the readings drive the firmware's gravity (1 g along +x: gravity -magnitude in x), and
     the sensor wins over the keys while it reports."""
-    tab = Tab(browser, built["page"].as_uri(), init=ASKS)
-    assert status(tab) == ("Input: drag, arrow keys, Shake (tap \u201cUse the phone's "
-                           "tilt\u201d to allow the motion sensor)")
+    tab.open(built["page"].as_uri() + "?asks")
+    assert tab.status() == ("Input: drag, arrow keys, Shake (tap \u201cUse the phone's "
+                            "tilt\u201d to allow the motion sensor)")
     for answer, says in (("denied", "motion permission refused)"),
                          ("throw", "motion permission refused: not from a tap)")):
         tab.js(f"window.__answer = {answer!r}")
         tab.page.click("#tilt")
         tab.wait(f"document.getElementById('input').textContent.endsWith({says!r})")
-        assert status(tab) == f"Input: drag, arrow keys, Shake ({says}"
+        assert tab.status() == f"Input: drag, arrow keys, Shake ({says}"
         assert tab.js("document.getElementById('tilt').hidden") is False
     tab.js("window.__answer = 'granted'")
     tab.page.click("#tilt")
@@ -414,17 +421,16 @@ def test_permission_refused_then_granted_tilts_the_fluid(built, browser):
         tab.js(READING, [1.0, 0.0])
         time.sleep(0.02)
     tab.wait("pbfPage.source === 'phone tilt'")
-    assert status(tab) == "Input: phone tilt (DeviceMotion)"
+    assert tab.status() == "Input: phone tilt (DeviceMotion)"
     magnitude = float(built["cfg"].gravity.magnitude)
     tab.wait(f"pbfPage.gravity()[0] < {-0.95 * magnitude}")
     gx, gy = tab.js("pbfPage.gravity()")
     assert gx == pytest.approx(-magnitude, rel=0.05) and abs(gy) < 0.05 * magnitude
     tab.page.keyboard.press("ArrowRight")
     assert tab.js("pbfPage.source") == "phone tilt"
-    tab.close()
 
 
-def test_insecure_context_keys_drag_and_shake(built, browser):
+def test_insecure_context_keys_drag_and_shake(built, tab):
     """Over plain http on the LAN address the page is no secure context and says so; the
     arrow keys, a drag and the shake button then move gravity as they say."""
     import threading
@@ -438,9 +444,9 @@ def test_insecure_context_keys_drag_and_shake(built, browser):
     server = make_server(built["page"], ip, 0)
     threading.Thread(target=server.serve_forever, daemon=True).start()
     try:
-        tab = Tab(browser, f"http://{ip}:{server.server_address[1]}/")
+        tab.open(f"http://{ip}:{server.server_address[1]}/")
         assert tab.js("window.isSecureContext") is False
-        assert "not a secure context" in status(tab)
+        assert "not a secure context" in tab.status()
         magnitude = float(built["cfg"].gravity.magnitude)
         tab.page.keyboard.press("ArrowLeft")
         tab.wait(f"pbfPage.gravity()[0] < {-0.95 * magnitude}")
@@ -461,7 +467,6 @@ def test_insecure_context_keys_drag_and_shake(built, browser):
             seen.append(tab.js("pbfPage.gravity()[0]"))
             time.sleep(0.03)
         assert max(abs(g - before) for g in seen) > magnitude  # a shake of 2.5 g
-        tab.close()
     finally:
         server.shutdown()
         server.server_close()
@@ -549,3 +554,17 @@ def test_serve_lan_is_https_with_its_certificate_a_warning_and_a_qr_code(built, 
 
     assert certificate(tmp_path / ".tls", ip) == (cert, key)
     assert cert.stat().st_mtime_ns == made  # the same address: the same certificate
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["--set", "leds.palette=speed"], "leds.palette: 'speed' is not supported by the C LED stage"),
+    (["--lan"], "--lan: only with --serve"),
+    (["--serve", "--port", "70000"], "--port: 70000 is not in 0..65535"),
+])
+def test_bad_input_is_one_line(argv, says, tmp_path, capsys):
+    from taichi_pbf.cli import main
+
+    assert main(["web", str(PATCH), "--out", str(tmp_path / "site"), *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and says in err
+    assert not (tmp_path / "site" / "index.html").exists()
