@@ -313,6 +313,7 @@ def board_header(cfg: Config, board) -> str:
     fw = cfg.firmware
     pins = resolve_pins(board, fw.i2c_scl, fw.i2c_sda, fw.led_pin)
     ws = ws2812_timing(c.apb2_hz)
+    hsi = ws2812_timing(HSI_HZ)  # the start-up's fallback runs the buses undivided from HSI
     down = direction(cfg.gravity.angle) * float(cfg.gravity.magnitude)
     vos = {"blackpill-f401": 2, "blackpill-f411": 3, "qemu-f405": 1}.get(board.name, 3)
     lines = [
@@ -366,6 +367,14 @@ def board_header(cfg: Config, board) -> str:
         f"#define FW_WS_HIGH1 {ws['high1']}", f"#define FW_WS_LEAD_BYTES {ws['lead_bytes']}",
         f"#define FW_WS_RESET_BYTES {ws['reset_bytes']}",
         f"#define FW_WS_RESET_US {f64(WS_RESET_US)}",
+        f"/* The same for the HSI fallback (APB2 {HSI_HZ / 1e6:g} MHz without the crystal): SPI at "
+        f"{hsi['spi_hz'] / 1e6:.4g} MHz (APB2 / {2 ** (hsi['br'] + 1)}), {hsi['bits']} SPI bits an "
+        f"LED bit: T0H {hsi['t0h']:.0f} ns, T1H {hsi['t1h']:.0f} ns, a bit {hsi['bit']:.0f} ns; "
+        f"{hsi['reset_bytes']} zero bytes. ws2812_clock() picks the one for the clock reached. */",
+        f"#define FW_APB2_HZ {c.apb2_hz}u",
+        f"#define FW_WS_HSI_SPI_BR {hsi['br']}", f"#define FW_WS_HSI_BITS {hsi['bits']}",
+        f"#define FW_WS_HSI_HIGH0 {hsi['high0']}", f"#define FW_WS_HSI_HIGH1 {hsi['high1']}",
+        f"#define FW_WS_HSI_RESET_BYTES {hsi['reset_bytes']}",
         "",
         "/* make board-test: frames the test build runs and mirrors to USART1. */",
         f"#define FW_BOARD_TEST_FRAMES {BOARD_TEST_FRAMES}u",

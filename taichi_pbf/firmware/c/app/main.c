@@ -174,6 +174,7 @@ int main(void)
     fw_status.clock_source = fw_clock.source;
     fw_status.clock_fault = fw_clock.fault;
     i2c_init(fw_clock.pclk1_hz, FW_I2C_TIMEOUT_US);
+    (void)ws2812_clock(fw_clock.pclk2_hz); /* the SPI timing of the clock reached */
     ws2812_init(fw_clock.sysclk_hz / 1000u * 4u); /* 4 ms: twice a frame's wire time */
 #ifdef FW_BOARD_TEST
     usart_init(fw_clock.pclk2_hz, 115200u);

@@ -46,9 +46,11 @@ int fw_clock_start(void)
         use_hsi(FW_CLOCK_NO_HSE);
         return fw_clock.fault;
     }
-    REG_WR(RCC_PLLCFGR, (uint32_t)FW_PLLM | ((uint32_t)FW_PLLN << 6) |
-                            ((uint32_t)(FW_PLLP / 2 - 1) << 16) | RCC_PLLCFGR_SRC_HSE |
-                            ((uint32_t)FW_PLLQ << 24));
+    /* Only the PLL's fields: the reserved bits (bit 29 resets to 1) keep their reset value
+     * (RM0368 §6.3.2 and §1.2). */
+    REG_WR(RCC_PLLCFGR, (REG_RD(RCC_PLLCFGR) & ~RCC_PLLCFGR_FIELDS) | (uint32_t)FW_PLLM |
+                            ((uint32_t)FW_PLLN << 6) | ((uint32_t)(FW_PLLP / 2 - 1) << 16) |
+                            RCC_PLLCFGR_SRC_HSE | ((uint32_t)FW_PLLQ << 24));
     REG_SET(RCC_CR, RCC_CR_PLLON);
     if (!hw_wait_set(RCC_CR, RCC_CR_PLLRDY, CLOCK_SPINS)) {
         use_hsi(FW_CLOCK_NO_PLL);

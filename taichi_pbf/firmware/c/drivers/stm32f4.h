@@ -14,6 +14,8 @@
 #define RCC_CR_PLLRDY (1u << 25)
 #define RCC_PLLCFGR (RCC_BASE + 0x04u)
 #define RCC_PLLCFGR_SRC_HSE (1u << 22)
+/* PLLM 0-5, PLLN 6-14, PLLP 16-17, PLLSRC 22, PLLQ 24-27; the other bits are reserved. */
+#define RCC_PLLCFGR_FIELDS 0x0F437FFFu
 #define RCC_CFGR (RCC_BASE + 0x08u)
 #define RCC_CFGR_SW_MASK 0x3u
 #define RCC_CFGR_SW_HSI 0x0u

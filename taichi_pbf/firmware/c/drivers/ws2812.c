@@ -6,24 +6,48 @@
 #if FW_WS_BITS > 8 || FW_WS_HIGH1 >= FW_WS_BITS || FW_WS_HIGH0 >= FW_WS_HIGH1
 #error "board.h: WS2812 encoding out of range"
 #endif
+#if FW_WS_HSI_BITS > 8 || FW_WS_HSI_HIGH1 >= FW_WS_HSI_BITS || FW_WS_HSI_HIGH0 >= FW_WS_HSI_HIGH1
+#error "board.h: WS2812 HSI encoding out of range"
+#endif
 
-/* Four LED bits (a nibble, most significant first) as 4 * FW_WS_BITS SPI bits. */
+/* The encoding in use: SPI prescaler code, SPI bits an LED bit, high bits of a 0 and a 1,
+ * zero bytes of the reset gap. */
+typedef struct {
+    uint32_t br, bits, high0, high1, reset_bytes;
+} ws_mode;
+
+static const ws_mode mode_pll = {FW_WS_SPI_BR, FW_WS_BITS, FW_WS_HIGH0, FW_WS_HIGH1,
+                                 FW_WS_RESET_BYTES};
+static const ws_mode mode_hsi = {FW_WS_HSI_SPI_BR, FW_WS_HSI_BITS, FW_WS_HSI_HIGH0,
+                                 FW_WS_HSI_HIGH1, FW_WS_HSI_RESET_BYTES};
+static const ws_mode *mode = &mode_pll;
+
+/* Four LED bits (a nibble, most significant first) as 4 * bits SPI bits. */
 static uint32_t nibble[16];
 static int nibble_ready;
-static uint8_t frame_buf[WS_FRAME_BYTES];
+static uint8_t frame_buf[WS_FRAME_BYTES_MAX];
 static uint32_t ws_spins = 100000u;
 
 static void make_nibbles(void)
 {
-    const uint32_t one = ((1u << FW_WS_HIGH1) - 1u) << (FW_WS_BITS - FW_WS_HIGH1);
-    const uint32_t zero = ((1u << FW_WS_HIGH0) - 1u) << (FW_WS_BITS - FW_WS_HIGH0);
+    const uint32_t one = ((1u << mode->high1) - 1u) << (mode->bits - mode->high1);
+    const uint32_t zero = ((1u << mode->high0) - 1u) << (mode->bits - mode->high0);
     for (uint32_t v = 0; v < 16u; v++) {
         uint32_t p = 0;
         for (int b = 3; b >= 0; b--)
-            p = (p << FW_WS_BITS) | (((v >> b) & 1u) ? one : zero);
+            p = (p << mode->bits) | (((v >> b) & 1u) ? one : zero);
         nibble[v] = p;
     }
     nibble_ready = 1;
+}
+
+int ws2812_clock(uint32_t pclk2_hz)
+{
+    const ws_mode *want = pclk2_hz == FW_APB2_HZ ? &mode_pll
+                          : pclk2_hz == FW_HSI_HZ ? &mode_hsi : (const ws_mode *)0;
+    mode = want ? want : &mode_pll;
+    nibble_ready = 0;
+    return want ? 0 : -1;
 }
 
 int ws2812_encode(const uint8_t *wire, int n, uint8_t *out)
@@ -37,8 +61,8 @@ int ws2812_encode(const uint8_t *wire, int n, uint8_t *out)
         out[w++] = 0;
     for (int k = 0; k < n; k++) {
         for (int half = 1; half >= 0; half--) {
-            acc = (acc << (4 * FW_WS_BITS)) | nibble[(wire[k] >> (4 * half)) & 0xFu];
-            bits += 4 * FW_WS_BITS;
+            acc = (acc << (4 * mode->bits)) | nibble[(wire[k] >> (4 * half)) & 0xFu];
+            bits += 4 * (int)mode->bits;
             while (bits >= 8) {
                 bits -= 8;
                 out[w++] = (uint8_t)(acc >> bits);
@@ -47,7 +71,7 @@ int ws2812_encode(const uint8_t *wire, int n, uint8_t *out)
     }
     if (bits > 0)
         out[w++] = (uint8_t)(acc << (8 - bits)); /* the rest of the byte is low */
-    for (int k = 0; k < FW_WS_RESET_BYTES; k++)
+    for (uint32_t k = 0; k < mode->reset_bytes; k++)
         out[w++] = 0;
     return w;
 }
@@ -67,7 +91,7 @@ void ws2812_init(uint32_t spins)
     /* Master, transmit only (one-line bidirectional, output), software slave select, 8 bits,
      * most significant bit first, clock idle low. */
     REG_WR(SPI_CR1, SPI_CR1_MSTR | SPI_CR1_SSM | SPI_CR1_SSI | SPI_CR1_BIDIMODE | SPI_CR1_BIDIOE |
-                        ((uint32_t)FW_WS_SPI_BR << SPI_CR1_BR_SHIFT));
+                        (mode->br << SPI_CR1_BR_SHIFT));
     REG_WR(SPI_CR2, SPI_CR2_TXDMAEN);
     REG_SET(SPI_CR1, SPI_CR1_SPE);
     REG_WR(DMA_SCR(FW_DMA_STREAM), 0);
