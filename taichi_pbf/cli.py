@@ -303,11 +303,14 @@ def cmd_web(args) -> int:
     print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KB): open it, or serve it with --serve")
     if not args.serve:
         return 0
+    from .outputs import Terminated
     from .web.serve import serve
 
     try:
         serve(path, lan=args.lan, port=args.port)
-    except KeyboardInterrupt:
+    except Terminated:
+        raise  # SIGTERM: exit 143, as every command
+    except KeyboardInterrupt:  # Ctrl-C is how a server is stopped: done, exit 0
         print("stopped serving")
     except OSError as err:
         raise ConfigError(f"--port: {args.port}: {err.strerror or err}; allowed: a free port "
