@@ -17,6 +17,7 @@ EPILOG = """commands:
   validate [CASE]   dam break against Martin & Moyce, hydrostatic tank -> report.md
   stream CONFIG     play a run's LED frames live to a WLED matrix over DDP
   firmware CONFIG   a complete firmware for a board (--board): main loop, drivers, tests, report
+  firmware emulate DIR  the folder's board image on the project's F401/F411 emulator (rules, LEDs)
   live CONFIG       the patch in real time in a browser: tilt, push, tune, record (docs/live.md)
   web CONFIG        one self-contained page: the firmware's C in WebAssembly, tilted by a phone
   schema            JSON Schema of the config files (for editor completion)
@@ -91,7 +92,9 @@ def parser() -> argparse.ArgumentParser:
     p = sub.add_parser("firmware", help="write a complete C99 firmware for a board (main loop, "
                        "drivers, solver, LED stage, golden and driver tests, Makefile with "
                        "flash targets, report.md/json)",
-                       description="Boards: " + help_text() + ".")
+                       description="Boards: " + help_text() + ". `taichi-pbf firmware "
+                       "emulate DIR [--frames N] [--fault NAME] [--config CONFIG]` runs a "
+                       "folder's board image on the emulator (see its --help).")
     p.add_argument("config")
     p.add_argument("--board", choices=BOARD_NAMES, default=None,
                    help="board to build for (default: the config's firmware.board, "
@@ -174,7 +177,62 @@ def cmd_tune(args) -> int:
     return tune_main(args)
 
 
+def emulate_parser() -> argparse.ArgumentParser:
+    """`taichi-pbf firmware emulate DIR`: its own parser (`firmware CONFIG` keeps its form)."""
+    from .firmware.emulate.machine import FAULTS
+
+    p = argparse.ArgumentParser(
+        prog="taichi-pbf firmware emulate",
+        description="run a firmware folder's board image (blackpill-f401 or blackpill-f411) on "
+        "the project's emulator: unicorn with models of the chip from ST's SVD and the "
+        "reference manual, an MPU-6050 and a WS2812B strip; checks every rule "
+        "(docs/emulator.md), compares the decoded LED frames with the host C build; writes "
+        "emulate.md and emulate.json into DIR. Exit 0: no violation, frames identical.")
+    p.add_argument("dir", help="a folder written by `taichi-pbf firmware CONFIG --out DIR`")
+    p.add_argument("--frames", type=int, default=60, help="frames to run (default 60)")
+    p.add_argument("--fault", choices=FAULTS, default="", help="a fault to inject (default none)")
+    p.add_argument("--config", default=None,
+                   help="the folder's config: its gravity drives the IMU, and the LED stage and "
+                   "the first frames of a Taichi run are compared too (default: the board's "
+                   "default down, host build only)")
+    return p
+
+
+def cmd_firmware_emulate(argv: list[str]) -> int:
+    args = emulate_parser().parse_args(argv)
+    from .firmware.emulate import runner
+
+    if args.frames < 1:
+        raise ConfigError(f"--frames: {args.frames} is not a frame count; allowed: >= 1")
+    cfg = None
+    if args.config:
+        from .config import load_config
+
+        cfg = load_config(args.config)
+    folder = Path(args.dir)
+    try:
+        run = runner.emulate(folder, frames=args.frames, fault=args.fault, cfg=cfg)
+        res = runner.judge(folder, run, cfg)
+    except RuntimeError as err:
+        print(f"taichi-pbf: firmware emulate: {err}", file=sys.stderr)
+        return 1
+    runner.report(folder, [(run, res)])
+    print(runner.summary(run, res))
+    for line in run["violation_lines"]:
+        print(f"  {line}")
+    bad = sum(run["violations"].values()) or res.get("host_mismatch") or res.get(
+        "stage_mismatch") or res.get("taichi_dx", 0.0) > res.get("taichi_tol", 1.0)
+    return 1 if bad else 0
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:2] == ["firmware", "emulate"]:
+        try:
+            return cmd_firmware_emulate(argv[2:])
+        except ConfigError as err:
+            print(f"taichi-pbf: error: {err}", file=sys.stderr)
+            return 2
     args = parser().parse_args(argv)
     if args.command is None:
         parser().print_help()

@@ -237,7 +237,7 @@ def host_replay(folder: Path, outcomes: list[tuple], leds: int) -> tuple[list[by
     return wires, np.array(grav, np.float32).reshape(-1, 2)
 
 
-def judge(folder: Path, run: dict, cfg=None, first_frames: int = 4) -> dict:
+def judge(folder: Path, run: dict, cfg=None, first_frames: int = 4, taichi: bool = True) -> dict:
     """The comparisons: host build, the LED stage on the RAM positions, the Taichi run."""
     res: dict = {}
     decoded = run["decoded"]
@@ -261,6 +261,10 @@ def judge(folder: Path, run: dict, cfg=None, first_frames: int = 4) -> dict:
         res["stage_frames"] = k
         res["stage_mismatch"] = bad
     res["imu_ok_frames"] = sum(o[2] for o in outcomes)
+    if cfg is not None and taichi and "gravity" in res and len(res["gravity"]):
+        from ..golden import BE_POS_TOL
+        res["taichi_dx"] = taichi_first_frames(cfg, run, res["gravity"], first_frames)
+        res["taichi_tol"] = BE_POS_TOL
     return res
 
 
@@ -306,7 +310,8 @@ def summary(run: dict, res: dict) -> str:
         same = res["stage_frames"] - len(res["stage_mismatch"])
         parts.append(f"LED stage on RAM positions: {same}/{res['stage_frames']} identical")
     if "taichi_dx" in res:
-        parts.append(f"first frames vs taichi-pbf run: max dx {res['taichi_dx']:.2e}")
+        parts.append(f"first frames vs taichi-pbf run: max dx {res['taichi_dx']:.2e} (tolerance "
+                     f"{res['taichi_tol']:g})")
     parts.append(f"{run['time_s']:.3f} s emulated in {run['wall_s']:.1f} s")
     return "; ".join(parts)
 
