@@ -100,7 +100,8 @@ def start_server(config: str, host: str):
 # --- the flood (each in a process of its own, at nice 19) -------------------------------------
 
 
-def get_flooder(host: str, port: int, token: str | None, end: float, limit: int, out) -> None:
+def get_flooder(host: str, port: int, token: str | None, end: float, limit: int, rate: float,
+                out) -> None:
     """GET requests on `CONCURRENT` keep-alive connections (aiohttp, one process): a third
     with the token, a third without it, a third for a missing file."""
     os.nice(19)
@@ -109,11 +110,16 @@ def get_flooder(host: str, port: int, token: str | None, end: float, limit: int,
     counts: collections.Counter = collections.Counter()
     sent = 0
 
+    t0 = time.time()
+
     async def one_connection(cs):
         nonlocal sent
         while sent < limit and time.time() < end:
             path = paths[sent % 3]
+            slot = t0 + sent / rate  # the requests go out at `rate` a second, all together
             sent += 1
+            if slot > time.time():
+                await asyncio.sleep(slot - time.time())
             try:
                 async with cs.get(f"http://{host}:{port}{path}") as r:
                     await r.read()
@@ -131,13 +137,14 @@ def get_flooder(host: str, port: int, token: str | None, end: float, limit: int,
     out.put(("get", sent, dict(counts)))
 
 
-def udp_flooder(host: str, port: int, token: str | None, end: float, limit: int, out) -> None:
+def udp_flooder(host: str, port: int, token: str | None, end: float, limit: int, rate: float,
+                out) -> None:
     os.nice(19)
     good = (f"token={token}\n" if token else "").encode() + b"0.1,0,0.99\n"
     bad = b"0.9,0,0.1\n"  # no token line: dropped beyond the default loopback
     sent = {"with_token": 0, "without": 0}
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        n = 0
+        n, t0 = 0, time.time()
         while n < limit and time.time() < end:
             if n % 2:
                 s.sendto(bad, (host, port))
@@ -146,8 +153,10 @@ def udp_flooder(host: str, port: int, token: str | None, end: float, limit: int,
                 s.sendto(good, (host, port))
                 sent["with_token"] += 1
             n += 1
-            if n % 64 == 0:
-                time.sleep(0.001)  # the kernel's socket buffer, not the server, would drop more
+            if n % 20 == 0:  # at `rate` a second, in batches of 20
+                ahead = t0 + n / rate - time.time()
+                if ahead > 0:
+                    time.sleep(ahead)
     out.put(("udp", n, sent))
 
 
@@ -191,11 +200,13 @@ def flood(host, port, token, udp, udp_token, seconds, args) -> tuple[float, floa
     their results)."""
     end = time.time() + seconds
     out = mp.Queue()
-    workers = [mp.Process(target=get_flooder, args=(host, port, token, end, args.max_gets, out))
+    workers = [mp.Process(target=get_flooder, args=(host, port, token, end, args.max_gets,
+                                                    args.get_rate / args.get_workers, out))
                for _ in range(args.get_workers)]
     if args.max_datagrams > 0:
         workers.append(mp.Process(target=udp_flooder, args=(*udp, udp_token, end,
-                                                            args.max_datagrams, out)))
+                                                            args.max_datagrams, args.udp_rate,
+                                                            out)))
     if args.control:  # as many processes, spinning without sending anything
         workers = [mp.Process(target=burner, args=(end, out)) for _ in workers]
     t0 = time.perf_counter()
@@ -216,6 +227,10 @@ def main() -> int:
                     f"{CONCURRENT} connections)")
     ap.add_argument("--max-gets", type=int, default=50_000, help="per GET process and window")
     ap.add_argument("--max-datagrams", type=int, default=100_000, help="per window")
+    ap.add_argument("--get-rate", type=float, default=200.0,
+                    help="GET requests a second, all GET processes together (4x the budget)")
+    ap.add_argument("--udp-rate", type=float, default=2000.0,
+                    help="UDP datagrams a second (8x what the server reads)")
     ap.add_argument("--floor", type=float, default=55.0)
     ap.add_argument("--control", action="store_true",
                     help="instead of flooding, run as many nice-19 processes that only spin: "
