@@ -76,6 +76,7 @@ class I2c(Model):
         self.tx: dict | None = None  # the transaction on the bus
         self.log: list[dict] = []  # finished transactions
         self.bytes_rx = 0
+        self.last_rx: dict | None = None
 
     # --- the bus ----------------------------------------------------------------------------
     def present(self) -> bool:
@@ -152,6 +153,7 @@ class I2c(Model):
 
     # --- the master's actions ---------------------------------------------------------------
     def _start(self) -> None:
+        self.check_last_read()
         if self.fault == "sda-stuck":
             return  # the line is never free: no START (SB never sets)
         if not self.master:
@@ -187,13 +189,23 @@ class I2c(Model):
             self.tx["end"] = self.m.time_s()
             self.tx["repeated"] = repeated
             self.log.append(self.tx)
+            if self.tx["read"]:
+                self.last_rx = self.tx
         self.tx = None
+
+    def check_last_read(self) -> None:
+        """A read that clocked more bytes than the software took from DR: its last wanted byte
+        was ACKed (ACK cleared after EV7_1's deadline), so the slave sent another."""
+        t, self.last_rx = self.last_rx, None
+        if t is not None and len(t["data"]) > t["cpu"]:
+            self.m.log.flag("i2c.last_byte_nack", f"a read clocked {len(t['data'])} bytes, the "
+                            f"software took {t['cpu']}: the ACK was cleared too late")
 
     def _address(self, byte: int) -> None:
         read = bool(byte & 1)
         self.sr1(SR1_SB, False)
         prev = self.log[-1] if self.log and self.log[-1].get("repeated") else None
-        self.tx = {"t": self.m.time_s(), "addr": byte >> 1, "read": read, "data": [],
+        self.tx = {"t": self.m.time_s(), "addr": byte >> 1, "read": read, "data": [], "cpu": 0,
                    "acked": False, "reg": prev["data"][0] if read and prev and prev["data"]
                    else None}
 
@@ -287,6 +299,10 @@ class I2c(Model):
             return v
         if name == "DR":
             v = self.regs[off]
+            if self.reg("SR1") & SR1_RXNE:
+                t = self.tx if self.tx is not None and self.tx["read"] else self.last_rx
+                if t is not None:
+                    t["cpu"] += 1
             self.sr1(SR1_RXNE, False)
             if self.rx_wait is not None:
                 b, ack = self.rx_wait

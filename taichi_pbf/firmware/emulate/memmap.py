@@ -78,6 +78,7 @@ class Bus:
         self.svd = svd
         self.pages: dict = {}
         self.families: dict = {}
+        self.cache: dict = {}
         self.accesses = 0
 
     def attach(self, model: Model) -> None:
@@ -94,29 +95,43 @@ class Bus:
             self.pages[page] = next((p for lo, hi, p in self.blocks if lo <= addr < hi), None)
         return self.pages[page]
 
-    def _locate(self, addr: int, size: int, write: bool):
+    def _resolve(self, addr: int, size: int):
+        """What an access at addr of size bytes reaches: (peripheral, register, offset, gate
+        register offset or -1, gate bit, width allowed, lane); None for no register."""
         p = self._find(addr)
-        kind = "write" if write else "read"
         if p is None:
-            self.log.flag("bus.unmapped", f"{kind} of {size} at 0x{addr:08x}: no peripheral")
             return None
         off = (addr - p.base) & ~3
         r = p.registers.get(off)
         if r is None:
-            self.log.flag("bus.unmapped", f"{kind} at 0x{addr:08x}: {p.name}+0x{off:x} is no "
-                          "register")
             return None
-        fam = self.families.get(p.name)
-        if fam is None:
-            fam = self.families[p.name] = family(p.name)
-        if fam and size not in WIDTHS[fam]:
-            self.log.flag("bus.width", f"{size}-byte {kind} of {p.name}.{r.name}")
+        fam = family(p.name)
         gate = GATES.get(p.name)
-        if gate and not self.rcc_enabled(*gate):
+        rcc = self.models.get("RCC")
+        goff = rcc.offsets[gate[0]] if gate and rcc is not None else -1
+        return (p, r, off, goff, gate[1] if gate else 0, not fam or size in WIDTHS[fam],
+                (addr - p.base) & 3, gate)
+
+    def _locate(self, addr: int, size: int, write: bool):
+        key = (addr, size)
+        hit = self.cache.get(key)
+        if hit is None:
+            hit = self.cache[key] = self._resolve(addr, size) or ()
+        kind = "write" if write else "read"
+        if not hit:
+            p = self._find(addr)
+            where = (f"{p.name}+0x{(addr - p.base) & ~3:x} is no register" if p is not None
+                     else "no peripheral")
+            self.log.flag("bus.unmapped", f"{kind} of {size} at 0x{addr:08x}: {where}")
+            return None
+        p, r, off, goff, gbit, width_ok, lane, gate = hit
+        if not width_ok:
+            self.log.flag("bus.width", f"{size}-byte {kind} of {p.name}.{r.name}")
+        if goff >= 0 and not (self.models["RCC"].regs[goff] >> gbit) & 1:
             self.log.flag("bus.clock_gate", f"{kind} of {p.name}.{r.name} while RCC_{gate[0]} "
                           f"bit {gate[1]} is clear ({'ignored' if write else 'reads 0'})")
-            return p, r, off, False
-        return p, r, off, True
+            return p, r, off, False, lane
+        return p, r, off, True, lane
 
     def read(self, addr: int, size: int, machine) -> int:
         self.accesses += 1
@@ -124,13 +139,15 @@ class Bus:
         hit = self._locate(addr, size, False)
         if hit is None:
             return 0
-        p, r, off, clocked = hit
+        p, r, off, clocked, lane = hit
         if not clocked:
             return 0
         if r.access == "write-only":
             self.log.flag("bus.write_only", f"read of {p.name}.{r.name}")
-        value = self.model(p.name, machine).read(r, off)
-        lane = (addr - p.base) & 3
+        value = self.models[p.name].read(r, off) if p.name in self.models else \
+            self.model(p.name, machine).read(r, off)
+        if size == 4:
+            return value
         return (value >> (8 * lane)) & ((1 << (8 * size)) - 1)
 
     def write(self, addr: int, size: int, value: int, machine) -> None:
@@ -139,14 +156,13 @@ class Bus:
         hit = self._locate(addr, size, True)
         if hit is None:
             return
-        p, r, off, clocked = hit
+        p, r, off, clocked, lane = hit
         if not clocked:
             return
         if r.access == "read-only":
             self.log.flag("bus.read_only", f"write of 0x{value:x} to {p.name}.{r.name}")
             return
         model = self.model(p.name, machine)
-        lane = (addr - p.base) & 3
         if size < 4:  # a narrow write replaces its lanes of the register
             mask = ((1 << (8 * size)) - 1) << (8 * lane)
             old = model.regs.get(off, r.reset)

@@ -79,8 +79,11 @@ def _make(folder: Path, target: str) -> None:
         raise RuntimeError(f"make {target} in {folder} failed:\n{proc.stdout}{proc.stderr}")
 
 
-def emulate(folder, frames: int = 60, fault: str = "", cfg=None, build: bool = True) -> dict:
-    """Run the folder's image for `frames` frames (with `fault`); the run's record."""
+def emulate(folder, frames: int = 60, fault: str = "", cfg=None, build: bool = True,
+            until: str = "", hang_s: float = HANG_S) -> dict:
+    """Run the folder's image for `frames` frames (with `fault`); the run's record. `until`: stop
+    as soon as that rule is broken (the mutation tests); `hang_s`: no new frame for this long
+    (emulated seconds) is a hang."""
     folder = Path(folder)
     if fault and fault not in FAULTS:
         raise ConfigError(f"--fault: {fault!r} is not a fault; allowed: {', '.join(FAULTS)}")
@@ -93,7 +96,7 @@ def emulate(folder, frames: int = 60, fault: str = "", cfg=None, build: bool = T
     n = int(re.search(r"#define PBF_N (\d+)", fc).group(1))
     fps = _hex_define(fc, "PBF_FPS")
     accel = accel_source(folder, cfg)
-    unplug_s = 0.3 + frames / fps / 3.0
+    unplug_s = 0.06 + frames / fps / 2.0  # imu-unplugged: about half way through the run
     m = Machine(elf, CHIP[b.name], b.clock.hse_hz, leds, accel, fault, unplug_s)
     st_addr, st_size = elf.symbol("fw_status")
     pos_addr, _ = elf.symbol("pos")  # the solver's positions (solver/pbf.c)
@@ -135,13 +138,16 @@ def emulate(folder, frames: int = 60, fault: str = "", cfg=None, build: bool = T
                 for _ in range(done - last_frames):
                     snapshot()
                 last_frames, last_change = done, m.time_s()
+            if until and until in m.log.counts:
+                reason = f"rule {until}"
+                break
             if k % 64:
                 continue
             now = m.time_s()
             # the frames decoded on the strip, or (nothing reaching it) computed, a few ahead
             if len(m.strip.frames) >= frames or done >= frames + AHEAD_MAX:
                 break
-            if now - last_change > HANG_S:
+            if now - last_change > hang_s:
                 m.log.flag("fw.hang", f"no frame for {now - last_change:.2f} s after "
                            f"{done} frames")
                 reason = "hang"
@@ -154,6 +160,8 @@ def emulate(folder, frames: int = 60, fault: str = "", cfg=None, build: bool = T
     m.i2c.update()
     m.dma.update()
     m.strip.finish(m.time_s() + 1e-3)
+    if reason == "frames done":
+        m.i2c.check_last_read()
     wall = time.perf_counter() - t_wall
     st = status()
     return {"board": b.name, "chip": CHIP[b.name], "fault": fault, "frames_asked": frames,
@@ -223,9 +231,12 @@ def host_replay(folder: Path, outcomes: list[tuple], leds: int) -> tuple[list[by
     cmd = ["cc", "-std=c99", "-O2", "-ffp-contract=off", "-fno-math-errno", *inc, "-o",
            str(exe), str(src), str(folder / "solver/pbf.c"), str(folder / "led/led.c"),
            str(folder / "app/frame.c"), "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode:
-        raise RuntimeError(f"host replay build failed: {proc.stderr}")
+    inputs = [src, *(folder / d for d in ("solver/pbf.c", "led/led.c", "app/frame.c",
+                                          "fluid_config.h", "board.h"))]
+    if not exe.is_file() or exe.stat().st_mtime < max(p.stat().st_mtime for p in inputs):
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode:
+            raise RuntimeError(f"host replay build failed: {proc.stderr}")
     text = "".join(" ".join(str(v) for v in o) + "\n" for o in outcomes)
     out = subprocess.run([str(exe)], input=text.encode(), capture_output=True, timeout=300).stdout
     rec = leds * 3 + 8
