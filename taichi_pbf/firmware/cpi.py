@@ -8,7 +8,12 @@ and the soft-float helpers they call with its cycle count from the Cortex-M4 tec
 manual (integer and FPU timing tables), twice: with branch refills and loads at their best
 (an ART accelerator hit: P = 1, back-to-back loads pipelined) and at their worst (P = 3, every
 load 2 cycles, plus the flash's 2 wait states on every taken branch, as on a prefetch miss at
-84 MHz). What it cannot see: bus contention and the ART cache's actual hit rate.
+84 MHz). A third count, `art`, is the worst case except that a taken branch pays the wait
+states only where its target misses the ART accelerator's instruction cache, simulated as 64
+lines of 128 bits, fully associative, least recently used (RM0368 gives the size, not the
+organisation), filled by every block QEMU executes. What none of them sees: bus contention,
+the ART's real replacement rule and its prefetch of the next line (taken as hiding the wait
+states of straight-line code).
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ import re
 import subprocess
 import sys
 import tempfile
-from collections import Counter
+from collections import Counter, OrderedDict
 from pathlib import Path
 
 _INSN = re.compile(r"^0x([0-9a-f]+):\s+((?:[0-9a-f]{4} ?){1,2})\s+(\S+)\s*(.*)$")
@@ -26,13 +31,17 @@ _TRACE = re.compile(r"^Trace \d+: 0x[0-9a-f]+ \[[0-9a-f]+/([0-9a-f]+)/")
 _OWN = re.compile(r"^(pbf_|led_|jacobi_pass|bin$|project|reflect|density_cells|levels|colour|"
                   r"stencil_d2|half_plane|__aeabi_|__.*[ds]f[0-9]?$|__.*df.*|sqrtf$)")
 WAIT_STATES = 2  # STM32F401 flash at 84 MHz, 3.3 V
+ART_LINES, ART_LINE_BYTES = 64, 16  # the ART accelerator's instruction cache (RM0368 3.5.2)
 
 
-def _cycles(mnemonic: str, operands: str, taken: bool, prev_load: bool, worst: bool) -> float:
+def _cycles(mnemonic: str, operands: str, taken: bool, prev_load: bool, worst: bool,
+            miss: bool = True) -> float:
+    """Cycles of one instruction; `miss`: in the worst case, whether a taken branch's target
+    misses the instruction cache (then it pays the flash's wait states)."""
     m = mnemonic.split(".")[0]
     base = re.sub(r"(eq|ne|cs|hs|cc|lo|mi|pl|vs|vc|hi|ls|ge|lt|gt|le|al)$", "", m)
     refill = 3 if worst else 1
-    branch_extra = (refill + (WAIT_STATES if worst else 0)) if taken else 0
+    branch_extra = (refill + (WAIT_STATES if worst and miss else 0)) if taken else 0
     nregs = operands.count(",") + 1 if "{" in operands else 1
     if base in ("vsqrt", "vdiv"):
         return 14
@@ -59,9 +68,27 @@ def _cycles(mnemonic: str, operands: str, taken: bool, prev_load: bool, worst: b
     return 1
 
 
-def instruction_mix(log: Path) -> tuple[int, float, float, Counter, Counter]:
+class _Art:
+    """The ART instruction cache: lines of ART_LINE_BYTES, ART_LINES of them, LRU."""
+
+    def __init__(self) -> None:
+        self.lines: OrderedDict[int, None] = OrderedDict()
+
+    def hit(self, addr: int) -> bool:
+        return addr // ART_LINE_BYTES in self.lines
+
+    def fill(self, lo: int, hi: int) -> None:
+        for line in range(lo // ART_LINE_BYTES, (hi - 1) // ART_LINE_BYTES + 1):
+            self.lines[line] = None
+            self.lines.move_to_end(line)
+            if len(self.lines) > ART_LINES:
+                self.lines.popitem(last=False)
+
+
+def instruction_mix(log: Path) -> tuple[int, float, float, Counter, Counter, float]:
     """(instructions, best-case cycles, worst-case cycles, mnemonic counts, instructions per
-    function) of the firmware's own blocks in a QEMU in_asm + exec log."""
+    function, worst-case cycles with the ART cache simulated) of the firmware's own blocks in
+    a QEMU in_asm + exec log."""
     blocks: dict[int, list[tuple[int, int, str, str]]] = {}
     names: dict[int, str] = {}
     cur: list | None = None
@@ -88,27 +115,33 @@ def instruction_mix(log: Path) -> tuple[int, float, float, Counter, Counter]:
                 if t:
                     execs.append(int(t[1], 16))
     count = 0
-    best = worst = 0.0
+    best = worst = art_cycles = 0.0
     mix: Counter = Counter()
     per_function: Counter = Counter()
+    art = _Art()
     for k, pc in enumerate(execs):
         block = blocks.get(pc)
-        if not block or not _OWN.match(names.get(pc, "")):
+        if not block:
+            continue
+        last_addr, last_size = block[-1][0], block[-1][1]
+        art.fill(block[0][0], last_addr + last_size)
+        if not _OWN.match(names.get(pc, "")):
             continue
         per_function[names[pc]] += len(block)
-        last_addr, last_size = block[-1][0], block[-1][1]
         nxt = execs[k + 1] if k + 1 < len(execs) else None
         taken = nxt is not None and nxt != last_addr + last_size
+        miss = not (nxt is not None and art.hit(nxt))
         prev_load = False
         for i, (_addr, _size, mnem, ops) in enumerate(block):
             is_last = i == len(block) - 1
             t = taken and is_last
             best += _cycles(mnem, ops, t, prev_load, False)
             worst += _cycles(mnem, ops, t, prev_load, True)
+            art_cycles += _cycles(mnem, ops, t, prev_load, True, miss)
             prev_load = mnem.startswith("ldr") or mnem.startswith("vldr")
             mix[mnem.split(".")[0]] += 1
             count += 1
-    return count, best, worst, mix, per_function
+    return count, best, worst, mix, per_function, art_cycles
 
 
 def run(folder: Path, elf: str = "build/golden.elf"):
@@ -127,10 +160,10 @@ def main(argv: list[str] | None = None) -> int:
     if not argv:
         print("usage: python -m taichi_pbf.firmware.cpi FOLDER [ELF]", file=sys.stderr)
         return 2
-    count, best, worst, mix, per_function = run(Path(argv[0]), *argv[1:2])
+    count, best, worst, mix, per_function, art = run(Path(argv[0]), *argv[1:2])
     print(f"{count} instructions of the solver, LED stage and soft-float helpers")
     print(f"cycles per instruction: {best / count:.2f} (best case) - {worst / count:.2f} "
-          "(worst case)")
+          f"(worst case); {art / count:.2f} (worst case, wait states only on ART cache misses)")
     heavy = {k: v for k, v in mix.items() if k in ("vsqrt", "vdiv")}
     print("14-cycle instructions: " + ", ".join(f"{k} {v} ({v / count:.1%})"
                                                  for k, v in sorted(heavy.items())))

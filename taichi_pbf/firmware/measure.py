@@ -164,6 +164,25 @@ def ahead_period(per_frame: list[int], slots: int) -> float:
     return hi
 
 
+def pair_cost(worst: dict, n: int) -> tuple[float, float]:
+    """(instructions per pair within h, per particle) of a step: the least-squares fit
+    step = a pairs + b n over every scenario's steps with at most twice the median pairs."""
+    steps = [s for w in worst.values() for s in w.get("per_step", [])]
+    if len(steps) < 2:
+        return 0.0, 0.0
+    cap = 2 * sorted(p for _, p in steps)[len(steps) // 2]
+    rows = [(p, float(n), float(c)) for c, p in steps if p <= cap]
+    sxx = sum(x * x for x, _, _ in rows)
+    sxy = sum(x * y for x, y, _ in rows)
+    syy = sum(y * y for _, y, _ in rows)
+    sxc = sum(x * c for x, _, c in rows)
+    syc = sum(y * c for _, y, c in rows)
+    det = sxx * syy - sxy * sxy
+    if det == 0:
+        return 0.0, 0.0
+    return (sxc * syy - syc * sxy) / det, (syc * sxx - sxc * sxy) / det
+
+
 def worst_frame(worst: dict) -> tuple[str, dict]:
     """The scenario whose worst frame costs the most instructions, and its figures."""
     name = max(SCENARIOS, key=lambda k: worst[k]["total"])
@@ -325,6 +344,7 @@ def calibrate(cfg: Config, command: str) -> dict:
         "loop_overhead": float(base.get("wire", 0)),
         "cpi": cpi["worst"],
         "cpi_best": cpi["best"],
+        "cpi_art": cpi["art"],
         "table": {str(n): table[n] for n in ns},
     }
 
@@ -338,8 +358,9 @@ def measure_cpi(cfg: Config) -> dict:
     with tempfile.TemporaryDirectory(prefix="taichi-pbf-cpi-") as tmp:
         write_sources(cfg, Path(tmp), board(EMULATOR_BOARD))
         _make(Path(tmp), "arm")
-        count, best, worst, _mix, _pf = cpi_model.run(Path(tmp))
-    return {"best": round(best / count, 3), "worst": round(worst / count, 3)}
+        count, best, worst, _mix, _pf, art = cpi_model.run(Path(tmp))
+    return {"best": round(best / count, 3), "worst": round(worst / count, 3),
+            "art": round(art / count, 3)}
 
 
 def compare(cfg: Config, rev: str, extra_cflags: str = "", frames: int = WORST_FRAMES) -> dict:

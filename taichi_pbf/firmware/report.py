@@ -27,7 +27,15 @@ from ..config import Config
 from ..scene import initial_positions
 from . import cost
 from .boards import BOARDS, Board
-from .measure import AHEAD_SLOTS, SCENARIOS, TABLE_ITERATIONS, TABLE_N, ahead_period, worst_frame
+from .measure import (
+    AHEAD_SLOTS,
+    SCENARIOS,
+    TABLE_ITERATIONS,
+    TABLE_N,
+    ahead_period,
+    pair_cost,
+    worst_frame,
+)
 
 FPS_TARGET = 60.0
 REPORT_KEYS = ("board", "flash_bytes", "ram_bytes", "flash_limit", "ram_limit",
@@ -122,10 +130,13 @@ def worst_ms(instructions: float, board: Board) -> float:
     return instructions * CPI_RANGE[1] / board.clock_hz * 1e3 + _imu_ms()
 
 
-def ahead_ms(scenario: dict, board: Board, slots: int = AHEAD_SLOTS) -> float:
+def ahead_ms(scenario: dict, board: Board, slots: int = AHEAD_SLOTS,
+             cpi: float | None = None) -> float:
     """The shortest frame period (ms) the main loop with `slots` snapshots holds on one
-    scenario's frames (each: its measured work plus the polled IMU burst)."""
-    ms = [worst_ms(c, board) for c in scenario["per_frame"]]
+    scenario's frames (each: its measured work plus the polled IMU burst), at `cpi` (default:
+    the cycle model's worst case)."""
+    scale = 1.0 if cpi is None else cpi / CPI_RANGE[1]
+    ms = [worst_ms(c * scale, board) for c in scenario["per_frame"]]
     return ahead_period(ms, slots)
 
 
@@ -146,10 +157,24 @@ def _worst_lines(cfg: Config, worst: dict, board: Board) -> list[str]:
              "(app/main.c), shows every frame of the scenario on time: a costly frame borrows "
              "the time the cheap ones around it leave.", "",
              f"**With the solver running ahead: {ahead[slow]:.2f} ms a frame, set by `{slow}`.**",
-             "",
-             "| scenario | worst frame | steps | solver | LED frame | hand-off | ms | costliest "
-             "step | ahead (ms) | most pairs a particle |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             ""]
+    art = cost.calibration().get("cpi_art")
+    if art:
+        a_art = max(ahead_ms(worst[k], board, cpi=art) for k in SCENARIOS)
+        lines += [f"At the cycle model's ART case ({art} cycles per instruction: the worst case "
+                  "with the flash wait states paid only where a branch target misses the ART "
+                  "accelerator's instruction cache, `cpi.py`): worst frame "
+                  f"{worst_ms(w['total'] * art / CPI_RANGE[1], board):.2f} ms, running ahead "
+                  f"{a_art:.2f} ms. Without the polled IMU burst (an interrupt-driven read): "
+                  f"{_imu_ms():.2f} ms less in every figure.", ""]
+    a, b = pair_cost(worst, len(initial_positions(cfg)))
+    lines += [f"A step costs about {a:.0f} instructions per pair within h and {b:.0f} per "
+              "particle (least squares over the scenarios' steps within twice the median pairs; "
+              "denser steps cost more a pair: their pairs overflow the pool and are computed "
+              "twice).", ""]
+    lines += ["| scenario | worst frame | steps | solver | LED frame | hand-off | ms | costliest "
+              "step | ahead (ms) | most pairs a particle |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     what = {"start": "the config's start", "packed": "4 x rest density, one block",
             "shake": "3 g sideways shake at 3 Hz", "tilt": "tilt sweep through 360 degrees",
             "corner": "at rest in a corner"}
