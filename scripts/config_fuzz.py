@@ -191,7 +191,8 @@ def problems(key: Key, bad: str, outcome: Outcome) -> list[str]:
         found.append("a traceback")
     if not line.startswith(f"taichi-pbf: error: {key.shown}"):
         found.append("the key is not named first")
-    if not any(f": {v} " in line for v in expected_values(bad)):
+    if not any(f": {v} " in line or line.endswith(f", got {v}")
+               for v in expected_values(bad)):
         found.append("the value is not named")
     if not any(a in line for a in allowed_texts(key.param)):
         found.append(f"the allowed range ({key.param.allowed()}) is not named")

@@ -273,8 +273,8 @@ def validate_section(section: Section, raw, path: str) -> Node:
         raw = {}
     if not isinstance(raw, dict):
         names = ", ".join(q.name for q in section.params)
-        raise ConfigError(f"{_fmt(raw)} is not a mapping of {section.name} parameters (keys "
-                          f"{names})", path)
+        raise ConfigError(f"expected a mapping of {section.name} parameters (keys {names}), got "
+                          f"{_fmt(raw)}", path)
     check_keys(raw, [p.name for p in section.params], path)
     values = {}
     for p in section.params:
