@@ -268,7 +268,7 @@ def test_the_shipped_tune_spec_judges_the_whole_script_at_the_patchs_step():
     from taichi_pbf.firmware.cost import frame_ms
 
     spec = load_tune_spec(ROOT / "configs" / "tune_splash.yaml")
-    assert spec.sampler_name == "tpe" and len(spec.space) == 9
+    assert spec.sampler_name == "tpe" and len(spec.space) == 8
     # Every trial in at least 4 realisations, each constraint in every one of them, the
     # check on seeds the search never saw.
     assert spec.realisations["count"] >= 4
