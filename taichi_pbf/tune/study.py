@@ -670,6 +670,10 @@ def report_folder(out: str | Path, *, log=None) -> TuneResult:
                           "tune from before it was written: run the tune again there)")
     meta = json.loads(meta_path.read_text())
     spec = load_tune_spec(meta["spec"], base_dir=Path(meta["base_dir"]), name=meta["name"])
+    own = out / "study.db"
+    if meta["storage"].startswith("sqlite:///") and meta["storage"].endswith("/study.db") \
+            and own.is_file():  # the folder's own study, wherever the folder has been moved
+        meta["storage"] = f"sqlite:///{own.resolve()}"
     optuna = _optuna()
     with claim([out]):
         try:
