@@ -205,7 +205,8 @@ class I2c(Model):
         read = bool(byte & 1)
         self.sr1(SR1_SB, False)
         prev = self.log[-1] if self.log and self.log[-1].get("repeated") else None
-        self.tx = {"t": self.m.time_s(), "addr": byte >> 1, "read": read, "data": [], "cpu": 0,
+        self.tx = {"t": self.m.time_s(), "frame": self.m.frame_now(), "addr": byte >> 1,
+                   "read": read, "data": [], "cpu": 0,
                    "acked": False, "reg": prev["data"][0] if read and prev and prev["data"]
                    else None}
 

@@ -53,6 +53,7 @@ class Machine:
         self.core = Core(self)
         self.cpu = Cpu(self, elf, lim.flash_bytes, lim.ram_bytes)
         self.uc = self.cpu.uc
+        self.frame_now = lambda: None  # the image's own frame count, when the runner knows it
         self.handler_entries = 0
         self.instructions = 0
 

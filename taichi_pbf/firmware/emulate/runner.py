@@ -100,6 +100,8 @@ def emulate(folder, frames: int = 60, fault: str = "", cfg=None, build: bool = T
     m = Machine(elf, CHIP[b.name], b.clock.hse_hz, leds, accel, fault, unplug_s)
     st_addr, st_size = elf.symbol("fw_status")
     pos_addr, _ = elf.symbol("pos")  # the solver's positions (solver/pbf.c)
+    # the frame the image is computing: fw_status.frames (frames finished) at that moment
+    m.frame_now = lambda: struct.unpack("<I", bytes(m.uc.mem_read(st_addr, 4)))[0]
     starts: list[dict] = []  # each computed frame: when, and the positions it shows
 
     def snapshot():
@@ -181,14 +183,11 @@ def emulate(folder, frames: int = 60, fault: str = "", cfg=None, build: bool = T
 
 def imu_outcomes(run: dict) -> list[tuple]:
     """Per frame: (frame, setup_ok, read_ok, six bytes) from the transactions on the bus."""
-    bounds = [s["t"] for s in run["starts"]]  # frame f's bus traffic precedes its LED frame
     per: dict[int, list] = {}
-    txs = run["i2c"]
-    for tx in txs:
-        f = int(np.searchsorted(bounds, tx["t"], side="right"))
-        per.setdefault(f, []).append(tx)
+    for tx in run["i2c"]:  # the frame the image was computing when it went on the bus
+        per.setdefault(tx["frame"], []).append(tx)
     out = []
-    for f in range(len(bounds)):
+    for f in range(len(run["starts"])):
         ops = _ops(per.get(f, []))
         setup = [o for o in ops if o[0] == "R" and o[1] == 0x75]
         setup_ok = bool(setup) and setup[-1][3] and setup[-1][2] == [0x68] and all(
