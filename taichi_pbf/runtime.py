@@ -12,7 +12,23 @@ MISSING = {
     "vulkan": "Taichi found no Vulkan driver: install one (Debian/Ubuntu: apt-get install "
               "mesa-vulkan-drivers libvulkan1, a software Vulkan device on any CPU)",
 }
+# TAICHI_PBF_MATH=strict: IEEE arithmetic as written (docs/reproducibility.md). The default,
+# fast, lets LLVM reassociate and fuse float operations, which makes the last bits depend on
+# the CPU's vector width and on how each kernel was compiled; strict gives the same bits on
+# every x64 CPU and on every code path, at about half the solver's speed.
+MATH_MODES = ("fast", "strict")
+MATH_ENV = "TAICHI_PBF_MATH"
 _current: str | None = None
+
+
+def math_mode() -> str:
+    """The float mode this process runs (or will run) the solver in: fast or strict."""
+    import os
+
+    mode = os.environ.get(MATH_ENV, "fast") or "fast"
+    if mode not in MATH_MODES:
+        raise ConfigError(f"{MATH_ENV}: {mode!r} is not one of {', '.join(MATH_MODES)}")
+    return mode
 
 
 def init(arch: str = "cpu") -> str:
@@ -28,11 +44,12 @@ def init(arch: str = "cpu") -> str:
     import taichi as ti
 
     wanted = {"cpu": ti.cpu, "cuda": ti.cuda, "vulkan": ti.vulkan}[arch]
-    # fast_math: the solver's inner loops are 1.7-3x slower without it (docs/performance.md).
+    fast = math_mode() == "fast"
+    # fast_math: the solver is about 2x slower without it (docs/reproducibility.md).
     # cfg_optimization off: Taichi's control-flow-graph pass is super-linear in kernel size;
     # on the solver's one-launch-per-frame kernel it took 10 of 12 s of compiling, and the
     # kernels run as fast without it (LLVM optimises them anyway; docs/performance.md).
-    ti.init(arch=wanted, default_fp=ti.f32, fast_math=True, offline_cache=True,
+    ti.init(arch=wanted, default_fp=ti.f32, fast_math=fast, offline_cache=True,
             cfg_optimization=False, log_level=ti.WARN, random_seed=0)
     got = ti.lang.impl.current_cfg().arch
     if arch != "cpu" and got != wanted:

@@ -5,18 +5,21 @@ computes the same cases on the CPU. Vulkan runs wherever a Vulkan driver exists 
 lavapipe on CI, .ci/run installs it; without one the tests skip naming the packages, and fail
 under CI); CUDA where a CUDA device exists, else they skip saying so.
 
-What is claimed and checked, against the CPU:
-- positions within 1e-5 after 1 step and 1e-4 after 10 from calm starts (rest lattices) for the
-  patch's parameters and three variants (tilted, stronger tensile term; 3 iterations, XSPH; a
-  moving obstacle, a push and vorticity with the firmware's plain walls);
-- looser, as measured on lavapipe with a margin: within 1e-4 / 1e-2 for that stirred simulation
-  with walls that lend density (wall_density; measured 1.2e-5 / 9.3e-4, against 4.8e-7 / 2.0e-5
-  with plain walls: its half-plane integral calls asin, whose precision Vulkan leaves to the
-  driver), and 1e-5 / 1e-3 for 10^4 particles in a deep block (measured 2.4e-7 / 1.7e-4: a
-  step's rounding grows over 10 steps of a deep column; a 1e-7 shift of the start moves the CPU's
-  own result by 4e-5 there);
-- the patch's own explosive start (four times rest density), where a 1e-6 change of the start
-  moves the CPU's own result by 1e-3 after one step: within 1e-4 after 1 step;
+What is claimed and checked, against the CPU (docs/reproducibility.md):
+- positions after 1 and 10 steps within GPU_ULPS times the CPU's own drift over the same steps
+  when every coordinate of the start moves by one ulp (tests/agreement.py, start_drift; the CPU
+  computes it for each case), from calm starts (rest lattices) for the patch's parameters and
+  four variants (tilted, stronger tensile term; 3 iterations, XSPH; a moving obstacle, a push and
+  vorticity with the firmware's plain walls), for 10^4 particles in a deep block, and for the
+  patch's own explosive start (four times rest density) after 1 step. GPU_ULPS = 4: Vulkan
+  allows a division 2.5 ulp and a square root about 3 (CUDA's fast math uses approximations of
+  the same order), where x64 rounds each within half an ulp, so a GPU step is a few ulps away
+  from the CPU's in every gradient; measured on lavapipe (AMD EPYC host) the GPU stays within
+  0.5x (1 step) and 1.2x (10 steps) of the one-ulp drift, a margin of 3.4x at worst;
+- the stirred simulation with walls that lend density (wall_density) is the exception: its
+  half-plane integral calls asin, whose precision Vulkan leaves to the driver (GLSL's asin is
+  defined through atan, 4096 ulp), so its bound is a measured spread with a margin: within 1e-4
+  / 1e-2 (measured on lavapipe 1.2e-5 / 9.3e-4 on two CPUs, 8x and 11x inside);
 - the reference-oracle rest lattice within the CPU test's bounds (1e-4 after 5 steps, 1e-3 after
   10);
 - a run folder's first frames: wire bytes equal except where a channel sits on a rounding edge
@@ -38,8 +41,8 @@ import reference_oracle as oracle
 
 HERE = Path(__file__).resolve().parent
 ARCHS = ("vulkan", "cuda")
-STEP_TOL = {1: 1e-5, 10: 1e-4}
-LOOSE_TOL = {"batch_3": {1: 1e-4, 10: 1e-2}, "big_0": {1: 1e-5, 10: 1e-3}}
+GPU_ULPS = 4  # see above
+MEASURED_TOL = {"batch_3": {1: 1e-4, 10: 1e-2}}  # asin: see above
 
 
 @pytest.fixture(scope="module", params=ARCHS)
@@ -62,21 +65,44 @@ def cpu(tmp_path_factory):
     return gpu_cases.run_cases("cpu", tmp_path_factory.mktemp("cpu") / "run")
 
 
-@pytest.mark.parametrize("case, sims", [("patch", 1), ("batch", 4), ("big", 1)])
-def test_positions_match_the_cpu(gpu, cpu, case, sims):
+@pytest.fixture(scope="module")
+def drift():
+    """The CPU's one-ulp start drift of each case after 1 and 10 steps (case_b_steps)."""
+    from agreement import start_drift
+
+    from taichi_pbf.config import Config
+    from taichi_pbf.solver import Simulation
+
+    cases = [(f"batch_{b}", c) for b, c in enumerate(gpu_cases.batch_configs())]
+    cases += [("patch_0", gpu_cases.batch_configs()[0]), ("big_0", gpu_cases.big_config())]
+    out = {f"{name}_{s}": start_drift(lambda c=cfg: Simulation(c), s)
+           for name, cfg in cases for s in (1, 10)}
+    out["explosive_1"] = start_drift(lambda: Simulation(Config()), 1)
+    return out
+
+
+def bound(key: str, drift: dict) -> float:
+    case, steps = key.rsplit("_", 1)
+    measured = MEASURED_TOL.get(case)
+    return measured[int(steps)] if measured else GPU_ULPS * drift[key]
+
+
+@pytest.mark.parametrize("case, sims", [("patch", 1), ("batch", 5), ("big", 1)])
+def test_positions_match_the_cpu(gpu, cpu, drift, case, sims):
     arch, got = gpu
     for b in range(sims):
-        for steps, tol in LOOSE_TOL.get(f"{case}_{b}", STEP_TOL).items():
+        for steps in (1, 10):
             key = f"{case}_{b}_{steps}"
-            err = np.abs(got[key] - cpu[key]).max()
-            assert err < tol, f"{arch} {key}: max |x_gpu - x_cpu| = {err:.3g} (bound {tol})"
+            err, tol = np.abs(got[key] - cpu[key]).max(), bound(key, drift)
+            assert err <= tol, f"{arch} {key}: max |x_gpu - x_cpu| = {err:.3g} (bound {tol:.3g})"
     if case == "big":
         assert len(got["big_0_1"]) == 10_000
 
 
-def test_the_explosive_start_stays_within_its_own_chaos(gpu, cpu):
+def test_the_explosive_start_stays_within_its_own_chaos(gpu, cpu, drift):
     _arch, got = gpu
-    assert np.abs(got["explosive_1"] - cpu["explosive_1"]).max() < 1e-4
+    err, tol = np.abs(got["explosive_1"] - cpu["explosive_1"]).max(), bound("explosive_1", drift)
+    assert err <= tol, f"{err:.3g} against {tol:.3g}"
 
 
 def test_a_batch_gives_each_simulation_its_bits_alone_and_reruns_repeat(gpu):

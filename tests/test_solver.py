@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 import taichi as ti
+from agreement import assert_agree, horizon, start_drift, strict
 
 from taichi_pbf.config import Config
 from taichi_pbf.errors import SimulationError
@@ -238,15 +239,20 @@ def test_two_runs_are_bit_identical(driver):
     assert runs[0][1].tobytes() == runs[1][1].tobytes()
 
 
+@pytest.mark.bits
 def test_batched_simulations_match_the_same_runs_alone():
+    # A batch keeps the keys its members differ in out of the kernel's constants, alone they
+    # are compiled in: two kernels, so the same bits under strict math (tests/agreement.py).
     cfgs = [Config().replace({"sim.tensile_k": k, "gravity.angle": a})
             for k, a in ((0.0, -90), (0.05, -60), (0.01, -120))]
+    steps = horizon(120)
     batch = Simulation(cfgs)
-    batch.step(120)
+    batch.step(steps)
     for b, cfg in enumerate(cfgs):
         alone = Simulation(cfg)
-        alone.step(120)
-        assert batch.positions(b).tobytes() == alone.positions().tobytes()
+        alone.step(steps)
+        assert_agree(batch, alone, start_drift(lambda c=cfg: Simulation(c), steps),
+                     f"member {b}", sim_a=b)
 
 
 def test_divergence_raises_naming_the_step():
@@ -350,17 +356,20 @@ def test_walls_with_density_hold_the_nominal_depth():
     assert abs(found[True][0] - 6.0) < 0.1 < abs(found[False][0] - 6.0)
 
 
+@pytest.mark.bits
 def test_every_driver_computes_the_same_steps():
     cfgs = [Config().replace({"sim.tensile_k": k}) for k in (0.0, 0.01, 0.05)]
     cfgs.append(Config().replace({"sim.xsph": 0.05, "sim.vorticity": 0.05}))  # float sums
+    steps = horizon(40)
     per_sim, *others = (Simulation(cfgs, driver=d) for d in DRIVERS)
     for s in (per_sim, *others):
-        s.step(40)
+        s.step(steps)
+    drift = [start_drift(lambda: Simulation(cfgs, driver="per_sim"), steps, b)
+             for b in range(len(cfgs))]
     for other in others:
-        for b in range(len(cfgs)):  # same operations in the same order: the same bits
-            assert per_sim.positions(b).tobytes() == other.positions(b).tobytes()
-            assert per_sim.velocities(b).tobytes() == other.velocities(b).tobytes()
-        assert other.steps == 40
+        for b in range(len(cfgs)):  # same operations in the same order (strict: same bits)
+            assert_agree(per_sim, other, drift[b], f"member {b}", sim_a=b, sim_b=b)
+        assert other.steps == steps
 
 
 def test_set_state_replaces_positions_and_velocities_of_one_simulation():
@@ -387,7 +396,8 @@ def test_set_state_replaces_positions_and_velocities_of_one_simulation():
 def test_the_list_table_shrinks_after_the_start_and_how_steps_are_called_changes_no_bit():
     # The patch starts at four times rest density: the lists are long at first, then the
     # table narrows again at the first width epoch (256 steps). Widths change only there, so a
-    # run's bits depend neither on the driver nor on how its steps are split into calls.
+    # run's bits depend neither on the driver (two kernels: strict math, tests/agreement.py)
+    # nor on how its steps are split into calls (one kernel: any math).
     whole = Simulation(Config())
     whole.step(1)
     start = whole.memory_bytes()
@@ -396,27 +406,44 @@ def test_the_list_table_shrinks_after_the_start_and_how_steps_are_called_changes
     one_by_one = Simulation(Config())
     for _ in range(30):
         one_by_one.step(10)
-    team = Simulation(Config(), driver="team")
-    for _ in range(3):
-        team.step(100)
-    parallel = Simulation(Config(), driver="parallel")
-    parallel.step(300)
-    for other in (one_by_one, team, parallel):
-        assert other.positions().tobytes() == whole.positions().tobytes()
-        assert other.velocities().tobytes() == whole.velocities().tobytes()
+    others = [one_by_one]
+    if strict():  # under fast math test_every_driver_computes_the_same_steps compares drivers
+        team = Simulation(Config(), driver="team")
+        for _ in range(3):
+            team.step(100)
+        parallel = Simulation(Config(), driver="parallel")
+        parallel.step(300)
+        others += [team, parallel]
+    for other in others:
+        assert_agree(other, whole, None, "split calls" if other is one_by_one else "driver")
 
 
 def test_a_lone_simulation_runs_a_call_in_one_launch_past_epochs_where_nothing_changes():
     # A launch costs about 0.15 ms of Taichi's argument handling, so a lone simulation on one
     # thread steps a whole call in one launch, stopping early only at a width epoch where its
     # width changes (the start's, at step 256, above) or it failed: the same bits as calls that
-    # end at every epoch or in between.
+    # end at every epoch or in between. Which later epochs change a width follows the
+    # trajectory, which follows the CPU's rounding (docs/reproducibility.md): the rule is
+    # checked, not a count.
+    from taichi_pbf.solver.tables import WIDTH_EPOCH
+
     sim = Simulation(Config())
     launches = []
     advance = sim._advance
-    sim._advance = lambda *args: (launches.append((int(args[1]), int(args[2]))), advance(*args))[1]
+
+    def counted(*args):
+        failed, resize, reached = advance(*args)
+        launches.append((int(args[1]), int(args[2]), int(reached), bool(resize)))
+        return failed, resize, reached
+
+    sim._advance = counted
     sim.step(1300)  # epochs 256 (the table narrows: a second launch), 512, 768, 1024, 1280
-    assert launches == [(0, 1300), (256, 1300)]
+    assert launches[0][:2] == (0, 1300) and launches[1][0] == 256
+    for (_, target, reached, resize), nxt in zip(launches, launches[1:] + [None], strict=True):
+        assert target == 1300  # one launch for the whole call...
+        if reached < 1300:  # ...ended early only where a width changed, at an epoch
+            assert resize and reached % WIDTH_EPOCH == 0 and nxt[0] == reached
+    assert launches[-1][2] == 1300 and not launches[-1][3]
     assert sim.steps == 1300
     pieces = Simulation(Config())
     for n in (7, 249, 256, 300, 488):  # calls ending before, at and past epochs
@@ -425,6 +452,7 @@ def test_a_lone_simulation_runs_a_call_in_one_launch_past_epochs_where_nothing_c
     assert pieces.velocities().tobytes() == sim.velocities().tobytes()
 
 
+@pytest.mark.bits
 def test_the_table_and_the_cell_scan_give_the_same_bits():
     # The pass's neighbour sums are exact (fixed point), so a particle whose list outgrew its
     # simulation's width and scans its cells instead gets the very bits the table gives. Here
@@ -433,19 +461,21 @@ def test_the_table_and_the_cell_scan_give_the_same_bits():
     from taichi_pbf.solver import drivers
     from taichi_pbf.solver.tables import INT
 
+    # The scan is scalar code, the table loop a vector body: the same bits under strict math,
+    # within rounding under fast math (tests/agreement.py).
     cfg = Config()  # xsph and vorticity off: every neighbour sum of a step is a pass's
+    steps = horizon(200)
     listed, scanned = Simulation(cfg), Simulation(cfg)
     simi = scanned._simi.to_numpy()
     simi[:, INT.width] = 2
     scanned._simi.from_numpy(simi)
     drivers.relist(scanned._width, *scanned._arrays())
     for sim in (listed, scanned):
-        sim.step(200)
+        sim.step(steps)
     status = scanned._simi.to_numpy()[0]
     assert status[INT.width] == 2 and status[INT.overflow] > 0.9 * scanned.n  # it did scan
     assert listed._simi.to_numpy()[0, INT.overflow] < 0.1 * listed.n
-    assert scanned.positions().tobytes() == listed.positions().tobytes()
-    assert scanned.velocities().tobytes() == listed.velocities().tobytes()
+    assert_agree(scanned, listed, start_drift(lambda: Simulation(cfg), steps), "scan vs table")
 
 
 def test_the_driver_follows_the_size_and_a_team_that_cannot_meet_stalls_instead_of_hanging():
@@ -468,6 +498,7 @@ def test_the_driver_follows_the_size_and_a_team_that_cannot_meet_stalls_instead_
     assert drivers.team_probe(threads + 1, cells) == 1
 
 
+@pytest.mark.bits
 def test_switching_drivers_between_launches_changes_no_bit(monkeypatch):
     # Every driver computes the same bits, so the default choice may switch between launches
     # (simulation.DriverChoice): here it tries the other driver from the start and often.
@@ -486,8 +517,11 @@ def test_switching_drivers_between_launches_changes_no_bit(monkeypatch):
         for sim in (mixed, alone):
             sim.step(20)
     assert min(mixed._choice._launches.values()) >= 3  # both drivers ran several launches
-    assert mixed.positions().tobytes() == alone.positions().tobytes()
-    assert mixed.velocities().tobytes() == alone.velocities().tobytes()
+    # Two kernels: the same bits under strict math; under fast math as close as a one-ulp
+    # start gets over the same 240 steps (this calm lattice drifts little).
+    drift = None if strict() else start_drift(
+        lambda: scene_with(pos, (30.0, 30.0), 1.0, driver="per_sim"), 240)
+    assert_agree(mixed, alone, drift, "mixed drivers")
 
 
 # --- the batch's constants (solver/tables.py: COMPILED_IN) --------------------------------------
@@ -532,6 +566,7 @@ def test_each_compiled_column_derives_from_the_keys_it_declares(key, value):
             assert apart[t][i] == (None if name in keys else together[t][i])
 
 
+@pytest.mark.bits
 def test_constants_are_what_a_batch_shares_and_change_no_bit():
     # The patch alone has every COMPILED_IN column as a constant; the same runs with none of
     # them (every key varying) give the same bits, on every driver, with and without XSPH,
@@ -549,13 +584,16 @@ def test_constants_are_what_a_batch_shares_and_change_no_bit():
     assert swept.constants["poly6"] == alone.constants["poly6"]
     assert Simulation(cfgs[0], varying=ALL_COMPILED_KEYS).constants == {}
     assert "tensile_n" not in Simulation(cfgs[1]).constants  # n = 3: tables.ONLY_WHERE
+    # Constants folded in let fast math reassociate around them: the same bits under strict
+    # math, within rounding under fast math (tests/agreement.py).
+    steps = horizon(60)
     for cfg in cfgs:
+        drift = start_drift(lambda c=cfg: Simulation(c), steps)
         for driver in DRIVERS:
             runs = [Simulation(cfg, driver=driver, varying=v) for v in ((), ALL_COMPILED_KEYS)]
             for sim in runs:
-                sim.step(60)
-            assert runs[0].positions().tobytes() == runs[1].positions().tobytes()
-            assert runs[0].velocities().tobytes() == runs[1].velocities().tobytes()
+                sim.step(steps)
+            assert_agree(runs[0], runs[1], drift, f"{driver}, constants vs table")
 
 
 def test_kernels_compile_once_per_set_of_constants():
@@ -591,6 +629,7 @@ def narrow(sim: Simulation, b: int = 0) -> int:
     return int(sim._simi.to_numpy()[b, tables.INT.narrow])
 
 
+@pytest.mark.bits
 def test_a_settled_pool_narrows_its_list_to_half_the_skin_and_keeps_every_bit():
     # Without XSPH or vorticity every neighbour sum of a step is a pass's, exact, so the
     # list's radius changes no bit; the narrow list is shorter and still holds every pair.
@@ -602,8 +641,12 @@ def test_a_settled_pool_narrows_its_list_to_half_the_skin_and_keeps_every_bit():
     for sim in (adaptive, fixed):
         sim.step(3 * WIDTH_EPOCH)
     assert narrow(adaptive) == 1 and narrow(fixed) == 0
-    assert adaptive.positions().tobytes() == fixed.positions().tobytes()
-    assert adaptive.velocities().tobytes() == fixed.velocities().tobytes()
+    # The narrower table is another vector loop: the same bits under strict math; under fast
+    # math the two runs drift apart over these 768 steps like any two roundings
+    # (tests/agreement.py), and what makes the narrow list safe is checked below: it holds
+    # every pair within its radius, and the pass sees exactly the pairs within h.
+    if strict():
+        assert_agree(adaptive, fixed, None, "narrow vs full skin")
     entries = [sim._ids.to_numpy()[IDS.count].mean() for sim in (adaptive, fixed)]
     assert entries[0] < 0.9 * entries[1], entries
     # Each count is the particles within h (1 + skin / 2) of the build position, by brute force.
@@ -625,7 +668,8 @@ def test_a_settled_pool_narrows_its_list_to_half_the_skin_and_keeps_every_bit():
     for sim in (adaptive, fixed):
         sim.step(5)
     assert narrow(adaptive) == 0
-    assert adaptive.positions().tobytes() == fixed.positions().tobytes()
+    if strict():
+        assert_agree(adaptive, fixed, None, "after turning the skin back to full")
 
 
 def test_a_splash_widens_its_list_within_steps_and_tries_less_and_less_often():
@@ -651,6 +695,7 @@ def test_a_splash_widens_its_list_within_steps_and_tries_less_and_less_often():
     assert adaptive.failure() is None
 
 
+@pytest.mark.bits
 def test_every_driver_and_a_batch_narrow_alike():
     # With XSPH and vorticity a sum of the finish follows the list, so its radius changes the
     # last bits; every driver and a batch must still narrow at the same step, to the same bits.
@@ -662,9 +707,13 @@ def test_every_driver_and_a_batch_narrow_alike():
     for sim in (*runs, alone):
         sim.step(2 * WIDTH_EPOCH + 40)
     assert [narrow(runs[0], b) for b in range(2)] == [1, 1]
+    # Under fast math each kernel rounds its own way and 552 steps of the patch amplify that
+    # (tests/agreement.py): there every driver and the lone run must still have narrowed.
     for other in runs[1:]:
-        for b in range(2):
-            assert runs[0].positions(b).tobytes() == other.positions(b).tobytes()
-            assert runs[0].velocities(b).tobytes() == other.velocities(b).tobytes()
-    assert alone.positions().tobytes() == runs[0].positions(1).tobytes()
-    assert alone.velocities().tobytes() == runs[0].velocities(1).tobytes()
+        assert [narrow(other, b) for b in range(2)] == [1, 1]
+        if strict():
+            for b in range(2):
+                assert_agree(runs[0], other, None, f"{other} member {b}", sim_a=b, sim_b=b)
+    assert narrow(alone) == 1
+    if strict():
+        assert_agree(alone, runs[0], None, "alone vs batch member 1", sim_b=1)
