@@ -36,7 +36,8 @@ def cases(steps: int) -> dict[str, str]:
     out = {}
     patch = Config()
     # The team needs two threads or more (TI_CPU_MAX_NUM_THREADS=1 has none).
-    for driver in ("per_sim", "team", "parallel")[0 if drivers.team_size() > 1 else 0::2]:
+    team = ("team",) if drivers.team_size() > 1 else ()
+    for driver in ("per_sim", *team, "parallel"):
         sim = Simulation(patch, driver=driver)
         sim.step(steps)
         out[f"patch/{driver}"] = _sha(sim)

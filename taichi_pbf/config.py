@@ -139,6 +139,11 @@ SIM = Section("sim", "Solver: Position Based Fluids (Macklin & Mueller 2013) in 
           "epoch at the full skin, widens again within steps when over, and tries less often "
           "after each failure; the cells keep the full skin. Speed only, not physics (with "
           "XSPH or vorticity, whose sums follow the list, the last bits of a run depend on it)"),
+    Param("constants", "choice", "folded", "Values every simulation of a run shares (h, mass, "
+          "the tensile terms) compiled into the kernels (folded: faster) or read from the "
+          "parameter table (table: what live mode runs, so that a slider never recompiles; its "
+          "takes record it, so that `taichi-pbf run` replays a take with the same kernels, "
+          "hence the same bits; docs/reproducibility.md)", choices=("folded", "table")),
 ))
 
 SCENE = Section("scene", "Initial particles and solid obstacles.", (

@@ -14,7 +14,7 @@ GRID = {"grid": {"sim.iterations": [1, 2]}}
 
 
 @pytest.mark.parametrize("call,message", [
-    (lambda: Config({"sim": {"h": 1e12}}), "sim.h = 1e+12"),
+    (lambda: Config({"sim": {"h": 1000}}), "sim.h = 1000"),  # in range, too big a table
     (lambda: Config({"sim": {"rest_density": 1e12}}), "sim.rest_density = 1e+12"),
     (lambda: Config({"output": {"frames": float("nan")}}), "output.frames: nan is not"),
     (lambda: Config({"output": {"frames": 10**5000}}), "output.frames: an integer of about"),
@@ -35,7 +35,7 @@ GRID = {"grid": {"sim.iterations": [1, 2]}}
     (lambda: run_sweep(GRID, "/tmp/never", workers="2"), "--workers: '2' is out of range"),
     (lambda: run_sweep(GRID, "/tmp/never", executor="gpu"), "--executor: 'gpu' is not one of"),
     (lambda: run_sweep(ROOT / "nowhere.yaml"), "nowhere.yaml: no such sweep spec"),
-    (lambda: load_spec({"grid": {"sim.h": [1e12]}}), "grid.sim.h: 1e+12: sim.h = 1e+12"),
+    (lambda: load_spec({"grid": {"sim.h": [1000]}}), "grid.sim.h: 1000: sim.h = 1000"),
     (lambda: load_spec({"random": {"n": 10**9, "params": {"sim.h": {"range": [0.5, 1]}}}}),
      "random.n: 1000000000 is more runs than a sweep plans"),
     (lambda: load_spec({"repeats": 10**12}), "repeats: 1000000000000 is more runs"),

@@ -76,6 +76,9 @@ def test_recording_replays_bit_for_bit(tmp_path):
 
     cfg = load_config(out / "config.yaml")
     assert cfg.sim.tensile_k == 0.02 and cfg.gravity.source == "recorded"
+    # The replay runs live mode's kernels (constants from the table), so the same bits are
+    # promised with fast math too (docs/reproducibility.md).
+    assert cfg.sim.constants == "table"
     assert [(p.center, p.strength > 0) for p in cfg.interaction.pushes] == [
         ([3.0, 1.2], True), ([2.5, 6.1], False)]
     assert cfg.output.frames == 50

@@ -43,8 +43,8 @@ def test_a_batch_estimate_is_within_a_factor_2_too():
 
 
 @pytest.mark.parametrize("key,value,message", [
-    ("sim.h", "1e12", "sim.h = 1e+12, sim.rest_density = 1, sim.mass = 0.25: the neighbour "
-                      "table would need 1.81e+25 slots per particle x 128 particles"),
+    ("sim.h", "1000", "sim.h = 1000, sim.rest_density = 1, sim.mass = 0.25: the neighbour "
+                      "table would need 1.81e+07 slots per particle x 128 particles"),
     ("sim.rest_density", "1e12", "the neighbour table would need 1.81e+13 slots per particle"),
     ("sim.h", "0.0001", "sim.box = [8, 8], sim.h = 0.0001: 4.44e+09 binning cells"),
     ("output.frames", "1000000000000", "output.frames, leds.width, leds.height: this run needs "

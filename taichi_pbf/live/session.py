@@ -90,6 +90,8 @@ class LiveSession:
     """A live simulation of `cfg`'s scene, tilted and tuned while it runs."""
 
     def __init__(self, cfg: Config):
+        # Constants from the table: no slider recompiles, and a take's config says so.
+        cfg = cfg.replace({"sim.constants": "table"})
         self.base = cfg
         self.cfg = cfg
         self.fps, self.dt = float(cfg.render.fps), float(cfg.sim.dt)
@@ -118,7 +120,7 @@ class LiveSession:
 
     def _start(self, cfg: Config) -> None:
         """A fresh simulation of the config's initial scene (kernels are compiled already)."""
-        self.sim = Simulation(cfg, varying=tuple(SOLVER_TUNABLES))
+        self.sim = Simulation(cfg)
         self.stage = led_stage(cfg)
         self.sim_frame0 = self.frame
         self.live_pushes: list[tuple] = []
@@ -364,7 +366,7 @@ class LiveSession:
 def _warm_up(cfg: Config) -> None:
     """Compile (or load from Taichi's cache) every kernel a frame uses, on a scratch simulation,
     so the first live frames are not late."""
-    scratch = Simulation(cfg, varying=tuple(SOLVER_TUNABLES))
+    scratch = Simulation(cfg)
     scratch.step(1, gravity=np.zeros((1, 2), np.float32))
     scratch.positions(), scratch.velocities(), scratch.diagnostics()
     led_stage(cfg).frame(scratch.positions(), scratch.velocities())

@@ -275,7 +275,8 @@ class Simulation:
                                               np.float32))
         self.max_iters = int(new[:, INT.iterations].max())
         # GPUs compile none in (tables.py says why).
-        self._known = (NO_CONSTANTS if self.arch in runtime.GPU_ARCHS
+        table = any(c.sim.constants == "table" for c in self.configs)
+        self._known = (NO_CONSTANTS if table or self.arch in runtime.GPU_ARCHS
                        else constants(simf, new, self._varying))
         return new
 

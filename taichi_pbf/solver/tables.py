@@ -218,10 +218,13 @@ def int_row(s, *, n: int, offset: int, cell_offset: int, obstacles: tuple[int, i
 # ones stay run-time values), each with the `sim` keys its value derives from. A kernel is
 # compiled once per set of such values (Simulation.constants) and kept in Taichi's offline
 # cache. LLVM folds them into the neighbour loops (the patch 1.08x, 256 patches 1.07x,
-# docs/performance.md). Left out, because compiled in they changed bits under fast_math (LLVM
-# reordered a sum or a product around a constant): eps (the lambda denominator), and
-# tensile_n but for 2, 4 and 8 (ONLY_WHERE). With these, a batch computes the bits its members
-# compute alone, and a run the bits it computes with no constant (tests/test_solver.py). GPUs
+# docs/performance.md). Left out, because compiled in they changed bits under fast_math on
+# the first machine (LLVM reordered a sum or a product around a constant): eps (the lambda
+# denominator), and tensile_n but for 2, 4 and 8 (ONLY_WHERE). A batch computes the bits its
+# members compute alone when they compile the same constants; a kernel with constants and one
+# without are two code paths, the same bits only under strict math (docs/reproducibility.md:
+# on other CPUs LLVM reassociates around the others too). `sim.constants: table` compiles none
+# in (live mode). GPUs
 # get none: on Vulkan (lavapipe) constants in the finish (XSPH and vorticity off) gave a batch
 # member other bits than the same config alone, and no GPU here measures what they would gain.
 COMPILED_IN = {
