@@ -193,8 +193,9 @@ def emulate_parser() -> argparse.ArgumentParser:
     p.add_argument("--fault", choices=FAULTS, default="", help="a fault to inject (default none)")
     p.add_argument("--config", default=None,
                    help="the folder's config: its gravity drives the IMU, and the LED stage and "
-                   "the first frames of a Taichi run are compared too (default: the board's "
-                   "default down, host build only)")
+                   "the first frames of a Taichi run are compared too, and from 120 frames on "
+                   "the look metrics of the whole run against 16 realisations of `taichi-pbf "
+                   "run` (default: the board's default down, host build only)")
     return p
 
 
@@ -221,7 +222,8 @@ def cmd_firmware_emulate(argv: list[str]) -> int:
     for line in run["violation_lines"]:
         print(f"  {line}")
     bad = sum(run["violations"].values()) or res.get("host_mismatch") or res.get(
-        "stage_mismatch") or res.get("taichi_dx", 0.0) > res.get("taichi_tol", 1.0)
+        "stage_mismatch") or res.get("taichi_dx", 0.0) > res.get("taichi_tol", 1.0) or (
+        "look" in res and not res["look"]["inside"])
     return 1 if bad else 0
 
 

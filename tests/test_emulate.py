@@ -215,3 +215,32 @@ def test_mutation_is_caught(name, f401, tmp_path):
         folder = _mutant(f401, tmp_path / name, path, old, new)
     run = runner.emulate(folder, frames=frames, fault=fault, until=rule, hang_s=0.1)
     assert rule in run["violations"], (run["stop"], run["violation_lines"])
+
+
+def test_the_look_of_a_run_is_judged_against_the_spread_of_pc_realisations():
+    # The rule behind `emulate --config` over 120 frames or more: a run's look metrics against
+    # realisations of `taichi-pbf run`. A realisation is inside its own spread; a splash rate
+    # ten standard deviations off, or another regime, is not. (No emulator here: the rule.)
+    import numpy as np
+
+    from taichi_pbf.firmware.emulate import runner
+
+    cfg = load_config(PATCH)
+    pc = runner.look_of_pc(cfg, 120, realisations=4)
+    assert len(pc) == 4 and all(r["regime"] == "liquid" for r in pc)
+    # Common starts: realisation 0 is the config itself; the jittered ones differ.
+    assert len({round(r["surface_noise"], 9) for r in pc}) > 1
+    same = runner.look_spread(pc[0], pc)
+    assert same["inside"] and same["regime_inside"], same
+    assert {"squish", "surface_noise", "splash_rate", "led_splash"} <= set(same["metrics"])
+    m = same["metrics"]["surface_noise"]
+    assert m["min"] <= m["board"] <= m["max"] and m["sd"] > 0
+    values = [r["surface_noise"] for r in pc]
+    assert m["mean"] == pytest.approx(np.mean(values)) and m["sd"] == pytest.approx(
+        np.std(values, ddof=1))
+    off = dict(pc[0], surface_noise=m["mean"] + 10 * m["sd"])
+    res = runner.look_spread(off, pc)
+    assert not res["inside"] and not res["metrics"]["surface_noise"]["inside"]
+    assert res["metrics"]["squish"]["inside"]
+    spray = runner.look_spread(dict(pc[0], regime="spray"), pc)
+    assert not spray["inside"] and not spray["regime_inside"]

@@ -100,6 +100,7 @@ def emulate(folder, frames: int = 60, fault: str = "", cfg=None, build: bool = T
     m = Machine(elf, CHIP[b.name], b.clock.hse_hz, leds, accel, fault, unplug_s)
     st_addr, st_size = elf.symbol("fw_status")
     pos_addr, _ = elf.symbol("pos")  # the solver's positions (solver/pbf.c)
+    prev_addr, _ = elf.symbol("prev")  # and the previous ones (velocity = (pos - prev) / dt)
     # the frame the image is computing: fw_status.frames (frames finished) at that moment
     m.frame_now = lambda: struct.unpack("<I", bytes(m.uc.mem_read(st_addr, 4)))[0]
     starts: list[dict] = []  # each computed frame: when, and the positions it shows
@@ -107,8 +108,10 @@ def emulate(folder, frames: int = 60, fault: str = "", cfg=None, build: bool = T
     def snapshot():
         # fw_status.frames changed in the last chunk: the LED frame is built from `pos`, which
         # only the end of the next step rewrites (far more than a chunk later)
-        starts.append({"t": m.time_s(), "pos": np.frombuffer(
-            bytes(m.uc.mem_read(pos_addr, 8 * n)), np.float32).reshape(n, 2).copy()})
+        def read(addr):
+            return np.frombuffer(bytes(m.uc.mem_read(addr, 8 * n)), np.float32).reshape(n, 2)
+        starts.append({"t": m.time_s(), "pos": read(pos_addr).copy(),
+                       "prev": read(prev_addr).copy()})
     enable_times: list[float] = []
     orig_enable = m.dma._enable
 
@@ -275,6 +278,10 @@ def judge(folder: Path, run: dict, cfg=None, first_frames: int = 4, taichi: bool
         from ..golden import BE_POS_TOL
         res["taichi_dx"] = taichi_first_frames(cfg, run, res["gravity"], first_frames)
         res["taichi_tol"] = BE_POS_TOL
+        if len(res["gravity"]) >= LOOK_MIN_FRAMES and run["stop"] == "frames done":
+            frames = min(len(run["starts"]), len(res["gravity"]))
+            res["look"] = look_spread(look_of_board(cfg, run, res["gravity"]),
+                                      look_of_pc(cfg, frames, gravity=res["gravity"]))
     return res
 
 
@@ -295,6 +302,83 @@ def taichi_first_frames(cfg, run: dict, gravity: np.ndarray, frames: int = 4) ->
             sim.step(k, gravity=np.tile(gravity[f], (k, 1)))
         worst = max(worst, float(np.abs(sim.positions() - run["starts"][f]["pos"]).max()))
     return worst
+
+
+# The look over a whole run: the board's against this many PC realisations of the config.
+LOOK_REALISATIONS = 16
+LOOK_MIN_FRAMES = 120  # 2 s: fewer frames hold too few splashes and sloshes to compare
+LOOK_SD = 3.0  # "inside the spread": within the realisations' mean +- this many sd
+
+
+def look_of_board(cfg, run: dict, gravity: np.ndarray) -> dict:
+    """The look metrics (look.py) of the board's own frames: the emulated RAM's positions and
+    velocities, the gravity its filter produced, the lit LEDs of the LED stage on them (equal
+    to the decoded frames: judge checks that)."""
+    from ...look import LookMeter
+    from ...run import led_stage
+
+    meter, stage = LookMeter.for_config(cfg, run["n"]), led_stage(cfg)
+    dt, fps = float(cfg.sim.dt), float(cfg.render.fps)
+    for f in range(min(len(run["starts"]), len(gravity))):
+        p = run["starts"][f]["pos"]
+        v = (p - run["starts"][f]["prev"]) / np.float32(dt)
+        lit = stage.frame(p, v).rgb.any(axis=2)
+        meter.add(f / fps, p, v, gravity[f], lit=lit)
+    return meter.summary()
+
+
+def look_of_pc(cfg, frames: int, realisations: int = LOOK_REALISATIONS,
+               jitter: float = 1e-4, gravity: np.ndarray | None = None) -> list[dict]:
+    """The same metrics of `taichi-pbf run` over `frames` frames, in realisations 0..K-1 (the
+    config, then starts jittered by `jitter` of the spacing, seeds scene.seed + r; one batched
+    simulation): the spread the board's run is judged against. `gravity`: (frames, 2), the
+    gravity each frame's steps get (the board's, as its filter produced it) instead of the
+    config's own source."""
+    import tempfile
+
+    from ...gravity import write_recorded
+    from ...run import Record, led_stage, record_frames
+    from ...solver import Simulation
+    from ...tune.spec import realisation
+
+    base = cfg.replace({"output.frames": frames})
+    with tempfile.TemporaryDirectory() as tmp:
+        if gravity is not None:
+            # frame f shows the state after round(f / fps / dt) steps; the steps that lead
+            # to it get frame f's gravity (as taichi_first_frames steps them)
+            to = [round(f / float(cfg.render.fps) / float(cfg.sim.dt)) for f in range(frames)]
+            per_step = np.repeat(np.asarray(gravity[:frames], np.float32),
+                                 np.diff([0, *to]), axis=0)
+            per_step = np.concatenate([per_step, np.repeat(per_step[-1:], 8, axis=0)])
+            write_recorded(Path(tmp) / "gravity.csv", per_step)
+            base = base.replace({"gravity.source": "recorded",
+                                 "gravity.recorded": str(Path(tmp) / "gravity.csv")})
+        cfgs = [realisation(base, r, jitter) for r in range(realisations)]
+        records = [Record(c, led_stage(c), None, False, look=True) for c in cfgs]
+        clock = dict.fromkeys(("simulate", "readback", "leds"), 0.0)
+        record_frames(cfgs, Simulation(cfgs), records, clock)
+    return [r.look.summary() for r in records]
+
+
+def look_spread(board: dict, pc: list[dict], sd: float = LOOK_SD) -> dict:
+    """Per numeric metric: the board's value, the PC realisations' mean, sd, min and max, and
+    whether the board's value is inside mean +- sd x sd; the regime must be one the PC gave."""
+    from ...look import NUMERIC
+
+    rows = {}
+    for key in NUMERIC:
+        vals = np.array([r[key] for r in pc if r.get(key) is not None], np.float64)
+        v = board.get(key)
+        if v is None or not len(vals):
+            continue
+        mean, dev = float(vals.mean()), float(vals.std(ddof=1)) if len(vals) > 1 else 0.0
+        rows[key] = {"board": float(v), "mean": mean, "sd": dev, "min": float(vals.min()),
+                     "max": float(vals.max()), "inside": abs(v - mean) <= sd * dev + 1e-12}
+    regimes = sorted({r["regime"] for r in pc})
+    return {"metrics": rows, "regime": board.get("regime"), "pc_regimes": regimes,
+            "regime_inside": board.get("regime") in regimes, "realisations": len(pc),
+            "sd": sd, "inside": all(r["inside"] for r in rows.values())
+            and board.get("regime") in regimes}
 
 
 def summary(run: dict, res: dict) -> str:
@@ -322,6 +406,13 @@ def summary(run: dict, res: dict) -> str:
     if "taichi_dx" in res:
         parts.append(f"first frames vs taichi-pbf run: max dx {res['taichi_dx']:.2e} (tolerance "
                      f"{res['taichi_tol']:g})")
+    if "look" in res:
+        lk = res["look"]
+        out = [k for k, r in lk["metrics"].items() if not r["inside"]]
+        parts.append(f"look over the run vs {lk['realisations']} PC realisations: "
+                     + ("inside the spread" if lk["inside"] else
+                        "OUTSIDE the spread: " + ", ".join(out or ["regime"]))
+                     + f" (regime {lk['regime']})")
     parts.append(f"{run['time_s']:.3f} s emulated in {run['wall_s']:.1f} s")
     return "; ".join(parts)
 
@@ -341,7 +432,7 @@ def report(folder: Path, runs: list[tuple[dict, dict]]) -> None:
                      "stage_identical": (res.get("stage_frames", 0)
                                          - len(res.get("stage_mismatch", [])))
                      if "stage_frames" in res else None,
-                     "taichi_dx": res.get("taichi_dx"),
+                     "taichi_dx": res.get("taichi_dx"), "look": res.get("look"),
                      "worst_frame_cycles": st["worst_cycles"],
                      "mean_frame_cycles": st["total_cycles"] / max(st["frames"], 1),
                      "emulated_s": run["time_s"], "wall_s": run["wall_s"],
@@ -361,6 +452,18 @@ def report(folder: Path, runs: list[tuple[dict, dict]]) -> None:
     for r in rows:
         for line in r["lines"]:
             md.append(f"- {r['board']} {r['fault']}: {line}")
+    for r in rows:
+        if r["look"]:
+            lk = r["look"]
+            md += ["", f"**The look over the run** ({r['board']}): the board's frames against "
+                   f"{lk['realisations']} realisations of `taichi-pbf run` (inside: within the "
+                   f"mean +- {lk['sd']:g} sd); regime {lk['regime']} (PC: "
+                   f"{', '.join(lk['pc_regimes'])})", "",
+                   "| metric | board | PC mean | sd | min | max | inside |",
+                   "| --- | --- | --- | --- | --- | --- | --- |"]
+            md += [f"| {k} | {m['board']:.4g} | {m['mean']:.4g} | {m['sd']:.3g} | "
+                   f"{m['min']:.4g} | {m['max']:.4g} | {'yes' if m['inside'] else 'no'} |"
+                   for k, m in lk["metrics"].items()]
     write_text(folder / "emulate.md", "\n".join(md) + "\n")
 
 
