@@ -380,6 +380,42 @@ def test_held_at_a_quantile_counts_whole_realisations():
     assert statistic([1.0, 5.0, 2.0], {"stat": "median", "goal": "min"}) == 2.0
 
 
+def test_a_margin_needs_the_realisations_mean_that_many_sd_inside_the_bound():
+    from taichi_pbf.tune.study import held_at
+
+    # surface_noise <= 8 measured 6, 7, 6, 7 (constraint values metric - bound): every one
+    # holds, mean 6.5, sd 0.577; 2 sd inside the bound (7.65 <= 8) holds, 3 sd (8.23) not.
+    v = [-2.0, -1.0, -2.0, -1.0]
+    assert held_at(v, 1.0) == -1.0
+    assert held_at(v, 1.0, 2.0) == pytest.approx(-1.5 + 2 * np.std(v, ddof=1))
+    assert held_at(v, 1.0, 2.0) < 0 < held_at(v, 1.0, 3.0)
+    # A realisation that breaks the bound still breaks it, whatever the margin.
+    assert held_at([-5.0, -5.0, -5.0, 0.5], 1.0, 0.1) == 0.5
+    spec = load_tune_spec({**SPEC, "constraints": [
+        {"metric": "surface_noise", "max": 8.0, "margin_sd": 2.5}]})
+    assert spec.constraints[0]["margin_sd"] == 2.5
+    with pytest.raises(ConfigError, match=r"constraints\[0\]\.margin_sd: -1"):
+        load_tune_spec({**SPEC, "constraints": [
+            {"metric": "surface_noise", "max": 8.0, "margin_sd": -1}]})
+
+
+def test_a_front_of_one_is_filled_from_the_next_fronts_for_the_check():
+    from types import SimpleNamespace
+
+    from taichi_pbf.tune.report import _layers
+
+    spec = load_tune_spec({**SPEC, "objectives": [
+        {"metric": "splash_rate", "goal": "max"}, {"metric": "led_splash", "goal": "max"}]})
+    done = SimpleNamespace(name="COMPLETE")
+    pts = {0: (5, 0.3), 1: (4, 0.2), 2: (3, 0.25), 3: (2, 0.1), 4: (1, 0.05)}
+    trials = [SimpleNamespace(number=n, values=list(v), state=done, user_attrs={})
+              for n, v in pts.items()]
+    # Trial 0 dominates all: the front is [0]; then [1, 2], then [3], then [4].
+    assert [t.number for t in _layers(spec, trials, 1)] == [0]
+    assert [t.number for t in _layers(spec, trials, 3)] == [0, 1, 2]
+    assert [t.number for t in _layers(spec, trials, 4)] == [0, 1, 2, 3]
+
+
 class _FakeExecutor:
     """Records what a batch hands the executor; each realisation k of a call measures
     splash_rate k and surface_noise 5 + k."""

@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import io
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -109,7 +110,7 @@ def write_report(result, study, check) -> None:
                         key=lambda t: (sign * t.values[0], t.number))
         shown = ranked[:spec.front["count"]]
     else:
-        shown = _shown(spec, front, first)
+        shown = _shown(spec, _layers(spec, trials, spec.front["count"]), first)
     t_check = time.perf_counter()
     checked = check(shown)
     result.checked = checked
@@ -141,7 +142,8 @@ def choose_checked(spec: TuneSpec, shown: list, first, checked: dict):
     if not checked:
         return first
     ok = [t for t in shown if checked.get(t.number) and
-          checked[t.number]["held"] == checked[t.number]["of"]]
+          checked[t.number]["held"] == checked[t.number]["of"]
+          and not checked[t.number].get("margin_short")]
     if not ok:
         return first
     if len(spec.objectives) > 1:
@@ -336,8 +338,10 @@ def _importances(out, spec, study) -> list[str]:
     for i, o in enumerate(spec.objectives):
         try:
             sign = -1.0 if o["goal"] == "max" else 1.0  # the evaluator ranks for low targets
-            imp = optuna.importance.get_param_importances(
-                study, target=lambda t, i=i, sign=sign: sign * t.values[i])
+            with warnings.catch_warnings():  # its reminder of the low-target rule, heeded above
+                warnings.simplefilter("ignore", UserWarning)
+                imp = optuna.importance.get_param_importances(
+                    study, target=lambda t, i=i, sign=sign: sign * t.values[i])
         except (ValueError, RuntimeError, ZeroDivisionError):
             return []
         rows.append((objective_name(o), imp))
@@ -356,12 +360,24 @@ def _importances(out, spec, study) -> list[str]:
     return ["importances.png", "importances.json"]
 
 
-def _shown(spec, front, chosen) -> list:
-    """The front's trials given previews and best/*.yaml: the chosen one first, then the rest
-    by the first objective, at most front.count."""
+def _layers(spec, trials, count: int) -> list:
+    """The front, then the front of the feasible trials left, and so on, each by the first
+    objective, until `count` trials: a front of one or two still leaves the check candidates
+    to choose from."""
     sign = -1 if spec.objectives[0]["goal"] == "max" else 1
-    rest = sorted((t for t in front if chosen is None or t.number != chosen.number),
-                  key=lambda t: (sign * t.values[0], t.number))
+    left, out = [t for t in trials if feasible(t)], []
+    while left and len(out) < count:
+        layer = pareto(spec, left) or left
+        out += sorted(layer, key=lambda t: (sign * t.values[0], t.number))
+        taken = {t.number for t in layer}
+        left = [t for t in left if t.number not in taken]
+    return out
+
+
+def _shown(spec, candidates, chosen) -> list:
+    """The trials given previews and best/*.yaml: the chosen one first, then the candidates
+    in their order (_layers), at most front.count."""
+    rest = [t for t in candidates if chosen is None or t.number != chosen.number]
     return ([chosen] if chosen is not None else []) + rest[:spec.front["count"] - 1
                                                            + (chosen is None)]
 
@@ -479,6 +495,9 @@ def _write_md(out, spec, result, trials, front, shown, chosen, checked=None, fil
             lines.append(f"- subject to `{objective_name(x)}` {rng}")
         if x["quantile"] < 1:
             lines[-1] += f" in at least {x['quantile']:g} of the realisations"
+        if x["margin_sd"] > 0:
+            lines[-1] += (f", with the realisations' mean {x['margin_sd']:g} sd inside the "
+                          "bound")
     lines.append("- searching " + ", ".join(f"`{s.key}` {_space_text(s)}" for s in spec.space))
     lines += ["", "## The Pareto front" if len(names) > 1 else "## The best trials", ""]
     lines.append("![Pareto front](pareto.png)" if len(names) > 1 else "![trials](pareto.png)")
@@ -508,6 +527,10 @@ def _write_md(out, spec, result, trials, front, shown, chosen, checked=None, fil
                      "loosen a constraint (trials.csv shows how far each trial missed).")
     else:
         why = ("the best feasible trial" if len(names) == 1 else
+               "of the shown trials that held every constraint in the check below, the one "
+               "nearest the ideal point once each objective is scaled to [0, 1] over them (no "
+               "objective favoured)" if checked and chosen.number in checked
+               and checked[chosen.number]["held"] == checked[chosen.number]["of"] else
                "the trial of the front nearest the ideal point once each objective is scaled "
                "to [0, 1] over the front (no objective favoured)")
         vals = trial_values(spec, chosen.params)
@@ -518,7 +541,8 @@ def _write_md(out, spec, result, trials, front, shown, chosen, checked=None, fil
         lines.append("    taichi-pbf run best.yaml          # its run folder: GIFs, LEDs, metrics")
         lines.append("    taichi-pbf firmware best.yaml --out fw && make -C fw test")
         lines.append("")
-        which = "the front's" if len(names) > 1 else "the best feasible"
+        which = ("the front's, then the next fronts'" if len(names) > 1 else
+                 "the best feasible")
         lines.append(f"Each trial shown ({len(shown)}: {which}) has its config in "
                      "`best/trial-NNNN.yaml` and its run folder with previews in "
                      "`front/trial-NNNN/`; `front/contact.png` shows them side by side.")
@@ -552,7 +576,8 @@ def _check_md(spec, shown, chosen, checked) -> list[str]:
              f"again in {reps} realisations the search never saw (seeds "
              f"{spec.check['seed'] + 1}..{spec.check['seed'] + reps}, jitter "
              f"{spec.check['jitter']:g} of the spacing; `check.json`). best.yaml is the best "
-             "shown trial that held every constraint in all of them.", "",
+             "shown trial that held every constraint in all of them, and every margin "
+             "(margin_sd) over all its realisations, its own and the check's.", "",
              "| trial | " + " | ".join(f"{n}: trial / check / all (mean ± sd)" for n in names)
              + " | constraints held in the check |", "|---|" + "---|" * len(names) + "---|"]
     for t in shown:
@@ -570,12 +595,15 @@ def _check_md(spec, shown, chosen, checked) -> list[str]:
         star = " ★" if chosen is not None and t.number == chosen.number else ""
         held = f"{c['held']} of {c['of']}" + (f" (broke {', '.join(c['broken'])})"
                                               if c["broken"] else "")
+        if c.get("margin_short"):
+            held += f"; margin short over all: {', '.join(c['margin_short'])}"
         lines.append(f"| {t.number}{star} | " + " | ".join(cells) + f" | {held} |")
     c = checked.get(chosen.number) if chosen is not None else None
-    if c and c["held"] < c["of"]:
+    if c and (c["held"] < c["of"] or c.get("margin_short")):
         lines += ["", f"**Flag:** the chosen trial {chosen.number} breaks "
-                      f"{', '.join(c['broken'])} in {c['of'] - c['held']} of its {c['of']} "
-                      "fresh realisations, and no shown trial held in all of them: its "
+                      f"{', '.join(c['broken'] + c.get('margin_short', [])) or 'nothing'} "
+                      f"in {c['of'] - c['held']} of its {c['of']} fresh realisations (or "
+                      "misses a margin over all of them), and no shown trial held: its "
                       "constraints hold in some draws only. Tighten the constraint, raise "
                       "realisations.count, or widen front.count."]
     return lines

@@ -51,6 +51,11 @@ CONSTRAINT = Section("constraint", "A trial is feasible when every constraint ho
     Param("quantile", "float", 1.0, "Feasible when the constraint holds in at least this "
           "share of the trial's realisations (rounded up to whole realisations; 1: in every "
           "one)", "", lo=0.01, hi=1.0),
+    Param("margin_sd", "float", 0.0, "Also feasible only when the realisations' mean stays "
+          "this many of their standard deviations inside the bound (mean + margin_sd sd <= "
+          "max, mean - margin_sd sd >= min): a trial that holds in its own realisations by "
+          "luck does not pass; 2.5 leaves about 1 fresh start in 160 outside a normal spread",
+          "sd", lo=0.0, hi=10.0),
 ))
 REALISATIONS = Section("realisations", "Every trial runs in `count` realisations, one batched "
                        "simulation: the config itself and count - 1 starts jittered with seeds "

@@ -554,13 +554,13 @@ def check_realisations(spec: TuneSpec, shown) -> dict:
     got: dict = {t.number: [] for t in shown}
     for n, cfg, o in zip(owner, cfgs, outcomes, strict=True):
         if o["status"] != "done":
-            got[n].append(([None] * len(spec.objectives), ["failed: " + o["error"]]))
+            got[n].append(([None] * len(spec.objectives), ["failed: " + o["error"]], None))
             continue
         m = dict(o["summary"]) | {"firmware": firmware_costs(spec, cfg)}
         vals = [metric_value(m, x["metric"], x["board"]) for x in spec.objectives]
         held = constraint_values(spec, m)
         broke = [objective_name(c) for c, v in zip(spec.constraints, held, strict=True) if v > 0]
-        got[n].append(([v if finite(v) else None for v in vals], broke))
+        got[n].append(([v if finite(v) else None for v in vals], broke, held))
     out = {}
     for t in shown:
         rows = got[t.number]
@@ -568,15 +568,23 @@ def check_realisations(spec: TuneSpec, shown) -> dict:
         stats = []
         for i, o in enumerate(spec.objectives):
             mine = [x[i] if x else None for x in own]
-            theirs = [v[i] for v, _ in rows]
+            theirs = [v[i] for v, _, _ in rows]
             xs = [v for v in mine + theirs if v is not None]
             stats.append({"trial": mine, "values": theirs,
                           "all": statistic(xs, o) if xs else None,
                           "mean": float(np.mean(xs)) if xs else None,
                           "sd": float(np.std(xs, ddof=1)) if len(xs) > 1 else None})
-        broke = sorted({b for _, bs in rows for b in bs})
-        out[t.number] = {"objectives": stats, "held": sum(not bs for _, bs in rows),
-                         "of": len(rows), "broken": broke,
+        broke = sorted({b for _, bs, _ in rows for b in bs})
+        # A margin (constraint.margin_sd) judged again over all the trial's realisations,
+        # its own and the check's: twice as many draws estimate the spread better.
+        own_c = [r.get("constraints") for r in t.user_attrs.get(REALISATIONS_KEY, [])]
+        short = []
+        for i, c in enumerate(spec.constraints):
+            xs = [x[i] for x in own_c if x] + [h[i] for _, _, h in rows if h]
+            if c["margin_sd"] > 0 and len(xs) > 1 and held_at(xs, 1.0, c["margin_sd"]) > 0:
+                short.append(objective_name(c))
+        out[t.number] = {"objectives": stats, "held": sum(not bs for _, bs, _ in rows),
+                         "of": len(rows), "broken": broke, "margin_short": short,
                          "seeds": [spec.check["seed"] + r for r in range(1, reps + 1)]}
     return out
 
@@ -591,11 +599,16 @@ def statistic(values: list[float], objective: dict) -> float:
     return float(xs.mean())
 
 
-def held_at(values: list[float], quantile: float) -> float:
+def held_at(values: list[float], quantile: float, margin_sd: float = 0.0) -> float:
     """A constraint's value over realisations (<= 0: holds): the n-th least of the
-    realisations' values, n = needed(quantile, k), so it holds when it holds in n of them."""
+    realisations' values, n = needed(quantile, k), so it holds when it holds in n of them;
+    with `margin_sd`, at least their mean + margin_sd standard deviations (a constraint's
+    value is the metric's excess over its bound, so this is the margin on the metric)."""
     xs = sorted(values)
-    return float(xs[needed(quantile, len(xs)) - 1])
+    held = float(xs[needed(quantile, len(xs)) - 1])
+    if margin_sd > 0 and len(xs) > 1:
+        held = max(held, float(np.mean(xs) + margin_sd * np.std(xs, ddof=1)))
+    return held
 
 
 def default_out(spec: TuneSpec) -> Path:
@@ -892,7 +905,7 @@ def _tell(spec, study, number, cfg, fw, outcomes):
                                     "(docs/metrics.md says when each metric is measured)")
         study.tell(number, state=optuna.trial.TrialState.FAIL)
         return
-    held = [held_at([row["constraints"][i] for row in reals], c["quantile"])
+    held = [held_at([row["constraints"][i] for row in reals], c["quantile"], c["margin_sd"])
             for i, c in enumerate(spec.constraints)]
     storage.set_trial_user_attr(tid, CONSTRAINTS_KEY, held)
     if held:  # what the samplers read as the trial's constraints (<= 0: holds), in one write
