@@ -137,7 +137,7 @@ def test_wasm_matches_the_host_build_for_600_frames(built):
 
 def test_wasm_agrees_with_the_taichi_run(built):
     """The module against Taichi, by the firmware's own yardsticks: the golden run (gentle
-    start, pulled down and to the left) within golden_tolerance at every check with the golden
+    start, pulled down and to the left) within the golden tolerance at every check with the golden
     frames' bytes exact; and the first frames of `taichi-pbf run`'s own scene under the config's
     constant down (what the board shows before its first IMU reading) within the board test's
     tolerances."""
@@ -156,7 +156,7 @@ def test_wasm_agrees_with_the_taichi_run(built):
             m.call("web_step", *(float(v) for v in gv["gravity"][s - 1]))
         if s in gv["check_steps"]:
             err = np.abs(m.positions() - gv["positions"][check]).max()
-            assert err <= G.golden_tolerance(s), (s, err)
+            assert err <= gv["tolerance"][check], (s, err)
             check += 1
         if s in gv["frame_steps"]:
             m.call("web_led_now")

@@ -19,14 +19,23 @@ WIRE_TOL = 1e-5  # positions this close must give the same wire bytes (bar round
 # without the viscous decay is 7e-5 off after 5 steps and 3.4e-4 after 12, without the
 # coincident-pair rule 0.1 after one.
 TOL_5, TOL_12 = 2e-5, 5e-5
+# A config more sensitive to rounding than the patch gets more: DRIFT_FACTOR times the Taichi
+# run's own one-ulp start drift (the same run from the start moved by one ulp per coordinate)
+# at that step. configs/patch_256.yaml after 12 steps: C 5.2e-5 (strict math 6.3e-5) off the
+# Taichi run, whose one-ulp drift is 5.7e-5 (4.9e-5): the two solvers are as close as rounding
+# lets one solver be to itself, and a fixed 5e-5 failed on one CPU and not another. The patch:
+# 1.1e-5 off, drift 2.9e-5 (ratio 0.4; patch_256's 0.9-1.3, so 3 leaves a margin of 2.3).
+# The C without the viscous decay is 3.4e-4 off after 12 steps: still caught.
+DRIFT_FACTOR = 3.0
 # The golden run pulls the fluid down and to the left (the config's gravity.magnitude at this
 # angle), so it flows from the first step on and the viscous decay moves it measurably.
 GOLDEN_ANGLE = -120.0
 
 
-def golden_tolerance(step: int) -> float:
-    """Allowed max |x_C - x_Taichi| after `step` steps."""
-    return TOL_5 if step <= 5 else TOL_12
+def golden_tolerance(step: int, drift: float = 0.0) -> float:
+    """Allowed max |x_C - x_Taichi| after `step` steps, for a run whose one-ulp start drift
+    at that step is `drift` (golden_vectors measures it)."""
+    return max(TOL_5 if step <= 5 else TOL_12, DRIFT_FACTOR * drift)
 
 
 RULE_FRAMES = 300
@@ -105,24 +114,28 @@ def golden_vectors(cfg: Config, steps: int = GOLDEN_STEPS, start: np.ndarray | N
     from ..solver import Simulation
 
     start = golden_start(cfg) if start is None else np.asarray(start, np.float32)
-    sim = Simulation(cfg)
+    sim, nudged = Simulation(cfg), Simulation(cfg)
     sim.set_state(start, np.zeros_like(start))
+    nudged.set_state(np.nextafter(start, np.float32(np.inf)), np.zeros_like(start))
     if gravity is None:
         gravity = golden_gravity(cfg, steps)
     gravity = np.asarray(gravity, np.float32).reshape(steps, 2)
     fsteps = frame_steps(cfg, steps)
     checks = sorted({1, 5, 10, steps} & set(range(1, steps + 1)) | {s for s in fsteps if s > 0})
     stage = led_stage(cfg)
-    xy, wire = [], []
+    xy, wire, drift = [], [], []
     for s in range(steps + 1):
         if s > 0:
             sim.step(1, gravity=gravity[s - 1:s])
+            nudged.step(1, gravity=gravity[s - 1:s])
         if s in checks:
             xy.append(sim.positions())
+            drift.append(float(np.abs(sim.positions() - nudged.positions()).max()))
         if s in fsteps:
             wire.append(stage.frame(sim.positions(), sim.velocities()).wire.copy())
     return {"start": start, "gravity": gravity, "check_steps": checks,
-            "positions": np.stack(xy), "frame_steps": fsteps, "wire": np.stack(wire)}
+            "positions": np.stack(xy), "frame_steps": fsteps, "wire": np.stack(wire),
+            "tolerance": [golden_tolerance(c, d) for c, d in zip(checks, drift, strict=True)]}
 
 
 def level_lipschitz(cfg: Config) -> float:
@@ -178,7 +191,8 @@ def golden_header(cfg: Config, golden: dict) -> str:
         f"static const int GOLDEN_CHECK_STEP[GOLDEN_CHECKS] = {_int_list(checks)};",
         "/* Allowed max |x_C - x_Taichi| at each check. */",
         "static const double GOLDEN_CHECK_TOL[GOLDEN_CHECKS] = {"
-        + ", ".join(f64(golden_tolerance(c)) for c in checks) + "};",
+        + ", ".join(f64(t) for t in golden.get("tolerance")
+                    or [golden_tolerance(c) for c in checks]) + "};",
         f"static const pbf_vec2 GOLDEN_XY[GOLDEN_CHECKS][{n}] = {{",
         ",\n".join(_vec_list(p) for p in golden["positions"]),
         "};",
