@@ -1,37 +1,48 @@
-# taichi-pbf tune tune_splash: trial 195 (splash_rate 18.77)
-#   sim.tensile_k: 0.0171871
-#   sim.tensile_dq: 0.296179
-#   sim.tensile_n: 6
-#   sim.iterations: 2
-#   sim.h: 0.831722
-#   sim.restitution: 0.434535
-#   sim.xsph: 0.045947
-#   sim.vorticity: 3.93975
-#   sim.reynolds: 58.6162
+# The patch, a little more splashy: `taichi-pbf tune configs/tune_splash.yaml` (2026-12-25,
+# study seed 0, TPE, 96 trials in batches of 16). Every trial ran the patch's whole 7 s tilt
+# script (420 frames, dt 0.01) in K = 8 realisations with common random numbers: the config
+# itself and starts jittered by 1e-4 of the spacing with seeds 1..7, the same for every
+# trial. Objective: splash_rate, mean over the 8. Constraints in all 8 (quantile 1): liquid,
+# squish <= 0.03, surface_noise <= 8, runtime >= 1 h, frame cost <= 13.3 ms on the F401.
+# Chosen from the 8 best after 8 more realisations each (seeds 1001..1008, all held).
+# Checked on 10 starts the study never saw (seeds 9001..9010; docs/tune.md):
+#   taichi-pbf tune check configs/patch_splash.yaml --against configs/patch.yaml \
+#       --tune configs/tune_splash.yaml --draws 10 --seed 9000
+# taichi-pbf tune tune_splash: trial 85 (splash_rate mean 5.019 over 8 realisations: this config and seeds 1..7, jitter 0.0001)
+#   sim.tensile_k: 1.50117e-06
+#   sim.tensile_dq: 0.213026
+#   sim.tensile_n: 3
+#   sim.h: 0.852182
+#   sim.restitution: 0.338351
+#   sim.xsph: 0.00935695
+#   sim.vorticity: 0
+#   sim.reynolds: 73.2946
 # run it: taichi-pbf run THIS.yaml; put it on the patch: taichi-pbf firmware THIS.yaml --out fw
-# (copied from runs/tune_splash/best.yaml as it is: its trial ran the patch's whole 7 s script, 420 frames)
+# (best.yaml of that tune, as it is)
 sim:
   arch: cpu
   box:
   - 8.0
   - 8.0
-  h: 0.83172170387809
+  h: 0.8521817810290406
   mass: 0.25
   rest_density: 1.0
   dt: 0.01
   iterations: 2
   clamp: -0.005
   eps: 1.0e-06
-  tensile_k: 0.017187080258237716
-  tensile_n: 6
-  tensile_dq: 0.2961793966159051
-  restitution: 0.4345351386401486
-  xsph: 0.04594702053092719
-  vorticity: 3.9397450197642643
+  tensile_k: 1.5011698745591873e-06
+  tensile_n: 3
+  tensile_dq: 0.21302627656099207
+  restitution: 0.3383505807639006
+  xsph: 0.009356954182429288
+  vorticity: 0.0
   wall_density: false
   max_speed: 0.0
-  reynolds: 58.61620212130875
+  reynolds: 73.29459850467933
   skin: 0.2
+  skin_adapt: true
+  constants: folded
 scene:
   blocks:
   - origin:
@@ -153,6 +164,7 @@ output:
   dir: ''
   particles: false
   leds: true
+  look: true
 firmware:
   board: blackpill-f401
   i2c_scl: ''

@@ -4,10 +4,11 @@
 #   taichi-pbf tune configs/tune_splash.yaml       # -> runs/tune_splash/ (docs/tune.md)
 #   taichi-pbf tune report runs/tune_splash         # the report again, from the folder alone
 # Every trial runs the patch's whole 7 s tilt script (420 frames, the base's output.frames) at
-# the patch's own time step (0.01 s), in 4 realisations at once (one batched simulation): the
-# config itself and starts jittered by 1e-4 of the spacing with seeds 1, 2, 3, the same for
-# every trial. The objective is the mean splash rate over the 4; every constraint must hold in
-# all 4 (quantile 1). The solver is chaotic: one realisation's figures are one draw.
+# the patch's own time step (0.01 s), in 8 realisations at once (one batched simulation): the
+# config itself and starts jittered by 1e-4 of the spacing with seeds 1..7, the same for
+# every trial. The objective is the mean splash rate over the 8; every constraint must hold in
+# all 8 (quantile 1). The solver is chaotic: one realisation's figures are one draw. With 4
+# realisations the chosen trial broke a bound in 2 of 10 fresh starts (docs/tune.md).
 # The splash the wearer sees (led_splash, on the LED view) is checked, not constrained: two
 # first studies that required led_splash >= 0.4 in every realisation found no such trial
 # within the other bounds (docs/tune.md); `taichi-pbf tune check` compares it with the patch's.
@@ -35,11 +36,11 @@ constraints:                               # each in every realisation (quantile
   - {metric: squish, max: 0.03}
   - {metric: surface_noise, max: 8.0}     # smooth: the default patch measures 5.1-6.2 here
   - {metric: runtime_h, min: 1.0}
-realisations: {count: 4, seed: 0, jitter: 1.0e-4}
+realisations: {count: 8, seed: 0, jitter: 1.0e-4}
 sampler: auto
 seed: 0
-trials: 64
-batch_size: 16                             # 16 trials x 4 realisations: 64 simulations a batch
+trials: 96
+batch_size: 16                             # 16 trials x 8 realisations: 128 simulations a batch
 front: {count: 8, height: 96}
 contact: {size: 96, frames: 45}
-check: {replicas: 4, seed: 1000, jitter: 1.0e-4}   # the shown trials on seeds 1001..1004
+check: {replicas: 8, seed: 1000, jitter: 1.0e-4}   # the shown trials on seeds 1001..1008
