@@ -6,7 +6,7 @@
 
 Three measurements:
 
-- **wall**: the run as a subprocess, process start to exit, median of 3 with a warm Taichi
+- **wall**: the run as a subprocess, process start to exit, median of 5 with a warm Taichi
   offline cache (one untimed run first), and once with a cold cache (TI_OFFLINE_CACHE_FILE_PATH
   pointed at an empty temporary folder: Taichi 1.7.4 reads every ti.init option from a TI_<OPTION>
   variable, and runtime.init passes no path of its own).
@@ -146,7 +146,7 @@ def _draw(views, pos, vel, index, t, led, gravity):
 
 
 # ---------------------------------------------------------------------------------- wall time
-def wall_times(code: Path, repeats: int = 3) -> dict:
+def wall_times(code: Path, repeats: int = 5) -> dict:
     """The default run as a subprocess: cold cache once, then warm (median of `repeats`)."""
     def once(env, out):
         t = time.perf_counter()
@@ -240,7 +240,7 @@ def markdown(rec: dict) -> str:
         lines += ["**Wall time** of the default run, process start to exit:", "",
                   "| offline cache | " + ("before | " if before else "") + "after | target |",
                   "| --- |" + (" --- |" if before else "") + " --- | --- |",
-                  "| warm (median of 3) | " + (w(before, "warm_s") + " | " if before else "")
+                  "| warm (median of 5) | " + (w(before, "warm_s") + " | " if before else "")
                   + w(after, "warm_s") + " | <= 2.0 s |",
                   "| cold (empty TI_OFFLINE_CACHE_FILE_PATH) | "
                   + (w(before, "cold_s") + " | " if before else "") + w(after, "cold_s")
