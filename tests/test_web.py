@@ -175,8 +175,8 @@ def test_wasm_agrees_with_the_taichi_run(built):
         err = float(np.abs(xy - be["positions"][f]).max())
         if f == 0:
             assert err == 0.0
-        if s <= G.BE_POS_STEPS:
-            assert err <= G.BE_POS_TOL, (f, err)
+        if s <= be["pos_check"][0]:
+            assert err <= be["pos_check"][1], (f, err)
         own_wire = own.frame(xy.copy()).wire
         if err <= G.BE_COMPARE_TOL:
             compared += 1

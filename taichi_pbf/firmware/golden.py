@@ -221,6 +221,37 @@ def golden_header(cfg: Config, golden: dict) -> str:
 
 BE_POS_STEPS, BE_POS_TOL, BE_COMPARE_TOL = 5, 5e-3, 3e-4
 
+
+def first_frames_check(cfg: Config, down: np.ndarray | None = None) -> tuple[int, float]:
+    """(steps, tolerance): the first frames of a board (or its C anywhere) are judged against
+    the Taichi run while their steps are at most `steps`, within `tolerance`. How far the
+    Taichi run itself moves when its start moves by one ulp per coordinate (under `down`,
+    default the config's constant down) sets both: at each step k <= BE_POS_STEPS the
+    tolerance is BE_POS_TOL or DRIFT_FACTOR times that drift, whichever is more, and the
+    frames are judged up to the last step where that is still within a tenth of h (beyond,
+    rounding alone moves the run further: a comparison of chaos). The patch drifts 3.2e-3 by
+    step 5 (judged to step 5 within 9.7e-3); configs/patch_splash.yaml's start is explosive
+    (5.2e-4 by step 3, 4.4e-2 by step 5: judged to step 4)."""
+    from ..gravity import direction
+    from ..solver import Simulation
+
+    if down is None:
+        down = direction(cfg.gravity.angle) * float(cfg.gravity.magnitude)
+    g = np.asarray(down, np.float32).reshape(1, 2)
+    ref, nudged = Simulation(cfg), Simulation(cfg)
+    nudged.set_state(np.nextafter(nudged.positions(), np.float32(np.inf)), nudged.velocities())
+    steps, tol = 1, BE_POS_TOL
+    for k in range(1, BE_POS_STEPS + 1):
+        ref.step(1, gravity=g)
+        nudged.step(1, gravity=g)
+        drift = float(np.abs(ref.positions() - nudged.positions()).max())
+        allowed = max(BE_POS_TOL, DRIFT_FACTOR * drift)
+        if k > 1 and allowed > 0.1 * float(cfg.sim.h):
+            break
+        steps, tol = k, allowed
+    return steps, tol
+
+
 def board_expect_vectors(cfg: Config, frames: int | None = None) -> dict:
     """A Taichi run as `taichi-pbf run` makes it (the config's scene, frames by its rule) under
     the constant gravity the board falls back to without an IMU (gravity.angle and
@@ -242,7 +273,7 @@ def board_expect_vectors(cfg: Config, frames: int | None = None) -> dict:
         xy.append(sim.positions())
         wire.append(stage.frame(sim.positions(), sim.velocities()).wire.copy())
     return {"frame_steps": fsteps, "positions": np.stack(xy), "wire": np.stack(wire),
-            "gravity": down}
+            "gravity": down, "pos_check": first_frames_check(cfg, down)}
 
 
 def board_expect_header(cfg: Config, expect: dict) -> str:
@@ -261,7 +292,10 @@ def board_expect_header(cfg: Config, expect: dict) -> str:
         "   many or too few, or another gravity, is 1e-2 off at the first frame already); the",
         "   wire bytes of the frames within BE_COMPARE_TOL, a differing byte excused where its",
         "   channel is within BE_EDGE_PER_UNIT x the position difference of a rounding edge. */",
-        _define("BE_POS_STEPS", BE_POS_STEPS), _define("BE_POS_TOL", f64(BE_POS_TOL)),
+        "/* At most 5 steps and at least 5e-3: what the run's own one-ulp start drift allows",
+        "   (first_frames_check in taichi_pbf/firmware/golden.py). */",
+        _define("BE_POS_STEPS", expect.get("pos_check", (BE_POS_STEPS, BE_POS_TOL))[0]),
+        _define("BE_POS_TOL", f64(expect.get("pos_check", (BE_POS_STEPS, BE_POS_TOL))[1])),
         _define("BE_COMPARE_TOL", f64(BE_COMPARE_TOL)),
         _define("BE_EDGE_PER_UNIT", f64(channel_slope(cfg) * level_lipschitz(cfg))),
         _define("BE_GRAVITY_X", f32(expect["gravity"][0])),

@@ -275,27 +275,33 @@ def judge(folder: Path, run: dict, cfg=None, first_frames: int = 4, taichi: bool
         res["stage_mismatch"] = bad
     res["imu_ok_frames"] = sum(o[2] for o in outcomes)
     if cfg is not None and taichi and "gravity" in res and len(res["gravity"]):
-        from ..golden import BE_POS_TOL
-        res["taichi_dx"] = taichi_first_frames(cfg, run, res["gravity"], first_frames)
-        res["taichi_tol"] = BE_POS_TOL
+        from ..golden import first_frames_check
+        steps, res["taichi_tol"] = first_frames_check(cfg, res["gravity"][0])
+        res["taichi_dx"] = taichi_first_frames(cfg, run, res["gravity"], first_frames, steps)
+        res["taichi_steps"] = steps
         if len(res["gravity"]) >= LOOK_MIN_FRAMES and run["stop"] == "frames done":
             frames = min(len(run["starts"]), len(res["gravity"]))
             res["look"] = look_spread(look_of_board(cfg, run, res["gravity"]),
-                                      look_of_pc(cfg, frames, gravity=res["gravity"]))
+                                      look_of_pc(cfg, frames, gravity=res["gravity"]),
+                                      fps=float(cfg.render.fps))
     return res
 
 
-def taichi_first_frames(cfg, run: dict, gravity: np.ndarray, frames: int = 4) -> float:
-    """Max |x_board - x_taichi| over the first frames whose steps are at most 5 (the golden
-    tolerance's range), the Taichi run given the gravity the firmware's filter produced."""
+def taichi_first_frames(cfg, run: dict, gravity: np.ndarray, frames: int = 4,
+                        max_steps: int | None = None) -> float:
+    """Max |x_board - x_taichi| over the first frames whose steps are at most `max_steps`
+    (default BE_POS_STEPS; golden.first_frames_check), the Taichi run given the gravity the
+    firmware's filter produced."""
     from ...solver import Simulation
     from ..golden import BE_POS_STEPS
+
+    max_steps = BE_POS_STEPS if max_steps is None else max_steps
 
     sim = Simulation(cfg)
     worst = 0.0
     for f in range(min(frames, len(run["starts"]), len(gravity))):
         s = int(round(f / cfg.render.fps / cfg.sim.dt))
-        if s > BE_POS_STEPS:
+        if s > max_steps:
             break
         k = s - sim.steps
         if k > 0:
@@ -360,11 +366,14 @@ def look_of_pc(cfg, frames: int, realisations: int = LOOK_REALISATIONS,
     return [r.look.summary() for r in records]
 
 
-def look_spread(board: dict, pc: list[dict], sd: float = LOOK_SD) -> dict:
+def look_spread(board: dict, pc: list[dict], sd: float = LOOK_SD, fps: float = 60.0) -> dict:
     """Per numeric metric: the board's value, the PC realisations' mean, sd, min and max, and
-    whether the board's value is inside mean +- sd x sd; the regime must be one the PC gave."""
+    whether the board's value is inside mean +- sd x sd, give or take the metric's own step
+    (a frame for a duration, one for a count: sloshing_s is the same in every PC run when
+    the gravity is); the regime must be one the PC gave."""
     from ...look import NUMERIC
 
+    step = {"sloshing_s": 1.0 / fps, "splash_count": 1.0}
     rows = {}
     for key in NUMERIC:
         vals = np.array([r[key] for r in pc if r.get(key) is not None], np.float64)
@@ -373,7 +382,8 @@ def look_spread(board: dict, pc: list[dict], sd: float = LOOK_SD) -> dict:
             continue
         mean, dev = float(vals.mean()), float(vals.std(ddof=1)) if len(vals) > 1 else 0.0
         rows[key] = {"board": float(v), "mean": mean, "sd": dev, "min": float(vals.min()),
-                     "max": float(vals.max()), "inside": abs(v - mean) <= sd * dev + 1e-12}
+                     "max": float(vals.max()),
+                     "inside": abs(v - mean) <= sd * dev + step.get(key, 0.0) + 1e-12}
     regimes = sorted({r["regime"] for r in pc})
     return {"metrics": rows, "regime": board.get("regime"), "pc_regimes": regimes,
             "regime_inside": board.get("regime") in regimes, "realisations": len(pc),
@@ -404,7 +414,8 @@ def summary(run: dict, res: dict) -> str:
         same = res["stage_frames"] - len(res["stage_mismatch"])
         parts.append(f"LED stage on RAM positions: {same}/{res['stage_frames']} identical")
     if "taichi_dx" in res:
-        parts.append(f"first frames vs taichi-pbf run: max dx {res['taichi_dx']:.2e} (tolerance "
+        parts.append(f"first frames (to step {res.get('taichi_steps', 5)}) vs taichi-pbf run: "
+                     f"max dx {res['taichi_dx']:.2e} (tolerance "
                      f"{res['taichi_tol']:g})")
     if "look" in res:
         lk = res["look"]
