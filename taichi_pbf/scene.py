@@ -1,10 +1,13 @@
-"""Initial particle positions from the `scene` section (numpy, float32, y-up)."""
+"""Initial particle positions from the `scene` section (numpy, float32, y-up), and the
+realisations of a scene: the same config from a starting lattice jittered by a hair."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
+
+from .config import Config
 
 
 def initial_positions(cfg) -> np.ndarray:
@@ -36,3 +39,18 @@ def _jitter(p: np.ndarray, amount: float, rng) -> np.ndarray:
     if amount > 0:
         p = p + rng.uniform(-amount, amount, size=p.shape)
     return p
+
+
+def realisation(cfg: Config, r: int, jitter: float, seed: int | None = None) -> Config:
+    """Realisation `r` of a trial's config: 0 is the config itself; r > 0 jitters the scene's
+    starting lattice by `jitter` of its spacing with seed `seed` + r (default: scene.seed + r).
+    The solver is chaotic: a change this small gives another, equally likely run of the same
+    constants."""
+    if r == 0:
+        return cfg
+    raw = cfg.to_dict()
+    scene = raw["scene"]
+    for part in scene.get("blocks", []) + scene.get("fills", []):
+        part["jitter"] = max(float(part.get("jitter") or 0.0), jitter)
+    scene["seed"] = int(scene.get("seed") or 0 if seed is None else seed) + r
+    return Config(raw, name=f"{cfg.name}-r{r}", base_dir=cfg.base_dir)

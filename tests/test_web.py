@@ -308,7 +308,7 @@ def test_page_from_file_fetches_nothing_keeps_a_strict_policy_and_gives_the_host
     tab.open(url)
     tab.wait("pbfPage.frames > 10")
     assert tab.requests == [url] and tab.errors == [] and tab.js("window.__csp") == []
-    script = tilt_script(240)
+    script = tilt_script(600)
     frames = tab.js("s => pbfPage.replay(s)", script)
     host = host_frames(built["host"], script)[:, :3 * Module(built["wasm"]).count]
     web = np.array([np.frombuffer(bytes.fromhex(h), np.uint8) for h in frames])

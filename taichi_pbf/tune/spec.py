@@ -18,6 +18,7 @@ from ..look import REGIMES
 from ..metrics import SUMMARY_METRICS, TEXT_METRICS
 from ..params import Param, Section, check_value, did_you_mean, resolve, validate_section
 from ..resources import MAX_RUNS
+from ..scene import realisation
 from ..sweep.expand import folder_safe
 from ..sweep.spec import CONTACT, SpecBuilder
 
@@ -315,21 +316,6 @@ def check_value_of(space: Space, value):
     p = resolve(SECTIONS, space.key).param
     return check_value(p, int(round(value)) if space.kind == "int" else float(value),
                        space.key)
-
-
-def realisation(cfg: Config, r: int, jitter: float, seed: int | None = None) -> Config:
-    """Realisation `r` of a trial's config: 0 is the config itself; r > 0 jitters the scene's
-    starting lattice by `jitter` of its spacing with seed `seed` + r (default: scene.seed + r).
-    The solver is chaotic: a change this small gives another, equally likely run of the same
-    constants."""
-    if r == 0:
-        return cfg
-    raw = cfg.to_dict()
-    scene = raw["scene"]
-    for part in scene.get("blocks", []) + scene.get("fills", []):
-        part["jitter"] = max(float(part.get("jitter") or 0.0), jitter)
-    scene["seed"] = int(scene.get("seed") or 0 if seed is None else seed) + r
-    return Config(raw, name=f"{cfg.name}-r{r}", base_dir=cfg.base_dir)
 
 
 def finite(v) -> bool:

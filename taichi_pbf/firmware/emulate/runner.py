@@ -344,8 +344,8 @@ def look_of_pc(cfg, frames: int, realisations: int = LOOK_REALISATIONS,
 
     from ...gravity import write_recorded
     from ...run import Record, led_stage, record_frames
+    from ...scene import realisation
     from ...solver import Simulation
-    from ...tune.spec import realisation
 
     base = cfg.replace({"output.frames": frames})
     with tempfile.TemporaryDirectory() as tmp:
