@@ -4,7 +4,8 @@
 # itself and starts jittered by 1e-4 of the spacing with seeds 1..7, the same for every
 # trial. Objective: splash_rate, mean over the 8. Constraints in all 8 (quantile 1): liquid,
 # squish <= 0.03, surface_noise <= 8, runtime >= 1 h, frame cost <= 13.3 ms on the F401.
-# Chosen from the 8 best after 8 more realisations each (seeds 1001..1008, all held).
+# Chosen: of the 8 best, run again in 8 more realisations (seeds 1001..1008), the one with the
+# most splash over all 16 among those that held every constraint in all 8 (5 did).
 # Checked on 10 starts the study never saw (seeds 9001..9010; docs/tune.md):
 #   taichi-pbf tune check configs/patch_splash.yaml --against configs/patch.yaml \
 #       --tune configs/tune_splash.yaml --draws 10 --seed 9000
