@@ -194,7 +194,7 @@ def emulate_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", default=None,
                    help="the folder's config: its gravity drives the IMU, and the LED stage and "
                    "the first frames of a Taichi run are compared too, and from 120 frames on "
-                   "the look metrics of the whole run against 16 realisations of `taichi-pbf "
+                   "the look metrics of the whole run against 32 realisations of `taichi-pbf "
                    "run` (default: the board's default down, host build only)")
     return p
 

@@ -311,7 +311,7 @@ def taichi_first_frames(cfg, run: dict, gravity: np.ndarray, frames: int = 4,
 
 
 # The look over a whole run: the board's against this many PC realisations of the config.
-LOOK_REALISATIONS = 16
+LOOK_REALISATIONS = 32  # 16 understated the splash metrics' heavy tail (docs/emulator.md)
 LOOK_MIN_FRAMES = 120  # 2 s: fewer frames hold too few splashes and sloshes to compare
 LOOK_SD = 3.0  # "inside the spread": within the realisations' mean +- this many sd
 
