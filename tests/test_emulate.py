@@ -244,3 +244,30 @@ def test_the_look_of_a_run_is_judged_against_the_spread_of_pc_realisations():
     assert res["metrics"]["squish"]["inside"]
     spray = runner.look_spread(dict(pc[0], regime="spray"), pc)
     assert not spray["inside"] and not spray["regime_inside"]
+
+
+def test_a_byte_on_a_float_rounding_edge_is_told_from_a_different_byte():
+    # The board's LED stage computes in float32, the Python one in float64: at a rounding
+    # edge the two may round a channel apart. Such a byte is one the Python stage itself gives
+    # the board's way when the positions move by one ulp; any other difference is a mismatch.
+    import numpy as np
+
+    from taichi_pbf.firmware.emulate.runner import _on_rounding_edge
+    from taichi_pbf.run import led_stage
+    from taichi_pbf.scene import initial_positions
+
+    cfg = load_config(PATCH)
+    base = initial_positions(cfg)
+    rng = np.random.default_rng(473)  # a start with a channel on an edge (found by search)
+    p = (base + rng.normal(0, 0.3, base.shape)).clip(0.01, 7.99).astype(np.float32)
+    stage = led_stage(cfg)
+    ours = bytes(stage.fork().frame(p).wire)
+    q = np.nextafter(p, np.float32(-np.inf)).astype(np.float32)
+    edge = bytes(stage.fork().frame(q).wire)
+    assert edge != ours  # one ulp moves a byte: an edge
+    assert _on_rounding_edge(stage, p, ours, edge)
+    other = bytearray(edge)
+    k = next(i for i in range(len(other)) if other[i] == ours[i])
+    other[k] = (other[k] + 40) % 256
+    assert not _on_rounding_edge(stage, p, ours, bytes(other))
+    assert stage.fork().frame(p).wire.tobytes() == ours  # fork left the stage as it was

@@ -7,6 +7,7 @@ together and keeps the per-LED state (hysteresis, temporal smoothing) between fr
 
 from __future__ import annotations
 
+import copy
 import os
 from dataclasses import dataclass
 from typing import Any
@@ -288,6 +289,14 @@ class LedStage:
                            mass=self.mass, rest_density=self.rest_density, margin=s.margin,
                            count_full=s.count_full, splat=s.splat)
         return self.orient(raw)
+
+    def fork(self) -> LedStage:
+        """A stage in this one's state (hysteresis, smoothing), to try a frame on without
+        advancing this one."""
+        twin = copy.copy(self)
+        twin._state = None if self._state is None else self._state.copy()
+        twin._prev = None if self._prev is None else np.array(self._prev, copy=True)
+        return twin
 
     def frame(self, positions, velocities=None) -> LedFrame:
         """Advance one frame: particle positions (N, 2) (and velocities for palette 'speed')."""

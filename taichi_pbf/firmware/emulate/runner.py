@@ -264,15 +264,20 @@ def judge(folder: Path, run: dict, cfg=None, first_frames: int = 4, taichi: bool
     if cfg is not None and decoded:
         from ...run import led_stage
         stage = led_stage(cfg)
-        bad = []
+        bad, edges = [], []
         k = min(len(run["starts"]), len(decoded))
         for f in range(k):
             p = run["starts"][f]["pos"]
+            before = stage.fork()  # hysteresis and smoothing carry state
             w = bytes(stage.frame(p, np.zeros_like(p)).wire)
             if w != decoded[f]:
-                bad.append(f)
+                if _on_rounding_edge(before, p, w, decoded[f]):
+                    edges.append(f)
+                else:
+                    bad.append(f)
         res["stage_frames"] = k
         res["stage_mismatch"] = bad
+        res["stage_edge_frames"] = edges
     res["imu_ok_frames"] = sum(o[2] for o in outcomes)
     if cfg is not None and taichi and "gravity" in res and len(res["gravity"]):
         from ..golden import first_frames_check
@@ -285,6 +290,21 @@ def judge(folder: Path, run: dict, cfg=None, first_frames: int = 4, taichi: bool
                                       look_of_pc(cfg, frames, gravity=res["gravity"]),
                                       fps=float(cfg.render.fps))
     return res
+
+
+def _on_rounding_edge(stage, pos: np.ndarray, ours: bytes, board: bytes) -> bool:
+    """Whether every byte in which the Python LED stage (float64) and the board's (float32)
+    differ is one that the stage itself gives the board's way when the positions move by one
+    float32 ulp: a value on a rounding edge, where the two precisions may round either way,
+    not a different computation."""
+    a, b = np.frombuffer(ours, np.uint8), np.frombuffer(board, np.uint8)
+    diff = a != b
+    nudged = []
+    for direction in (np.inf, -np.inf):
+        s = stage.fork()
+        q = np.nextafter(pos, np.float32(direction)).astype(np.float32)
+        nudged.append(np.frombuffer(bytes(s.frame(q, np.zeros_like(q)).wire), np.uint8))
+    return bool(np.all(np.any([n[diff] == b[diff] for n in nudged], axis=0)))
 
 
 def taichi_first_frames(cfg, run: dict, gravity: np.ndarray, frames: int = 4,
@@ -411,8 +431,13 @@ def summary(run: dict, res: dict) -> str:
         parts.append(f"host C build: {res['host_frames'] - len(res['host_mismatch'])}/"
                      f"{res['host_frames']} frames identical")
     if "stage_frames" in res:
-        same = res["stage_frames"] - len(res["stage_mismatch"])
-        parts.append(f"LED stage on RAM positions: {same}/{res['stage_frames']} identical")
+        same = res["stage_frames"] - len(res["stage_mismatch"]) - len(res["stage_edge_frames"])
+        parts.append(f"LED stage on RAM positions: {same}/{res['stage_frames']} identical"
+                     + (f", {len(res['stage_edge_frames'])} on a float rounding edge (a byte the "
+                        f"stage gives the board's way one ulp off)"
+                        if res["stage_edge_frames"] else "")
+                     + (f", {len(res['stage_mismatch'])} DIFFERENT" if res["stage_mismatch"]
+                        else ""))
     if "taichi_dx" in res:
         parts.append(f"first frames (to step {res.get('taichi_steps', 5)}) vs taichi-pbf run: "
                      f"max dx {res['taichi_dx']:.2e} (tolerance "
@@ -441,8 +466,10 @@ def report(folder: Path, runs: list[tuple[dict, dict]]) -> None:
                                         - len(res.get("host_mismatch", [])))
                      if "host_frames" in res else None,
                      "stage_identical": (res.get("stage_frames", 0)
-                                         - len(res.get("stage_mismatch", [])))
+                                         - len(res.get("stage_mismatch", []))
+                                         - len(res.get("stage_edge_frames", [])))
                      if "stage_frames" in res else None,
+                     "stage_edge_frames": res.get("stage_edge_frames"),
                      "taichi_dx": res.get("taichi_dx"), "look": res.get("look"),
                      "worst_frame_cycles": st["worst_cycles"],
                      "mean_frame_cycles": st["total_cycles"] / max(st["frames"], 1),
