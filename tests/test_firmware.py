@@ -209,6 +209,13 @@ def test_measured_report(tmp_path):
     assert list(n) == ["1", "2", "3", "4"] and n["1"] > n["2"] > n["3"] > n["4"] >= 128
     text = (out / "report.md").read_text()
     assert "board-test: 12 frames" in text and "| 512 |" in text and "qemu-f405" in text
+    # The image on the chip model: no rule broken, and its own frame counts agree with
+    # QEMU's (the mean within 15 %; its worst frame is the config's start, dearer than the
+    # typical worst).
+    assert "## On the chip model" in text and r["emulated_violations"] == 0
+    assert r["emulated_frames"] >= 60
+    assert abs(r["emulated_mean_frame_ms"] / r["mean_frame_ms"] - 1) < 0.15
+    assert r["emulated_worst_frame_ms"] >= r["worst_frame_ms"]
     table = json.loads((firmware.source_dir().parent / "calibration.json").read_text())["table"]
     for n_, row in table.items():
         steps = [row[str(it)] for it in firmware.TABLE_ITERATIONS]

@@ -25,6 +25,7 @@ import tempfile
 from pathlib import Path
 
 from ..config import Config
+from ..errors import ConfigError
 from ..scene import initial_positions
 from .golden import gentle_start
 from .headers import board_header, board_makefile, config_header
@@ -255,7 +256,37 @@ def measure_folder(cfg: Config, out: Path, board=None) -> dict:
     figures["board_test"] = parse_board_test(_make(out, "board-test"))
     figures["boards"] = board_sizes(cfg, out)
     figures["worst"] = worst_case(out)
+    figures["emulator"] = emulated(cfg, out)
     return figures
+
+
+EMULATED_FRAMES = 60  # a second of the config's own start on the chip model
+
+
+def emulated(cfg: Config, out: Path) -> dict:
+    """The board image on the project's emulator of its chip (blackpill-f401 / f411 only;
+    docs/emulator.md) for EMULATED_FRAMES frames of the config's gravity: rule violations,
+    frames equal to the host C build, and the frame cycles the image's own SysTick counts
+    (one cycle an instruction). {"missing": why} where it cannot run."""
+    try:
+        from .emulate import runner, svd
+    except ImportError as err:  # unicorn, pyelftools: the emulate extra
+        return {"missing": f"the emulator needs {err.name} (pip install 'taichi-pbf[emulate]')"}
+    try:
+        runner.board_of(out)
+        svd.fetch()
+    except (ConfigError, svd.SvdMissing) as err:
+        return {"missing": str(err)}
+    run = runner.emulate(out, frames=EMULATED_FRAMES, cfg=cfg, build=True)
+    res = runner.judge(out, run, cfg, taichi=False)
+    st = run["status"]
+    return {"frames": st["frames"], "decoded": len(run["decoded"]),
+            "violations": sum(run["violations"].values()),
+            "host_identical": res.get("host_frames", 0) - len(res.get("host_mismatch", [])),
+            "worst_cycles": st["worst_cycles"],
+            "mean_cycles": st["total_cycles"] / max(st["frames"], 1),
+            "sysclk_hz": run["clock"]["sysclk"], "wall_s": round(run["wall_s"], 1),
+            "summary": runner.summary(run, res)}
 
 
 def board_sizes(cfg: Config, out: Path) -> dict:

@@ -9,9 +9,11 @@ measured over the five scenarios of measure.worst_case (the config's start, a bl
 than rest, a 3 g shake, a tilt sweep through 360 degrees, resting in a corner), and
 worst_case_scenario names the one that set it; worst_case_ahead_ms is the shortest frame
 period at which the main loop, running ahead into its AHEAD_SLOTS snapshots, shows every frame
-of every scenario on time (measure.ahead_period), with the scenario that needs it. Values that
-need the toolchain are null when it was missing or `--no-measure` was given (report.md says
-which).
+of every scenario on time (measure.ahead_period), with the scenario that needs it;
+emulated_frames, emulated_violations, emulated_worst_frame_ms, emulated_mean_frame_ms are the
+image on the chip model (F401, F411: measure.emulated), its own SysTick frame counts at the
+same cycles per instruction. Values that need the toolchain (or the emulator) are null when it
+was missing or `--no-measure` was given (report.md says which).
 
 Time per frame is instructions (counted in QEMU with `-icount`) times the cycles per
 instruction of the Cortex-M4 cycle model (`cpi.py`, its worst case, stored with the cost
@@ -41,7 +43,9 @@ FPS_TARGET = 60.0
 REPORT_KEYS = ("board", "flash_bytes", "ram_bytes", "flash_limit", "ram_limit",
                "instructions_per_particle_step", "led_frame_instructions", "worst_frame_ms",
                "mean_frame_ms", "max_particles_60fps", "clock_hz", "worst_case_frame_ms",
-               "worst_case_scenario", "worst_case_ahead_ms", "worst_case_ahead_scenario")
+               "worst_case_scenario", "worst_case_ahead_ms", "worst_case_ahead_scenario",
+               "emulated_frames", "emulated_violations", "emulated_worst_frame_ms",
+               "emulated_mean_frame_ms")
 # Kept for the callers of the seed's report: the F401's clock and the CPI range the report
 # quotes (the cycle model's best and worst case).
 MCU_HZ = BOARDS["blackpill-f401"].clock_hz
@@ -117,6 +121,14 @@ def report_data(cfg: Config, board: Board, figures: dict) -> dict:
             data.update(worst_case_frame_ms=round(worst_ms(w["total"], board), 3),
                         worst_case_scenario=name, worst_case_ahead_ms=round(ahead[slow], 3),
                         worst_case_ahead_scenario=slow)
+        em = figures.get("emulator") or {}
+        if "worst_cycles" in em:
+            cpi = CPI_RANGE[1]
+            data.update(emulated_frames=em["frames"], emulated_violations=em["violations"],
+                        emulated_worst_frame_ms=round(em["worst_cycles"] * cpi
+                                                      / em["sysclk_hz"] * 1e3, 3),
+                        emulated_mean_frame_ms=round(em["mean_cycles"] * cpi
+                                                     / em["sysclk_hz"] * 1e3, 3))
     return data
 
 
@@ -247,6 +259,7 @@ def report_text(cfg: Config, figures: dict, board: Board | None = None) -> str:
         f"case is {CPI_RANGE[0]}). The IMU read is the 6-byte burst's {fr['imu_ms']:.2f} ms on "
         "the 400 kHz bus (the driver polls).", "",
     ]
+    lines += _emulator_lines(figures.get("emulator"))
     if figures.get("worst"):
         lines += _worst_lines(cfg, figures["worst"], board)
     lines += _table_lines(cfg, figures["table"], spf, board)
@@ -258,8 +271,31 @@ def report_text(cfg: Config, figures: dict, board: Board | None = None) -> str:
               "runs the clock start-up's and the IMU's timeout paths for real and mirrors the "
               "wire bytes to USART1; the DMA transfer, the SPI bit timing on the pin, the "
               "MPU-6050 and the clock tree are checked against register fakes on the host "
-              "(`make test`) only.", ""]
+              "(`make test`) and, for the F401 and F411, on the chip model above "
+              "(`taichi-pbf firmware emulate`, docs/emulator.md).", ""]
     return "\n".join(lines)
+
+
+def _emulator_lines(em: dict | None) -> list[str]:
+    """The board image on the chip model (docs/emulator.md): its own frame cycles."""
+    if not em:
+        return []
+    if "missing" in em:
+        return ["## On the chip model", "", f"Not run: {em['missing']}.", ""]
+    cpi, hz = CPI_RANGE[1], em["sysclk_hz"]
+    return ["## On the chip model", "",
+            f"`taichi-pbf firmware emulate` ran the image as linked for {em['frames']} frames of "
+            f"the config's own start and gravity on the project's model of the chip (unicorn, "
+            f"registers from ST's SVD, behaviour from the reference manual): "
+            f"{em['violations']} rule violations, {em['host_identical']} of {em['decoded']} "
+            f"decoded frames equal to the host C build ({em['wall_s']:g} s). The image's own "
+            f"SysTick counts its frames there, one cycle an instruction: worst "
+            f"{em['worst_cycles']:,} cycles, mean {em['mean_cycles']:,.0f}; at the cycle "
+            f"model's worst {cpi} cycles an instruction and {hz / 1e6:g} MHz, "
+            f"**{em['worst_cycles'] * cpi / hz * 1e3:.2f} ms** worst and "
+            f"{em['mean_cycles'] * cpi / hz * 1e3:.2f} ms mean, derived again from the "
+            "emulator to set beside QEMU's (the mean frame above, the `start` scenario below; "
+            "a frame there includes the IMU read on the modelled bus).", ""]
 
 
 def _start_lines(line: str) -> list[str]:
