@@ -38,12 +38,11 @@ from pathlib import Path
 from playwright.sync_api import sync_playwright
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))  # live_process: the tests' helpers for a live process
+
+from live_process import cpu_seconds  # noqa: E402
+
 URL_LINE = re.compile(r"taichi-pbf live: (https?://\S+/) ")
-
-
-def cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime + stime
 
 
 def start_server(config: str, extra: list[str]):

@@ -46,6 +46,9 @@ import aiohttp
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))  # live_process: the tests' helpers for a live process
+
+from live_process import cpu_seconds, loopback2_available  # noqa: E402
 
 from taichi_pbf.live.protocol import decode_frame  # noqa: E402
 
@@ -53,20 +56,6 @@ URL_LINE = re.compile(r"taichi-pbf live: (https?://\S+/(?:\?token=[\w-]+)?) ")
 UDP_LINE = re.compile(r"IMU on UDP ([\d.]+):(\d+)(?::|\s|$)")
 UDP_TOKEN = re.compile(r"token=([\w-]+) \(others are dropped")
 CONCURRENT = 8  # connections of one GET flooder
-
-
-def cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def loopback2_available() -> bool:
-    try:
-        with socket.socket() as s:
-            s.bind(("127.0.0.2", 0))
-        return True
-    except OSError:
-        return False
 
 
 def start_server(config: str, host: str):

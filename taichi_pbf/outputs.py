@@ -58,6 +58,14 @@ def prepare_dir(path: str | Path, what: str = "--out") -> Path:
     return path
 
 
+def make_folder(path, what: str = "--out") -> Path:
+    """Make the folder `path` (and its parents) and check it can be written into: one-line
+    ConfigErrors naming `what` and the folder in the way, as a run's --out has."""
+    path = Path(path)
+    _make_dir(path, what)
+    return path
+
+
 def _make_dir(path: Path, what: str) -> Path | None:
     """Make `path`; return the topmost folder this made (None if it was there)."""
     top = None

@@ -5,6 +5,7 @@ its driver down, which says nothing about the server. Also a second loop for the
 from __future__ import annotations
 
 import asyncio
+import os
 import re
 import signal
 import socket
@@ -122,6 +123,12 @@ class Watcher:
 
     def fps(self, t0: float, t1: float) -> float:
         return sum(t0 <= t < t1 for t in self.stamps) / (t1 - t0)
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of process `pid` so far (/proc/PID/stat)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def loopback2_available() -> bool:

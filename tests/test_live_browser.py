@@ -6,16 +6,15 @@ import http.server
 import json
 import os
 import re
-import shutil
 import subprocess
 import threading
 import time
-from pathlib import Path
 
 import aiohttp
 import numpy as np
 import pytest
-from live_process import LiveProcess, Loop, loopback2_available
+from chromium import chromium_path
+from live_process import LiveProcess, Loop, cpu_seconds, loopback2_available
 from playwright import sync_api
 
 from taichi_pbf.config import Config, load_config
@@ -25,23 +24,6 @@ from taichi_pbf.live.session import LiveSession
 # evil.example resolves to 127.0.0.1 in this browser: DNS rebinding without DNS.
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu",
                  "--host-resolver-rules=MAP evil.example 127.0.0.1"]
-
-
-def cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def chromium_path() -> str:
-    path = os.environ.get("CHROMIUM") or shutil.which("chromium") or shutil.which(
-        "chromium-browser")
-    if not path:
-        # CI installs it (.ci/run) and must not pass without these tests; elsewhere they skip.
-        why = "no chromium on PATH: apt-get install -y chromium (or set CHROMIUM)"
-        if os.environ.get("CI"):
-            pytest.fail(why)
-        pytest.skip(why)
-    return path
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import base64
 import hashlib
-import os
 import re
 import shutil
 import subprocess
@@ -17,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from chromium import chromium_path
 
 from taichi_pbf.config import load_config
 
@@ -188,18 +188,6 @@ def test_wasm_agrees_with_the_taichi_run(built):
 
 
 # --- the page in Chromium --------------------------------------------------------------------
-
-def chromium_path() -> str:
-    path = os.environ.get("CHROMIUM") or shutil.which("chromium") or shutil.which(
-        "chromium-browser")
-    if not path:
-        # CI installs it (.ci/run) and must not pass without these tests; elsewhere they skip.
-        why = "no chromium on PATH: apt-get install -y chromium (or set CHROMIUM)"
-        if os.environ.get("CI"):
-            pytest.fail(why)
-        pytest.skip(why)
-    return path
-
 
 @pytest.fixture(scope="module")
 def browser():

@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..config import Config
-from ..errors import ConfigError
+from ..outputs import make_folder
 from .boards import BOARDS
 from .boards import board as get_board
 from .headers import check_supported
@@ -23,12 +23,7 @@ def write_folder(cfg: Config, out: Path, *, board: str | None = None, measure: b
     b = get_board(board or cfg.firmware.board)
     if b.name != cfg.firmware.board:  # --board: the folder, its bench and its report are b's
         cfg = cfg.replace({"firmware.board": b.name})
-    out = Path(out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError(f"--out: {out}: {exc.strerror or exc}; allowed: a folder that can be "
-                          "created or written") from None
+    out = make_folder(out)
     write_sources(cfg, out, b, golden=golden, expect=expect)
     figures = measure_folder(cfg, out, b) if measure else {}
     write_reports(cfg, b, out, figures)

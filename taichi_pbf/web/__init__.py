@@ -13,23 +13,15 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..config import Config
-from ..errors import ConfigError
 
 
 def write_page(cfg: Config, out: Path, title: str) -> Path:
     """Build the module for `cfg` and write `out`/index.html (atomically); its path."""
     from ..atomic import write_text
+    from ..outputs import make_folder
     from .build import build_wasm
     from .page import page_html
 
-    out = Path(out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError(f"--out: {out}: {exc.strerror or exc}; allowed: a folder that can be "
-                          "created or written") from None
-    if not out.is_dir():
-        raise ConfigError(f"--out: {out} is not a folder; allowed: a folder")
-    path = out / "index.html"
+    path = make_folder(out) / "index.html"
     write_text(path, page_html(cfg, build_wasm(cfg), title))
     return path
