@@ -38,6 +38,25 @@ def golden_tolerance(step: int, drift: float = 0.0) -> float:
     return max(TOL_5 if step <= 5 else TOL_12, DRIFT_FACTOR * drift)
 
 
+def one_ulp_drift(cfg: Config, start: np.ndarray, velocity: np.ndarray,
+                  gravity: np.ndarray) -> np.ndarray:
+    """Max |x - x'| after each step 1..len(gravity) (one row of gravity a step) between the
+    Taichi run of `cfg` from `start` and the same run with every start coordinate moved by one
+    float32 ulp: how far rounding alone moves this run."""
+    from ..solver import Simulation
+
+    start = np.asarray(start, np.float32)
+    ref, nudged = Simulation(cfg), Simulation(cfg)
+    ref.set_state(start, velocity)
+    nudged.set_state(np.nextafter(start, np.float32(np.inf)), velocity)
+    out = []
+    for g in np.asarray(gravity, np.float32).reshape(-1, 1, 2):
+        ref.step(1, gravity=g)
+        nudged.step(1, gravity=g)
+        out.append(float(np.abs(ref.positions() - nudged.positions()).max()))
+    return np.array(out)
+
+
 RULE_FRAMES = 300
 
 
@@ -114,28 +133,26 @@ def golden_vectors(cfg: Config, steps: int = GOLDEN_STEPS, start: np.ndarray | N
     from ..solver import Simulation
 
     start = golden_start(cfg) if start is None else np.asarray(start, np.float32)
-    sim, nudged = Simulation(cfg), Simulation(cfg)
+    sim = Simulation(cfg)
     sim.set_state(start, np.zeros_like(start))
-    nudged.set_state(np.nextafter(start, np.float32(np.inf)), np.zeros_like(start))
     if gravity is None:
         gravity = golden_gravity(cfg, steps)
     gravity = np.asarray(gravity, np.float32).reshape(steps, 2)
     fsteps = frame_steps(cfg, steps)
     checks = sorted({1, 5, 10, steps} & set(range(1, steps + 1)) | {s for s in fsteps if s > 0})
     stage = led_stage(cfg)
-    xy, wire, drift = [], [], []
+    drift = one_ulp_drift(cfg, start, np.zeros_like(start), gravity)
+    xy, wire = [], []
     for s in range(steps + 1):
         if s > 0:
             sim.step(1, gravity=gravity[s - 1:s])
-            nudged.step(1, gravity=gravity[s - 1:s])
         if s in checks:
             xy.append(sim.positions())
-            drift.append(float(np.abs(sim.positions() - nudged.positions()).max()))
         if s in fsteps:
             wire.append(stage.frame(sim.positions(), sim.velocities()).wire.copy())
     return {"start": start, "gravity": gravity, "check_steps": checks,
             "positions": np.stack(xy), "frame_steps": fsteps, "wire": np.stack(wire),
-            "tolerance": [golden_tolerance(c, d) for c, d in zip(checks, drift, strict=True)]}
+            "tolerance": [golden_tolerance(c, float(drift[c - 1])) for c in checks]}
 
 
 def level_lipschitz(cfg: Config) -> float:
@@ -237,15 +254,12 @@ def first_frames_check(cfg: Config, down: np.ndarray | None = None) -> tuple[int
 
     if down is None:
         down = direction(cfg.gravity.angle) * float(cfg.gravity.magnitude)
-    g = np.asarray(down, np.float32).reshape(1, 2)
-    ref, nudged = Simulation(cfg), Simulation(cfg)
-    nudged.set_state(np.nextafter(nudged.positions(), np.float32(np.inf)), nudged.velocities())
+    start = Simulation(cfg)
+    drift = one_ulp_drift(cfg, start.positions(), start.velocities(),
+                          np.tile(np.asarray(down, np.float32).reshape(1, 2), (BE_POS_STEPS, 1)))
     steps, tol = 1, BE_POS_TOL
     for k in range(1, BE_POS_STEPS + 1):
-        ref.step(1, gravity=g)
-        nudged.step(1, gravity=g)
-        drift = float(np.abs(ref.positions() - nudged.positions()).max())
-        allowed = max(BE_POS_TOL, DRIFT_FACTOR * drift)
+        allowed = max(BE_POS_TOL, DRIFT_FACTOR * float(drift[k - 1]))
         if k > 1 and allowed > 0.1 * float(cfg.sim.h):
             break
         steps, tol = k, allowed
