@@ -43,6 +43,9 @@ def init(arch: str = "cpu") -> str:
         return _current
     import taichi as ti
 
+    from . import frontend
+
+    frontend.install()  # before any kernel is built (frontend.py)
     wanted = {"cpu": ti.cpu, "cuda": ti.cuda, "vulkan": ti.vulkan}[arch]
     fast = math_mode() == "fast"
     # fast_math: the solver is about 2x slower without it (docs/reproducibility.md).

@@ -1,0 +1,52 @@
+"""The kept front end (taichi_pbf/frontend.py) changes nothing Taichi says: a compile error
+inside a ti.func inlined at several call sites reads the same, caret lines included, with the
+front end kept and stock."""
+
+import os
+import subprocess
+import sys
+import textwrap
+
+SCRIPT = textwrap.dedent('''
+    import taichi as ti
+    from taichi_pbf import frontend, runtime
+    runtime.init("cpu")
+    print("kept" if frontend._installed else "stock")
+
+    @ti.func
+    def twice(x):
+        return x * 2
+
+    @ti.func
+    def broken(x):
+        return twice(x) + not_defined_anywhere
+
+    @ti.kernel
+    def k(a: ti.i32) -> ti.i32:
+        return twice(a) + twice(a + 1) + broken(a)
+
+    try:
+        k(1)
+    except Exception as err:
+        print(type(err).__name__)
+        print(err)
+''')
+
+
+def compile_error(tmp_path, frontend: str) -> list[str]:
+    script = tmp_path / "broken_kernel.py"
+    script.write_text(SCRIPT)
+    env = dict(os.environ, TAICHI_PBF_FRONTEND=frontend,
+               TI_OFFLINE_CACHE_FILE_PATH=str(tmp_path / "cache"))
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, env=env,
+                       timeout=300)
+    return [line for line in r.stdout.splitlines() if not line.startswith("[Taichi]")]
+
+
+def test_a_compile_error_reads_the_same_kept_and_stock(tmp_path):
+    kept, stock = compile_error(tmp_path, "kept"), compile_error(tmp_path, "stock")
+    assert kept[0] == "kept" and stock[0] == "stock"
+    assert kept[1] == "TaichiNameError"
+    assert kept[1:] == stock[1:]
+    text = "\n".join(kept)
+    assert 'line 13, in broken:' in text and "^^^^^^^^^^^^^^^^^^^^" in text
