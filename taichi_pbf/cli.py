@@ -241,6 +241,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     from .machine import memory_limit
     from .outputs import Terminated, describe_os_error, terminate_as_interrupt
+    from .preview_worker import PreviewWorkerError
 
     try:
         with terminate_as_interrupt(), memory_limit(getattr(args, "max_memory", None)):
@@ -259,6 +260,9 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except OSError as err:  # a write failing partway: the disk full, a file size limit
         print(f"taichi-pbf: error: {describe_os_error(err)}", file=sys.stderr)
+        return 1
+    except PreviewWorkerError as err:
+        print(f"taichi-pbf: error: {err}", file=sys.stderr)
         return 1
 
 

@@ -113,6 +113,8 @@ class Node:
         object.__setattr__(self, "_values", values)
 
     def __getattr__(self, name):
+        if name.startswith("_"):  # a half-built node (unpickling) has no _values yet
+            raise AttributeError(name)
         try:
             return self._values[name]
         except KeyError:
@@ -120,6 +122,9 @@ class Node:
 
     def __setattr__(self, name, value):
         raise AttributeError("configs are read-only: derive a new one with Config.replace()")
+
+    def __reduce__(self):  # pickled as what builds it (the preview worker gets configs)
+        return (Node, (self._section, self._values))
 
     def __repr__(self):
         return f"Node({self._section.name}, {self._values!r})"

@@ -26,7 +26,8 @@ from .leds import LedStage
 from .leds import export as led_export
 from .look import LookMeter, add_frames
 from .metrics import SUMMARY_METRICS, flicker_of, frame_metrics, summary, summary_line, versions
-from .previews import Views, layout_picture
+from .preview_worker import RemoteViews
+from .previews import layout_picture
 from .progress import Progress
 from .solver import Simulation
 
@@ -161,9 +162,15 @@ def _run_batch(cfgs: list[Config], out_dirs: list[Path], need: resources.Estimat
     clock = {"setup": 0.0, "simulate": 0.0, "readback": 0.0, "leds": 0.0, "render": 0.0,
              "write": 0.0}
     outs = [Path(o) for o in out_dirs]
-    sim = Simulation(cfgs, checked=True, varying=varying)
     stages = [led_stage(c) for c in cfgs]
+    # The records first: the preview worker sets up their views while the kernels compile.
     records = [Record(c, s, o, previews) for c, s, o in zip(cfgs, stages, outs, strict=True)]
+    try:
+        sim = Simulation(cfgs, checked=True, varying=varying)
+    except BaseException:
+        for r in records:
+            r.abort()
+        raise
     clock["setup"] = time.perf_counter() - t0
     n_frames = cfgs[0].output.frames
     bar = Progress(n_frames, progress, "frame")
@@ -223,7 +230,8 @@ class Record:
     def __init__(self, cfg: Config, stage: LedStage, out: Path | None, previews: bool, *,
                  look: bool | None = None):
         self.cfg, self.stage, self.out = cfg, stage, out
-        self.views = Views(cfg, stage, out) if previews and out is not None else None
+        # Drawn and encoded in the preview worker, beside the frame loop (preview_worker.py).
+        self.views = RemoteViews(cfg, stage, out) if previews and out is not None else None
         self.per_frame: list[dict] = []
         self.led_frames = []
         self.positions = []

@@ -18,8 +18,8 @@ FLOORS = [
                   "taichi_pbf.validate", "taichi_pbf.firmware", "taichi_pbf.stream",
                   "taichi_pbf.web"]),
     ("a run", ["taichi_pbf.run"]),
-    ("a run's parts", ["taichi_pbf.previews", "taichi_pbf.metrics", "taichi_pbf.look",
-                       "taichi_pbf.outputs", "taichi_pbf.progress"]),
+    ("a run's parts", ["taichi_pbf.previews", "taichi_pbf.preview_worker", "taichi_pbf.metrics",
+                       "taichi_pbf.look", "taichi_pbf.outputs", "taichi_pbf.progress"]),
     ("stages", ["taichi_pbf.solver", "taichi_pbf.sampler", "taichi_pbf.leds",
                 "taichi_pbf.netout", "render"]),
     # The board table (names, clocks, pins; it imports only errors) stands below the config
@@ -30,6 +30,7 @@ FLOORS = [
                     "taichi_pbf.firmware.boards"]),
     ("foundations", ["taichi_pbf.params", "taichi_pbf.inputs", "taichi_pbf.errors",
                      "taichi_pbf.geometry", "taichi_pbf.atomic", "taichi_pbf.runtime",
+                     "taichi_pbf.frontend",
                      "taichi_pbf.lazy", "taichi_pbf", "render.atomic"]),
 ]
 # Commands built on other commands' parts.

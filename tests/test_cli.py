@@ -101,7 +101,7 @@ def test_divergence_exits_1_naming_the_frame(tmp_path, capsys):
 
 def test_an_interrupted_run_leaves_no_truncated_outputs(tmp_path, monkeypatch):
     calls = {"n": 0}
-    real_add = run_module.Views.add
+    real_add = run_module.RemoteViews.add
 
     def add_then_interrupt(self, fr):
         calls["n"] += 1
@@ -109,7 +109,7 @@ def test_an_interrupted_run_leaves_no_truncated_outputs(tmp_path, monkeypatch):
             raise KeyboardInterrupt
         real_add(self, fr)
 
-    monkeypatch.setattr(run_module.Views, "add", add_then_interrupt)
+    monkeypatch.setattr(run_module.RemoteViews, "add", add_then_interrupt)
     out = tmp_path / "killed"
     assert main(["run", PATCH, "--frames", "20", "--out", str(out), "--quiet"]) == 130
     assert list(out.iterdir()) == []  # no GIF stub, no hidden temp file

@@ -1,0 +1,240 @@
+"""A run's previews drawn and encoded in a process of their own, on the other core.
+
+A run's frame loop (solver launches, LED stage, look metrics) is Python and numpy on one core,
+and drawing the pictures and encoding the GIFs cost about as much again. On a thread of the same
+process the encoder fights the frame loop for the GIL: beside it the look metrics and the LED
+stage took 2.5-3x as long as alone, so the thread cost the default run more than it overlapped
+(docs/performance.md). Here a run hands each drawn frame's particles and LED colours (a few KB)
+to one worker process, which draws them (`previews.Views`, the same code as in process),
+encodes them and writes the files, atomically as ever.
+
+One worker per process, started when the first run with previews begins (its imports and the
+views' palettes overlap the solver's compile) and serving every run of the process in turn; it
+ends with its parent (end of input). It ignores Ctrl-C: the parent decides what happens to a
+run's files (`abort` removes them), so an interrupted run leaves nothing half-written.
+
+    views = RemoteViews(cfg, stage, out)   # previews.Views' surface: add, close, abort
+"""
+
+from __future__ import annotations
+
+import atexit
+import os
+import pickle
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from types import SimpleNamespace
+
+PROTOCOL = pickle.HIGHEST_PROTOCOL
+WORKER_FILES = ("leds.gif", "side_by_side.gif", "side_by_side.mp4")  # and preview.png
+_worker: _Worker | None = None
+
+
+class PreviewWorkerError(RuntimeError):
+    """The preview worker ended or broke the protocol."""
+
+
+class _Worker:
+    def __init__(self):
+        self.pid = os.getpid()
+        self._stderr = tempfile.TemporaryFile()
+        root = str(Path(__file__).resolve().parents[1])  # the worker imports this same tree
+        code = ("import sys; sys.path.insert(0, sys.argv[1]); "
+                "from taichi_pbf.preview_worker import serve; serve()")
+        self.proc = subprocess.Popen([sys.executable, "-c", code, root], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, stderr=self._stderr)
+        _widen(self.proc.stdin)
+        self._next = 0
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def send(self, msg) -> None:
+        try:
+            pickle.dump(msg, self.proc.stdin, protocol=PROTOCOL)
+            self.proc.stdin.flush()
+        except (BrokenPipeError, OSError, ValueError):
+            raise self._ended() from None
+
+    def ask(self, msg):
+        self.send(msg)
+        try:
+            status, value = pickle.load(self.proc.stdout)
+        except (EOFError, OSError, pickle.UnpicklingError):
+            raise self._ended() from None
+        if status == "error":
+            raise value
+        return value
+
+    def open(self, cfg, stage, out: Path) -> int:
+        self._next += 1
+        self.send(("open", self._next, cfg, stage, out))
+        return self._next
+
+    def _ended(self) -> PreviewWorkerError:
+        code = self.proc.poll()
+        self._stderr.seek(0)
+        lines = self._stderr.read().decode(errors="replace").strip().splitlines()
+        why = lines[-1] if lines else "no message"
+        return PreviewWorkerError(f"the preview worker ended (exit code {code}): {why}")
+
+    def stop(self) -> None:
+        try:
+            self.proc.stdin.close()
+            self.proc.wait(timeout=30)
+        except (OSError, ValueError, subprocess.TimeoutExpired):
+            self.proc.kill()
+
+
+def _widen(pipe) -> None:
+    """A pipe as wide as the system allows (Linux: 1 MiB against 64 KiB), so that a few frames
+    fit in it and handing one over does not wait for the worker to read."""
+    try:
+        import fcntl
+
+        with open("/proc/sys/fs/pipe-max-size") as f:
+            fcntl.fcntl(pipe.fileno(), fcntl.F_SETPIPE_SZ, int(f.read()))
+    except (ImportError, AttributeError, OSError, ValueError):
+        pass  # not Linux, or not allowed: a narrow pipe only costs waiting
+
+
+def worker() -> _Worker:
+    """This process's preview worker, started if it is not running (a child process of a pool
+    gets one of its own)."""
+    global _worker
+    if _worker is None or _worker.pid != os.getpid() or not _worker.alive():
+        _worker = _Worker()
+    return _worker
+
+
+@atexit.register
+def _stop():
+    if _worker is not None and _worker.pid == os.getpid():
+        _worker.stop()
+
+
+class RemoteViews:
+    """A run's views (previews.Views' surface: add, close, abort), split so that both sides
+    take about as long: this process draws the field view and encodes field.gif, the worker
+    the LED view, the composite, their animations and the preview still."""
+
+    def __init__(self, cfg, stage, out: Path):
+        from .previews import Views
+
+        self._worker = worker()
+        self._out = Path(out)
+        self._id = self._worker.open(cfg, stage, self._out)
+        self._field = Views(cfg, stage, out, files=("field.gif",), still=False)
+
+    def add(self, fr) -> None:
+        """Draw and encode a frame's field view; the rest goes to the worker."""
+        field_img = self._field.add(fr)
+        self._worker.send(("frame", self._id, fr.index, fr.t, fr.led, field_img))
+
+    def close(self, out: Path) -> list[str]:
+        """Wait until every frame is drawn and every file written; the files' names."""
+        mine = self._field.close(out)
+        return mine + self._worker.ask(("close", self._id, Path(out)))
+
+    def abort(self) -> None:
+        """Drop the run's partial files (after the frames already handed over)."""
+        self._field.abort()
+        if self._worker.alive():
+            try:
+                self._worker.ask(("abort", self._id))
+                return
+            except PreviewWorkerError:
+                pass
+        # A worker that was killed left its temporary files (render.atomic names them with
+        # its pid); the final names were never written.
+        for tmp in self._out.glob(f".*.{self._worker.proc.pid}.*.tmp*"):
+            tmp.unlink(missing_ok=True)
+
+
+# --- the worker's side ------------------------------------------------------------------------
+
+def serve() -> None:
+    """The worker: read requests from stdin until it ends, answer close and abort on stdout."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C (module doc)
+    out = os.fdopen(os.dup(1), "wb")
+    os.dup2(2, 1)  # a stray print must not land in the answers
+    requests = _read_ahead(sys.stdin.buffer)
+    from .previews import Views
+
+    views: dict = {}
+    failed: dict = {}
+
+    def answer(status, value=None):
+        try:
+            data = pickle.dumps((status, value), protocol=PROTOCOL)
+        except Exception:  # an exception that does not pickle: its message does
+            data = pickle.dumps((status, RuntimeError(f"{type(value).__name__}: {value}")),
+                                protocol=PROTOCOL)
+        out.write(data)
+        out.flush()
+
+    while True:
+        request = requests.get()
+        if request is None:
+            break
+        kind, vid, *rest = request
+        if kind == "open":
+            cfg, stage, path = rest
+            try:
+                views[vid] = Views(cfg, stage, path, files=WORKER_FILES)
+            except Exception as err:
+                failed[vid] = err
+        elif kind == "frame":
+            v = views.get(vid)
+            if v is not None:
+                index, t, led, field_img = rest
+                try:
+                    v.add(SimpleNamespace(index=index, t=t, led=led), field_img)
+                except Exception as err:
+                    failed[vid] = err
+                    views.pop(vid).abort()
+        elif kind == "close":
+            v, err = views.pop(vid, None), failed.pop(vid, None)
+            if err is not None or v is None:
+                answer("error", err or PreviewWorkerError(f"no views {vid} in the worker"))
+                continue
+            try:
+                files = v.close(rest[0])
+            except Exception as close_err:
+                v.abort()
+                answer("error", close_err)
+            else:
+                answer("ok", files)
+        elif kind == "abort":
+            failed.pop(vid, None)
+            v = views.pop(vid, None)
+            if v is not None:
+                v.abort()
+            answer("ok")
+    for v in views.values():  # the parent ended without closing them: nothing half-written
+        v.abort()
+
+
+def _read_ahead(inp):
+    """The requests, read on a thread of their own as they come: a frame (its field view,
+    300 KB) is more than a pipe holds, and the parent must not wait while a frame is drawn.
+    None after the last."""
+    import queue
+    import threading
+
+    requests: queue.Queue = queue.Queue()
+
+    def read():
+        while True:
+            try:
+                requests.put(pickle.load(inp))
+            except (EOFError, OSError, pickle.UnpicklingError):
+                requests.put(None)
+                return
+
+    threading.Thread(target=read, daemon=True, name="preview-requests").start()
+    return requests
