@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import sys
 from pathlib import Path
@@ -228,7 +229,17 @@ def cmd_firmware_emulate(argv: list[str]) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv is None:  # the program itself, not a caller in a longer-lived process
+        try:
+            return _main(sys.argv[1:])
+        finally:
+            # The process ends with this command: its objects (Taichi's kernel trees among
+            # them) need no last cycle collection, which took 0.1-0.2 s of the main job's exit.
+            gc.freeze()
+    return _main(list(argv))
+
+
+def _main(argv: list[str]) -> int:
     if argv[:2] == ["firmware", "emulate"]:
         try:
             return cmd_firmware_emulate(argv[2:])

@@ -4,9 +4,10 @@ A run's frame loop (solver launches, LED stage, look metrics) is Python and nump
 and drawing the pictures and encoding the GIFs cost about as much again. On a thread of the same
 process the encoder fights the frame loop for the GIL: beside it the look metrics and the LED
 stage took 2.5-3x as long as alone, so the thread cost the default run more than it overlapped
-(docs/performance.md). Here a run hands each drawn frame's particles and LED colours (a few KB)
-to one worker process, which draws them (`previews.Views`, the same code as in process),
-encodes them and writes the files, atomically as ever.
+(docs/performance.md). Here a run draws each drawn frame's field view itself and hands it with
+the frame's LED colours to one worker process, which draws the rest (`previews.Views`, the same
+code as in process), encodes the three GIFs and writes the files, atomically as ever: the two
+halves cost about the same (docs/performance.md has the split's figures).
 
 One worker per process, started when the first run with previews begins (its imports and the
 views' palettes overlap the solver's compile) and serving every run of the process in turn; it
@@ -28,7 +29,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 PROTOCOL = pickle.HIGHEST_PROTOCOL
-WORKER_FILES = ("leds.gif", "side_by_side.gif", "side_by_side.mp4")  # and preview.png
+WORKER_FILES = ("field.gif", "leds.gif", "side_by_side.gif", "side_by_side.mp4")  # + preview
 _worker: _Worker | None = None
 
 
@@ -117,8 +118,9 @@ def _stop():
 
 class RemoteViews:
     """A run's views (previews.Views' surface: add, close, abort), split so that both sides
-    take about as long: this process draws the field view and encodes field.gif, the worker
-    the LED view, the composite, their animations and the preview still."""
+    take about as long: this process draws the field view (beside the solver, the LED stage
+    and the look metrics), the worker the LED view and the composite, encodes the animations
+    and writes the preview still."""
 
     def __init__(self, cfg, stage, out: Path):
         from .previews import Views
@@ -126,10 +128,10 @@ class RemoteViews:
         self._worker = worker()
         self._out = Path(out)
         self._id = self._worker.open(cfg, stage, self._out)
-        self._field = Views(cfg, stage, out, files=("field.gif",), still=False)
+        self._field = Views(cfg, stage, out, files=(), still=False)
 
     def add(self, fr) -> None:
-        """Draw and encode a frame's field view; the rest goes to the worker."""
+        """Draw a frame's field view; the rest goes to the worker."""
         field_img = self._field.add(fr)
         self._worker.send(("frame", self._id, fr.index, fr.t, fr.led, field_img))
 
@@ -217,6 +219,9 @@ def serve() -> None:
             answer("ok")
     for v in views.values():  # the parent ended without closing them: nothing half-written
         v.abort()
+    import gc
+
+    gc.freeze()  # no last cycle collection on the way out (cli.main says why)
 
 
 def _read_ahead(inp):
