@@ -43,6 +43,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
+import llvm_target  # noqa: E402
 from bench_report import (  # noqa: E402
     DESIGN_PEER,
     ROOFLINE_LOW,
@@ -272,7 +273,9 @@ def machine_info() -> dict:
     return {"nproc": usable, "cpu_count": os.cpu_count(), "cpu_model": model,
             "platform": platform.platform(), "python": platform.python_version(),
             "taichi": version("taichi"), "numpy": version("numpy"),
-            "mem_total_gib": _mem_total_gib()}
+            "mem_total_gib": _mem_total_gib(),
+            # What Taichi's LLVM vectorises for here (llvm_target.py): the per-CPU difference.
+            "llvm_target": llvm_target.probe()}
 
 
 def _mem_total_gib() -> float | None:

@@ -142,6 +142,18 @@ def text_table(result: dict) -> str:
     return "\n".join(lines)
 
 
+def _target_line(t: dict) -> str:
+    """What Taichi's LLVM compiled for on the machine (benchmarks/llvm_target.py)."""
+    cpu = (f"{t.get('vendor')} family {t.get('family')} model {t.get('model')}, "
+           f"{'AVX-512' if t.get('avx512f') else 'AVX2' if t.get('avx2') else 'no AVX2'}")
+    if t.get("vector_bits") is None:
+        return f"- **LLVM target**: {cpu}; the probe did not run"
+    return (f"- **LLVM target** (benchmarks/llvm_target.py): {cpu}; Taichi's LLVM vectorised "
+            f"{t['vector_bits']}-bit float vectors, "
+            f"{'with' if t.get('gathers') else 'no'} gathers for indexed loads "
+            "(docs/performance.md, \"Per CPU\")")
+
+
 def markdown(result: dict) -> str:
     m = result["machine"]
     rows = [HEADER] + table_rows(result)
@@ -158,6 +170,7 @@ def markdown(result: dict) -> str:
           f"{m.get('mem_total_gib')} GiB; {m['platform']}",
           f"- **Software**: taichi {m['taichi']}, numpy {m['numpy']}, Python {m['python']}; "
           f"arch `{result['arch']}`",
+          *([_target_line(m["llvm_target"])] if m.get("llvm_target") else []),
           f"- **Code**: commit {result['git'].get('commit')}"
           + (" with uncommitted changes in taichi_pbf/" if result["git"].get("solver_modified")
              else ""),

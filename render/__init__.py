@@ -13,7 +13,6 @@ from .palette import (
 from .text import caption_colors
 from .writers import (
     AnimationWriter,
-    BackgroundWriter,
     GifWriter,
     Mp4Writer,
     fixed_palette,
@@ -25,7 +24,6 @@ from .writers import (
 
 __all__ = [
     "AnimationWriter",
-    "BackgroundWriter",
     "GifWriter",
     "Mp4Writer",
     "contact_sheet",

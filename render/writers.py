@@ -9,7 +9,6 @@ GIFs are streamed: GifWriter keeps only the previous frame, encoding each frame 
 from __future__ import annotations
 
 import io
-import os
 import struct
 from pathlib import Path
 
@@ -26,7 +25,6 @@ __all__ = [
     "GifWriter",
     "Mp4Writer",
     "AnimationWriter",
-    "BackgroundWriter",
     "fixed_palette",
 ]
 
@@ -458,93 +456,5 @@ class AnimationWriter(_Writer):
         return self._w.close()
 
     def abort(self):
-        self._w.abort()
-
-
-class _Encoder:
-    """The one encoding thread of a process, shared by every BackgroundWriter: items are done
-    in the order they arrive, so each writer's frames keep their order. One thread, not one per
-    writer: a batched sweep has three animations per run, and a thread each (192 for 64 runs)
-    spent more time passing the GIL around than encoding."""
-
-    def __init__(self, queue_size=24):
-        import queue
-
-        self._queue_size = queue_size
-        self._q = queue.Queue(maxsize=queue_size)
-        self._thread = None
-        self._pid = None
-
-    def put(self, writer, item):
-        import threading
-
-        if self._thread is None or self._pid != os.getpid() or not self._thread.is_alive():
-            import queue
-
-            # A forked worker process inherits the queue but not the thread: start afresh.
-            self._q = queue.Queue(maxsize=self._queue_size)
-            self._thread = threading.Thread(target=self._work, daemon=True,
-                                            name="render-encoder")
-            self._pid = os.getpid()
-            self._thread.start()
-        self._q.put((writer, item))
-
-    def _work(self):
-        import threading
-
-        while True:
-            writer, item = self._q.get()
-            if isinstance(item, threading.Event):
-                item.set()  # every earlier item of this writer is done
-            elif writer._error is None:
-                try:
-                    writer._w.append(item)
-                except BaseException as err:  # re-raised in the caller's thread
-                    writer._error = err
-
-
-_ENCODER = _Encoder()
-
-
-class BackgroundWriter(_Writer):
-    """Runs another writer's appends on the process's encoding thread, so encoding overlaps
-    the caller's work (Pillow and numpy release the GIL while they encode). Frames keep their
-    order; at most a few frames (of all writers) wait, so a slow encoder holds the caller back
-    rather than memory."""
-
-    def __init__(self, writer):
-        self._w = writer
-        self.path = writer.path
-        self._error = None
-
-    def _raise(self):
-        if self._error is not None:
-            raise self._error
-
-    def _drain(self):
-        import threading
-
-        done = threading.Event()
-        _ENCODER.put(self, done)
-        done.wait()
-
-    @property
-    def frames_written(self):
-        return self._w.frames_written
-
-    def append(self, frame):
-        self._raise()
-        _ENCODER.put(self, np.array(frame, copy=True))  # the caller may reuse its buffer
-
-    def close(self):
-        self._drain()
-        if self._error is not None:
-            self._w.abort()
-            self._raise()
-        return self._w.close()
-
-    def abort(self):
-        self._error = self._error or RuntimeError("aborted")
-        self._drain()
         self._w.abort()
 

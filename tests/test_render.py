@@ -465,29 +465,6 @@ def test_render_does_not_import_taichi():
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
-def test_background_writer_keeps_order_and_timing(tmp_path):
-    import render
-    frames = [np.full((8, 8, 3), 10 * k, np.uint8) for k in range(12)]
-    with render.BackgroundWriter(render.GifWriter(tmp_path / "bg.gif", 30)) as w:
-        for f in frames:
-            w.append(f)
-    with Image.open(tmp_path / "bg.gif") as gif:
-        assert gif.n_frames == 12
-        got = []
-        for k in range(12):
-            gif.seek(k)
-            got.append(np.asarray(gif.convert("RGB"))[4, 4, 0])
-    assert got == [10 * k for k in range(12)]
-
-
-def test_background_writer_abort_leaves_nothing(tmp_path):
-    import render
-    w = render.BackgroundWriter(render.GifWriter(tmp_path / "gone.gif", 30))
-    w.append(np.zeros((8, 8, 3), np.uint8))
-    w.abort()
-    assert list(tmp_path.iterdir()) == []
-
-
 # ---------------------------------------------------------------- cached glyphs, fixed palette
 
 
