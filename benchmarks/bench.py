@@ -126,15 +126,27 @@ def run_suite(opts) -> dict:
             warm = str(warmup_steps(n))
             case = {"case": f"pbf2d {n:,}" if n != 1200 else "pbf2d 1,200 (example's own)",
                     "kind": "size", "n": n, "steps": steps, "warmup": int(warm)}
-            if "peer" not in opts.skip:
-                _log(f"peer pbf2d   N={n:,} steps={steps} ...")
-                case["peer"] = _spawn([py, peer, "--n", str(n), "--steps", str(steps),
-                                       "--warmup", warm, "--chunks", chunks, "--arch", opts.arch],
-                                      peer_cache, opts.timeout)
-            _log(f"taichi-pbf   N={n:,} steps={steps} ...")
-            case["ours"] = _spawn([py, me, "size", "--n", str(n), "--steps",
-                                   str(steps), "--warmup", warm, "--chunks", chunks, "--arch",
-                                   opts.arch, "--overrides", overrides], cache, opts.timeout)
+            # Rounds alternate the peer and taichi-pbf, so that a slow spell of the machine
+            # (shared: the same code measured 2x apart within an hour) falls on both; each
+            # side's headline is its best round.
+            rounds = []
+            for r in range(opts.rounds):
+                got = {}
+                if "peer" not in opts.skip:
+                    _log(f"peer pbf2d   N={n:,} steps={steps} round {r + 1}/{opts.rounds} ...")
+                    got["peer"] = _spawn([py, peer, "--n", str(n), "--steps", str(steps),
+                                          "--warmup", warm, "--chunks", chunks, "--arch",
+                                          opts.arch], peer_cache, opts.timeout)
+                _log(f"taichi-pbf   N={n:,} steps={steps} round {r + 1}/{opts.rounds} ...")
+                got["ours"] = _spawn([py, me, "size", "--n", str(n), "--steps",
+                                      str(steps), "--warmup", warm, "--chunks", chunks, "--arch",
+                                      opts.arch, "--overrides", overrides], cache, opts.timeout)
+                rounds.append(got)
+            for who in ("peer", "ours"):
+                if who in rounds[0]:
+                    case[who] = _best([g[who] for g in rounds])
+            case["rounds"] = [{who: (rates(g.get(who)) or {}).get("rate") for who in g}
+                              for g in rounds]
             _finish_case(case)
             result["cases"].append(case)
             _log("  " + _brief(case))
@@ -177,6 +189,12 @@ def run_suite(opts) -> dict:
         shutil.rmtree(tmp, ignore_errors=True)
     result["load_average_after"] = list(os.getloadavg())
     return result
+
+
+def _best(records: list[dict]) -> dict:
+    """The record of the fastest round (an error record only if every round failed)."""
+    ok = [r for r in records if rates(r)]
+    return max(ok, key=lambda r: rates(r)["rate"]) if ok else records[-1]
 
 
 def _finish_case(case: dict) -> None:
@@ -338,6 +356,8 @@ def main(argv=None) -> int:
     ap.add_argument("--batch", type=int, default=None, help=f"patches in the batch ({BATCH})")
     ap.add_argument("--batch-steps", type=int, default=None)
     ap.add_argument("--chunks", type=int, default=3, help="timed chunks per measurement")
+    ap.add_argument("--rounds", type=int, default=3,
+                    help="alternating peer / taichi-pbf rounds per size (the best of each counts)")
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per subprocess")
     ap.add_argument("--ours-set", type=parse_set, action="append", default=[],
                     metavar="KEY=VALUE", help="extra taichi-pbf config override for the sizes "

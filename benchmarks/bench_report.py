@@ -51,6 +51,10 @@ def _brief(case: dict) -> str:
     ratio = case.get("ratio")
     s = (f"{case['case']}: taichi-pbf {_fmt_rate(o.get('rate'))} p-steps/s, peer "
          f"{_fmt_rate(p.get('rate'))}, ratio " + ("—" if ratio is None else f"{ratio:.2f}"))
+    if len(case.get("rounds") or []) > 1:
+        s += "  (rounds, ours / peer: " + ", ".join(
+            f"{_fmt_rate(r.get('ours'))} / {_fmt_rate(r.get('peer'))}"
+            for r in case["rounds"]) + ")"
     return s + ("  [" + "; ".join(errs) + "]" if errs else "")
 
 
@@ -181,6 +185,14 @@ def markdown(result: dict) -> str:
     md.append("| " + " | ".join(rows[0]) + " |")
     md.append("|" + "|".join(" --- " for _ in rows[0]) + "|")
     md += ["| " + " | ".join(r) + " |" for r in rows[1:]]
+    rounds = [c for c in result["cases"] if len(c.get("rounds") or []) > 1]
+    if rounds:
+        md += ["", "Each size ran in alternating rounds (peer, then taichi-pbf, each a process of "
+               "its own); the table gives each side's best round. Rounds, taichi-pbf / peer "
+               "particle-steps/s:", ""]
+        md += [f"- {c['case']}: " + ", ".join(
+            f"{_fmt_rate(r.get('ours'))} / {_fmt_rate(r.get('peer'))}" for r in c["rounds"])
+            for c in rounds]
     md.append("")
     st, cli = result.get("startup"), result.get("startup_cli")
     if st and "error" not in st:
