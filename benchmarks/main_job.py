@@ -7,7 +7,8 @@
 Three measurements:
 
 - **wall**: the run as a subprocess, process start to exit, median of 5 with a warm Taichi
-  offline cache (one untimed run first), and once with a cold cache (TI_OFFLINE_CACHE_FILE_PATH
+  offline cache (the cold run first), before and after taking turns run by run, and once with
+  a cold cache (TI_OFFLINE_CACHE_FILE_PATH
   pointed at an empty temporary folder: Taichi 1.7.4 reads every ti.init option from a TI_<OPTION>
   variable, and runtime.init passes no path of its own).
 - **stages**: the same frames driven in-process, every stage timed on its own with
@@ -146,9 +147,12 @@ def _draw(views, pos, vel, index, t, led, gravity):
 
 
 # ---------------------------------------------------------------------------------- wall time
-def wall_times(code: Path, repeats: int = 5) -> dict:
-    """The default run as a subprocess: cold cache once, then warm (median of `repeats`)."""
-    def once(env, out):
+def wall_times(codes: list[Path], repeats: int = 5) -> list[dict]:
+    """The default run as a subprocess, for each tree: a cold cache once, then warm (median of
+    `repeats`). The trees take turns (cold runs first, then the warm runs alternating), so that
+    a slow spell of the machine falls on before and after alike (it moved 1.3-1.4x within
+    minutes here)."""
+    def once(code, env, out):
         t = time.perf_counter()
         subprocess.run([sys.executable, "-m", "taichi_pbf", "run", CONFIG, "--out", out,
                         "--quiet"], cwd=code, env=env, check=True, stdout=subprocess.DEVNULL,
@@ -156,11 +160,16 @@ def wall_times(code: Path, repeats: int = 5) -> dict:
         return time.perf_counter() - t
 
     with tempfile.TemporaryDirectory() as tmp:
-        env = dict(os.environ, TI_OFFLINE_CACHE_FILE_PATH=str(Path(tmp) / "ticache"))
-        env["PYTHONPATH"] = str(code)
-        cold = once(env, str(Path(tmp) / "cold"))
-        warm = [once(env, str(Path(tmp) / f"warm{i}")) for i in range(repeats)]
-    return {"cold_s": cold, "warm_s": statistics.median(warm), "warm_all_s": warm}
+        envs = [dict(os.environ, TI_OFFLINE_CACHE_FILE_PATH=str(Path(tmp) / f"ticache{k}"),
+                     PYTHONPATH=str(code)) for k, code in enumerate(codes)]
+        cold = [once(code, env, str(Path(tmp) / f"cold{k}"))
+                for k, (code, env) in enumerate(zip(codes, envs, strict=True))]
+        warm: list[list[float]] = [[] for _ in codes]
+        for i in range(repeats):
+            for k, (code, env) in enumerate(zip(codes, envs, strict=True)):
+                warm[k].append(once(code, env, str(Path(tmp) / f"warm{k}_{i}")))
+    return [{"cold_s": c, "warm_s": statistics.median(w), "warm_all_s": w}
+            for c, w in zip(cold, warm, strict=True)]
 
 
 # ------------------------------------------------------------------------------------- sweep
@@ -182,8 +191,6 @@ def measure(code: Path, skip: set[str]) -> dict:
         out = subprocess.run([sys.executable, __file__, "--stages-json", str(code)],
                              check=True, capture_output=True, text=True).stdout
         rec["stages"] = json.loads(out.strip().splitlines()[-1])
-    if "wall" not in skip:
-        rec["wall"] = wall_times(code)
     if "sweep" not in skip:
         rec["sweep"] = sweep_throughput(code)
     return rec
@@ -348,6 +355,12 @@ def main(argv=None) -> int:
             rec["dirty"] = False
         else:
             rec["after"] = measure(ROOT, skip) | {"commit": commit_of("HEAD")}
+        if "wall" not in skip:  # the trees in turns (wall_times)
+            codes = ([base] if args.baseline else []) + [tree if args.after else ROOT]
+            walls = wall_times(codes)
+            for side, wall in zip(["before"] * bool(args.baseline) + ["after"], walls,
+                                  strict=True):
+                rec[side]["wall"] = wall
     print(json.dumps(rec["after"], indent=1))
     rec["load"] = [f"{load0[0]:.2f}", f"{os.getloadavg()[0]:.2f}"]
     text = markdown(rec)

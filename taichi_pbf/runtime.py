@@ -65,3 +65,16 @@ def init(arch: str = "cpu") -> str:
 
 def current() -> str | None:
     return _current
+
+
+def finish() -> None:
+    """End this process's Taichi program, if one was started: Taichi writes the offline cache
+    when its program is destroyed, and a process that ends with a frozen heap (cli.main) never
+    destroys it."""
+    global _current
+    if _current is None:
+        return
+    import taichi as ti
+
+    ti.reset()
+    _current = None

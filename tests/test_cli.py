@@ -1,6 +1,7 @@
 """The main job end to end: `taichi-pbf run`, its run folder, its errors, every shipped config."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -168,3 +169,16 @@ def test_stream_plays_every_frame_to_a_loopback_ddp_receiver(tmp_path, capsys):
         want = np.zeros((64, 3), np.uint8)
         want[index.ravel()] = leds["rgb"][f].reshape(64, 3)
         assert pkt[10:] == want.tobytes()
+
+
+def test_the_program_leaves_taichis_offline_cache_written(tmp_path):
+    """The program ends with a frozen heap (cli.main); Taichi writes its offline cache only when
+    its program ends, so cli.main ends it first: a second run then loads every kernel."""
+    cache = tmp_path / "ticache"
+    env = dict(os.environ, TI_OFFLINE_CACHE_FILE_PATH=str(cache))
+    r = subprocess.run([sys.executable, "-m", "taichi_pbf", "run", PATCH, "--frames", "2",
+                        "--out", str(tmp_path / "run"), "--quiet"], capture_output=True,
+                       text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert (cache / "ticache.tcb").is_file()  # the cache's index, written at the end
+    assert len(list(cache.glob("*.tic"))) >= 3  # the run's kernels
