@@ -17,22 +17,45 @@ PATCH = ROOT / "configs" / "patch.yaml"
 FILES = ("field.gif", "leds.gif", "side_by_side.gif", "preview.png")
 
 
+def drawn_here(cfgs, folders):
+    """Every picture of these configs' frames drawn and encoded in this process, one batch."""
+    stages = [run_module.led_stage(c) for c in cfgs]
+    views = [Views(c, s, f) for c, s, f in zip(cfgs, stages, folders, strict=True)]
+    clock = dict.fromkeys(("simulate", "readback", "leds"), 0.0)
+    for frames in run_module.frames(cfgs, Simulation(cfgs), stages, clock):
+        for fr, v, c in zip(frames, views, cfgs, strict=True):
+            if fr.index % c.render.stride == 0:
+                v.add(fr)
+    return [sorted(v.close(f)) for v, f in zip(views, folders, strict=True)]
+
+
 def test_a_run_writes_the_bytes_that_one_process_draws(tmp_path):
     out = tmp_path / "split"
     assert main(["run", str(PATCH), "--frames", "24", "--out", str(out), "--quiet"]) == 0
-    # The same frames, every picture drawn and encoded here, in this process.
     cfg = load_config(PATCH).replace({"output.frames": 24})
     alone = tmp_path / "alone"
     alone.mkdir()
-    stage = run_module.led_stage(cfg)
-    views = Views(cfg, stage, alone)
-    clock = dict.fromkeys(("simulate", "readback", "leds"), 0.0)
-    for (fr,) in run_module.frames([cfg], Simulation([cfg]), [stage], clock):
-        if fr.index % cfg.render.stride == 0:
-            views.add(fr)
-    assert sorted(views.close(alone)) == sorted(FILES)
+    assert drawn_here([cfg], [alone]) == [sorted(FILES)]
     for name in FILES:
         assert (out / name).read_bytes() == (alone / name).read_bytes(), name
+
+
+def test_a_batch_s_runs_share_the_worker_frame_by_frame_and_keep_their_own_files(tmp_path):
+    base = load_config(PATCH)
+    cfgs = [base.replace({"output.frames": 16, "render.height": height, "sim.tensile_k": tk})
+            for height, tk in ((96, 0.001), (128, 0.002))]
+    outs = [tmp_path / f"run{k}" for k in range(2)]
+    results = run_module.run_batch(cfgs, outs, progress=False)
+    assert all(r.error is None for r in results)
+    here = [tmp_path / f"here{k}" for k in range(2)]
+    for f in here:
+        f.mkdir()
+    assert drawn_here(cfgs, here) == [sorted(FILES)] * 2
+    for out, alone in zip(outs, here, strict=True):
+        for name in FILES:
+            assert (out / name).read_bytes() == (alone / name).read_bytes(), (out, name)
+    # Different sizes: a frame handed to the wrong run's views would have failed or shown.
+    assert (outs[0] / "field.gif").read_bytes() != (outs[1] / "field.gif").read_bytes()
 
 
 def test_a_killed_worker_stops_the_run_in_one_line_and_leaves_nothing(tmp_path, monkeypatch,
