@@ -30,6 +30,7 @@ from types import SimpleNamespace
 
 PROTOCOL = pickle.HIGHEST_PROTOCOL
 WORKER_FILES = ("field.gif", "leds.gif", "side_by_side.gif", "side_by_side.mp4")  # + preview
+READ_AHEAD = 16  # requests the worker holds read but not yet done
 _worker: _Worker | None = None
 
 
@@ -227,11 +228,12 @@ def serve() -> None:
 def _read_ahead(inp):
     """The requests, read on a thread of their own as they come: a frame (its field view,
     300 KB) is more than a pipe holds, and the parent must not wait while a frame is drawn.
-    None after the last."""
+    None after the last. At most READ_AHEAD wait: then the pipe fills and holds the parent
+    back, instead of memory filling with pictures."""
     import queue
     import threading
 
-    requests: queue.Queue = queue.Queue()
+    requests: queue.Queue = queue.Queue(maxsize=READ_AHEAD)
 
     def read():
         while True:

@@ -41,6 +41,7 @@ TAICHI_MAX_DIM = 2**31 - 1  # Taichi refuses an ndarray dimension above this
 
 # --- the rest of the process ----------------------------------------------------------------
 PROCESS_BYTES = 256 << 20  # Python, NumPy, Taichi and its compiled kernels (RSS of a small run)
+PREVIEW_WORKER_BYTES = 96 << 20  # the process that draws and encodes previews (59 MB RSS)
 HOST_BYTES_PER_PARTICLE = 84  # NumPy: the (n, 5) f32 read-back table, positions, velocities
 FRAME_BYTES = 2048  # per frame held to the end: metrics row, LED frame object, gravity
 LED_BYTES_PER_LED = 3 + 3 + 8  # per frame held: rgb, wire bytes, float64 level
@@ -171,6 +172,8 @@ def estimate(cfgs, *, previews: bool = True) -> Estimate:
         Part(f"cell grid ({ncell:.3g} cells of size sim.h)", ("sim.box", "sim.h"),
              ncell * SOLVER_BYTES_PER_CELL),
     ]
+    if previews:
+        est.memory.append(Part("the preview worker process", (), PREVIEW_WORKER_BYTES))
     for c in cfgs:
         est = est + _outputs(c, previews)
     return est
