@@ -8,6 +8,7 @@ import json
 import sys
 from pathlib import Path
 
+from . import runtime
 from .errors import ConfigError, SimulationError
 from .runtime import ARCHS
 
@@ -236,8 +237,6 @@ def main(argv: list[str] | None = None) -> int:
             # The process ends with this command: its objects (Taichi's kernel trees among
             # them) need no last cycle collection, which took 0.1-0.2 s of the main job's exit.
             # Taichi's program is ended first: it writes the offline cache only then.
-            from . import runtime
-
             runtime.finish()
             gc.freeze()
     return _main(list(argv))

@@ -29,7 +29,6 @@ from pathlib import Path
 from types import SimpleNamespace
 
 PROTOCOL = pickle.HIGHEST_PROTOCOL
-WORKER_FILES = ("field.gif", "leds.gif", "side_by_side.gif", "side_by_side.mp4")  # + preview
 READ_AHEAD = 16  # requests the worker holds read but not yet done
 _worker: _Worker | None = None
 
@@ -124,26 +123,24 @@ class RemoteViews:
     and writes the preview still."""
 
     def __init__(self, cfg, stage, out: Path):
-        from .previews import Views
+        from .previews import Pictures
 
         self._worker = worker()
         self._out = Path(out)
         self._id = self._worker.open(cfg, stage, self._out)
-        self._field = Views(cfg, stage, out, files=(), still=False)
+        self._pictures = Pictures(cfg, stage)
 
     def add(self, fr) -> None:
         """Draw a frame's field view; the rest goes to the worker."""
-        field_img = self._field.add(fr)
+        field_img = self._pictures.field(fr.positions, fr.velocities, fr.t, fr.gravity)
         self._worker.send(("frame", self._id, fr.index, fr.t, fr.led, field_img))
 
     def close(self, out: Path) -> list[str]:
         """Wait until every frame is drawn and every file written; the files' names."""
-        mine = self._field.close(out)
-        return mine + self._worker.ask(("close", self._id, Path(out)))
+        return self._worker.ask(("close", self._id, Path(out)))
 
     def abort(self) -> None:
         """Drop the run's partial files (after the frames already handed over)."""
-        self._field.abort()
         if self._worker.alive():
             try:
                 self._worker.ask(("abort", self._id))
@@ -188,7 +185,7 @@ def serve() -> None:
         if kind == "open":
             cfg, stage, path = rest
             try:
-                views[vid] = Views(cfg, stage, path, files=WORKER_FILES)
+                views[vid] = Views(cfg, stage, path)
             except Exception as err:
                 failed[vid] = err
         elif kind == "frame":

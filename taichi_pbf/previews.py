@@ -68,41 +68,34 @@ class Pictures:
 
 class Views(Pictures):
     """A run's frames drawn (`Pictures`) and streamed into the animation files, encoded as
-    they come. A run splits them over two processes (preview_worker.py): `files` names the
-    animations this one writes, `still` whether it keeps the preview still."""
+    they come (in a run, by the preview worker: preview_worker.py)."""
 
-    def __init__(self, cfg: Config, stage: LedStage, out: Path | None, *,
-                 files: tuple[str, ...] = ANIMATIONS, still: bool = True):
+    def __init__(self, cfg: Config, stage: LedStage, out: Path | None):
         """`out` None: pictures only (for measuring them), no animation files."""
         super().__init__(cfg, stage)
         self.out = out
         r = cfg.render
         # The preview still is taken 60% of the way in: the fluid is moving by then.
-        self.preview_frame = int(round(0.6 * (cfg.output.frames - 1))) if still else -1
+        self.preview_frame = int(round(0.6 * (cfg.output.frames - 1)))
         self.preview = None
         names = ["field.gif", "leds.gif", "side_by_side.gif"] if r.gif and out else []
         if r.mp4 and out:
             names.append("side_by_side.mp4")
         fps = r.fps / r.stride
-        self.writers = {n: self.gif_writer(n, out / n, fps) for n in names if n in files}
-        # The LED view and the composite only where something shows them.
-        self._both = still or any(n != "field.gif" for n in self.writers)
+        self.writers = {n: self.gif_writer(n, out / n, fps) for n in names}
 
-    def add(self, fr, field_img: np.ndarray | None = None) -> np.ndarray:
+    def add(self, fr, field_img: np.ndarray | None = None) -> None:
         """Draw a frame (a run.Frame; `field_img`: its field view, when drawn elsewhere) and
-        encode its pictures into the animation files. Returns the field view."""
+        encode its pictures into the animation files."""
         if field_img is None:
             field_img = self.field(fr.positions, fr.velocities, fr.t, fr.gravity)
-        led_img = both = None
-        if self._both:
-            led_img = self.leds(fr.led)
-            both = self.compose(field_img, led_img, fr.index, fr.t, fr.led)
+        led_img = self.leds(fr.led)
+        both = self.compose(field_img, led_img, fr.index, fr.t, fr.led)
         if fr.index <= self.preview_frame:
             self.preview = both
         for name, img in zip(ANIMATIONS, (field_img, led_img, both, both), strict=True):
             if name in self.writers:
                 self.writers[name].append(img)
-        return field_img
 
     # -- animations ----------------------------------------------------------------------------
     def gif_writer(self, name: str, path: Path, fps: float):
