@@ -87,94 +87,63 @@ def pairs_within(pos: np.ndarray, radius: float, exact: np.ndarray | None = None
     # Counting sort's table: the particles of cell c are order[start[c]:start[c + 1]].
     ncell = (int(cell[:, 0].max()) + 3) * ny
     start = np.concatenate([[0], np.cumsum(np.bincount(key, minlength=ncell))])
-    out_i, out_j = [], []
-    idx = np.arange(n)
-    for dx, dy in ((0, 0), (1, -1), (1, 0), (1, 1), (0, 1)):  # half stencil: each pair once
-        nk = key + dx * ny + dy
-        lo = start[nk]
-        cnt = start[nk + 1] - lo
-        total = int(cnt.sum())
-        if total == 0:
+    out_i, out_j, out_r = [], [], []
+    # A thousand particles at a time: their candidates (about 90 each) stay in the cache.
+    for s0 in range(0, n, 1024):
+        idx = np.arange(s0, min(n, s0 + 1024))
+        cand_i, cand_j = [], []
+        for dx, dy in ((0, 0), (1, -1), (1, 0), (1, 1), (0, 1)):  # half stencil: each pair once
+            nk = key[idx] + dx * ny + dy
+            lo = start[nk]
+            cnt = start[nk + 1] - lo
+            total = int(cnt.sum())
+            if total == 0:
+                continue
+            ii = np.repeat(idx, cnt)
+            first = np.repeat(lo - (np.cumsum(cnt) - cnt), cnt)
+            jj = order[first + np.arange(total)]
+            if dx == 0 and dy == 0:
+                keep = jj > ii
+                ii, jj = ii[keep], jj[keep]
+            cand_i.append(ii)
+            cand_j.append(jj)
+        if not cand_i:
             continue
-        ii = np.repeat(idx, cnt)
-        first = np.repeat(lo - (np.cumsum(cnt) - cnt), cnt)
-        jj = order[first + np.arange(total)]
-        if dx == 0 and dy == 0:
-            keep = jj > ii
-            ii, jj = ii[keep], jj[keep]
-        out_i.append(ii)
-        out_j.append(jj)
+        a, b = np.concatenate(cand_i), np.concatenate(cand_j)
+        d = exact[a] - exact[b]
+        r = np.sqrt((d * d).sum(axis=1))
+        keep = r < radius
+        out_i.append(a[keep])
+        out_j.append(b[keep])
+        out_r.append(r[keep])
     if not out_i:
         return e, e, np.zeros(0)
-    a, b = np.concatenate(out_i), np.concatenate(out_j)
+    a, b, r = np.concatenate(out_i), np.concatenate(out_j), np.concatenate(out_r)
     i, j = np.minimum(a, b), np.maximum(a, b)
-    d = exact[i] - exact[j]
-    r = np.sqrt((d * d).sum(axis=1))
-    keep = r < radius
-    i, j, r = i[keep], j[keep], r[keep]
     canon = np.argsort(i * n + j, kind="stable")  # sums over pairs add up in one order
     return i[canon], j[canon], r[canon]
 
 
-def geometry(pos: np.ndarray, h: float, mass: float, link: float):
-    """(i, j, r, rho, labels) of one simulation: pairs within h, densities, bodies."""
-    return _geometry([np.asarray(pos, np.float64)], [h], [mass], [link], [8.0])[0]
-
-
-def geometry_batch(meters, positions) -> list[tuple]:
-    """`geometry` of several simulations at once (one cell list over all of them, shifted
-    apart), with exactly the numbers each gets alone (`geometry` is this with one)."""
-    return _geometry([np.asarray(p, np.float64) for p in positions], [m.h for m in meters],
-                     [m.mass for m in meters], [m.settings.link for m in meters],
-                     [m.box[0] for m in meters])
-
-
-def _geometry(pos, hs, masses, links, widths):
-    counts = np.array([len(p) for p in pos])
-    offs = np.concatenate([[0], np.cumsum(counts)])
-    n = int(offs[-1])
-    hmax = max(hs)
-    exact = np.concatenate(pos)
-    if len(pos) > 1:
-        shift = np.concatenate([[0.0], np.cumsum([w + 3 * hmax for w in widths])])[:-1]
-        shifted = exact + np.repeat(shift, counts)[:, None] * np.array([1.0, 0.0])
-    else:
-        shifted = exact
-    i, j, r = pairs_within(shifted, hmax, exact=exact)
-    owner = np.repeat(np.arange(len(pos)), counts)
-    sim = owner[i]
-    h = np.array(hs, np.float64)
-    keep = r < h[sim]
-    i, j, r, sim = i[keep], j[keep], r[keep], sim[keep]
-    h2 = np.array([x * x for x in hs])
-    coef = np.array([4.0 / (math.pi * x**8) for x in hs])
-    mass = np.array(masses, np.float64)
-    q = np.maximum(h2[sim] - r * r, 0.0)
-    w = mass[sim] * (coef[sim] * (q * q * q))
-    own = np.array([m * (4.0 / (math.pi * x**8)) * (x * x) ** 3 for m, x in zip(masses, hs,
-                                                                                strict=True)])
-    rho = own[owner] + np.bincount(i, w, minlength=n) + np.bincount(j, w, minlength=n)
-    linked = r < np.array(links)[sim] * h[sim]
-    lab = bodies(n, i[linked], j[linked])
-    bounds = np.searchsorted(sim, np.arange(len(pos) + 1))  # pairs are sorted by i
-    out = []
-    for b in range(len(pos)):
-        lo, hi, o = bounds[b], bounds[b + 1], offs[b]
-        out.append((i[lo:hi] - o, j[lo:hi] - o, r[lo:hi], rho[o:offs[b + 1]],
-                    lab[o:offs[b + 1]] - o))
-    return out
-
-
 def add_frames(meters, t: float, positions, velocities, gravities, lits=None) -> list[dict]:
-    """`LookMeter.add` for several simulations' frames at once (the same rows). `lits`: each
-    simulation's lit LEDs ((H, W) bool), or None."""
-    lits = [None] * len(meters) if lits is None else lits
-    if any(m.n > MAX_PARTICLES for m in meters):
-        return [m.add(t, p, v, g, lit=x) for m, p, v, g, x in
-                zip(meters, positions, velocities, gravities, lits, strict=True)]
-    geo = geometry_batch(meters, positions)
-    return [m.add(t, p, v, g, found=x, lit=lt) for m, p, v, g, x, lt in
-            zip(meters, positions, velocities, gravities, geo, lits, strict=True)]
+    """`LookMeter.add` for several simulations' frames at once (the same rows, in one pass over
+    all of them). `lits`: each simulation's lit LEDs ((H, W) bool), or None."""
+    lits = [None] * len(meters) if lits is None else list(lits)
+    rows: list = [None] * len(meters)
+    measured = []
+    for b, m in enumerate(meters):
+        if m.n > MAX_PARTICLES:
+            rows[b] = dict.fromkeys(FRAME_KEYS)
+            m.rows.append(rows[b])
+        else:
+            measured.append(b)
+    if measured:
+        mine = [meters[b] for b in measured]
+        clocks = [m._clock(t, gravities[b]) for m, b in zip(mine, measured, strict=True)]
+        fr = _Frame(mine, [positions[b] for b in measured], [velocities[b] for b in measured],
+                    clocks, [lits[b] for b in measured])
+        for k, (m, b) in enumerate(zip(mine, measured, strict=True)):
+            rows[b] = m._take(t, fr, k, clocks[k])
+    return rows
 
 
 def poly6(r, h: float):
@@ -213,83 +182,281 @@ def bodies(n: int, i, j) -> np.ndarray:
 def stray_leds(lit: np.ndarray) -> int:
     """Lit LEDs outside the largest lit blob of the matrix (`lit`: (H, W) bool; blobs: lit
     pixels touching by a side or a corner): what the wearer sees of a splash. A drop of one or
-    two particles often lights no LED at all, so this counts what is visible, not what flies.
-    A flood fill in Python: a matrix has a few dozen lit pixels, where numpy's per-call cost
-    would be most of the time."""
-    ys, xs = np.nonzero(np.asarray(lit, bool))
-    if len(ys) < 2:
-        return 0
-    todo = set(zip(ys.tolist(), xs.tolist(), strict=True))
-    largest = 0
-    while todo:
-        stack, size = [todo.pop()], 0
-        while stack:
-            y, x = stack.pop()
-            size += 1
-            for p in ((y - 1, x - 1), (y - 1, x), (y - 1, x + 1), (y, x - 1), (y, x + 1),
-                      (y + 1, x - 1), (y + 1, x), (y + 1, x + 1)):
-                if p in todo:
-                    todo.remove(p)
-                    stack.append(p)
-        largest = max(largest, size)
-    return len(ys) - largest
+    two particles often lights no LED at all, so this counts what is visible, not what flies."""
+    return int(stray_leds_batch([lit])[0])
 
 
-def field_area(pos: np.ndarray, h: float, mass: float, rest_density: float,
-               box, threshold: float = 0.5) -> float:
-    """Area of the box where the SPH density field sum_k m W(|x - x_k|) reaches threshold *
-    rest density, on a grid of pitch h / 4. The walls mirror the particles within h of them
-    (fluid resting on a wall fills the box up to the wall, as fluid beyond it would)."""
+def stray_leds_batch(lits) -> np.ndarray:
+    """`stray_leds` of several matrices at once: stacked one above the other with an unlit row
+    between (so no blob crosses from one to the next), the links between lit neighbours
+    labelled as `bodies`."""
+    grids = [np.asarray(x, bool) for x in lits]
+    heights = np.array([g.shape[0] + 1 for g in grids])
+    img = np.zeros((int(heights.sum()), max(g.shape[1] for g in grids)), bool)
+    tops = np.concatenate([[0], np.cumsum(heights)])
+    for g, y in zip(grids, tops, strict=False):
+        img[y:y + g.shape[0], :g.shape[1]] = g
+    ys, _ = np.nonzero(img)
+    owner = np.searchsorted(tops, ys, side="right") - 1
+    idx = np.full(img.shape, -1, np.int64)
+    idx[img] = np.arange(len(ys))
+    a, b = [], []
+    for here, there in ((np.s_[:, :-1], np.s_[:, 1:]), (np.s_[:-1, :], np.s_[1:, :]),
+                        (np.s_[:-1, :-1], np.s_[1:, 1:]), (np.s_[:-1, 1:], np.s_[1:, :-1])):
+        both = img[here] & img[there]
+        a.append(idx[here][both])
+        b.append(idx[there][both])
+    lab = bodies(len(ys), np.concatenate(a), np.concatenate(b))
+    largest = np.zeros(len(grids), np.int64)
+    np.maximum.at(largest, owner, np.bincount(lab, minlength=len(ys)))
+    return np.bincount(owner, minlength=len(grids)) - largest
+
+
+# --- one frame of several simulations ------------------------------------------------------
+
+
+class _Particles:
+    """One frame of several simulations as one set of arrays: their particles concatenated
+    (`owner`: the simulation of each; `offs`: where each one's start), the pairs closer than
+    each one's h (one cell list, the simulations shifted apart, i < j, in a canonical order),
+    the SPH densities `rho` and the bodies `lab` (particle indices into the concatenation).
+    Every figure is the simulation's own: the pairs never cross, and every sum over pairs
+    adds them in the same order whatever else is in the batch."""
+
+    def __init__(self, positions, hs, masses, links, widths):
+        counts = np.array([len(p) for p in positions], np.int64)
+        self.counts, self.offs = counts, np.concatenate([[0], np.cumsum(counts)])
+        n = int(self.offs[-1])
+        self.owner = owner = np.repeat(np.arange(len(positions)), counts)
+        self.x = x = np.concatenate(positions).reshape(n, 2)
+        hmax = max(hs)
+        if len(positions) > 1:
+            shift = np.concatenate([[0.0], np.cumsum([w + 3 * hmax for w in widths])])[:-1]
+            shifted = x + np.repeat(shift, counts)[:, None] * np.array([1.0, 0.0])
+        else:
+            shifted = x
+        i, j, r = pairs_within(shifted, hmax, exact=x)
+        self.h = h = np.array(hs, np.float64)
+        sim = owner[i]
+        keep = r < h[sim]
+        self.i, self.j, self.r, self.sim = i[keep], j[keep], r[keep], sim[keep]
+        self.coef = 4.0 / (math.pi * h**8)  # the poly6 kernel's, per simulation
+        self.w = self.coef[self.sim] * np.maximum(h[self.sim] ** 2 - self.r * self.r, 0.0) ** 3
+        mass = np.array(masses, np.float64)
+        own = mass * self.coef * (h * h) ** 3
+        mw = mass[self.sim] * self.w
+        self.rho = (own[owner] + np.bincount(self.i, mw, minlength=n)
+                    + np.bincount(self.j, mw, minlength=n))
+        linked = self.r < np.array(links, np.float64)[self.sim] * h[self.sim]
+        self.lab = bodies(n, self.i[linked], self.j[linked])
+
+
+@dataclass(frozen=True)
+class _Clock:
+    """A meter's view of the frame's time: since when gravity holds, which way is down."""
+
+    dt: float  # simulated time since the meter's previous frame
+    steady: bool
+    gmag: float
+    down: tuple
+
+
+class _Frame:
+    """The look figures of one frame of several meters' simulations, computed over all of them
+    at once (numpy's cost is per call: a tune's trials x realisations share every call)."""
+
+    def __init__(self, meters, positions, velocities, clocks, lits):
+        self.meters = meters
+        b = len(meters)
+        st = [m.settings for m in meters]
+        p = _Particles([np.asarray(x, np.float64) for x in positions], [m.h for m in meters],
+                       [m.mass for m in meters], [s.link for s in st],
+                       [m.box[0] for m in meters])
+        self.p, owner, first, counts = p, p.owner, p.offs[:-1], p.counts
+        n = len(owner)
+        vel = np.concatenate([np.asarray(v, np.float64) for v in velocities]).reshape(n, 2)
+        self.ratio = p.rho / np.array([m.rest_density for m in meters], np.float64)[owner]
+        sizes = np.bincount(p.lab, minlength=n)
+        biggest = np.maximum.reduceat(sizes, first)
+        # The main body: the largest, the one of the smallest label among equals.
+        main_label = np.minimum.reduceat(np.where(sizes == biggest[owner], np.arange(n), n),
+                                         first)
+        self.main = main = p.lab == main_label[owner]
+        small = np.array([s.small for s in st])
+        self.detached = ~main & (sizes[p.lab] <= small[owner])
+        down = np.array([c.down for c in clocks], np.float64)[owner]
+        x = p.x
+        self.z = z = -(x[:, 0] * down[:, 0] + x[:, 1] * down[:, 1])  # height against gravity
+        self.lat = x[:, 1] * down[:, 0] - x[:, 0] * down[:, 1]  # across: down turned by +90°
+        z_top = np.maximum.reduceat(np.where(main, z, -np.inf), first)
+        self.above = np.maximum(z - z_top[owner], 0.0)
+        n_main = np.bincount(owner, main, minlength=b)
+        mean_v = np.stack([np.bincount(owner, vel[:, a] * main, minlength=b) for a in (0, 1)],
+                          axis=1) / n_main[:, None]
+        d = vel - mean_v[owner]
+        self.body_rms = np.sqrt(np.bincount(owner, (d * d).sum(axis=1) * main, minlength=b)
+                                / n_main)
+        srt = self.ratio[np.lexsort((self.ratio, owner))]
+        self.median = 0.5 * (srt[first + (counts - 1) // 2] + srt[first + counts // 2])
+        self.n_detached = np.bincount(owner[self.detached], minlength=b)
+        self.detached_share = self.n_detached / counts
+        given = [k for k, lit in enumerate(lits) if lit is not None]
+        self.stray = [None] * b
+        if given:
+            for k, s in zip(given, stray_leds_batch([lits[k] for k in given]), strict=True):
+                self.stray[k] = int(s)
+        self.steady_rows = (self._steady(vel) if any(c.steady for c in clocks)
+                            else [{}] * b)
+
+    def slice(self, k: int) -> slice:
+        return slice(int(self.p.offs[k]), int(self.p.offs[k + 1]))
+
+    def _steady(self, vel) -> list[dict]:
+        """Squish, area, surface noise and crowding of every simulation (used where steady)."""
+        p, meters, main, z, lat = self.p, self.meters, self.main, self.z, self.lat
+        owner, b, h = p.owner, len(meters), p.h
+        st = [m.settings for m in meters]
+        hh = h[owner]
+        width = (np.array([s.column for s in st]) * h)[owner]
+        bottom, top = _extents(lat, z, width, main, owner, b)
+        left, right = _extents(z, lat, width, main, owner, b)
+        depth = top - z
+        surface = main & (depth <= (np.array([s.surface_depth for s in st]) * h)[owner])
+        # Squish: the deepest third of the interior (at least h from every edge of the body
+        # and from the walls, so every particle has its whole kernel support) against the
+        # shallowest third.
+        box = np.array([m.box for m in meters], np.float64)[owner]
+        x = p.x
+        off_wall = ((x[:, 0] >= hh) & (x[:, 0] <= box[:, 0] - hh) & (x[:, 1] >= hh)
+                    & (x[:, 1] <= box[:, 1] - hh))
+        inner = (main & off_wall & (top - z >= hh) & (z - bottom >= hh) & (lat - left >= hh)
+                 & (right - lat >= hh))
+        sel = np.flatnonzero(inner)
+        sel = sel[np.lexsort((depth[sel], owner[sel]))]  # by simulation, then depth (stable)
+        so = owner[sel]
+        count = np.bincount(so, minlength=b)
+        rank = np.arange(len(sel)) - (np.cumsum(count) - count)[so]
+        third = count // 3
+        rs = self.ratio[sel]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            shallow = np.bincount(so, rs * (rank < third[so]), minlength=b) / third
+            deep = np.bincount(so, rs * (rank >= (count - third)[so]), minlength=b) / third
+            squish = deep / shallow - 1.0
+        area = _field_areas(p, meters)
+        rest_area = np.array([m.n * m.mass / m.rest_density for m in meters])
+        # Surface noise: each surface particle's velocity against its neighbours' mean.
+        w = p.w
+        n = len(owner)
+        wsum = np.bincount(p.i, w, minlength=n) + np.bincount(p.j, w, minlength=n)
+        vsum = np.stack([np.bincount(p.i, w * vel[p.j, a], minlength=n)
+                         + np.bincount(p.j, w * vel[p.i, a], minlength=n) for a in (0, 1)],
+                        axis=1)
+        has = wsum > 0
+        mean = np.where(has[:, None], vsum / np.where(has, wsum, 1.0)[:, None], vel)
+        d = vel - mean
+        n_surface = np.bincount(owner, surface, minlength=b)
+        jitter2 = np.bincount(owner, (d * d).sum(axis=1) * surface, minlength=b)
+        both = surface[p.i] & surface[p.j]
+        n_both = np.bincount(p.sim, both, minlength=b)
+        close = np.array([s.close for s in st]) * h
+        n_close = np.bincount(p.sim, both & (p.r < close[p.sim]), minlength=b)
+        rows = []
+        for k in range(b):
+            row = {"area_ratio": round(float(area[k] / rest_area[k]), 6)}
+            if count[k] >= 6:
+                row["squish"] = round(float(squish[k]), 6)
+            if n_surface[k] >= 2:
+                row["surface_vrms"] = round(float(math.sqrt(jitter2[k] / n_surface[k])), 6)
+                if n_both[k]:
+                    row["surface_close"] = round(float(n_close[k] / n_both[k]), 6)
+            rows.append(row)
+        return rows
+
+
+def _extents(key, value, width, mask, owner, b: int):
+    """For each particle of `mask`, the least and greatest `value` among the particles of
+    `mask` of its simulation in its bin of `key` (bins of `width`): the bottom and top of its
+    column, or the ends of its row (NaN outside `mask`)."""
+    sel = np.flatnonzero(mask)
+    o = owner[sel]
+    bins = np.floor(key[sel] / width[sel]).astype(np.int64)
+    least = np.full(b, np.iinfo(np.int64).max)
+    np.minimum.at(least, o, bins)
+    bins -= least[o]
+    span = np.zeros(b, np.int64)
+    np.maximum.at(span, o, bins + 1)
+    bins += (np.cumsum(span) - span)[o]
+    hi = np.full(int(span.sum()), -np.inf)
+    lo = np.full(int(span.sum()), np.inf)
+    np.maximum.at(hi, bins, value[sel])
+    np.minimum.at(lo, bins, value[sel])
+    out_lo, out_hi = np.full(len(key), np.nan), np.full(len(key), np.nan)
+    out_lo[sel], out_hi[sel] = lo[bins], hi[bins]
+    return out_lo, out_hi
+
+
+# The grid cells a particle's kernel can reach, as (column, row) offsets from its own cell: the
+# pitch is h / 4, and a cell's centre, at offset o, lies at least |o| - 1/2 pitches from any
+# point of the particle's cell, so only offsets within 4 pitches by that measure can get a
+# weight (61 of the 9 x 9 around it).
+_REACH = np.array([(ox, oy) for ox in range(-4, 5) for oy in range(-4, 5)
+                   if max(abs(ox) - 0.5, 0) ** 2 + max(abs(oy) - 0.5, 0) ** 2 < 16])
+
+
+def _field_areas(p: _Particles, meters, threshold: float = 0.5) -> np.ndarray:
+    """Per simulation, the area of its box where the SPH density field sum_k m W(|x - x_k|)
+    reaches threshold * rest density, on a grid of pitch h / 4. The walls mirror the particles
+    within h of them (fluid resting on a wall fills the box up to the wall, as fluid beyond it
+    would)."""
+    h = p.h
     pitch = h / 4
-    w, hh = float(box[0]), float(box[1])
-    pos = np.asarray(pos, np.float64)
-    ghosts = [pos]
-    for axis, wall in ((0, 0.0), (0, w), (1, 0.0), (1, hh)):
-        near = np.abs(pos[:, axis] - wall) < h
-        g = pos[near].copy()
-        g[:, axis] = 2 * wall - g[:, axis]
+    box = np.array([m.box for m in meters], np.float64)
+    x, owner = p.x, p.owner
+    ghosts, owners = [x], [owner]
+    for axis, wall in ((0, np.zeros(len(meters))), (0, box[:, 0]), (1, np.zeros(len(meters))),
+                       (1, box[:, 1])):
+        near = np.abs(x[:, axis] - wall[owner]) < h[owner]
+        g = x[near].copy()
+        g[:, axis] = 2 * wall[owner[near]] - g[:, axis]
         ghosts.append(g)
-    pos = np.concatenate(ghosts)
-    nx, ny = max(1, int(math.ceil(w / pitch))), max(1, int(math.ceil(hh / pitch)))
-    grid = np.zeros((nx, ny))
-    reach = int(math.ceil(h / pitch))
-    offs = np.arange(-reach, reach + 1)
-    ox, oy = np.meshgrid(offs, offs, indexing="ij")
-    ox, oy = ox.ravel(), oy.ravel()
-    base = np.floor(pos / pitch).astype(np.int64)
-    cx = base[:, 0:1] + ox[None, :]
-    cy = base[:, 1:2] + oy[None, :]
-    ok = (cx >= 0) & (cx < nx) & (cy >= 0) & (cy < ny)
-    px = (cx + 0.5) * pitch - pos[:, 0:1]
-    py = (cy + 0.5) * pitch - pos[:, 1:2]
-    wgt = mass * poly6(np.sqrt(px * px + py * py), h)
-    grid += np.bincount((cx[ok] * ny + cy[ok]), wgt[ok], minlength=nx * ny).reshape(nx, ny)
-    return float((grid >= threshold * rest_density).sum()) * pitch * pitch
+        owners.append(owner[near])
+    x, owner = np.concatenate(ghosts), np.concatenate(owners)
+    nx = np.maximum(1, np.ceil(box[:, 0] / pitch)).astype(np.int64)
+    ny = np.maximum(1, np.ceil(box[:, 1] / pitch)).astype(np.int64)
+    cells = nx * ny
+    start = np.concatenate([[0], np.cumsum(cells)])
+    # m 4 / (pi h^8) (h^2 - r^2)^3, with h^2 - r^2 = pitch^2 q below
+    scale = np.array([m.mass for m in meters], np.float64) * 4.0 / (math.pi * h**8) * pitch**6
+    grid = np.zeros(int(start[-1]))
+    # Whole simulations at a time, about _CHUNK points (the temporaries stay in the cache):
+    # each simulation's cells get its points in the same order, whatever else is in its chunk.
+    per_sim = np.bincount(owner, minlength=len(meters))
+    cut = np.searchsorted(np.cumsum(per_sim), np.arange(_CHUNK, per_sim.sum(), _CHUNK))
+    bounds = np.unique(np.concatenate([[0], cut + 1, [len(meters)]]).clip(0, len(meters)))
+    for b0, b1 in zip(bounds[:-1], bounds[1:], strict=True):
+        mine = (owner >= b0) & (owner < b1) if len(bounds) > 2 else slice(None)
+        xo, oo = x[mine], owner[mine]
+        # In units of the pitch, so that the kernel's radius is 4 and the offsets add as ints.
+        u = xo / pitch[oo][:, None]
+        base = np.floor(u)
+        cx = base[:, 0].astype(np.int64)[:, None] + _REACH[:, 0]  # (points, 61)
+        cy = base[:, 1].astype(np.int64)[:, None] + _REACH[:, 1]
+        dx = (base[:, 0] + 0.5 - u[:, 0])[:, None] + _REACH[:, 0]
+        dy = (base[:, 1] + 0.5 - u[:, 1])[:, None] + _REACH[:, 1]
+        q = np.maximum(16.0 - dx * dx - dy * dy, 0.0)
+        wgt = scale[oo][:, None] * (q * q * q)
+        nyo = ny[oo][:, None]
+        ok = (cx >= 0) & (cx < nx[oo][:, None]) & (cy >= 0) & (cy < nyo)
+        lo, hi = int(start[b0]), int(start[b1])
+        cell = np.where(ok, (start[oo] - lo)[:, None] + cx * nyo + cy, hi - lo)
+        grid[lo:hi] = np.bincount(cell.ravel(), wgt.ravel(), minlength=hi - lo + 1)[:hi - lo]
+    rest = np.array([m.rest_density for m in meters], np.float64)
+    cell_owner = np.repeat(np.arange(len(meters)), cells)
+    filled = np.bincount(cell_owner, grid >= threshold * rest[cell_owner], minlength=len(meters))
+    return filled * pitch * pitch
 
 
-def extents(key: np.ndarray, value: np.ndarray, width: float):
-    """For each particle, the least and greatest `value` among the particles in its bin of
-    `key` (bins of `width`): the bottom and top of its column, or the ends of its row."""
-    b = np.floor(key / width).astype(np.int64)
-    b -= b.min()
-    hi = np.full(int(b.max()) + 1, -np.inf)
-    lo = np.full(int(b.max()) + 1, np.inf)
-    np.maximum.at(hi, b, value)
-    np.minimum.at(lo, b, value)
-    return lo[b], hi[b]
-
-
-def local_fluctuation(vel: np.ndarray, n: int, i, j, r, h: float) -> np.ndarray:
-    """|v_k - mean of its neighbours' velocities| (poly6-weighted, itself left out): the part
-    of a particle's motion its neighbourhood does not share (jitter, not a wave)."""
-    w = poly6(r, h)
-    wsum = np.bincount(i, w, minlength=n) + np.bincount(j, w, minlength=n)
-    vsum = np.stack([np.bincount(i, w * vel[j, a], minlength=n)
-                     + np.bincount(j, w * vel[i, a], minlength=n) for a in (0, 1)], axis=1)
-    has = wsum > 0
-    mean = np.where(has[:, None], vsum / np.where(has, wsum, 1.0)[:, None], vel)
-    d = vel - mean
-    return np.sqrt((d * d).sum(axis=1))
+_CHUNK = 512
 
 
 # --- the meter -------------------------------------------------------------------------------
@@ -334,75 +501,57 @@ class LookMeter:
 
     # -- one frame --------------------------------------------------------------------------
 
-    def add(self, t: float, positions, velocities, gravity, found=None, lit=None) -> dict:
+    def add(self, t: float, positions, velocities, gravity, lit=None) -> dict:
         """Measure one frame; returns its row (FRAME_KEYS; None where not measured).
-        `found`: this frame's (i, j, r, rho, labels) when already found (geometry_batch).
         `lit`: the frame's lit LEDs ((H, W) bool, the LED view), for led_splash."""
-        st, h = self.settings, self.h
-        if self.n > MAX_PARTICLES:
-            row = dict.fromkeys(FRAME_KEYS)
-            self.rows.append(row)
-            return row
-        pos = np.asarray(positions, np.float64)
-        vel = np.asarray(velocities, np.float64)
-        g = np.asarray(gravity, np.float64).reshape(2)
-        dt_frame = 0.0 if self._prev_t is None else t - self._prev_t
+        return add_frames([self], t, [positions], [velocities], [gravity], [lit])[0]
+
+    def _clock(self, t: float, gravity) -> _Clock:
+        gx, gy = (float(v) for v in np.asarray(gravity, np.float64).reshape(2))
+        dt = 0.0 if self._prev_t is None else t - self._prev_t
         self._prev_t = t
-        if self._g_last is None or np.abs(g - self._g_last).max() > 1e-9 + 1e-6 * np.abs(g).max():
+        last = self._g_last
+        if last is None or max(abs(gx - last[0]), abs(gy - last[1])) > (
+                1e-9 + 1e-6 * max(abs(gx), abs(gy))):
             self._g_since = t
-        self._g_last = g
-        gmag = float(np.hypot(*g))
-        steady = t - self._g_since >= st.settle_s - 1e-9 and gmag > 1e-9
+        self._g_last = (gx, gy)
+        gmag = math.hypot(gx, gy)
+        steady = t - self._g_since >= self.settings.settle_s - 1e-9 and gmag > 1e-9
+        down = (gx / gmag, gy / gmag) if gmag > 1e-9 else (0.0, -1.0)
+        return _Clock(dt=dt, steady=steady, gmag=gmag, down=down)
 
-        if found is None:
-            found = geometry(pos, h, self.mass, st.link)
-        i, j, r, rho, lab = found
-        ratio = rho / self.rest_density
-        sizes = np.bincount(lab, minlength=self.n)
-        main_label = int(np.argmax(sizes))
-        main = lab == main_label
-        detached = (~main) & (sizes[lab] <= st.small)
-
-        down = g / gmag if gmag > 1e-9 else np.array([0.0, -1.0])
-        across = np.array([-down[1], down[0]])
-        z = -(pos @ down)  # height against gravity
-        lat = pos @ across
-        z_top = float(z[main].max())
-
+    def _take(self, t: float, fr: _Frame, k: int, clock: _Clock) -> dict:
+        """This meter's row of frame `fr` (its simulation k), and what the summary keeps."""
+        st = self.settings
+        part = fr.slice(k)
+        detached, above = fr.detached[part], fr.above[part]
         # Splash: drops detached for hold_frames frames in a row, once per episode.
         self._streak = np.where(detached, self._streak + 1, 0)
-        above = np.maximum(z - z_top, 0.0)
-        for k in np.flatnonzero(detached):
-            ep = self._episodes.get(int(k))
+        for d in np.flatnonzero(detached).tolist():
+            ep = self._episodes.get(d)
             if ep is None:
-                ep = self._episodes[int(k)] = _Episode(start=t)
-            ep.peak = max(ep.peak, float(above[k]))
-            if not ep.counted and self._streak[k] >= st.hold_frames:
+                ep = self._episodes[d] = _Episode(start=t)
+            ep.peak = max(ep.peak, float(above[d]))
+            if not ep.counted and self._streak[d] >= st.hold_frames:
                 ep.counted = True
-        for k in [k for k in self._episodes if not detached[k]]:
-            self._close(self._episodes.pop(k))
+        for d in [d for d in self._episodes if not detached[d]]:
+            self._close(self._episodes.pop(d))
 
-        vmain = vel[main]
-        vrel = vmain - vmain.mean(axis=0)
-        body_rms = float(np.sqrt((vrel * vrel).sum(axis=1).mean())) if len(vmain) else 0.0
-        post = t >= st.warmup_s - 1e-9
-        median = float(np.median(ratio))
-        stray = None if lit is None else stray_leds(lit)
+        median, stray = float(fr.median[k]), fr.stray[k]
         if stray is not None:
             self._led_frames += 1
-        if post:
-            moving = body_rms > st.moving * math.sqrt(max(gmag, 1e-12) * h)
-            if not steady or moving:
-                self._sloshing += dt_frame
+        if t >= st.warmup_s - 1e-9:
+            moving = fr.body_rms[k] > st.moving * math.sqrt(max(clock.gmag, 1e-12) * self.h)
+            if not clock.steady or moving:
+                self._sloshing += clock.dt
                 if stray is not None:  # the LED view's splash, over the same seconds
-                    self._led_stray_s += stray * dt_frame
-            self._post.append((median, float(detached.mean())))
-
-        row = {"steady": bool(steady), "detached": int(detached.sum()), "squish": None,
+                    self._led_stray_s += stray * clock.dt
+            self._post.append((median, float(fr.detached_share[k])))
+        row = {"steady": bool(clock.steady), "detached": int(fr.n_detached[k]), "squish": None,
                "area_ratio": None, "surface_vrms": None, "surface_close": None,
                "density_ratio": round(median, 6), "led_stray": stray}
-        if steady:
-            row.update(self._steady(pos, vel, ratio, main, z, lat, i, j, r))
+        if clock.steady:
+            row.update(fr.steady_rows[k])
         self.rows.append(row)
         return row
 
@@ -410,40 +559,6 @@ class LookMeter:
         if ep.counted and ep.start >= self.settings.warmup_s - 1e-9:
             self._events.append(ep)
 
-    def _steady(self, pos, vel, ratio, main, z, lat, i, j, r) -> dict:
-        st, h = self.settings, self.h
-        out = {}
-        bottom, top = extents(lat[main], z[main], st.column * h)
-        left, right = extents(z[main], lat[main], st.column * h)
-        depth = np.full(self.n, np.nan)
-        depth[main] = top - z[main]
-        surface = main & (depth <= st.surface_depth * h)
-        # Squish: the deepest third of the interior (at least h from every edge of the body
-        # and from the walls, so every particle has its whole kernel support) against the
-        # shallowest third.
-        w, hh = self.box
-        off_wall = ((pos[:, 0] >= h) & (pos[:, 0] <= w - h) & (pos[:, 1] >= h)
-                    & (pos[:, 1] <= hh - h))
-        inside = np.zeros(self.n, bool)
-        zm, lm = z[main], lat[main]
-        inside[main] = ((top - zm >= h) & (zm - bottom >= h) & (lm - left >= h)
-                        & (right - lm >= h))
-        inner = inside & off_wall
-        if inner.sum() >= 6:
-            d, rho = depth[inner], ratio[inner]
-            order = np.argsort(d, kind="stable")
-            third = len(order) // 3
-            shallow, deep = rho[order[:third]].mean(), rho[order[-third:]].mean()
-            out["squish"] = round(float(deep / shallow - 1.0), 6)
-        area = field_area(pos, h, self.mass, self.rest_density, self.box)
-        out["area_ratio"] = round(area / (self.n * self.mass / self.rest_density), 6)
-        if surface.sum() >= 2:
-            jitter = local_fluctuation(vel, self.n, i, j, r, h)[surface]
-            out["surface_vrms"] = round(float(np.sqrt((jitter * jitter).mean())), 6)
-            both = surface[i] & surface[j]
-            if both.any():
-                out["surface_close"] = round(float((r[both] < st.close * h).mean()), 6)
-        return out
 
     # -- the run ----------------------------------------------------------------------------
 

@@ -24,6 +24,7 @@ from taichi_pbf.look import (
     pairs_within,
     regime_of,
     stray_leds,
+    stray_leds_batch,
     surely_not,
 )
 from taichi_pbf.metrics import SUMMARY_METRICS
@@ -81,6 +82,31 @@ def test_a_batch_of_meters_gets_the_numbers_each_gets_alone():
         assert rows == [m.add(f / 60, p, v, DOWN) for m, p, v in
                         zip(alone, pos, vel, strict=True)]
     assert [m.summary() for m in together] == [m.summary() for m in alone]
+
+
+def test_a_mixed_batch_gets_the_numbers_each_gets_alone():
+    """Different boxes, settings, gravity (one meter steady, one tilting, one weightless), LED
+    views given to some: each meter's rows and summary are those it gets alone."""
+    rng = np.random.default_rng(2)
+    specs = [((8.0, 8.0), 1.0, LookSettings(settle_s=0.0, warmup_s=0.0)),
+             ((6.0, 10.0), 0.9, LookSettings(settle_s=0.1, warmup_s=0.05, column=0.4, small=2)),
+             ((8.0, 8.0), 1.1, LookSettings(settle_s=0.0, warmup_s=0.0, close=0.4))]
+    def make():
+        return [LookMeter(n=60, h=h, mass=0.25, rest_density=1.0, box=box, settings=st)
+                for box, h, st in specs]
+    alone, together = make(), make()
+    pos = [rng.uniform(0.2, 5.8, size=(60, 2)) for _ in specs]
+    for f in range(30):
+        pos = [np.clip(p + rng.normal(0, 0.05, p.shape), 0.05, 5.9) for p in pos]
+        vel = [rng.normal(0, 2, p.shape) for p in pos]
+        grav = [DOWN, (30.0 * np.sin(f / 5), -90.0), (0.0, 0.0)]
+        lits = [rng.random((16, 8)) < 0.2, None, rng.random((8, 8)) < 0.5]
+        rows = add_frames(together, f / 60, pos, vel, grav, lits)
+        assert rows == [m.add(f / 60, p, v, g, lit=lt) for m, p, v, g, lt in
+                        zip(alone, pos, vel, grav, lits, strict=True)]
+    assert [m.summary() for m in together] == [m.summary() for m in alone]
+    assert any(r["squish"] is not None for r in alone[0].rows)  # the steady parts ran
+    assert all(r["squish"] is None and not r["steady"] for r in alone[2].rows)
 
 
 # --- constructed cases -----------------------------------------------------------------------
@@ -179,6 +205,12 @@ def test_stray_leds_are_the_lit_leds_outside_the_largest_blob():
             k += 1
         sizes = np.bincount(lab[m]) if m.any() else np.zeros(1, int)
         assert stray_leds(m) == int(m.sum() - sizes.max())
+    # Many matrices at once, of different sizes, some empty or full: each its own count (no
+    # blob reaches from one matrix into the next, whatever touches their edges).
+    mats = [rng.random((int(rng.integers(1, 17)), int(rng.integers(1, 17))))
+            < rng.uniform(0, 1) for _ in range(40)]
+    mats += [np.ones((8, 16), bool), np.zeros((16, 8), bool)]
+    assert stray_leds_batch(mats).tolist() == [stray_leds(m) for m in mats]
 
 
 def test_led_splash_is_the_mean_of_stray_leds_while_sloshing():
