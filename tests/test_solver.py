@@ -568,8 +568,9 @@ def test_each_compiled_column_derives_from_the_keys_it_declares(key, value):
 
 @pytest.mark.bits
 def test_constants_are_what_a_batch_shares_and_change_no_bit():
-    # The patch alone has every COMPILED_IN column as a constant; the same runs with none of
-    # them (every key varying) give the same bits, on every driver, with and without XSPH,
+    # The patch alone has every COMPILED_IN column as a constant (XSPH and vorticity as off:
+    # their loops left out); the same runs with none of them (every key varying) give the
+    # same bits, on every driver, with and without XSPH,
     # vorticity, viscous decay, a speed limit, obstacles and walls with density.
     cfgs = [Config(), Config().replace({
         "sim.h": 0.8, "sim.mass": 0.16, "sim.rest_density": 1.3, "sim.tensile_dq": 0.2,
@@ -584,6 +585,9 @@ def test_constants_are_what_a_batch_shares_and_change_no_bit():
     assert swept.constants["poly6"] == alone.constants["poly6"]
     assert Simulation(cfgs[0], varying=ALL_COMPILED_KEYS).constants == {}
     assert "tensile_n" not in Simulation(cfgs[1]).constants  # n = 3: tables.ONLY_WHERE
+    # XSPH and vorticity are compiled in only as off (their neighbour loops then left out).
+    assert alone.constants["xsph"] == 0.0 and alone.constants["vorticity"] == 0.0
+    assert not {"xsph", "vorticity"} & set(Simulation(cfgs[1]).constants)
     # Constants folded in let fast math reassociate around them: the same bits under strict
     # math, within rounding under fast math (tests/agreement.py).
     steps = horizon(60)

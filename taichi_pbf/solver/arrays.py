@@ -50,6 +50,12 @@ def _is_compiled(known, table: int, col: int) -> bool:
     return known[table][col] is not None
 
 
+def switched_off(known, *cols: int) -> bool:
+    """Whether every PARAM column of `cols` is compiled in as 0 (the whole batch has it off,
+    and nobody changes it): code that only those columns switch on can be left out."""
+    return all(known[0][c] is not None and known[0][c] == 0.0 for c in cols)
+
+
 @ti.func
 def _entry(known: ti.template(), t: ti.template(), b: int, col: ti.template(),
            table: ti.template(), dtype: ti.template()):

@@ -38,7 +38,7 @@ from .phases import (
     predict,
     reset_pass,
 )
-from .tables import IDS, INT, NO_FAIL, PARAM, STATE, WIDTH_EPOCH
+from .tables import IDS, INT, NO_CONSTANTS, NO_FAIL, PARAM, STATE, WIDTH_EPOCH
 from .team import LONE, LOT, PATIENCE_PROBE, PATIENCE_RUN, TEAM_WORDS, Crew, meet, stalled, start
 
 DRIVERS = ("per_sim", "team", "parallel")
@@ -115,7 +115,8 @@ def one_step(s: int, passes: int, width: int, b0: int, b1: int, me: ti.template(
         if any_rebuild(b0, b1, simi):
             rebuild(src, width, b0, b1, me, st, ids, nbr, cells, simf, simi)
         jacobi_pass(it, width, b0, b1, me, known, st, ids, nbr, cells, simf, simi)
-    finish(STATE.ax + 2 * (passes % 2), width, b0, b1, me, st, ids, nbr, cells, simf, simi)
+    finish(STATE.ax + 2 * (passes % 2), width, b0, b1, me, known, st, ids, nbr, cells, simf,
+           simi)
 
 
 AdvanceStatus = ti.types.vector(3, ti.i32)  # Status, then the steps simulation 0 has made
@@ -217,8 +218,8 @@ def jacobi_parallel(it: int, width: int, known: ti.template(), st: F2A, ids: I2A
 @ti.kernel
 def finish_parallel(passes: int, width: int, st: F2A, ids: I2A, nbr: I1A, cells: I1A,
                     simf: F2A, simi: I2A) -> Status:
-    finish(STATE.ax + 2 * (passes % 2), width, 0, simi.shape[0], LONE, st, ids, nbr, cells,
-           simf, simi)
+    finish(STATE.ax + 2 * (passes % 2), width, 0, simi.shape[0], LONE, NO_CONSTANTS, st, ids,
+           nbr, cells, simf, simi)
     return status(simi)
 
 

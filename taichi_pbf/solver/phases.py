@@ -16,7 +16,7 @@ particles (the parallel driver), inside a per-simulation loop they run serially 
 
 import taichi as ti
 
-from .arrays import F2A, I1A, I2A, V2A, get, iparam, param, put, span, time_of
+from .arrays import F2A, I1A, I2A, V2A, get, iparam, param, put, span, switched_off, time_of
 from .boundaries import lent_density, project, push_accel, reflect, touching
 from .lists import (
     LIST_MARGIN,
@@ -333,10 +333,12 @@ def neighbour_flows(b0: int, b1: int, simf: F2A):
 
 
 @ti.func
-def finish(fin: int, width: int, b0: int, b1: int, me: ti.template(), st: F2A, ids: I2A,
-           nbr: I1A, cells: I1A, simf: F2A, simi: I2A):
+def finish(fin: int, width: int, b0: int, b1: int, me: ti.template(), known: ti.template(),
+           st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A, simi: I2A):
     """Velocities from row fin (vorticity needs every omega first), XSPH, wall reflection and
-    viscous decay; commit x and x_prev and count the step (me: team.py)."""
+    viscous decay; commit x and x_prev and count the step (me: team.py). The neighbour loops
+    of vorticity and XSPH are left out where the batch has them compiled in as off (`known`):
+    the kernel's front end and compile are then a third shorter, and the steps the same."""
     lo, hi = span(b0, b1, simi)
     lo, hi = block(lo, hi, me)
     spare = STATE.ax + STATE.bx - fin  # the other ping-pong buffer: the new velocities
@@ -344,7 +346,9 @@ def finish(fin: int, width: int, b0: int, b1: int, me: ti.template(), st: F2A, i
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         st[STATE.omega, k] = 0.0
-        if simf[b, PARAM.vorticity] > 0.0:
+        if ti.static(switched_off(known, PARAM.vorticity)):
+            pass
+        elif simf[b, PARAM.vorticity] > 0.0:
             inv_dt = 1.0 / simf[b, PARAM.dt]
             vk = velocity(st, ids, fin, k, inv_dt)
             c = FlowArgs(h=simf[b, PARAM.h], h2=0.0, poly6=0.0, spiky=simf[b, PARAM.spiky],
@@ -360,7 +364,9 @@ def finish(fin: int, width: int, b0: int, b1: int, me: ti.template(), st: F2A, i
         p = get(st, fin, k)
         v = velocity(st, ids, fin, k, 1.0 / dt)
         xsph, vort = simf[b, PARAM.xsph], simf[b, PARAM.vorticity]
-        if xsph > 0.0 or vort > 0.0:
+        if ti.static(switched_off(known, PARAM.xsph, PARAM.vorticity)):
+            pass
+        elif xsph > 0.0 or vort > 0.0:
             hk = simf[b, PARAM.h]
             c = FlowArgs(h=hk, h2=hk * hk, poly6=simf[b, PARAM.poly6], spiky=simf[b, PARAM.spiky],
                          inv_dt=1.0 / dt, v_k=v)

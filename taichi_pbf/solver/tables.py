@@ -234,6 +234,9 @@ COMPILED_IN = {
     "fixed_rho": ("h",), "fixed_grad": ("h", "mass", "rest_density"),
     "fixed_grad2": ("h", "mass", "rest_density"),
     "fixed_grad2_rel": ("h", "mass", "rest_density"),
+    # Compiled in only as 0 (ONLY_WHERE): the finish then leaves out the neighbour loops they
+    # switch on, which it would skip at run time anyway (phases.finish).
+    "xsph": ("xsph",), "vorticity": ("vorticity",),
 }
 COMPILED_IN_INT = {
     "grad_exp": ("h",),
@@ -244,7 +247,8 @@ COMPILED_IN_INT = {
 # 4, 8 the power is a chain of squarings, then one product with k, and LLVM had nothing to
 # reorder; at n = 1 it folded k inv_w_dq into one constant, at n = 3 it reordered x x^2 k:
 # other bits, each.
-ONLY_WHERE = {"tensile_n": lambda n: n in (2, 4, 8)}
+ONLY_WHERE = {"tensile_n": lambda n: n in (2, 4, 8), "xsph": lambda v: v == 0.0,
+              "vorticity": lambda v: v == 0.0}
 
 
 class Constants:
