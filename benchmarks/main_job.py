@@ -337,7 +337,9 @@ def main(argv=None) -> int:
     skip = {s for s in args.skip.split(",") if s}
     load0 = os.getloadavg()
     rec = {"date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-           "machine": f"{os.cpu_count()} cores, Python {platform.python_version()}"}
+           "machine": f"{os.cpu_count()} cores, Python {platform.python_version()}"
+                      + ("; PYTHONDONTWRITEBYTECODE set: every run compiles the package's "
+                         "sources" if sys.flags.dont_write_bytecode else "")}
     # The command as a reader would rerun it on the committed tree (no --after, no --json).
     rec["args"] = _rerun_args(argv if argv is not None else sys.argv[1:])
     dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--",

@@ -9,9 +9,12 @@ a compile error). The solver's per-frame kernel inlines its functions at 363 cal
 about 60 functions: re-reading and re-formatting cost about half of its 1.1-1.4 s of front-end
 time here (docs/performance.md).
 
-`install` keeps those results per function, per line and per source position. Nothing else
-changes: the same source text, the same trees (parsed anew at each call site, since the
-builder writes into them), the same position messages, so the same kernels and cache keys.
+`install` keeps those results per function, per line and per source position, and answers
+for a kernel decorated in a module's body at once that it is not a class kernel (Taichi asks
+`inspect` about every kernel as it is decorated; `taichi_pbf.solver` installs it before its
+kernels are). Nothing else changes: the same source text, the same trees (parsed anew at each
+call site, since the builder writes into them), the same position messages, so the same
+kernels and cache keys.
 Only for the Taichi version this was read against; `TAICHI_PBF_FRONTEND=stock` leaves Taichi
 as it is (to compare, or if a kernel's compile error looks wrong).
 """
@@ -20,6 +23,7 @@ from __future__ import annotations
 
 import functools
 import os
+import sys
 import textwrap
 
 FOR_VERSION = (1, 7, 4)
@@ -59,8 +63,30 @@ def install() -> bool:
     kernel_impl.textwrap = _Textwrap()
     context = ast_transformer_utils.ASTTransformerContext
     context.get_pos_info = _positions_kept(context.get_pos_info)
+    kernel_impl._inside_class = _module_level_first(kernel_impl._inside_class)
     _installed = True
     return True
+
+
+def _module_level_first(stock):
+    """`_inside_class` (is a kernel being decorated in a class body?) answered at once for a
+    kernel decorated in a module's body: never. Taichi reads the source line of the frame
+    above the decorator's caller through `inspect.getframeinfo`, which first looks that frame's
+    module up among every module loaded; for a module-level kernel that frame is the importer's
+    (importlib's, frozen), so the lookup fails after about 1 ms and the answer is False: 85
+    kernels, about 0.05-0.1 s of every import of the solver. Any other caller is asked as
+    before."""
+
+    def inside_class(level_of_class_stackframe):
+        try:
+            caller = sys._getframe(level_of_class_stackframe - 1)
+        except ValueError:
+            caller = None
+        if caller is not None and caller.f_code.co_name == "<module>":
+            return False
+        return stock(level_of_class_stackframe + 1)  # + 1: this frame
+
+    return inside_class
 
 
 def _positions_kept(stock):

@@ -50,3 +50,23 @@ def test_a_compile_error_reads_the_same_kept_and_stock(tmp_path):
     assert kept[1:] == stock[1:]
     text = "\n".join(kept)
     assert 'line 13, in broken:' in text and "^^^^^^^^^^^^^^^^^^^^" in text
+
+
+def test_module_kernels_are_not_class_kernels_and_class_kernels_still_are():
+    import taichi as ti
+
+    from taichi_pbf import frontend
+    from taichi_pbf.solver import drivers
+
+    assert frontend.install()
+    assert not drivers.advance_alone._is_classkernel  # decorated inside a function
+    assert not drivers.observe_parallel._is_classkernel  # in the module's body
+
+    @ti.data_oriented
+    class Doubler:
+        @ti.kernel
+        def twice(self, a: ti.i32) -> ti.i32:
+            return a * 2
+
+    assert Doubler.twice._is_classkernel
+    assert Doubler().twice(21) == 42

@@ -10,7 +10,11 @@
     simulation.py  Simulation and Diagnostics, the public surface
 """
 
-from .drivers import PER_SIM_MAX
-from .simulation import Diagnostics, Simulation
+from .. import frontend
+
+frontend.install()  # before the kernels below are decorated (frontend.py)
+
+from .drivers import PER_SIM_MAX  # noqa: E402
+from .simulation import Diagnostics, Simulation  # noqa: E402
 
 __all__ = ["Diagnostics", "PER_SIM_MAX", "Simulation"]
