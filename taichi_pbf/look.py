@@ -146,15 +146,20 @@ def add_frames(meters, t: float, positions, velocities, gravities, lits=None) ->
     return rows
 
 
-def poly6(r, h: float):
-    """The 2D poly6 kernel 4 / (pi h^8) (h^2 - r^2)^3 for r < h."""
+def poly6(r, h):
+    """The 2D poly6 kernel 4 / (pi h^8) (h^2 - r^2)^3 for r < h (h a number, or one per r)."""
+    h = np.asarray(h, np.float64)
     q = np.maximum(h * h - np.asarray(r, np.float64) ** 2, 0.0)
     return 4.0 / (math.pi * h**8) * q**3
 
 
-def densities(n: int, i, j, r, h: float, mass: float) -> np.ndarray:
-    """SPH densities rho_k = sum_l m W(r_kl) (the particle itself included) from the pairs."""
-    w = mass * poly6(r, h)
+def densities(n: int, i, j, r, h, mass, kernel=None) -> np.ndarray:
+    """SPH densities rho_k = sum_l m W(r_kl) (the particle itself included) from the pairs;
+    h and mass numbers, or one per particle (a batch of simulations: a pair takes its i's).
+    `kernel`: the pairs' W(r), when already computed."""
+    h = np.broadcast_to(np.asarray(h, np.float64), (n,))
+    mass = np.broadcast_to(np.asarray(mass, np.float64), (n,))
+    w = mass[i] * (poly6(r, h[i]) if kernel is None else kernel)
     return mass * poly6(0.0, h) + np.bincount(i, w, minlength=n) + np.bincount(j, w, minlength=n)
 
 
@@ -194,7 +199,7 @@ def stray_leds_batch(lits) -> np.ndarray:
     heights = np.array([g.shape[0] + 1 for g in grids])
     img = np.zeros((int(heights.sum()), max(g.shape[1] for g in grids)), bool)
     tops = np.concatenate([[0], np.cumsum(heights)])
-    for g, y in zip(grids, tops, strict=False):
+    for g, y in zip(grids, tops[:-1], strict=True):
         img[y:y + g.shape[0], :g.shape[1]] = g
     ys, _ = np.nonzero(img)
     owner = np.searchsorted(tops, ys, side="right") - 1
@@ -217,7 +222,7 @@ def stray_leds_batch(lits) -> np.ndarray:
 
 class _Particles:
     """One frame of several simulations as one set of arrays: their particles concatenated
-    (`owner`: the simulation of each; `offs`: where each one's start), the pairs closer than
+    (`owner`: the simulation of each; `offs`: where each one starts), the pairs closer than
     each one's h (one cell list, the simulations shifted apart, i < j, in a canonical order),
     the SPH densities `rho` and the bodies `lab` (particle indices into the concatenation).
     Every figure is the simulation's own: the pairs never cross, and every sum over pairs
@@ -240,13 +245,9 @@ class _Particles:
         sim = owner[i]
         keep = r < h[sim]
         self.i, self.j, self.r, self.sim = i[keep], j[keep], r[keep], sim[keep]
-        self.coef = 4.0 / (math.pi * h**8)  # the poly6 kernel's, per simulation
-        self.w = self.coef[self.sim] * np.maximum(h[self.sim] ** 2 - self.r * self.r, 0.0) ** 3
-        mass = np.array(masses, np.float64)
-        own = mass * self.coef * (h * h) ** 3
-        mw = mass[self.sim] * self.w
-        self.rho = (own[owner] + np.bincount(self.i, mw, minlength=n)
-                    + np.bincount(self.j, mw, minlength=n))
+        self.w = poly6(self.r, h[self.sim])
+        self.rho = densities(n, self.i, self.j, self.r, h[owner],
+                             np.array(masses, np.float64)[owner], kernel=self.w)
         linked = self.r < np.array(links, np.float64)[self.sim] * h[self.sim]
         self.lab = bodies(n, self.i[linked], self.j[linked])
 
