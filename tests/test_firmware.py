@@ -245,6 +245,8 @@ VARIANTS = {
     "count_walls_xsph": {"leds.mode": "count", "sim.wall_density": True, "sim.xsph": 0.01,
                          "sim.reynolds": 0.0, "leds.gamma": 2.2, "leds.width": 16,
                          "leds.height": 16},
+    # cells of h / 2: a kernel stencil of k = 2, its outer ring left out (stencil_offsets)
+    "density_fine": {"leds.width": 16, "leds.height": 16, "leds.margin": 0.25},
 }
 
 
@@ -255,6 +257,30 @@ def test_variants_match_the_taichi_run(name, tmp_path):
     firmware.write_folder(cfg, tmp_path, measure=False)
     text = _make(tmp_path, "test")
     assert "golden: PASS" in text and "from the Taichi positions: FAIL" not in text
+
+
+@pytest.mark.parametrize("h, step", [(1.0, 1.0), (0.70710678, 1.0), (1.0, 0.5), (0.3, 0.1),
+                                     (0.7, 0.35), (1.25, 0.5), (0.999999, 1.0 / 3.0)])
+def test_stencil_offsets_leave_out_only_zero_weights(h, step):
+    """The offsets the C LED stage leaves out weigh nothing for any fraction in [0, 1] in its
+    float32 arithmetic (d = (off - frac) * step, weight where d^2 < LED_H2), and those inside
+    the kept range can weigh something."""
+    from taichi_pbf.firmware.headers import stencil_offsets
+
+    k = int(np.ceil(h / step))
+    lo, hi = stencil_offsets(h, step)
+    assert (lo, hi) in ((-k + 1, k), (-k, k + 1))
+    h2, s32 = np.float32(h * h), np.float32(step)
+    one = np.float32(1.0)
+    frac = np.concatenate([np.linspace(0, 1, 20001, dtype=np.float32),
+                           [np.float32(0), np.nextafter(one, np.float32(0)), one]])
+    for off in range(-k, k + 2):
+        d = (np.float32(off) - frac) * s32
+        weighs = bool((d * d < h2).any())
+        if not lo <= off <= hi:
+            assert not weighs, off  # left out: never any weight
+        elif lo < off < hi:
+            assert weighs, off
 
 
 def test_wire_cells_follow_the_stage():

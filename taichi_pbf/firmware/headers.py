@@ -110,6 +110,23 @@ def _stencil(cfg: Config) -> tuple[int, int]:
     return int(math.ceil(h / cw)), int(math.ceil(h / ch))
 
 
+def stencil_offsets(h: float, step: float) -> tuple[int, int]:
+    """The first and last offsets of the kernel stencil (-k .. k + 1 from a particle's base
+    cell, k = ceil(h / step)) that can carry weight on one axis of the C LED stage.
+
+    The end offsets lie at least k steps from the particle, at least h: their weight is zero
+    whenever the float32 distance the C computes there, (off - frac) * step with frac in
+    [0, 1], squares to at least LED_H2. Its smallest value is at |off - frac| = k, and
+    rounding is monotonic, so one float32 check at k decides it for every particle. Leaving
+    those offsets out adds no zero to any sum: the same bytes, (2k)^2 stencil points a
+    particle instead of (2k + 2)^2 (4 against 16 on the patch)."""
+    k = int(math.ceil(h / step))
+    d = np.float32(np.float32(k) * np.float32(step))
+    if np.float32(d * d) >= np.float32(h * h):
+        return -k + 1, k
+    return -k, k + 1
+
+
 def wire_cells(stage: LedStage) -> np.ndarray:
     """For wire position k, the cell (row * cols + col) of the sampled grid that LED k shows:
     the mounting rotation and flips, the layout and the missing LEDs folded into one table."""
@@ -203,6 +220,7 @@ def _led_lines(cfg: Config, n: int) -> list[str]:
     gx0, gy1, cw, ch, _r, _c = grid_geometry(stage.box, (rows, cols), stage.leds.margin)
     h = stage.h
     kx, ky = int(math.ceil(h / cw)), int(math.ceil(h / ch))
+    (x0, x1), (y0, y1) = stencil_offsets(h, cw), stencil_offsets(h, ch)
     colors = np.asarray(led.colors, np.float64).reshape(-1, 3)
     out = [
         "/* LED stage: the sampled grid (LED_ROWS x LED_COLS, row 0 at the top), the LEDs on",
@@ -224,6 +242,8 @@ def _led_lines(cfg: Config, n: int) -> list[str]:
         _define("LED_CW", _lr(cw)), _define("LED_CH", _lr(ch)),
         _define("LED_CW_F", f32(cw)), _define("LED_CH_F", f32(ch)),
         _define("LED_H2", f32(h * h)), _define("LED_KX", kx), _define("LED_KY", ky),
+        _define("LED_OFF_X0", x0), _define("LED_OFF_X1", x1),
+        _define("LED_OFF_Y0", y0), _define("LED_OFF_Y1", y1),
         _define("LED_KEEP_X0", _lr(gx0 - h)), _define("LED_KEEP_X1", _lr(gx0 + cols * cw + h)),
         _define("LED_KEEP_Y1", _lr(gy1 + h)), _define("LED_KEEP_Y0", _lr(gy1 - rows * ch - h)),
         _define("LED_KEEP_ALL", int(gx0 - h < 0.0 and gx0 + cols * cw + h > stage.box[2]

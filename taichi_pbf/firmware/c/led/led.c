@@ -78,24 +78,10 @@ int led_diag_cell(pbf_vec2 p)
 
 #if LED_MODE == LED_MODE_DENSITY || LED_MODE == LED_MODE_HYSTERESIS
 #if LED_SPLAT == LED_SPLAT_KERNEL
-/* Squared distance (float32) from a particle to grid line `base + off` of one axis, or h^2
- * (zero weight) where that line is outside the grid. */
-static float stencil_d2(int base, float frac, int off, float step, int n, int *index)
-{
-    int idx = base + off;
-    float d = ((float)off - frac) * step;
-    float d2 = d * d;
-    if (idx < 0 || idx >= n) {
-        d2 = LED_H2;
-        idx = idx < 0 ? 0 : n - 1;
-    }
-    *index = idx;
-    return d2;
-}
-
-/* rho/rho0 at every cell centre by poly6: each particle reaches the (2k+2)^2 centres around it.
- * The float64 sums run over (stencil row, stencil column, particle) in that order, the order
- * numpy's bincount adds them in, so every sum has the same bits. */
+/* rho/rho0 at every cell centre by poly6: each particle's stencil is the (2k+2)^2 centres
+ * around it, of which LED_OFF_* keep those that can weigh (the outer ring lies h or more away
+ * wherever the float32 distance says so: headers.stencil_offsets). The sums run over (stencil
+ * row, stencil column, particle) in that order, the order numpy's bincount adds them in. */
 static void density_cells(const pbf_vec2 *p)
 {
     for (int c = 0; c < LED_NCELL; c++)
@@ -116,17 +102,21 @@ static void density_cells(const pbf_vec2 *p)
         base_row[i] = (int16_t)b;
         frac_row[i] = (float)(u - b);
     }
-    for (int a = -LED_KY; a <= LED_KY + 1; a++) {
-        for (int b = -LED_KX; b <= LED_KX + 1; b++) {
+    for (int a = LED_OFF_Y0; a <= LED_OFF_Y1; a++) { /* the offsets that can weigh */
+        const float fa = (float)a;
+        for (int b = LED_OFF_X0; b <= LED_OFF_X1; b++) {
+            const float fb = (float)b;
             for (int i = 0; i < PBF_N; i++) {
-                if (base_col[i] == INT16_MIN)
+                /* A centre off the grid weighs nothing (the Python stage gives it h^2); the
+                 * marked particles' INT16_MIN column is off it too. */
+                const int row = base_row[i] + a, col = base_col[i] + b;
+                if ((unsigned)row >= LED_ROWS || (unsigned)col >= LED_COLS)
                     continue;
-                int row, col;
-                float dy2 = stencil_d2(base_row[i], frac_row[i], a, LED_CH_F, LED_ROWS, &row);
+                const float dy = (fa - frac_row[i]) * LED_CH_F, dy2 = dy * dy;
                 if (dy2 >= LED_H2) /* then w <= 0 whatever dx2 >= 0 is, rounding included */
                     continue;
-                float dx2 = stencil_d2(base_col[i], frac_col[i], b, LED_CW_F, LED_COLS, &col);
-                float w = LED_H2 - (dy2 + dx2);
+                const float dx = (fb - frac_col[i]) * LED_CW_F;
+                const float w = LED_H2 - (dy2 + dx * dx);
                 if (w > 0.0f) /* adding 0 changes no sum */
                     cell_level[row * LED_COLS + col] += (LED_REAL)(w * (w * w));
             }
