@@ -53,24 +53,38 @@ int ws2812_clock(uint32_t pclk2_hz)
 int ws2812_encode(const uint8_t *wire, int n, uint8_t *out)
 {
     int w = 0;
-    uint64_t acc = 0;
-    int bits = 0;
     if (!nibble_ready)
         make_nibbles();
+    const int nbits = 4 * (int)mode->bits;
     for (int k = 0; k < FW_WS_LEAD_BYTES; k++)
         out[w++] = 0;
+    /* A wire byte is 8 x bits SPI bits, whole bytes: each starts with no bits pending. With at
+     * most 4 bits an LED bit (the PLL clock's 3) its two nibbles make one 32-bit word, its
+     * bytes written straight out; otherwise a 32-bit accumulator holds the at most 4 bits left
+     * over from the first nibble and the second's 4 x bits <= 28 (a 64-bit one costs the M4
+     * several instructions a shift). */
+    if (mode->bits <= 4u) {
+        const int top = 8 * ((int)mode->bits - 1);
+        for (int k = 0; k < n; k++) {
+            const uint32_t p = nibble[wire[k] >> 4] << nbits | nibble[wire[k] & 0xFu];
+            for (int s = top; s >= 0; s -= 8)
+                out[w++] = (uint8_t)(p >> s);
+        }
+        n = 0;
+    }
     for (int k = 0; k < n; k++) {
+        uint32_t acc = 0;
+        int bits = 0;
         for (int half = 1; half >= 0; half--) {
-            acc = (acc << (4 * mode->bits)) | nibble[(wire[k] >> (4 * half)) & 0xFu];
-            bits += 4 * (int)mode->bits;
+            acc = (acc << nbits) | nibble[(wire[k] >> (4 * half)) & 0xFu];
+            bits += nbits;
             while (bits >= 8) {
                 bits -= 8;
                 out[w++] = (uint8_t)(acc >> bits);
             }
+            acc &= (1u << bits) - 1u;
         }
     }
-    if (bits > 0)
-        out[w++] = (uint8_t)(acc << (8 - bits)); /* the rest of the byte is low */
     for (uint32_t k = 0; k < mode->reset_bytes; k++)
         out[w++] = 0;
     return w;
