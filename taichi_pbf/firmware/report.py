@@ -231,7 +231,7 @@ def report_text(cfg: Config, figures: dict, board: Board | None = None) -> str:
     flash_ok = data["flash_bytes"] <= board.flash_bytes
     ram_ok = data["ram_bytes"] <= board.ram_bytes
     lines += [
-        "## Memory (`make size`: arm-none-eabi-gcc -O2, Cortex-M4F hard float)", "",
+        "## Memory (`make size`: arm-none-eabi-gcc -O3 -funroll-loops, Cortex-M4F hard float)", "",
         "| | flash | RAM |", "| --- | --- | --- |",
         f"| board image `fluid.elf` (main loop, drivers, solver, LEDs; RAM with the 4 KiB stack)"
         f" | {data['flash_bytes']:,} B of {board.flash_bytes // 1024} KiB"

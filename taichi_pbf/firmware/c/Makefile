@@ -29,7 +29,10 @@ INC = -I. -Isolver -Iled -Idrivers -Iapp -Itest
 CSTD = -std=c99 -ffp-contract=off -fno-math-errno -Wall -Wextra -Werror $(INC) $(EXTRA_CFLAGS)
 HOST_CFLAGS = $(CSTD) -O2
 ARM_ARCH = -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
-ARM_CFLAGS = $(CSTD) -O2 $(ARM_ARCH) -ffunction-sections -fdata-sections
+# -O3 -funroll-loops: the pair, LED and SPI-encoding loops share their count, compare and
+# branch among a few rounds (2026-12-25, configs/patch_256.yaml's worst case: 2.4% fewer
+# instructions a frame than -O2); the same arithmetic in the same order, so the same bits.
+ARM_CFLAGS = $(CSTD) -O3 -funroll-loops $(ARM_ARCH) -ffunction-sections -fdata-sections
 # The test images (golden, bench) use newlib's semihosting start-up on the emulator's map.
 SEMI_LDFLAGS = $(ARM_ARCH) --specs=rdimon.specs -T boards/qemu-f405/memory.ld -Wl,--gc-sections
 # The board image has its own start-up: no newlib start-up, no heap, no semihosting.

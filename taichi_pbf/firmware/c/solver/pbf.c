@@ -453,7 +453,7 @@ static void jacobi_pass(const pbf_vec2 *src, pbf_vec2 *dst)
     /* Density, gradient sums and lambda, cell by cell. */
     for (int cy = 0; cy < PBF_NY; cy++) {
         for (int cx = 0; cx < PBF_NX; cx++) {
-            int c = cy * PBF_NX + cx, lo[PBF_CELL_DIV], hi[PBF_CELL_DIV], same_hi;
+            int c = cy * PBF_NX + cx, lo[PBF_CELL_DIV] = {0}, hi[PBF_CELL_DIV] = {0}, same_hi;
             int rows = half_stencil(cx, cy, lo, hi, &same_hi);
             for (int k = cell_start[c]; k < cell_start[c + 1]; k++) {
                 pbf_slot a = slot[k];
@@ -506,7 +506,7 @@ static void jacobi_pass(const pbf_vec2 *src, pbf_vec2 *dst)
     }
     for (int cy = 0; cy < PBF_NY && pool.stored < PBF_N; cy++) {
         for (int cx = 0; cx < PBF_NX; cx++) {
-            int c = cy * PBF_NX + cx, lo[PBF_CELL_DIV], hi[PBF_CELL_DIV], same_hi;
+            int c = cy * PBF_NX + cx, lo[PBF_CELL_DIV] = {0}, hi[PBF_CELL_DIV] = {0}, same_hi;
             int rows = half_stencil(cx, cy, lo, hi, &same_hi);
             int k0 = cell_start[c] > pool.stored ? cell_start[c] : pool.stored;
             for (int k = k0; k < cell_start[c + 1]; k++) {
