@@ -140,19 +140,38 @@ def poly6(r, h: float):
     return 4.0 / (math.pi * h**8) * q**3
 
 
-def _stencil_axis(coord, step, n, k, h2):
-    """Per-particle squared distances and indices to the 2k+2 nearest grid lines of one axis.
+def stencil_offsets(h: float, step: float) -> tuple[int, int]:
+    """The first and last offsets, from a particle's base line ``floor(u)``, of the grid lines
+    of one axis that its kernel can reach: -k .. k + 1 (k = ceil(h / step)), less the two ends
+    wherever they weigh nothing.
+
+    The ends lie at least k steps from the particle, so at least h. They weigh nothing when
+    the float32 distance computed there, ``(off - frac) * step`` with frac in [0, 1], squares
+    to at least float32(h^2); its smallest value is at |off - frac| = k, and rounding is
+    monotonic, so one float32 check at k decides it for every particle. Leaving them out adds
+    no zero to any sum: the same values, (2k)^2 points a particle instead of (2k + 2)^2 (4
+    against 16 on the patch's LED grid). The C LED stage uses the same offsets."""
+    k = int(math.ceil(h / step))
+    d = np.float32(np.float32(k) * np.float32(step))
+    if np.float32(d * d) >= np.float32(h * h):
+        return -k + 1, k
+    return -k, k + 1
+
+
+def _stencil_axis(coord, step, n, offsets, h2):
+    """Per-particle squared distances and indices to the grid lines ``offsets`` (first, last;
+    stencil_offsets) of one axis.
 
     ``coord`` is the particle coordinate measured from the grid's first edge in its index
-    direction (so cell centre j sits at (j + 0.5) * step).  Returns ``d2 (2k+2, N) float32``
+    direction (so cell centre j sits at (j + 0.5) * step).  Returns ``d2 (S, N) float32``
     with entries set to ``h2`` (zero weight) where the grid line is outside ``0..n-1``, and
-    ``idx (2k+2, N) int64`` clipped into range.
+    ``idx (S, N) int64`` clipped into range.
     """
     u = coord / step - 0.5
     base = np.floor(u)
     frac = (u - base).astype(np.float32)
     base = base.astype(np.int64)
-    off = np.arange(-k, k + 2, dtype=np.int64)[:, None]
+    off = np.arange(offsets[0], offsets[1] + 1, dtype=np.int64)[:, None]
     idx = base[None, :] + off
     d = (off.astype(np.float32) - frac[None, :]) * np.float32(step)
     d2 = d * d
@@ -164,14 +183,22 @@ def _stencil_axis(coord, step, n, k, h2):
 
 
 def _stencil(box, shape, margin: float, h: float):
-    """The grid (grid_geometry), h, the footprint's half-widths kx, ky in cells and sides
+    """The grid (grid_geometry), h, the footprint's offsets ox, oy (stencil_offsets) and sides
     sx, sy, and h^2 in float32: what both density samplers start from."""
     g = grid_geometry(box, shape, margin)
     h = float(h)
     if h <= 0:
         raise ValueError(f"h must be positive, got {h}")
-    kx, ky = int(math.ceil(h / g[2])), int(math.ceil(h / g[3]))
-    return g, h, kx, ky, 2 * kx + 2, 2 * ky + 2, np.float32(h * h)
+    ox, oy = stencil_offsets(h, g[2]), stencil_offsets(h, g[3])
+    return g, h, ox, oy, ox[1] - ox[0] + 1, oy[1] - oy[0] + 1, np.float32(h * h)
+
+
+def one_pass_particles(h: float, cell_w: float, cell_h: float) -> int:
+    """The most particles density_grid sums on a grid of these cells in one np.bincount, in
+    their own order (one chunk, no tile sort): the C LED stage, which sums in one pass in that
+    order, must stay within it."""
+    ox, oy = stencil_offsets(h, cell_w), stencil_offsets(h, cell_h)
+    return min(_SORT_ABOVE, max(1, _CHUNK_ELEMENTS // ((ox[1] - ox[0] + 1) * (oy[1] - oy[0] + 1))))
 
 
 def _in_reach(p, g, h: float) -> np.ndarray:
@@ -181,12 +208,12 @@ def _in_reach(p, g, h: float) -> np.ndarray:
             & (p[:, 1] < gy1 + h) & (p[:, 1] > gy1 - rows * ch - h))
 
 
-def _poly6_stencil(q, g, kx: int, ky: int, h2, base):
+def _poly6_stencil(q, g, ox, oy, h2, base):
     """Flat grid indices (offset by `base`, per particle or 0) and unscaled poly6 weights
     (h^2 - r^2)^3 of each particle's footprint, for one np.bincount."""
     gx0, gy1, cw, ch, rows, cols = g
-    dx2, ci = _stencil_axis(q[:, 0] - gx0, cw, cols, kx, h2)
-    dy2, ri = _stencil_axis(gy1 - q[:, 1], ch, rows, ky, h2)
+    dx2, ci = _stencil_axis(q[:, 0] - gx0, cw, cols, ox, h2)
+    dy2, ri = _stencil_axis(gy1 - q[:, 1], ch, rows, oy, h2)
     w = h2 - (dy2[:, None, :] + dx2[None, :, :])
     np.maximum(w, 0.0, out=w)
     w *= w * w  # w <- w^3
@@ -209,14 +236,15 @@ def density_grid(
     ``rest_density`` so 1.0 means rest density.  Every particle contributes to the grid
     points within h of it, including particles in the margin or slightly outside the grid.
 
-    Implementation: each particle's footprint is the (2k+2)^2 block of grid centres around
-    it (k = ceil(h / cell size) per axis); squared distances are separable, so only
-    ``(2k+2) x N`` distances are computed per axis and combined by broadcasting, then
+    Implementation: each particle's footprint is the block of grid centres around it that
+    its kernel can reach (stencil_offsets: (2k)^2 or (2k+2)^2, k = ceil(h / cell size) per
+    axis); squared distances are separable, so only a row of distances per particle and axis
+    is computed and combined by broadcasting, then
     scattered with one ``np.bincount`` per chunk of particles; a few particles with large
     footprints (an image grid) are instead added block by block (``_density_blocks``).
     """
     p = _positions(positions)
-    g, h, kx, ky, sx, sy, h2 = _stencil(box, shape, margin, h)
+    g, h, ox, oy, sx, sy, h2 = _stencil(box, shape, margin, h)
     gx0, gy1, cw, ch, rows, cols = g
     out = np.zeros(rows * cols, dtype=np.float64)
     n = p.shape[0]
@@ -236,12 +264,12 @@ def density_grid(
             key = key.astype(np.uint16)  # numpy radix-sorts 16-bit keys with kind="stable"
         p = p[np.argsort(key, kind="stable")]
     if sx * sy >= _BLOCK_POINTS and n <= _BLOCKS_UP_TO:
-        out = _density_blocks(p, gx0, gy1, cw, ch, rows, cols, kx, ky, h2)
+        out = _density_blocks(p, gx0, gy1, cw, ch, rows, cols, ox, oy, h2)
         out *= np.float32(4.0 / (math.pi * h**8) * float(mass) / float(rest_density))
         return out.astype(np.float64)
     chunk = max(1, _CHUNK_ELEMENTS // (sx * sy))
     for s in range(0, n, chunk):
-        flat, w = _poly6_stencil(p[s : s + chunk], g, kx, ky, h2, 0)
+        flat, w = _poly6_stencil(p[s : s + chunk], g, ox, oy, h2, 0)
         out += np.bincount(flat.ravel(), weights=w.ravel(), minlength=rows * cols)
     out *= 4.0 / (math.pi * h**8) * float(mass) / float(rest_density)
     return out.reshape(rows, cols)
@@ -265,7 +293,7 @@ def density_grids(
     bit for bit the same. Other sets go through density_grid one by one.
     """
     sets = [_positions(p) for p in positions]
-    g, h, kx, ky, sx, sy, h2 = _stencil(box, shape, margin, h)
+    g, h, ox, oy, sx, sy, h2 = _stencil(box, shape, margin, h)
     gx0, gy1, cw, ch, rows, cols = g
     one_chunk = min(_SORT_ABOVE, max(1, _CHUNK_ELEMENTS // (sx * sy)))
     if sx * sy >= _BLOCK_POINTS or any(p.shape[0] > one_chunk for p in sets):
@@ -281,31 +309,32 @@ def density_grids(
         owner.append(np.full(q.shape[0], k * n_cells, dtype=np.int64))
     q = np.concatenate(kept) if kept else np.zeros((0, 2))
     if q.shape[0]:
-        flat, w = _poly6_stencil(q, g, kx, ky, h2, np.concatenate(owner))
+        flat, w = _poly6_stencil(q, g, ox, oy, h2, np.concatenate(owner))
         out += np.bincount(flat.ravel(), weights=w.ravel(), minlength=out.size)
     out *= 4.0 / (math.pi * h**8) * float(mass) / float(rest_density)
     return out.reshape(len(sets), rows, cols)
 
 
-def _density_blocks(p, gx0, gy1, cw, ch, rows, cols, kx, ky, h2) -> np.ndarray:
-    """Unscaled poly6 sums (h^2 - r^2)^3 on the grid, one (2ky+2, 2kx+2) block per particle,
-    float32 (rows, cols). Blocks land in a grid padded by a block size on every side, so no
-    block needs clipping; the padding is cut off at the end."""
-    sx, sy = 2 * kx + 2, 2 * ky + 2
+def _density_blocks(p, gx0, gy1, cw, ch, rows, cols, ox, oy, h2) -> np.ndarray:
+    """Unscaled poly6 sums (h^2 - r^2)^3 on the grid, one (sy, sx) block per particle (the
+    offsets ox, oy of stencil_offsets), float32 (rows, cols). Blocks land in a grid padded by
+    a block size on every side, so no block needs clipping; the padding is cut off at the
+    end."""
+    sx, sy = ox[1] - ox[0] + 1, oy[1] - oy[0] + 1
     u = (p[:, 0] - gx0) / cw - 0.5
     v = (gy1 - p[:, 1]) / ch - 0.5
     bu, bv = np.floor(u), np.floor(v)
-    dx = np.arange(-kx, kx + 2, dtype=np.float32) - (u - bu).astype(np.float32)[:, None]
+    dx = np.arange(ox[0], ox[1] + 1, dtype=np.float32) - (u - bu).astype(np.float32)[:, None]
     dx *= np.float32(cw)
     dx *= dx
-    dy = np.arange(-ky, ky + 2, dtype=np.float32) - (v - bv).astype(np.float32)[:, None]
+    dy = np.arange(oy[0], oy[1] + 1, dtype=np.float32) - (v - bv).astype(np.float32)[:, None]
     dy *= np.float32(ch)
     dy *= dy
     rest = h2 - dy  # h^2 - dy^2 per block row
-    # Block (a, b) of a particle is cell (bv - ky + a, bu - kx + b): padded row bv - ky + sy.
+    # Block (a, b) of a particle is cell (bv + oy0 + a, bu + ox0 + b): padded row bv + oy0 + sy.
     # Particles beyond the padding are clamped into it (their footprints miss the grid anyway).
-    r0 = (np.clip(bv, ky - sy, rows + ky) - ky + sy).astype(np.intp)
-    c0 = (np.clip(bu, kx - sx, cols + kx) - kx + sx).astype(np.intp)
+    r0 = (np.clip(bv, -oy[0] - sy, rows - oy[0]) + oy[0] + sy).astype(np.intp)
+    c0 = (np.clip(bu, -ox[0] - sx, cols - ox[0]) + ox[0] + sx).astype(np.intp)
     out = np.zeros((rows + 2 * sy, cols + 2 * sx), np.float32)
     w = np.empty((_BLOCK_CHUNK, sy, sx), np.float32)
     for a in range(0, p.shape[0], _BLOCK_CHUNK):

@@ -265,7 +265,7 @@ def test_stencil_offsets_leave_out_only_zero_weights(h, step):
     """The offsets the C LED stage leaves out weigh nothing for any fraction in [0, 1] in its
     float32 arithmetic (d = (off - frac) * step, weight where d^2 < LED_H2), and those inside
     the kept range can weigh something."""
-    from taichi_pbf.firmware.headers import stencil_offsets
+    from taichi_pbf.sampler import stencil_offsets
 
     k = int(np.ceil(h / step))
     lo, hi = stencil_offsets(h, step)

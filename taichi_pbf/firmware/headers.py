@@ -15,7 +15,7 @@ from ..errors import ConfigError
 from ..leds import LedStage
 from ..leds.pipeline import color_order_perm, gamma_table
 from ..run import led_stage
-from ..sampler import _CHUNK_ELEMENTS, grid_geometry  # the chunk the C must not exceed
+from ..sampler import grid_geometry, one_pass_particles, stencil_offsets
 from ..scene import initial_positions
 from ..solver.tables import PARAM, param_row
 
@@ -43,8 +43,10 @@ def check_supported(cfg: Config) -> None:
     if n > 65535:
         raise ConfigError(f"scene: {n} particles are more than the C solver's 65535")
     if cfg.leds.mode in ("density", "hysteresis") and cfg.leds.splat == "kernel":
-        kx, ky = _stencil(cfg)
-        chunk = max(1, _CHUNK_ELEMENTS // ((2 * kx + 2) * (2 * ky + 2)))
+        rows, cols = led_stage(cfg).sample_shape
+        _gx0, _gy1, cw, ch, _r, _c = grid_geometry(tuple(cfg.sim.box), (rows, cols),
+                                                     cfg.leds.margin)
+        chunk = one_pass_particles(float(cfg.sim.h), cw, ch)
         if n > chunk:
             raise ConfigError(f"scene: {n} particles are more than the C LED stage sums in one "
                               f"pass ({chunk} for leds.splat kernel)")
@@ -102,30 +104,6 @@ def _define(name: str, value) -> str:
 
 
 # --- fluid_config.h ------------------------------------------------------------------------
-
-def _stencil(cfg: Config) -> tuple[int, int]:
-    rows, cols = led_stage(cfg).sample_shape
-    _gx0, _gy1, cw, ch, _r, _c = grid_geometry(tuple(cfg.sim.box), (rows, cols), cfg.leds.margin)
-    h = float(cfg.sim.h)
-    return int(math.ceil(h / cw)), int(math.ceil(h / ch))
-
-
-def stencil_offsets(h: float, step: float) -> tuple[int, int]:
-    """The first and last offsets of the kernel stencil (-k .. k + 1 from a particle's base
-    cell, k = ceil(h / step)) that can carry weight on one axis of the C LED stage.
-
-    The end offsets lie at least k steps from the particle, at least h: their weight is zero
-    whenever the float32 distance the C computes there, (off - frac) * step with frac in
-    [0, 1], squares to at least LED_H2. Its smallest value is at |off - frac| = k, and
-    rounding is monotonic, so one float32 check at k decides it for every particle. Leaving
-    those offsets out adds no zero to any sum: the same bytes, (2k)^2 stencil points a
-    particle instead of (2k + 2)^2 (4 against 16 on the patch)."""
-    k = int(math.ceil(h / step))
-    d = np.float32(np.float32(k) * np.float32(step))
-    if np.float32(d * d) >= np.float32(h * h):
-        return -k + 1, k
-    return -k, k + 1
-
 
 def wire_cells(stage: LedStage) -> np.ndarray:
     """For wire position k, the cell (row * cols + col) of the sampled grid that LED k shows:

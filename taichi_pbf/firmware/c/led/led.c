@@ -80,7 +80,7 @@ int led_diag_cell(pbf_vec2 p)
 #if LED_SPLAT == LED_SPLAT_KERNEL
 /* rho/rho0 at every cell centre by poly6: each particle's stencil is the (2k+2)^2 centres
  * around it, of which LED_OFF_* keep those that can weigh (the outer ring lies h or more away
- * wherever the float32 distance says so: headers.stencil_offsets). The sums run over (stencil
+ * wherever the float32 distance says so: sampler.stencil_offsets). The sums run over (stencil
  * row, stencil column, particle) in that order, the order numpy's bincount adds them in. */
 static void density_cells(const pbf_vec2 *p)
 {
