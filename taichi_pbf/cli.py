@@ -343,9 +343,13 @@ def cmd_firmware(args) -> int:
         import json
 
         r = json.loads((out / "report.json").read_text())
-        note = (f"; {board}: flash {r['flash_bytes']:,} B, RAM {r['ram_bytes']:,} B, worst frame "
-                f"{r['worst_frame_ms']:.1f} ms, mean {r['mean_frame_ms']:.1f} ms at "
-                f"{r['clock_hz'] / 1e6:g} MHz (report.md)")
+        worst = ""
+        if r.get("worst_case_ahead_ms") is not None:
+            worst = (f"; five worst-case scenarios: {r['worst_case_ahead_ms']:.1f} ms a frame "
+                     f"running ahead, costliest frame {r['worst_case_frame_ms']:.1f} ms")
+        note = (f"; {board} at {r['clock_hz'] / 1e6:g} MHz: flash {r['flash_bytes']:,} B, RAM "
+                f"{r['ram_bytes']:,} B, worst frame at rest density {r['worst_frame_ms']:.1f} ms, "
+                f"mean {r['mean_frame_ms']:.1f} ms{worst} (report.md)")
     else:
         note = ""
     from .firmware.boards import BOARDS
