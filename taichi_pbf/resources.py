@@ -135,7 +135,9 @@ def _led_pixels(cfg) -> float:
 
 
 def _stencil(h: float, cell_w: float, cell_h: float) -> float:
-    """Elements density_grid works on for one particle on a grid of this cell size."""
+    """Elements density_grid works on for one particle on a grid of this cell size, at most
+    (sampler.stencil_offsets may leave the outer ring out; this stays an upper bound, and
+    works for sizes beyond float64's integers)."""
     return (2 * ceil_big(h / cell_w) + 2) * (2 * ceil_big(h / cell_h) + 2)
 
 
