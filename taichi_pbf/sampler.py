@@ -198,7 +198,11 @@ def one_pass_particles(h: float, cell_w: float, cell_h: float) -> int:
     their own order (one chunk, no tile sort): the C LED stage, which sums in one pass in that
     order, must stay within it."""
     ox, oy = stencil_offsets(h, cell_w), stencil_offsets(h, cell_h)
-    return min(_SORT_ABOVE, max(1, _CHUNK_ELEMENTS // ((ox[1] - ox[0] + 1) * (oy[1] - oy[0] + 1))))
+    return _one_pass(ox[1] - ox[0] + 1, oy[1] - oy[0] + 1)
+
+
+def _one_pass(sx: int, sy: int) -> int:
+    return min(_SORT_ABOVE, max(1, _CHUNK_ELEMENTS // (sx * sy)))
 
 
 def _in_reach(p, g, h: float) -> np.ndarray:
@@ -295,7 +299,7 @@ def density_grids(
     sets = [_positions(p) for p in positions]
     g, h, ox, oy, sx, sy, h2 = _stencil(box, shape, margin, h)
     gx0, gy1, cw, ch, rows, cols = g
-    one_chunk = min(_SORT_ABOVE, max(1, _CHUNK_ELEMENTS // (sx * sy)))
+    one_chunk = _one_pass(sx, sy)
     if sx * sy >= _BLOCK_POINTS or any(p.shape[0] > one_chunk for p in sets):
         return np.stack([density_grid(p, box, shape, h=h, mass=mass, rest_density=rest_density,
                                       margin=margin) for p in sets])

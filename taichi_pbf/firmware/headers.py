@@ -197,7 +197,6 @@ def _led_lines(cfg: Config, n: int) -> list[str]:
     rows, cols = stage.sample_shape
     gx0, gy1, cw, ch, _r, _c = grid_geometry(stage.box, (rows, cols), stage.leds.margin)
     h = stage.h
-    kx, ky = int(math.ceil(h / cw)), int(math.ceil(h / ch))
     (x0, x1), (y0, y1) = stencil_offsets(h, cw), stencil_offsets(h, ch)
     colors = np.asarray(led.colors, np.float64).reshape(-1, 3)
     out = [
@@ -219,7 +218,7 @@ def _led_lines(cfg: Config, n: int) -> list[str]:
         _define("LED_GX0", _lr(gx0)), _define("LED_GY1", _lr(gy1)),
         _define("LED_CW", _lr(cw)), _define("LED_CH", _lr(ch)),
         _define("LED_CW_F", f32(cw)), _define("LED_CH_F", f32(ch)),
-        _define("LED_H2", f32(h * h)), _define("LED_KX", kx), _define("LED_KY", ky),
+        _define("LED_H2", f32(h * h)),
         _define("LED_OFF_X0", x0), _define("LED_OFF_X1", x1),
         _define("LED_OFF_Y0", y0), _define("LED_OFF_Y1", y1),
         _define("LED_KEEP_X0", _lr(gx0 - h)), _define("LED_KEEP_X1", _lr(gx0 + cols * cw + h)),

@@ -70,19 +70,19 @@ int ws2812_encode(const uint8_t *wire, int n, uint8_t *out)
             for (int s = top; s >= 0; s -= 8)
                 out[w++] = (uint8_t)(p >> s);
         }
-        n = 0;
-    }
-    for (int k = 0; k < n; k++) {
-        uint32_t acc = 0;
-        int bits = 0;
-        for (int half = 1; half >= 0; half--) {
-            acc = (acc << nbits) | nibble[(wire[k] >> (4 * half)) & 0xFu];
-            bits += nbits;
-            while (bits >= 8) {
-                bits -= 8;
-                out[w++] = (uint8_t)(acc >> bits);
+    } else {
+        for (int k = 0; k < n; k++) {
+            uint32_t acc = 0;
+            int bits = 0;
+            for (int half = 1; half >= 0; half--) {
+                acc = (acc << nbits) | nibble[(wire[k] >> (4 * half)) & 0xFu];
+                bits += nbits;
+                while (bits >= 8) {
+                    bits -= 8;
+                    out[w++] = (uint8_t)(acc >> bits);
+                }
+                acc &= (1u << bits) - 1u;
             }
-            acc &= (1u << bits) - 1u;
         }
     }
     for (uint32_t k = 0; k < mode->reset_bytes; k++)
