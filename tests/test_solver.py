@@ -135,6 +135,49 @@ def test_every_list_holds_exactly_the_pairs_within_the_list_radius(driver):
             np.testing.assert_array_equal(table[k, :count[k]], want, err_msg=f"slot {k}")
 
 
+# A start whose coincident pair the first pass pushes apart by several list skins (the firmware's
+# golden start), with XSPH reading the list at the step's final positions; constants of a
+# splashy tune trial (h 0.715 at rest spacing 0.5).
+FAR_MOVER = {"sim.h": 0.715, "sim.xsph": 0.0226, "sim.tensile_k": 0.016, "sim.tensile_n": 6,
+             "sim.tensile_dq": 0.303, "sim.max_speed": 22.9, "sim.skin_adapt": False}
+
+
+def far_mover_run(cfgs, driver, steps: int = 3):
+    from taichi_pbf.firmware.golden import golden_gravity, golden_start
+
+    cfgs = cfgs if isinstance(cfgs, list) else [cfgs]
+    sim = Simulation(cfgs, driver=driver)
+    start = golden_start(cfgs[0])
+    for b in range(len(cfgs)):
+        sim.set_state(start, np.zeros_like(start), sim=b)
+    gravity = golden_gravity(cfgs[0], steps)
+    moved = 0.0
+    for s in range(steps):
+        before = sim.positions(0).copy()
+        sim.step(1, gravity=gravity[s:s + 1])
+        moved = max(moved, float(np.linalg.norm(sim.positions(0) - before, axis=1).max()))
+    return sim, moved
+
+
+@pytest.mark.parametrize("driver", DRIVERS)
+def test_the_finish_sees_every_pair_within_h_after_a_pass_that_moved_far(driver):
+    # The list radius must not change a step: pairs beyond h weigh exactly nothing. Before the
+    # finish was a listed pass of its own, its XSPH read the list the last pass had outrun, and
+    # at the skin 0.2 the run was 3e-4 off the skin-1 run after two steps (the C, which bins
+    # again, agreed with the latter).
+    cfg = Config().replace(FAR_MOVER)
+    narrow, moved = far_mover_run(cfg.replace({"sim.skin": 0.2}), driver)
+    wide, _ = far_mover_run(cfg.replace({"sim.skin": 1.0}), driver)
+    assert moved > 0.2 * cfg.sim.h  # a step moved a particle past the list's skin h / 2
+    assert np.abs(narrow.positions() - wide.positions()).max() < 2e-5
+    # Beside a simulation with one more pass, the finish's rebuild is made once, in whichever
+    # pass the two-pass simulation copies its positions through: the same bits and counts.
+    batch, _ = far_mover_run([cfg.replace({"sim.skin": 0.2}),
+                              cfg.replace({"sim.skin": 0.2, "sim.iterations": 3})], driver)
+    assert batch.list_rebuilds(0) == narrow.list_rebuilds()
+    np.testing.assert_array_equal(batch.positions(0), narrow.positions())
+
+
 def test_free_cluster_conserves_momentum():
     # A compressed cluster far from every wall, no gravity: the pairwise position deltas are
     # equal and opposite, so the centre of mass stays put while particles move a lot.

@@ -110,11 +110,14 @@ def one_step(s: int, passes: int, width: int, b0: int, b1: int, me: ti.template(
     (their most; one with fewer copies its positions through), each after a rebuild when
     flagged (me: team.py; known: the batch's constants, tables.constants)."""
     predict(s, b0, b1, me, st, ids, cells, simf, simi, gseq)
-    for it in range(passes):
+    # Round `passes` is the finish's: its XSPH and vorticity read the list at the final
+    # positions (lists.flag_if_outran). One rebuild in the loop keeps the kernel's code small.
+    for it in range(passes + 1):
         src, _dst = pass_rows(it)
         if any_rebuild(b0, b1, simi):
             rebuild(src, width, b0, b1, me, st, ids, nbr, cells, simf, simi)
-        jacobi_pass(it, width, b0, b1, me, known, st, ids, nbr, cells, simf, simi)
+        if it < passes:
+            jacobi_pass(it, width, b0, b1, me, known, st, ids, nbr, cells, simf, simi)
     finish(STATE.ax + 2 * (passes % 2), width, b0, b1, me, known, st, ids, nbr, cells, simf,
            simi)
 

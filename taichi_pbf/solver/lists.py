@@ -3,10 +3,12 @@ particle's neighbours.
 
 Every pass must see exactly the pairs closer than h at that pass's positions (the reference
 re-bins after every pass; a list built once per step lets particles that close in during the
-passes pass through each other and clump). The list holds the pairs within the list radius
+passes pass through each other and clump), and so must the finish's XSPH and vorticity at the
+step's final positions. The list holds the pairs within the list radius
 h (1 + skin) of the positions at its build (geometry.list_radius; skin is a fraction of h), and
-is rebuilt before a pass when a particle of that simulation has moved more than skin h / 2
-since: then no pair within h can be missing. A rebuild bins by counting sort over cells whose
+is rebuilt before a pass (or before the finish, where XSPH or vorticity read it) when a
+particle of that simulation has moved more than skin h / 2 since: then no pair within h can be
+missing. A rebuild bins by counting sort over cells whose
 side is the list radius, sorts each cell by particle id (so the order never depends on thread
 timing), and rearranges every per-particle row into cell order. Pairs in the list beyond h
 contribute exact zeros.
@@ -155,17 +157,25 @@ def set_narrow(b: int, simi: I2A, narrow: int):
 @ti.func
 def reset_flags(it: int, b0: int, b1: int, simi: I2A):
     """Before the positions of pass `it` are written: rebuild then only if marked stale (a
-    simulation with fewer passes never rebuilds for a pass it does not make)."""
+    simulation never rebuilds for a pass it does not make). Pass `iterations` is the finish
+    (INT.listed_passes); beyond it a simulation's positions no longer move, so a flag raised
+    for its finish is kept through the passes it copies its positions through."""
     ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
     for b in range(b0, b1):
-        simi[b, INT.rebuild] = simi[b, INT.stale] if it < simi[b, INT.iterations] else 0
+        if it < simi[b, INT.listed_passes]:
+            simi[b, INT.rebuild] = simi[b, INT.stale]
+        elif it <= simi[b, INT.iterations]:
+            simi[b, INT.rebuild] = 0
 
 
 @ti.func
 def flag_if_outran(it: int, p: vec2, k: int, b: int, st: F2A, simf: F2A, simi: I2A):
     """Flag simulation b for a rebuild before pass `it` if particle k, now at p, moved more
-    than skin h / 2 from where its list was built: then a pair within h could be missing."""
-    if it < simi[b, INT.iterations] and simi[b, INT.rebuild] == 0:
+    than skin h / 2 from where its list was built: then a pair within h could be missing.
+    `it` = iterations is the finish, whose XSPH and vorticity read the list too: a last pass
+    that moves a particle far (a coincident pair pushed apart, a splash) must not leave them
+    a list without some of the pairs within h."""
+    if it < simi[b, INT.listed_passes] and simi[b, INT.rebuild] == 0:
         # Written once: batched simulations share cache lines of this table.
         if (p - get(st, STATE.lx, k)).norm_sqr() > skin_half2(b, simf, simi):
             simi[b, INT.rebuild] = 1
@@ -274,6 +284,9 @@ def count_rebuild(_: int, b0: int, b1: int, cells: I1A, simi: I2A):
         if simi[b, INT.rebuild]:
             simi[b, INT.stale] = 0
             simi[b, INT.rebuilds] += 1
+            # Built: a flag kept for the finish (reset_flags) must not build it again before
+            # each pass the simulation copies through, or the drivers would count apart.
+            simi[b, INT.rebuild] = 0
 
 
 @ti.func

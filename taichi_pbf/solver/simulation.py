@@ -394,6 +394,8 @@ class Simulation:
             if stale:
                 drivers.rebuild_parallel(it, self._width, st, ids, nbr, cells, simf, simi)
             stale = drivers.jacobi_parallel(it, self._width, self._known, *self._arrays())
+        if stale:  # the finish's XSPH or vorticity read the list (lists.flag_if_outran)
+            drivers.rebuild_parallel(self.max_iters, self._width, st, ids, nbr, cells, simf, simi)
         return drivers.finish_parallel(self.max_iters, self._width, *self._arrays())
 
     def _retable(self) -> None:

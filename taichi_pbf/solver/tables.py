@@ -77,6 +77,9 @@ INT = Columns("int", _padded((
     # |s_corr| <= 2^scorr_exp (with lambda's largest magnitude, its fixed-point scale).
     "grad_exp", "scorr_exp",
     "skin_adapt",  # 1: the list may narrow to half the skin (lists.py, "The list's skin")
+    # The passes that read the list: the Jacobi passes, and one more, the finish, when its
+    # XSPH or vorticity loop reads the neighbours (lists.flag_if_outran).
+    "listed_passes",
 ), 16, "param") + _padded((  # status, written by the kernels
     "steps", "fail_step", "fail_kind", "fail_who",
     "width",  # this simulation's list width (the table's stride is the widest simulation's)
@@ -207,8 +210,10 @@ def int_row(s, *, n: int, offset: int, cell_offset: int, obstacles: tuple[int, i
         "steps": 0, "fail_step": NO_FAIL, "fail_kind": 0, "fail_who": -1, "width": base_width,
         "longest": 0, "overflow": 0,
         "stale": 1, "rebuild": 0, "rebuilds": 0, "lam_bits": 0, "lam_bits_odd": 0,
-        "skin_adapt": int(bool(s.skin_adapt) and s.skin > 0.0), "narrow": 0, "narrow_hold": 1,
-        "narrow_backoff": 1, "epoch_rebuilds": 0, "wide_rebuilds": 0, "widened": 0,
+        "skin_adapt": int(bool(s.skin_adapt) and s.skin > 0.0),
+        "listed_passes": s.iterations + int(s.xsph > 0.0 or s.vorticity > 0.0),
+        "narrow": 0, "narrow_hold": 1, "narrow_backoff": 1, "epoch_rebuilds": 0,
+        "wide_rebuilds": 0, "widened": 0,
         **{name: 0 for name in INT.names if name.startswith("_")},
     })
 
