@@ -48,7 +48,7 @@ import taichi as ti
 
 from .arrays import F2A, I1A, I2A, get, put, span
 from .sph import vec2
-from .tables import IDS, INT, INT32_TERMS, PARAM, STATE, WIDTH_EPOCH
+from .tables import IDS, INT, PARAM, STATE, WIDTH_EPOCH
 from .team import block, by_one, meet
 
 # Counting-sort scratch, kept in the first two slots of each particle's stretch of the
@@ -402,13 +402,12 @@ def fold_pairs(k: int, acc, zero, terms: ti.template(), src: int, width: int, st
                ids: I2A, nbr: I1A, cells: I1A, simf: F2A, simi: I2A, c):
     """acc (int64s) plus the sum of terms(k, j, src, st, ids, c) over k's list neighbours: a
     branch-free loop over the table's entries, summed in the terms' own type (`zero`), when they
-    fit its simulation's width and are at most INT32_TERMS (so that int32 terms cannot
-    overflow); else a scan of its 3 x 3 build cells, summed in int64s. Integer sums are exact,
-    so the two loops, which compile apart (the table's vectorised), give the same bits, as do
-    the drivers' kernels."""
+    fit its simulation's width; else a scan of its 3 x 3 build cells, summed in int64s. Integer
+    sums are exact, so the two loops, which compile apart (the table's vectorised), give the
+    same bits, as do the drivers' kernels."""
     b = ids[IDS.sim, k]
     count = ids[IDS.count, k]
-    if count <= simi[b, INT.width] and count <= INT32_TERMS:
+    if count <= simi[b, INT.width]:
         base = k * width
         part = zero
         for q in range(count):

@@ -109,22 +109,15 @@ def predict(s: int, b0: int, b1: int, me: ti.template(), st: F2A, ids: I2A, cell
 # --- the Jacobi pass -------------------------------------------------------------------------
 
 # The Jacobi pass's neighbour sums are fixed-point integers: each term, scaled by a power of two
-# so that it is at most 2^LAMBDA_BITS (the lambda loop's int32s) or 2^DELTA_BITS (the correction
-# loop's int64s), is truncated to an integer, and integer sums are exact in any order. With
-# fast_math, LLVM vectorises the table loop and reassociates float sums, in different ways in
-# different kernels (docs/performance.md); exact sums make the result independent of that, of
-# the driver, and of whether a particle's neighbours come from the table or from a cell scan.
-# The lambda loop's terms have fixed bounds (W and |grad W| at r = 0), and int32s vectorise
-# twice as wide as int64s; the correction's bound follows the largest |lambda| of the pass,
-# which can be far above a typical term, hence its 44 bits.
-Terms4 = ti.types.vector(4, ti.i32)
+# so that it is at most 2^LAMBDA_BITS (the lambda loop) or 2^DELTA_BITS (the correction loop),
+# is truncated to an int64, and integer sums are exact in any order. With fast_math, LLVM
+# vectorises the table loop and reassociates float sums, in different ways in different
+# kernels (docs/performance.md); exact sums make the result independent of that, of the driver,
+# and of whether a particle's neighbours come from the table or from a cell scan. The lambda
+# loop's terms have fixed bounds (W and |grad W| at r = 0); the correction's bound follows the
+# largest |lambda| of the pass, which can be far above a typical term.
 Fixed4 = ti.types.vector(4, ti.i64)
 Fixed2 = ti.types.vector(2, ti.i64)
-
-
-@ti.func
-def fixed32(v: ti.f32, scale: ti.f32) -> ti.i32:
-    return ti.cast(v * scale, ti.i32)
 
 
 @ti.func
@@ -139,21 +132,20 @@ def pow2(e: int) -> ti.f32:
 
 
 @ti.func
-def lambda_terms(k: int, j: int, src: int, st: F2A, ids: I2A, c) -> Terms4:
+def lambda_terms(k: int, j: int, src: int, st: F2A, ids: I2A, c) -> Fixed4:
     """Density, gradient and squared-gradient terms of pair (k, j), fixed point (c: LambdaArgs,
     spiky times m/rho0)."""
     d = get(st, src, k) - get(st, src, j)
     r2 = d.norm_sqr()
-    terms = Terms4(0, 0, 0, 0)
+    terms = Fixed4(0, 0, 0, 0)
     if r2 < c.h2:  # list entries out to h (1 + skin): most of the loop is this test
         # c.spiky carries the gradient's fixed-point scale (a power of two, so the terms are
         # exactly those of the unscaled gradient times it).
         g = vec2(0.0, 0.0)
         if r2 > 0.0:  # a coincident pair has no gradient
             g = spiky_grad_inside(d, ti.sqrt(r2), c.h, c.spiky)
-        terms = Terms4(fixed32(poly6(r2, c.h2, c.poly6), c.fixed_rho),
-                       ti.cast(g.x, ti.i32), ti.cast(g.y, ti.i32),
-                       fixed32(g.norm_sqr(), c.fixed_grad2_rel))
+        terms = Fixed4(fixed64(poly6(r2, c.h2, c.poly6), c.fixed_rho), ti.cast(g.x, ti.i64),
+                       ti.cast(g.y, ti.i64), fixed64(g.norm_sqr(), c.fixed_grad2_rel))
     return terms
 
 
@@ -248,8 +240,8 @@ def jacobi_pass(it: int, width: int, b0: int, b1: int, me: ti.template(), known:
         b = ids[IDS.sim, k]
         if it < simi[b, INT.iterations]:
             c = lambda_args(known, b, simf)
-            acc = Fixed4(fixed32(poly6(0.0, c.h2, c.poly6), c.fixed_rho), 0, 0, 0)
-            acc = fold_pairs(k, acc, Terms4(0, 0, 0, 0), lambda_terms, src, width, st, ids, nbr,
+            acc = Fixed4(fixed64(poly6(0.0, c.h2, c.poly6), c.fixed_rho), 0, 0, 0)
+            acc = fold_pairs(k, acc, Fixed4(0, 0, 0, 0), lambda_terms, src, width, st, ids, nbr,
                              cells, simf, simi, c)
             t = time_of(b, simf, simi) + simf[b, PARAM.dt]
             lent_rho, lent_grad = lent_density(get(st, src, k), b, t, simf, simi)

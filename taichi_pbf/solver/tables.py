@@ -139,12 +139,14 @@ IDS = Columns("ids", (
 ))
 
 # The neighbour sums of the Jacobi pass are fixed-point integers: exact, so their value does
-# not depend on the order the compiler sums them in (phases.py). The lambda loop's terms are
-# int32s of at most 2^LAMBDA_BITS, so a list of INT32_TERMS of them cannot overflow an int32
-# (longer lists are summed in int64s); the correction loop's are int64s of at most
-# 2^DELTA_BITS, leaving 2^19 terms of headroom.
-LAMBDA_BITS, DELTA_BITS = 24, 44
-INT32_TERMS = 2 ** (31 - LAMBDA_BITS) - 1
+# not depend on the order the compiler sums them in (phases.py). Both loops' terms are int64s,
+# the lambda loop's of at most 2^LAMBDA_BITS, the correction loop's of at most 2^DELTA_BITS,
+# leaving 2^19 terms of headroom. (The lambda loop's terms were int32s of at most 2^24, which
+# vectorise twice as wide; but a neighbour at r = 0.8 h, the lattice's nearest at h 0.64 and
+# spacing 0.5, weighs 0.2% of the squared-gradient bound |grad W(0)|^2, 1.2e4 quanta of 2^24,
+# and truncating each term put lambda 1e-5 off a float sum: a first step 3e-5 off the
+# firmware's C, whose float sums are exact to rounding.)
+LAMBDA_BITS, DELTA_BITS = 44, 44
 EXP_MIN, EXP_MAX = -126, 127  # exponents of normal float32 powers of two
 
 
