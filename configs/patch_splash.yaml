@@ -1,46 +1,49 @@
-# The patch, a little more splashy: `taichi-pbf tune configs/tune_splash.yaml` (2026-12-25,
-# study seed 0, TPE, 96 trials in batches of 16). Every trial ran the patch's whole 7 s tilt
-# script (420 frames, dt 0.01) in K = 8 realisations with common random numbers: the config
-# itself and starts jittered by 1e-4 of the spacing with seeds 1..7, the same for every
-# trial. Objective: splash_rate, mean over the 8. Constraints in all 8 (quantile 1): liquid,
-# squish <= 0.03, surface_noise <= 8, runtime >= 1 h, frame cost <= 13.3 ms on the F401.
-# Chosen: of the 8 best, run again in 8 more realisations (seeds 1001..1008), the one with the
-# most splash over all 16 among those that held every constraint in all 8 (5 did).
-# Checked on 10 starts the study never saw (seeds 9001..9010; docs/tune.md):
+# The patch, a little more splashy on its LEDs: `taichi-pbf tune configs/tune_splash.yaml`
+# (2026-12-25, study seed 0, TPE, 96 trials in batches of 16). Every trial ran the patch's
+# whole 7 s tilt script (420 frames, dt 0.01) in K = 16 realisations with common random
+# numbers: the config itself and starts jittered by 1e-4 of the spacing with seeds 1..15, the
+# same for every trial. Objective: led_splash (stray lit LEDs while the fluid moves), mean over
+# the 16. Constraints in all 16 (quantile 1): liquid, squish <= 0.03 and surface_noise <= 8
+# (each with the mean 2 sd inside the bound), runtime >= 1 h, frame cost <= 13.3 ms on the F401.
+# Chosen: of the 8 best, run again in 16 more realisations (seeds 1001..1016), the one with the
+# most LED splash over all 32 among those that held every constraint and margin (3 did).
+# Checked on 120 starts the study never saw (seeds 9001..9030, 8001..8030, 7001..7030,
+# 6001..6030; docs/tune.md), and on the ten of the issue:
 #   taichi-pbf tune check configs/patch_splash.yaml --against configs/patch.yaml \
 #       --tune configs/tune_splash.yaml --draws 10 --seed 9000
-# taichi-pbf tune tune_splash: trial 85 (splash_rate mean 5.019 over 8 realisations: this config and seeds 1..7, jitter 0.0001)
-#   sim.tensile_k: 1.50117e-06
-#   sim.tensile_dq: 0.213026
-#   sim.tensile_n: 3
-#   sim.h: 0.852182
-#   sim.restitution: 0.338351
-#   sim.xsph: 0.00935695
+# The velocity clamp (max_speed 21.5) is a look constant here, not only a guard: it keeps the
+# fluid's crash back down at the script's end calm enough for the surface-noise bound.
+# taichi-pbf tune tune_splash: trial 17 (led_splash mean 0.6646 over 16 realisations: this config and seeds 1..15, jitter 0.0001)
+#   sim.tensile_k: 0.0237116
+#   sim.tensile_dq: 0.221918
+#   sim.tensile_n: 4
+#   sim.h: 0.658906
+#   sim.restitution: 0.362737
 #   sim.vorticity: 0
-#   sim.reynolds: 73.2946
+#   sim.reynolds: 13.5783
+#   sim.max_speed: 21.4802
 # run it: taichi-pbf run THIS.yaml; put it on the patch: taichi-pbf firmware THIS.yaml --out fw
-# (best.yaml of that tune, as it is)
 sim:
   arch: cpu
   box:
   - 8.0
   - 8.0
-  h: 0.8521817810290406
+  h: 0.6589055815049986
   mass: 0.25
   rest_density: 1.0
   dt: 0.01
   iterations: 2
   clamp: -0.005
   eps: 1.0e-06
-  tensile_k: 1.5011698745591873e-06
-  tensile_n: 3
-  tensile_dq: 0.21302627656099207
-  restitution: 0.3383505807639006
-  xsph: 0.009356954182429288
+  tensile_k: 0.023711578341088353
+  tensile_n: 4
+  tensile_dq: 0.22191782053902087
+  restitution: 0.36273730278557437
+  xsph: 0.0
   vorticity: 0.0
   wall_density: false
-  max_speed: 0.0
-  reynolds: 73.29459850467933
+  max_speed: 21.480241919165554
+  reynolds: 13.578331265109208
   skin: 0.2
   skin_adapt: true
   constants: folded

@@ -725,7 +725,12 @@ def test_a_splash_widens_its_list_within_steps_and_tries_less_and_less_often():
     from taichi_pbf.config import load_config
     from taichi_pbf.solver.tables import INT, WIDTH_EPOCH
 
-    cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "patch_splash.yaml")
+    # The patch with the splashy constants of an earlier tune (its trial 85, docs/tune.md):
+    # XSPH on, no velocity clamp, so drops fly fast enough to outrun a narrow list.
+    cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "patch.yaml").replace({
+        "sim.h": 0.852182, "sim.tensile_k": 1.50117e-06, "sim.tensile_n": 3,
+        "sim.tensile_dq": 0.213026, "sim.restitution": 0.338351, "sim.xsph": 0.00935695,
+        "sim.reynolds": 73.2946})
     adaptive, fixed = Simulation(cfg), Simulation(cfg.replace({"sim.skin_adapt": False}))
     narrowed = 0
     for _ in range(12):
