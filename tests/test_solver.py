@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 import taichi as ti
-from agreement import assert_agree, horizon, start_drift, strict
+from agreement import FAST_HORIZON, assert_agree, horizon, start_drift, strict
 
 from taichi_pbf.config import Config
 from taichi_pbf.errors import SimulationError
@@ -142,7 +142,7 @@ FAR_MOVER = {"sim.h": 0.715, "sim.xsph": 0.0226, "sim.tensile_k": 0.016, "sim.te
              "sim.tensile_dq": 0.303, "sim.max_speed": 22.9, "sim.skin_adapt": False}
 
 
-def far_mover_run(cfgs, driver, steps: int = 3):
+def far_mover(cfgs, driver=None) -> Simulation:
     from taichi_pbf.firmware.golden import golden_gravity, golden_start
 
     cfgs = cfgs if isinstance(cfgs, list) else [cfgs]
@@ -150,30 +150,34 @@ def far_mover_run(cfgs, driver, steps: int = 3):
     start = golden_start(cfgs[0])
     for b in range(len(cfgs)):
         sim.set_state(start, np.zeros_like(start), sim=b)
-    gravity = golden_gravity(cfgs[0], steps)
-    moved = 0.0
-    for s in range(steps):
-        before = sim.positions(0).copy()
-        sim.step(1, gravity=gravity[s:s + 1])
-        moved = max(moved, float(np.linalg.norm(sim.positions(0) - before, axis=1).max()))
-    return sim, moved
+    sim.set_gravity(*(float(g) for g in golden_gravity(cfgs[0], 1)[0]))
+    return sim
 
 
 @pytest.mark.parametrize("driver", DRIVERS)
 def test_the_finish_sees_every_pair_within_h_after_a_pass_that_moved_far(driver):
     # The list radius must not change a step: pairs beyond h weigh exactly nothing. Before the
     # finish was a listed pass of its own, its XSPH read the list the last pass had outrun, and
-    # at the skin 0.2 the run was 3e-4 off the skin-1 run after two steps (the C, which bins
-    # again, agreed with the latter).
+    # at the skin 0.2 the run was 4.8e-4 off the skin-1 run after three steps (the C, which bins
+    # again, agreed with the latter), where a one-ulp start drifts 3.3e-6.
     cfg = Config().replace(FAR_MOVER)
-    narrow, moved = far_mover_run(cfg.replace({"sim.skin": 0.2}), driver)
-    wide, _ = far_mover_run(cfg.replace({"sim.skin": 1.0}), driver)
+    narrow = far_mover(cfg.replace({"sim.skin": 0.2}), driver)
+    moved = 0.0
+    for _ in range(FAST_HORIZON):
+        before = narrow.positions()
+        narrow.step(1)
+        moved = max(moved, float(np.linalg.norm(narrow.positions() - before, axis=1).max()))
     assert moved > 0.2 * cfg.sim.h  # a step moved a particle past the list's skin h / 2
-    assert np.abs(narrow.positions() - wide.positions()).max() < 2e-5
+    wide = far_mover(cfg.replace({"sim.skin": 1.0}), driver)
+    wide.step(FAST_HORIZON)
+    drift = start_drift(lambda: far_mover(cfg.replace({"sim.skin": 0.2}), driver), FAST_HORIZON)
+    assert np.abs(narrow.positions() - wide.positions()).max() <= drift
     # Beside a simulation with one more pass, the finish's rebuild is made once, in whichever
-    # pass the two-pass simulation copies its positions through: the same bits and counts.
-    batch, _ = far_mover_run([cfg.replace({"sim.skin": 0.2}),
-                              cfg.replace({"sim.skin": 0.2, "sim.iterations": 3})], driver)
+    # pass the two-pass simulation copies its positions through: the same bits and counts (the
+    # same kernel: the members differ in iterations only, which no kernel compiles in).
+    batch = far_mover([cfg.replace({"sim.skin": 0.2}),
+                       cfg.replace({"sim.skin": 0.2, "sim.iterations": 3})], driver)
+    batch.step(FAST_HORIZON)
     assert batch.list_rebuilds(0) == narrow.list_rebuilds()
     np.testing.assert_array_equal(batch.positions(0), narrow.positions())
 
