@@ -157,15 +157,12 @@ def set_narrow(b: int, simi: I2A, narrow: int):
 @ti.func
 def reset_flags(it: int, b0: int, b1: int, simi: I2A):
     """Before the positions of pass `it` are written: rebuild then only if marked stale (a
-    simulation never rebuilds for a pass it does not make). Pass `iterations` is the finish
-    (INT.listed_passes); beyond it a simulation's positions no longer move, so a flag raised
-    for its finish is kept through the passes it copies its positions through."""
+    simulation never rebuilds for a pass that does not read its list; pass `iterations` is
+    the finish, INT.listed_passes). A flag raised for the finish is acted on before the next
+    round, so a simulation that copies its positions through further passes builds once."""
     ti.loop_config(serialize=True)  # over simulations: no thread-pool dispatch
     for b in range(b0, b1):
-        if it < simi[b, INT.listed_passes]:
-            simi[b, INT.rebuild] = simi[b, INT.stale]
-        elif it <= simi[b, INT.iterations]:
-            simi[b, INT.rebuild] = 0
+        simi[b, INT.rebuild] = simi[b, INT.stale] if it < simi[b, INT.listed_passes] else 0
 
 
 @ti.func
@@ -284,9 +281,6 @@ def count_rebuild(_: int, b0: int, b1: int, cells: I1A, simi: I2A):
         if simi[b, INT.rebuild]:
             simi[b, INT.stale] = 0
             simi[b, INT.rebuilds] += 1
-            # Built: a flag kept for the finish (reset_flags) must not build it again before
-            # each pass the simulation copies through, or the drivers would count apart.
-            simi[b, INT.rebuild] = 0
 
 
 @ti.func

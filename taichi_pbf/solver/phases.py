@@ -310,16 +310,17 @@ def viscosity_body(acc: ti.types.vector(4, ti.f32), k: int, j: int, src: int, st
 
 
 @ti.func
-def neighbour_flows(b0: int, b1: int, simf: F2A):
+def neighbour_flows(b0: int, b1: int, simf: F2A, simi: I2A):
     """Whether any of the simulations has vorticity, and whether any has XSPH or vorticity
-    (the finish's loops that read the neighbours)."""
+    (the finish's loops that read the neighbours: then the finish is a listed pass,
+    tables.int_row)."""
     vortices = 0
     flows = 0
     ti.loop_config(serialize=True)
     for b in range(b0, b1):
         if simf[b, PARAM.vorticity] > 0.0:
             vortices = 1
-        if simf[b, PARAM.xsph] > 0.0 or simf[b, PARAM.vorticity] > 0.0:
+        if simi[b, INT.listed_passes] > simi[b, INT.iterations]:
             flows = 1
     return vortices, flows
 
@@ -334,7 +335,7 @@ def finish(fin: int, width: int, b0: int, b1: int, me: ti.template(), known: ti.
     lo, hi = span(b0, b1, simi)
     lo, hi = block(lo, hi, me)
     spare = STATE.ax + STATE.bx - fin  # the other ping-pong buffer: the new velocities
-    vortices, flows = neighbour_flows(b0, b1, simf)
+    vortices, flows = neighbour_flows(b0, b1, simf, simi)
     for k in range(lo, hi):
         b = ids[IDS.sim, k]
         st[STATE.omega, k] = 0.0
