@@ -9,7 +9,8 @@ a compile error). The solver's per-frame kernel inlines its functions at 363 cal
 about 60 functions: re-reading and re-formatting cost about half of its 1.1-1.4 s of front-end
 time here (docs/performance.md).
 
-`install` keeps those results per function, per line and per source position, and answers
+`install` keeps those results per function, per line and per source position, wraps the
+position messages' lines that fit in one line without `textwrap` (the same lines), and answers
 for a kernel decorated in a module's body at once that it is not a class kernel (Taichi asks
 `inspect` about every kernel as it is decorated; `taichi_pbf.solver` installs it before its
 kernels are). Nothing else changes: the same source text, the same trees (parsed anew at each
@@ -42,6 +43,21 @@ class _Textwrap:
         return getattr(textwrap, name)
 
 
+class _OneLineWrapper(textwrap.TextWrapper):
+    """Taichi's position messages wrap every source line and caret line they show (about
+    12,000 for the per-frame kernel), and nearly all fit in one: then the wrapped line is the
+    text without its trailing spaces, or nothing for a blank one, which is all that is
+    computed here. Anything else (a tab or other whitespace, a long line, other settings than
+    Taichi's) goes through textwrap."""
+
+    def wrap(self, text):
+        if (len(text) <= self.width and text.isprintable() and not self.initial_indent
+                and self.drop_whitespace and self.max_lines is None):
+            line = text.rstrip(" ")
+            return [line] if line else []
+        return super().wrap(text)
+
+
 def install() -> bool:
     """Make the front end keep its per-function work (idempotent); False where it is left
     stock (another Taichi version, or TAICHI_PBF_FRONTEND=stock)."""
@@ -61,6 +77,7 @@ def install() -> bool:
     kernel_impl.getsourcelines = functools.lru_cache(maxsize=None)(kernel_impl.getsourcelines)
     kernel_impl.getsourcefile = functools.lru_cache(maxsize=None)(kernel_impl.getsourcefile)
     kernel_impl.textwrap = _Textwrap()
+    ast_transformer_utils.TextWrapper = _OneLineWrapper
     context = ast_transformer_utils.ASTTransformerContext
     context.get_pos_info = _positions_kept(context.get_pos_info)
     kernel_impl._inside_class = _module_level_first(kernel_impl._inside_class)

@@ -70,3 +70,23 @@ def test_module_kernels_are_not_class_kernels_and_class_kernels_still_are():
 
     assert Doubler.twice._is_classkernel
     assert Doubler().twice(21) == 42
+
+
+def test_the_one_line_wrapper_wraps_exactly_as_textwrap():
+    """Every line of the solver's sources and caret lines under them, and the edge cases
+    (blank, trailing spaces, tabs, 80 and 81 characters, long words), wrap as Taichi's
+    TextWrapper(width=80) wraps them."""
+    from pathlib import Path
+
+    from taichi_pbf import frontend
+
+    root = Path(frontend.__file__).parent / "solver"
+    lines = [line for f in sorted(root.glob("*.py")) for line in f.read_text().splitlines()]
+    assert len(lines) > 2000
+    carets = [" " * (len(t) - len(t.lstrip())) + "^" * len(t.strip()) for t in lines]
+    edges = ["", " ", " " * 80, " " * 81, "x" * 80, "x" * 81, "a  b  ", "\tindented",
+             "trailing\t", "a\u00a0b", "    return acc" + " " * 70, "-" * 30 + " y" * 30,
+             "é" * 80, "x" * 200]
+    stock, ours = textwrap.TextWrapper(width=80), frontend._OneLineWrapper(width=80)
+    for text in lines + carets + edges:
+        assert ours.wrap(text) == stock.wrap(text), repr(text)
