@@ -39,7 +39,18 @@ from .phases import (
     reset_pass,
 )
 from .tables import IDS, INT, NO_CONSTANTS, NO_FAIL, PARAM, STATE, WIDTH_EPOCH
-from .team import LONE, LOT, PATIENCE_PROBE, PATIENCE_RUN, TEAM_WORDS, Crew, meet, stalled, start
+from .team import (
+    LONE,
+    LOT,
+    PATIENCE_PROBE,
+    PATIENCE_RUN,
+    TEAM_WORDS,
+    Crew,
+    meet,
+    not_teamed,
+    stalled,
+    start,
+)
 
 DRIVERS = ("per_sim", "team", "parallel")
 # On the CPU a simulation of more than TEAM_MIN particles is shared by a team; up to it each
@@ -103,23 +114,35 @@ def any_rebuild(b0: int, b1: int, simi: I2A) -> int:
 
 
 @ti.func
-def one_step(s: int, passes: int, width: int, b0: int, b1: int, me: ti.template(),
+def one_step(s: int, passes: int, fresh: int, width: int, b0: int, b1: int, me: ti.template(),
              known: ti.template(), st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A, simi: I2A,
              gseq: V2A):
     """A step of simulations b0 .. b1-1 with gravity row s, inside a launch: `passes` passes
     (their most; one with fewer copies its positions through), each after a rebuild when
-    flagged (me: team.py; known: the batch's constants, tables.constants)."""
-    predict(s, b0, b1, me, st, ids, cells, simf, simi, gseq)
+    flagged (me: team.py; known: the batch's constants, tables.constants). fresh > 0: no step,
+    only the lists of the current positions refreshed where stale, as bin_current (fresh = 2:
+    also where the positions outran them), through this rebuild: a kernel that steps needs no
+    second copy of it, nor a kernel of its own to start from."""
+    if ti.static(not_teamed(me)):  # a team's launch always steps (advance_team: fresh = 0)
+        if fresh:
+            mark_current(fresh - 1, b0, b1, st, ids, simf, simi)
+        else:
+            predict(s, b0, b1, me, st, ids, cells, simf, simi, gseq)
+    else:
+        predict(s, b0, b1, me, st, ids, cells, simf, simi, gseq)
     # Round `passes` is the finish's: its XSPH and vorticity read the list at the final
     # positions (lists.flag_if_outran). One rebuild in the loop keeps the kernel's code small.
     for it in range(passes + 1):
         src, _dst = pass_rows(it)
         if any_rebuild(b0, b1, simi):
             rebuild(src, width, b0, b1, me, st, ids, nbr, cells, simf, simi)
+        if fresh:
+            break
         if it < passes:
             jacobi_pass(it, width, b0, b1, me, known, st, ids, nbr, cells, simf, simi)
-    finish(STATE.ax + 2 * (passes % 2), width, b0, b1, me, known, st, ids, nbr, cells, simf,
-           simi)
+    if not fresh:
+        finish(STATE.ax + 2 * (passes % 2), width, b0, b1, me, known, st, ids, nbr, cells,
+               simf, simi)
 
 
 AdvanceStatus = ti.types.vector(3, ti.i32)  # Status, then the steps simulation 0 has made
@@ -127,11 +150,12 @@ AdvanceStatus = ti.types.vector(3, ti.i32)  # Status, then the steps simulation 
 
 def _advance_kernel(serial: bool):
     @ti.kernel
-    def advance(spread: int, base: int, target: int, observe: int, width: int,
+    def advance(spread: int, base: int, target: int, observe: int, fresh: int, width: int,
                 known: ti.template(), st: F2A, ids: I2A, nbr: I1A, cells: I1A, simf: F2A,
                 simi: I2A, gseq: V2A, obs: F2A) -> AdvanceStatus:
         """Step every simulation up to `target` steps (gravity row = step - base), then
-        measure and read out when `observe`. A lone simulation (serial) stops early at a
+        measure and read out when `observe`; fresh > 0: refresh the stale lists first, as
+        bin_current (one_step). A lone simulation (serial) stops early at a
         width epoch where it has failed or its width changes, which the caller handles there
         (Simulation.step): so one launch may span epochs, and its fixed cost (about 0.15 ms,
         mostly Taichi's argument handling) is paid once a call instead of once an epoch."""
@@ -139,9 +163,11 @@ def _advance_kernel(serial: bool):
         for task in range(simi.shape[0] * spread):
             b = task // spread
             if task % spread == 0:
-                while simi[b, INT.steps] < target:
-                    one_step(simi[b, INT.steps] - base, simi[b, INT.iterations], width, b,
-                             b + 1, LONE, known, st, ids, nbr, cells, simf, simi, gseq)
+                refresh = fresh
+                while refresh or simi[b, INT.steps] < target:
+                    one_step(simi[b, INT.steps] - base, simi[b, INT.iterations], refresh, width,
+                             b, b + 1, LONE, known, st, ids, nbr, cells, simf, simi, gseq)
+                    refresh = 0
                     if ti.static(serial):
                         if simi[b, INT.steps] % WIDTH_EPOCH == 0 and (
                                 simi[b, INT.fail_step] != NO_FAIL
@@ -177,7 +203,7 @@ def advance_team(size: int, passes: int, base: int, target: int, width: int, kno
         if task % LOT == 0:
             me = Crew(t=task // LOT, size=size)
             while simi[0, INT.steps] < target:
-                one_step(simi[0, INT.steps] - base, passes, width, 0, simi.shape[0], me, known,
+                one_step(simi[0, INT.steps] - base, passes, 0, width, 0, simi.shape[0], me, known,
                          st, ids, nbr, cells, simf, simi, gseq)
     got = status(simi)
     return TeamStatus(got[0], got[1], stalled(cells))

@@ -361,7 +361,7 @@ class Simulation:
                 chunk = g[done:done + rows]
                 last = done + len(chunk) >= n
                 failed, resize, reached = self._advance(
-                    self._spread, self._steps, self._steps + len(chunk), int(observe and last),
+                    self._spread, self._steps, self._steps + len(chunk), int(observe and last), 0,
                     self._width, self._known, *self._arrays(), chunk, self._obs)
                 ran = int(reached) - self._steps
             else:
@@ -412,9 +412,18 @@ class Simulation:
                        self._simi)
 
     def _bin(self, moved: bool) -> None:
-        """Rebuild the stale lists (moved: also those the current positions outran)."""
-        _failed, resize = drivers.bin_current(int(moved), self._width, self._st, self._ids,
-                                              self._nbr, self._cells, self._simf, self._simi)
+        """Rebuild the stale lists (moved: also those the current positions outran). The
+        per-simulation driver does it in its stepping kernel (drivers.one_step), so that a run
+        of small simulations compiles and loads one kernel fewer."""
+        if self._per_sim:
+            _failed, resize, _reached = self._advance(
+                self._spread, self._steps, self._steps, 0, 1 + int(moved), self._width,
+                self._known, *self._arrays(), np.zeros((1, self.nsim, 2), np.float32),
+                self._obs)
+        else:
+            _failed, resize = drivers.bin_current(int(moved), self._width, self._st, self._ids,
+                                                  self._nbr, self._cells, self._simf,
+                                                  self._simi)
         if resize:
             self._retable()
 
@@ -481,7 +490,7 @@ class Simulation:
         if self._observed:
             return
         if self._per_sim:
-            self._advance(self._spread, self._steps, self._steps, 1, self._width, self._known,
+            self._advance(self._spread, self._steps, self._steps, 1, 0, self._width, self._known,
                           *self._arrays(), np.zeros((1, self.nsim, 2), np.float32), self._obs)
         elif self._device_obs is not None:
             drivers.observe_parallel(*self._arrays(), self._device_obs)
