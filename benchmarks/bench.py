@@ -172,6 +172,14 @@ def run_suite(opts) -> dict:
             _finish_case(case)
             result["cases"].append(case)
             _log("  " + _brief(case))
+        if "bandwidth" not in opts.skip:
+            _log("bandwidth    Taichi triad, memory and cache ...")
+            n = (1 << 24) if opts.quick else (1 << 25)  # 192 or 384 MiB: past any cache
+            result["bandwidth"] = _spawn([py, me, "bandwidth", "--n", str(n), "--arch",
+                                          opts.arch], cache, opts.timeout)
+            result["bandwidth"]["llc_bytes"] = _llc_bytes()
+            _log(f"  {result['bandwidth'].get('memory_gb_per_s', 0):.1f} GB/s memory, "
+                 f"{result['bandwidth'].get('cache_gb_per_s', 0):.1f} GB/s cache")
         if "startup" not in opts.skip:
             _log("start-up     cold + warm ...")
             result["startup"] = startup(tmp / "startup_cache", opts.arch,
@@ -189,6 +197,19 @@ def run_suite(opts) -> dict:
         shutil.rmtree(tmp, ignore_errors=True)
     result["load_average_after"] = list(os.getloadavg())
     return result
+
+
+def _llc_bytes() -> int:
+    """The last-level cache's size (Linux sysfs; 0 where unknown)."""
+    best = 0
+    for index in Path("/sys/devices/system/cpu/cpu0/cache").glob("index*"):
+        try:
+            text = (index / "size").read_text().strip()
+        except OSError:
+            continue
+        unit = {"K": 1 << 10, "M": 1 << 20, "G": 1 << 30}.get(text[-1:], 1)
+        best = max(best, int(text.rstrip("KMG")) * unit)
+    return best
 
 
 def _best(records: list[dict]) -> dict:
@@ -269,13 +290,14 @@ def _startup_runs(cmd, cache: Path, warm_runs: int, timeout: float, marked: bool
 
 
 def machine_info() -> dict:
-    model = "unknown"
+    model, mhz = "unknown", None
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
+            if line.startswith("model name") and model == "unknown":
                 model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
+            elif line.startswith("cpu MHz") and mhz is None:
+                mhz = float(line.split(":", 1)[1])
+    except (OSError, ValueError):
         pass
 
     def version(pkg):
@@ -288,7 +310,7 @@ def machine_info() -> dict:
         usable = len(os.sched_getaffinity(0))
     except AttributeError:
         usable = os.cpu_count()
-    return {"nproc": usable, "cpu_count": os.cpu_count(), "cpu_model": model,
+    return {"nproc": usable, "cpu_count": os.cpu_count(), "cpu_model": model, "cpu_mhz": mhz,
             "platform": platform.platform(), "python": platform.python_version(),
             "taichi": version("taichi"), "numpy": version("numpy"),
             "mem_total_gib": _mem_total_gib(),
@@ -350,7 +372,8 @@ def main(argv=None) -> int:
     ap.add_argument("--markdown", type=Path, default=None, help="also write this markdown page")
     ap.add_argument("--from-json", type=Path, default=None,
                     help="do not run: report (and --markdown) from an earlier JSON")
-    ap.add_argument("--skip", default="", help="comma-separated: peer,patch,batch,startup")
+    ap.add_argument("--skip", default="",
+                    help="comma-separated: peer,patch,batch,bandwidth,startup")
     ap.add_argument("--steps", type=int, default=None, help="steps for every size (override)")
     ap.add_argument("--patch-steps", type=int, default=None)
     ap.add_argument("--batch", type=int, default=None, help=f"patches in the batch ({BATCH})")

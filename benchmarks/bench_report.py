@@ -15,6 +15,41 @@ TARGETS = {  # the project's goals (the solver-throughput issue), checked in the
 }
 
 
+def traffic_bytes(iterations: int, entries: float, rebuilds: float) -> float:
+    """Bytes a particle-step of the solver streams at least: every per-particle row a loop
+    touches, read or written once by that loop, and the entries of its neighbour list (4 bytes
+    each); a neighbour's rows are counted as found in cache (the particles are in cell order).
+    Counted from the loops of solver/phases.py and solver/lists.py (docs/performance.md,
+    "Roofline"): predict 40, a pass's lambda loop 28 + 4 e and correction loop 44 + 4 e, the
+    finish 84, a rebuild 112 + 4 e."""
+    return 40 + iterations * (72 + 8 * entries) + 84 + rebuilds * (112 + 4 * entries)
+
+
+def roofline(case: dict, bandwidth: dict | None, clock_mhz: float | None) -> dict | None:
+    """The size case's memory traffic at its measured rate against the measured bandwidth,
+    and its cycles per particle-step at the nominal clock (None without the figures)."""
+    o = case.get("ours") or {}
+    r = rates(o)
+    if not r or "list_entries_mean" not in o:
+        return None
+    per_step = traffic_bytes(int(o["config"]["iterations"]), o["list_entries_mean"],
+                             o["rebuilds_per_step"])
+    out = {"working_set_mb": o["working_set_bytes"] / 1e6, "entries": o["list_entries_mean"],
+           "rebuilds": o["rebuilds_per_step"], "bytes": per_step,
+           "gb_per_s": r["rate"] * per_step / 1e9}
+    if bandwidth and "memory_gb_per_s" in bandwidth:
+        level = "cache" if o["working_set_bytes"] < 0.5 * bandwidth.get("llc_bytes", 0) \
+            else "memory"
+        out["level"] = level
+        out["bandwidth"] = bandwidth[f"{level}_gb_per_s"]
+        out["share"] = out["gb_per_s"] / out["bandwidth"]
+        out["bound"] = out["bandwidth"] * 1e9 / per_step
+    if clock_mhz:
+        threads = (bandwidth or {}).get("threads") or 1
+        out["cycles"] = threads * clock_mhz * 1e6 / r["rate"]
+    return out
+
+
 def rates(rec: dict, particles: int | None = None) -> dict:
     """Best-chunk and mean particle-steps/s (and steps/s) of a worker record."""
     if not rec or "chunk_seconds" not in rec:
@@ -225,10 +260,38 @@ def markdown(result: dict) -> str:
            "the end (about 1 for a settled tank; far above 1 means the fluid collapsed). "
            "*first step* = the first step's time in its process, i.e. "
            "kernel compilation or offline-cache load.", ""]
+    md += roofline_section(result)
     notes = case_notes(result)
     if notes:
         md += ["**Notes from this run.**", ""] + [f"- {n}" for n in notes] + [""]
     return "\n".join(md)
+
+
+def roofline_section(result: dict) -> list[str]:
+    bw, mhz = result.get("bandwidth"), (result.get("machine") or {}).get("cpu_mhz")
+    rows = [(c, roofline(c, bw, mhz)) for c in result["cases"] if c["kind"] == "size"]
+    rows = [(c, f) for c, f in rows if f]
+    if not rows or not bw or "error" in bw:
+        return []
+    md = ["**Roofline** (memory). Bandwidth measured in this run by a parallel triad of "
+          f"Taichi's own CPU code ({bw['threads']} threads; `bench_workers.py bandwidth`): "
+          f"{bw['memory_gb_per_s']:.1f} GB/s from arrays far larger than the last-level cache "
+          f"({bw['memory_bytes'] / 2**20:.0f} MiB), {bw['cache_gb_per_s']:.1f} GB/s from "
+          f"arrays inside it ({bw['cache_bytes'] / 2**20:.0f} MiB). *bytes* = what a "
+          "particle-step streams at least (bench_report.traffic_bytes: each per-particle row "
+          "a loop touches once, and the list entries), from the run's list length and "
+          "rebuilds; *bound* = bandwidth / bytes, against the working set's level; *cycles* = "
+          f"{bw['threads']} threads x {mhz:.0f} MHz (nominal, /proc/cpuinfo) per "
+          "particle-step.", "",
+          "| case | working set | list entries | rebuilds/step | bytes/p-step | GB/s moved "
+          "| of bandwidth | bandwidth bound | cycles/p-step |",
+          "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for c, f in rows:
+        md.append(f"| {c['case']} | {f['working_set_mb']:.1f} MB ({f.get('level', '?')}) | "
+                  f"{f['entries']:.1f} | {f['rebuilds']:.2f} | {f['bytes']:.0f} | "
+                  f"{f['gb_per_s']:.2f} | {100 * f.get('share', 0):.0f}% | "
+                  f"{_fmt_rate(f.get('bound'))} p-steps/s | {f.get('cycles', 0):.0f} |")
+    return md + [""]
 
 
 def case_notes(result: dict) -> list[str]:

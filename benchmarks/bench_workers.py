@@ -94,6 +94,14 @@ def _neighbours(sim) -> float:
     return sim.diagnostics().neighbours_mean
 
 
+def _list_entries(sim) -> float:
+    """Mean neighbour-list length (entries within the list radius h (1 + skin) at the last
+    build), which sets the table's bytes a pass streams (bench_report.traffic_bytes)."""
+    from taichi_pbf.solver.tables import IDS
+
+    return float(sim._ids.to_numpy()[IDS.count].mean())
+
+
 def worker_size(args) -> dict:
     t_start = time.perf_counter()
     from taichi_pbf.errors import SimulationError
@@ -114,9 +122,13 @@ def worker_size(args) -> dict:
         if args.warmup > 1:
             sim.step(args.warmup - 1)
         ti.sync()
+        built = sim.list_rebuilds()
         out["chunk_steps"] = _split(args.steps, args.chunks)
         out["chunk_seconds"] = _timed_chunks(sim, ti, out["chunk_steps"])
         out["first_step_s"] = t_first - t_init
+        out["rebuilds_per_step"] = (sim.list_rebuilds() - built) / args.steps
+        out["list_entries_mean"] = _list_entries(sim)
+        out["working_set_bytes"] = sim.memory_bytes()
     except SimulationError as err:
         out["error"] = f"SimulationError: {err}"
     out["import_init_s"] = t_init - t_start
@@ -183,7 +195,55 @@ def worker_batch(args) -> dict:
             "stats": {"neighbours_mean": _neighbours(sim), "failed": int(sim.failed().sum())}}
 
 
-WORKERS = {"size": worker_size, "patch": worker_patch, "batch": worker_batch}
+def worker_bandwidth(args) -> dict:
+    """The machine's memory bandwidth as Taichi's CPU code sees it: a parallel triad
+    a = b + s c over float32 ndarrays, best of 10, counted as 12 bytes an element (two reads
+    and a write, as STREAM counts; the write's read for ownership is not counted), from arrays
+    far larger than the last-level cache (`--n` elements each) and from arrays that fit in it
+    (2^19 elements each, 6 MiB in all)."""
+    import numpy as np
+
+    from taichi_pbf import runtime
+
+    runtime.init(args.arch)
+    import taichi as ti
+
+    def triad(a, b, c, s, reps):
+        # Blocks in parallel, each a plain loop over its stretch (reps times: enough work
+        # a launch where the arrays are cached).
+        n = a.shape[0]
+        size = (n + BLOCKS - 1) // BLOCKS
+        for block in range(BLOCKS):
+            for _r in range(reps):
+                for i in range(block * size, ti.min(n, (block + 1) * size)):
+                    a[i] = b[i] + s * c[i]
+
+    BLOCKS = 4096  # Taichi runs a parallel loop of at most 512 iterations on one thread
+    # Set here: this module's annotations are strings (from __future__), which Taichi does
+    # not evaluate.
+    vec = ti.types.ndarray(dtype=ti.f32, ndim=1)
+    triad.__annotations__ = {"a": vec, "b": vec, "c": vec, "s": ti.f32, "reps": ti.i32}
+    triad = ti.kernel(triad)
+
+    out = {"threads": ti.lang.impl.current_cfg().cpu_max_num_threads}
+    for label, n in (("memory", args.n), ("cache", 1 << 19)):
+        arrays = [ti.ndarray(ti.f32, (n,)) for _ in range(3)]
+        for x in arrays:
+            x.from_numpy(np.ones(n, np.float32))
+        reps = max(1, (1 << 25) // n)
+        best = float("inf")
+        for _ in range(10):
+            t0 = time.perf_counter()
+            triad(*arrays, 0.5, reps)
+            ti.sync()
+            best = min(best, time.perf_counter() - t0)
+        out[f"{label}_bytes"] = 12 * n
+        out[f"{label}_gb_per_s"] = 12 * n * reps / best / 1e9
+    return out
+
+
+WORKERS = {"size": worker_size, "patch": worker_patch, "batch": worker_batch,
+           "bandwidth": worker_bandwidth}
 
 STARTUP_SNIPPET = ("import time; from taichi_pbf.config import Config; "
                    "from taichi_pbf.solver import Simulation; "
