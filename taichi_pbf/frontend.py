@@ -45,17 +45,25 @@ class _Textwrap:
 
 class _OneLineWrapper(textwrap.TextWrapper):
     """Taichi's position messages wrap every source line and caret line they show (about
-    12,000 for the per-frame kernel), and nearly all fit in one: then the wrapped line is the
-    text without its trailing spaces, or nothing for a blank one, which is all that is
-    computed here. Anything else (a tab or other whitespace, a long line, other settings than
-    Taichi's) goes through textwrap."""
+    12,000 for the per-frame kernel), and most fit in one: then the wrapped line is the text
+    without its trailing spaces, or nothing for a blank one, which is all that is computed
+    here. A longer line is wrapped by textwrap once per text (a source line is wrapped again
+    for every node on it). Other settings than Taichi's (width 80, the defaults) go through
+    textwrap every time."""
 
     def wrap(self, text):
-        if (len(text) <= self.width and text.isprintable() and not self.initial_indent
-                and self.drop_whitespace and self.max_lines is None):
+        if self.width != 80 or self.initial_indent or not self.drop_whitespace \
+                or self.max_lines is not None:
+            return super().wrap(text)
+        if len(text) <= self.width and text.isprintable():
             line = text.rstrip(" ")
             return [line] if line else []
-        return super().wrap(text)
+        return list(_wrapped_at_80(text))
+
+
+@functools.lru_cache(maxsize=None)
+def _wrapped_at_80(text: str) -> tuple[str, ...]:
+    return tuple(textwrap.TextWrapper(width=80).wrap(text))
 
 
 def install() -> bool:

@@ -88,5 +88,7 @@ def test_the_one_line_wrapper_wraps_exactly_as_textwrap():
              "trailing\t", "a\u00a0b", "    return acc" + " " * 70, "-" * 30 + " y" * 30,
              "é" * 80, "x" * 200]
     stock, ours = textwrap.TextWrapper(width=80), frontend._OneLineWrapper(width=80)
-    for text in lines + carets + edges:
+    for text in lines + carets + edges + lines:  # the long ones again: kept
         assert ours.wrap(text) == stock.wrap(text), repr(text)
+    narrow, narrow_stock = frontend._OneLineWrapper(width=30), textwrap.TextWrapper(width=30)
+    assert all(narrow.wrap(t) == narrow_stock.wrap(t) for t in lines[:300])
