@@ -61,7 +61,7 @@ class _OneLineWrapper(textwrap.TextWrapper):
         return list(_wrapped_at_80(text))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _wrapped_at_80(text: str) -> tuple[str, ...]:
     return tuple(textwrap.TextWrapper(width=80).wrap(text))
 

@@ -647,6 +647,22 @@ def test_constants_are_what_a_batch_shares_and_change_no_bit():
             assert_agree(runs[0], runs[1], drift, f"{driver}, constants vs table")
 
 
+def test_a_simulation_per_thread_builds_its_lists_in_its_stepping_kernel(monkeypatch):
+    # The first list, set_state's and neighbour_lists' refreshes: through the stepping kernel's
+    # own rebuild (one_step's fresh mode), so that the patch's run needs no bin_current.
+    calls = []
+    stock = drivers.bin_current
+    monkeypatch.setattr(drivers, "bin_current", lambda *a: calls.append(a) or stock(*a))
+    sim = Simulation(Config(), driver="per_sim")
+    sim.step(2)
+    sim.set_state(sim.positions())
+    assert len(sim.neighbour_lists()) == sim.n
+    assert calls == []
+    assert sim.list_rebuilds() >= 2  # the first list and set_state's, at least
+    Simulation(Config(), driver="parallel")
+    assert len(calls) == 1  # the other drivers build with bin_current
+
+
 def test_kernels_compile_once_per_set_of_constants():
     kernel = drivers.advance_alone
     Simulation(Config()).step(1)
