@@ -7,14 +7,11 @@
     xy = sim.positions()                # (128, 2) float32, y-up
 """
 
-from importlib import metadata
-
 from .lazy import lazy_getattr
 
-try:
-    __version__ = metadata.version("taichi-pbf")
-except metadata.PackageNotFoundError:  # running from a source tree that was not installed
-    __version__ = "0+unknown"
+# The one place the version is written (pyproject.toml reads it from here): importing
+# importlib.metadata to look it up cost every process, the preview worker's too, about 30 ms.
+__version__ = "0.1.0"
 
 _LAZY = {  # importing taichi costs ~0.3 s: only pay it when the solver is used
     "Config": "config", "load_config": "config", "ConfigError": "errors",
