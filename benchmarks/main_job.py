@@ -147,11 +147,13 @@ def _draw(views, pos, vel, index, t, led, gravity):
 
 
 # ---------------------------------------------------------------------------------- wall time
-def wall_times(codes: list[Path], repeats: int = 5) -> list[dict]:
+def wall_times(codes: list[Path], repeats: int = 5, bytecode: bool = False) -> list[dict]:
     """The default run as a subprocess, for each tree: a cold cache once, then warm (median of
     `repeats`). The trees take turns (cold runs first, then the warm runs alternating), so that
     a slow spell of the machine falls on before and after alike (it moved 1.3-1.4x within
-    minutes here)."""
+    minutes here). `bytecode`: the runs may write Python's bytecode (PYTHONDONTWRITEBYTECODE
+    removed from their environment: Python's default), so the cold run writes it and the warm
+    runs read it."""
     def once(code, env, out):
         t = time.perf_counter()
         subprocess.run([sys.executable, "-m", "taichi_pbf", "run", CONFIG, "--out", out,
@@ -166,6 +168,8 @@ def wall_times(codes: list[Path], repeats: int = 5) -> list[dict]:
     with tempfile.TemporaryDirectory() as tmp:
         envs = [dict(os.environ, TI_OFFLINE_CACHE_FILE_PATH=str(Path(tmp) / f"ticache{k}"),
                      PYTHONPATH=str(code)) for k, code in enumerate(codes)]
+        for env in envs if bytecode else []:
+            env.pop("PYTHONDONTWRITEBYTECODE", None)
         cold = [once(code, env, str(Path(tmp) / f"cold{k}"))
                 for k, (code, env) in enumerate(zip(codes, envs, strict=True))]
         warm: list[list[float]] = [[] for _ in codes]
@@ -360,6 +364,9 @@ def main(argv=None) -> int:
     ap.add_argument("--baseline", help="also measure this commit (git rev), before this tree")
     ap.add_argument("--after", help="measure this commit (git rev) instead of the working tree")
     ap.add_argument("--skip", default="", help="comma list of stages, wall, sweep")
+    ap.add_argument("--bytecode", action="store_true",
+                    help="let the timed runs write and read Python's bytecode (Python's default) "
+                         "where this environment sets PYTHONDONTWRITEBYTECODE")
     ap.add_argument("--json", help="write the record here")
     ap.add_argument("--markdown", help="replace the main job section of this file")
     ap.add_argument("--from-json", help="write the markdown from a record of an earlier run")
@@ -380,7 +387,10 @@ def main(argv=None) -> int:
     rec = {"date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
            "machine": f"{os.cpu_count()} cores, Python {platform.python_version()}"
                       + ("; PYTHONDONTWRITEBYTECODE set: every run compiles the package's "
-                         "sources" if sys.flags.dont_write_bytecode else "")}
+                         "sources" if sys.flags.dont_write_bytecode and not args.bytecode else "")
+                      + ("; --bytecode: the wall-time runs write and read bytecode (Python's "
+                         "default; PYTHONDONTWRITEBYTECODE removed for them)"
+                         if args.bytecode else "")}
     # The command as a reader would rerun it on the committed tree (no --after, no --json).
     rec["args"] = _rerun_args(argv if argv is not None else sys.argv[1:])
     dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--",
@@ -400,7 +410,7 @@ def main(argv=None) -> int:
             rec["after"] = measure(ROOT, skip) | {"commit": commit_of("HEAD")}
         if "wall" not in skip:  # the trees in turns (wall_times)
             codes = ([base] if args.baseline else []) + [tree if args.after else ROOT]
-            walls = wall_times(codes)
+            walls = wall_times(codes, bytecode=args.bytecode)
             for side, wall in zip(["before"] * bool(args.baseline) + ["after"], walls,
                                   strict=True):
                 rec[side]["wall"] = wall
