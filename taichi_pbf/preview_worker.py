@@ -162,8 +162,13 @@ def serve() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C (module doc)
     out = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)  # a stray print must not land in the answers
-    requests = _read_ahead(sys.stdin.buffer)
+    # Every module a request unpickles into, imported before the reader thread starts: two
+    # threads importing at once can meet a module the other has half imported (Python hands
+    # it over rather than deadlock), and the reader then failed on a partial `typing`.
+    from . import config, leds  # noqa: F401  (a request's Config and LedStage)
     from .previews import Views
+
+    requests = _read_ahead(sys.stdin.buffer)
 
     views: dict = {}
     failed: dict = {}
@@ -229,6 +234,7 @@ def _read_ahead(inp):
     back, instead of memory filling with pictures."""
     import queue
     import threading
+    import traceback
 
     requests: queue.Queue = queue.Queue(maxsize=READ_AHEAD)
 
@@ -237,6 +243,13 @@ def _read_ahead(inp):
             try:
                 requests.put(pickle.load(inp))
             except (EOFError, OSError, pickle.UnpicklingError):
+                requests.put(None)
+                return
+            except BaseException:
+                # Any other failure ends the worker too, with its traceback on stderr (the
+                # parent's error line): a reader that died silently left the worker waiting
+                # for requests and the parent blocked on a full pipe, for ever.
+                traceback.print_exc()
                 requests.put(None)
                 return
 

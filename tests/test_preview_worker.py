@@ -82,3 +82,29 @@ def test_a_killed_worker_stops_the_run_in_one_line_and_leaves_nothing(tmp_path, 
     # The next run gets a worker of its own.
     assert main(["run", str(PATCH), "--frames", "4", "--out", str(tmp_path / "next"),
                  "--quiet"]) == 0
+
+
+class _FailsToUnpickle:
+    """A request whose unpickling raises what no pickle error is (as a half-imported module
+    did, on the worker's reader thread)."""
+
+    def __reduce__(self):
+        return (getattr, (0, "no_such_attribute"))
+
+
+def test_a_request_the_worker_cannot_read_ends_it_with_its_reason():
+    # The reader thread used to die silently on it: the worker then waited for requests for
+    # ever, and its parent on a full pipe.
+    import concurrent.futures
+
+    worker = preview_worker._Worker()
+    pool = concurrent.futures.ThreadPoolExecutor(1)
+    try:
+        asked = pool.submit(worker.ask, _FailsToUnpickle())
+        err = asked.exception(timeout=120)  # a hang fails here instead of hanging the suite
+        assert isinstance(err, preview_worker.PreviewWorkerError)
+        assert "no attribute 'no_such_attribute'" in str(err)
+        assert worker.proc.wait(timeout=60) == 0
+    finally:
+        worker.proc.kill()
+        pool.shutdown(wait=False)
