@@ -48,17 +48,19 @@ class _OneLineWrapper(textwrap.TextWrapper):
     12,000 for the per-frame kernel), and most fit in one: then the wrapped line is the text
     without its trailing spaces, or nothing for a blank one, which is all that is computed
     here. A longer line is wrapped by textwrap once per text (a source line is wrapped again
-    for every node on it). Other settings than Taichi's (width 80, the defaults) go through
-    textwrap every time."""
+    for every node on it). A wrapper set otherwise than Taichi's (width 80, every other
+    setting textwrap's default) goes through textwrap every time."""
 
     def wrap(self, text):
-        if self.width != 80 or self.initial_indent or not self.drop_whitespace \
-                or self.max_lines is not None:
+        if vars(self) != _TAICHIS_SETTINGS:
             return super().wrap(text)
         if len(text) <= self.width and text.isprintable():
             line = text.rstrip(" ")
             return [line] if line else []
         return list(_wrapped_at_80(text))
+
+
+_TAICHIS_SETTINGS = vars(textwrap.TextWrapper(width=80))
 
 
 @functools.cache

@@ -416,16 +416,20 @@ class Simulation:
         per-simulation driver does it in its stepping kernel (drivers.one_step), so that a run
         of small simulations compiles and loads one kernel fewer."""
         if self._per_sim:
-            _failed, resize, _reached = self._advance(
-                self._spread, self._steps, self._steps, 0, 1 + int(moved), self._width,
-                self._known, *self._arrays(), np.zeros((1, self.nsim, 2), np.float32),
-                self._obs)
+            _failed, resize, _reached = self._advance_in_place(observe=0, fresh=1 + int(moved))
         else:
             _failed, resize = drivers.bin_current(int(moved), self._width, self._st, self._ids,
                                                   self._nbr, self._cells, self._simf,
                                                   self._simi)
         if resize:
             self._retable()
+
+    def _advance_in_place(self, observe: int, fresh: int):
+        """A launch of the per-simulation stepping kernel that makes no step: it measures
+        (observe) or refreshes the stale lists (fresh, drivers.one_step)."""
+        return self._advance(self._spread, self._steps, self._steps, observe, fresh,
+                             self._width, self._known, *self._arrays(),
+                             np.zeros((1, self.nsim, 2), np.float32), self._obs)
 
     # --- failures ----------------------------------------------------------------------------
 
@@ -490,8 +494,7 @@ class Simulation:
         if self._observed:
             return
         if self._per_sim:
-            self._advance(self._spread, self._steps, self._steps, 1, 0, self._width, self._known,
-                          *self._arrays(), np.zeros((1, self.nsim, 2), np.float32), self._obs)
+            self._advance_in_place(observe=1, fresh=0)
         elif self._device_obs is not None:
             drivers.observe_parallel(*self._arrays(), self._device_obs)
             self._obs[:] = self._device_obs.to_numpy()
