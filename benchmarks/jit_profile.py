@@ -6,6 +6,7 @@ Taichi's kernel profiler sees as a single task.
     python benchmarks/jit_profile.py --seconds 10 --top 10
     python benchmarks/jit_profile.py --set sim.skin=0.1    # any Config override
     python benchmarks/jit_profile.py --n 100000            # bench.py's pbf2d tank instead
+    python benchmarks/jit_profile.py --n 100000 --annotate 3   # and the 3 hottest ranges' code
     PYTHONPATH=/path/to/other/checkout python benchmarks/jit_profile.py
 
 Needs Linux perf (Debian: linux-perf; kernel.perf_event_paranoid <= 2) and objdump (binutils).
@@ -14,7 +15,11 @@ copies its executable anonymous mappings (the JIT code) to files. Samples are gr
 address ranges (gaps under 48 bytes); each is printed with its share of the JIT samples and an
 instruction summary from objdump: vector width, gathers, square roots, divisions and integer
 adds, enough to tell the lambda loop (8-wide, 2 gathers, int32 adds) from the correction loop
-(4-wide floats, 3 gathers, int64 adds) and their scalar tails. Prints JIT_PROFILE_JSON.
+(4-wide floats, 3 gathers, int64 adds) and their scalar tails. `--annotate K` prints the K
+hottest ranges' disassembly with each instruction's samples, which is what tells a loop that
+the summary leaves ambiguous (the list build's candidate test, the lambda loop and the
+correction loop with its scalar tail all hold a square root or a division). Prints
+JIT_PROFILE_JSON.
 """
 
 from __future__ import annotations
@@ -109,17 +114,23 @@ def summary(asm: list[str]) -> dict:
     }
 
 
-def disassemble(region: dict, lo: int, hi: int) -> list[str]:
+def disassemble(region: dict, lo: int, hi: int, addresses: bool = False) -> list:
+    """The instructions of [lo, hi] (with their addresses: (address, text) pairs)."""
     cmd = ["objdump", "-D", "-b", "binary", "-m", "i386:x86-64", f"--adjust-vma={region['lo']:#x}",
            f"--start-address={lo:#x}", f"--stop-address={hi + 16:#x}", region["file"]]
     lines = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.splitlines()
-    return [line.split("\t")[2] for line in lines if line.count("\t") >= 2 and ":" in line]
+    code = [line for line in lines if line.count("\t") >= 2 and ":" in line]
+    if addresses:
+        return [(int(line.split(":")[0], 16), line.split("\t")[2]) for line in code]
+    return [line.split("\t")[2] for line in code]
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=6.0)
     ap.add_argument("--top", type=int, default=8, help="hot ranges to print")
+    ap.add_argument("--annotate", type=int, default=0, metavar="K",
+                    help="also print the K hottest ranges' instructions with their samples")
     ap.add_argument("--n", type=lambda v: int(float(v)), default=None,
                     help="particles of bench.py's pbf2d tank (default: the patch)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -184,6 +195,9 @@ def main(argv=None) -> int:
             rows.append(row)
             print(f"{100 * row['share']:5.1f}%  {hi - lo:5d} B  " + ", ".join(
                 f"{k} {v}" for k, v in row.items() if k not in ("range", "bytes", "share")))
+            if region and len(rows) <= opts.annotate:
+                for addr, text in disassemble(region, lo, hi, addresses=True):
+                    print(f"    {ips.get(addr, 0):6d}  {addr:#x}  {text}")
         print("JIT_PROFILE_JSON " + json.dumps({"particle_steps_per_s": rate, "n": opts.n,
                                                 "driver": info["driver"],
                                                 "samples": dict(dsos), "ranges": rows}))
