@@ -49,15 +49,20 @@ def child(n: int, steps: int, warmup: int, overrides: dict) -> None:
     import taichi as ti
 
     from taichi_pbf.config import Config
+    from taichi_pbf.errors import ConfigError
     from taichi_pbf.solver import Simulation
 
-    if n:
-        sys.path.insert(0, str(HERE))
-        from bench_workers import matched_config
+    try:
+        if n:
+            sys.path.insert(0, str(HERE))
+            from bench_workers import matched_config
 
-        cfg = matched_config(n, overrides=overrides)
-    else:  # the embedded defaults are configs/patch.yaml
-        cfg = Config().replace({"sim.arch": "cpu", **overrides})
+            cfg = matched_config(n, overrides=overrides)
+        else:  # the embedded defaults are configs/patch.yaml
+            cfg = Config().replace({"sim.arch": "cpu", **overrides})
+    except ConfigError as err:
+        print(f"lockstep: {err}", file=sys.stderr)
+        sys.exit(2)
     sim = Simulation(cfg)
     sim.step(warmup)
     ti.sync()
@@ -71,8 +76,11 @@ def child(n: int, steps: int, warmup: int, overrides: dict) -> None:
 
 def export(rev: str, dest: Path) -> Path:
     dest.mkdir(parents=True)
-    archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev], check=True,
-                             capture_output=True).stdout
+    got = subprocess.run(["git", "-C", str(ROOT), "archive", rev], capture_output=True)
+    if got.returncode:
+        reason = got.stderr.decode(errors="replace").strip().splitlines()
+        raise SystemExit(f"lockstep: git archive {rev}: {reason[-1] if reason else 'failed'}")
+    archive = got.stdout
     subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
     return dest
 
