@@ -114,15 +114,13 @@ def summary(asm: list[str]) -> dict:
     }
 
 
-def disassemble(region: dict, lo: int, hi: int, addresses: bool = False) -> list:
-    """The instructions of [lo, hi] (with their addresses: (address, text) pairs)."""
+def disassemble(region: dict, lo: int, hi: int) -> list[tuple[int, str]]:
+    """The instructions of [lo, hi]: (address, text) pairs."""
     cmd = ["objdump", "-D", "-b", "binary", "-m", "i386:x86-64", f"--adjust-vma={region['lo']:#x}",
            f"--start-address={lo:#x}", f"--stop-address={hi + 16:#x}", region["file"]]
     lines = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.splitlines()
-    code = [line for line in lines if line.count("\t") >= 2 and ":" in line]
-    if addresses:
-        return [(int(line.split(":")[0], 16), line.split("\t")[2]) for line in code]
-    return [line.split("\t")[2] for line in code]
+    return [(int(line.split(":")[0], 16), line.split("\t")[2]) for line in lines
+            if line.count("\t") >= 2 and ":" in line]
 
 
 def main(argv=None) -> int:
@@ -190,13 +188,14 @@ def main(argv=None) -> int:
         rows = []
         for lo, hi, n in ranges(ips)[:opts.top]:
             region = next((r for r in info["regions"] if r["lo"] <= lo < r["hi"]), None)
+            code = disassemble(region, lo, hi) if region else []
             row = {"range": f"{lo:#x}-{hi:#x}", "bytes": hi - lo, "share": n / jit_total,
-                   **(summary(disassemble(region, lo, hi)) if region else {})}
+                   **(summary([text for _, text in code]) if region else {})}
             rows.append(row)
             print(f"{100 * row['share']:5.1f}%  {hi - lo:5d} B  " + ", ".join(
                 f"{k} {v}" for k, v in row.items() if k not in ("range", "bytes", "share")))
-            if region and len(rows) <= opts.annotate:
-                for addr, text in disassemble(region, lo, hi, addresses=True):
+            if len(rows) <= opts.annotate:
+                for addr, text in code:
                     print(f"    {ips.get(addr, 0):6d}  {addr:#x}  {text}")
         print("JIT_PROFILE_JSON " + json.dumps({"particle_steps_per_s": rate, "n": opts.n,
                                                 "driver": info["driver"],

@@ -41,6 +41,9 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
+sys.path.insert(0, str(HERE))
+
+from main_job import export  # noqa: E402  (git archive of a rev, shared with main_job.py)
 
 
 def child(n: int, steps: int, warmup: int, overrides: dict) -> None:
@@ -54,7 +57,6 @@ def child(n: int, steps: int, warmup: int, overrides: dict) -> None:
 
     try:
         if n:
-            sys.path.insert(0, str(HERE))
             from bench_workers import matched_config
 
             cfg = matched_config(n, overrides=overrides)
@@ -72,29 +74,6 @@ def child(n: int, steps: int, warmup: int, overrides: dict) -> None:
         sim.step(steps)
         ti.sync()
         print(time.perf_counter() - t, flush=True)
-
-
-def export(rev: str, dest: Path) -> Path:
-    dest.mkdir(parents=True)
-    got = subprocess.run(["git", "-C", str(ROOT), "archive", rev], capture_output=True)
-    if got.returncode:
-        reason = got.stderr.decode(errors="replace").strip().splitlines()
-        raise SystemExit(f"lockstep: git archive {rev}: {reason[-1] if reason else 'failed'}")
-    archive = got.stdout
-    subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
-    return dest
-
-
-def parse_set(items: list[str]) -> dict:
-    import yaml
-
-    out = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise SystemExit(f"lockstep: --set-before/--set-after {item!r}: expected KEY=VALUE")
-        out[key] = yaml.safe_load(value)
-    return out
 
 
 def start(tree: Path, n: int, steps: int, warmup: int, overrides: dict, cache: Path):
@@ -132,11 +111,15 @@ def summary(before: list[float], after: list[float], steps: int, n: int) -> dict
 
 
 def main(argv=None) -> int:
+    from bench import parse_set  # bench.py's --ours-set syntax (a JSON value, else a string)
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--before", help="git rev for the before side (default: this tree)")
     ap.add_argument("--after", help="git rev for the after side (default: this working tree)")
-    ap.add_argument("--set-before", action="append", default=[], metavar="KEY=VALUE")
-    ap.add_argument("--set-after", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--set-before", type=parse_set, action="append", default=[],
+                    metavar="KEY=VALUE")
+    ap.add_argument("--set-after", type=parse_set, action="append", default=[],
+                    metavar="KEY=VALUE")
     ap.add_argument("--n", type=lambda v: int(float(v)), default=100_000,
                     help="particles of the bench's tank (default 1e5)")
     ap.add_argument("--patch", action="store_true", help="configs/patch.yaml's scene instead")
@@ -149,6 +132,7 @@ def main(argv=None) -> int:
     ap.add_argument("--overrides", default="{}", help=argparse.SUPPRESS)
     opts = ap.parse_args(argv)
     n = 0 if opts.patch else opts.n
+    sets = {"before": dict(opts.set_before), "after": dict(opts.set_after)}
     steps = opts.steps or (2000 if opts.patch else max(1, round(4e5 / opts.n)))
     if opts.child:
         child(n, steps, opts.warmup, json.loads(opts.overrides))
@@ -157,9 +141,8 @@ def main(argv=None) -> int:
     try:
         trees = [export(rev, tmp / name) if rev else ROOT
                  for name, rev in (("before", opts.before), ("after", opts.after))]
-        sides = [start(tree, n, steps, opts.warmup, parse_set(sets), tmp / f"cache_{name}")
-                 for tree, sets, name in zip(trees, (opts.set_before, opts.set_after),
-                                             ("before", "after"), strict=True)]
+        sides = [start(tree, n, steps, opts.warmup, sets[name], tmp / f"cache_{name}")
+                 for tree, name in zip(trees, ("before", "after"), strict=True)]
         particles = sides[0][1]
         times: list[list[float]] = [[], []]
         for c in range(opts.chunks):
@@ -172,7 +155,7 @@ def main(argv=None) -> int:
         shutil.rmtree(tmp, ignore_errors=True)
     rec = summary(times[0], times[1], steps, particles)
     rec.update(before=opts.before or "this tree", after=opts.after or "this working tree",
-               set_before=parse_set(opts.set_before), set_after=parse_set(opts.set_after),
+               set_before=sets["before"], set_after=sets["after"],
                case="patch" if opts.patch else f"tank {particles}", particles=particles,
                steps_per_chunk=steps, chunks=opts.chunks, warmup=opts.warmup,
                times_before=times[0], times_after=times[1])

@@ -231,10 +231,13 @@ def measure(code: Path, skip: set[str]) -> dict:
 
 
 def export(rev: str, dest: Path) -> Path:
+    """Commit `rev`'s tree into `dest` (git archive), or exit with git's reason."""
     dest.mkdir(parents=True, exist_ok=True)
-    archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev], check=True,
-                             capture_output=True).stdout
-    subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
+    got = subprocess.run(["git", "-C", str(ROOT), "archive", rev], capture_output=True)
+    if got.returncode:
+        reason = got.stderr.decode(errors="replace").strip().splitlines()
+        raise SystemExit(f"git archive {rev}: {reason[-1] if reason else 'failed'}")
+    subprocess.run(["tar", "-x", "-C", str(dest)], input=got.stdout, check=True)
     return dest
 
 
